@@ -1,0 +1,59 @@
+# rtdpd configuration: the DJI F550 hex-rotor of Mohiuddin et al. (Energies 2019), Table 1.
+# Install as /etc/rtdpd/rtdpd.yaml on the companion computer. Every key is optional (the
+# values below are the embedded defaults); an unknown key or an out-of-range value is an
+# error that names the key. Units are SI unless the key says otherwise.
+
+airframe:
+  name: DJI F550
+  mass_kg: 3.4                    # Table 1: UAV mass (battery included)
+  arm_length_m: 0.27              # Table 1
+  rotor_count: 6
+  thrust_coefficient: 9.85e-6     # k_b in T = k_b ω²  (N s²/rad²), Section 2.2.2
+  torque_coefficient: 1.6e-7      # k_t (N m s²/rad²); not given in the paper, typical of 9-10" props
+  power_coefficient: 2.0e-8       # Eq. 20: P = 2e-8 ω^3.3659 per rotor (W)
+  power_exponent: 3.3659
+  propeller_diameter_in: 9.4      # DJI 9450 propellers (disc area for Eqs. 28-30)
+  max_velocity_mps: 12.0          # Table 1
+  max_tilt_deg: 35.0              # tilt limit used for feasibility (PX4 MPC_TILTMAX_AIR is 45 by default)
+  max_accel_mps2: 3.0             # horizontal acceleration limit (PX4 MPC_ACC_HOR default 3 m/s²)
+  velocity_rise_time_s: 0.5       # rise time of the velocity loop, Section 2.3.1
+  max_thrust_ratio: 2.0           # cap on T/T_h of Eq. 29 where momentum theory breaks down
+  inertia_kgm2: [0.037, 0.037, 0.05]   # Table 1: I_x, I_y, I_z (kg m²)
+  frame_drag:                     # bare frame, not given in the paper: a bluff body of these areas
+    coefficient: 1.1
+    frontal_area_m2: 0.05         # seen from ahead when level
+    top_area_m2: 0.10             # seen from above; pitching forward turns it into the wind
+
+controller:                       # Table 1 gains (the simulator's cascaded controllers)
+  position_kp: 0.4                # K_pp
+  altitude_kp: 1.0                # not in Table 1
+  velocity_kp: 0.15               # K_pv
+  velocity_ki: 0.001              # K_iv
+  velocity_kd: 0.04               # K_dv
+  attitude_kp: 20.0               # K_pθ, K_pφ
+  attitude_ki: 0.0
+  attitude_kd: 8.0
+
+payload:                          # Section 3.4: a cube carried below the frame
+  attached: true
+  mass_kg: 0.0                    # Table 1 says 0.586 kg; Section 3.7 flies it "of negligible weight"
+  frontal_area_m2: 0.12
+  drag_coefficient: 1.05          # a cube face-on
+
+planner:                          # Section 2
+  interval_m: 1.0                 # Δx, distance per stage
+  horizon_stages: 10              # stages per horizon
+  dv_mps: 0.1                     # Δv, velocity interval of the state grid
+  v_max_mps: 12.0                 # largest planned speed (<= airframe.max_velocity_mps)
+  default_lambda: 0.5             # λ of Eq. 7: 1 = least energy, 0 = least time
+  terminal_cost_factor: 10.0      # g(x_N) = factor × last transition cost (Section 2.1.3)
+  energy_norm_j: auto             # Eₙ; auto: see README "Normalisers"
+  time_norm_s: auto               # Tₙ
+
+environment:
+  altitude_m: 10.0                # transport altitude above mean sea level (ISA density)
+  ground_elevation_m: 0.0         # ground below, above mean sea level (wind law uses the height above it)
+  wind_speed_mps: 0.0             # measured wind near the ground
+  wind_height_m: 10.0             # height of that measurement above ground
+  wind_from_deg: 0.0              # direction it blows from (0 = north: a head wind flying north)
+  hellman: neutral-coast          # Table 2 name or an exponent in [0, 1]

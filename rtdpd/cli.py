@@ -1,0 +1,218 @@
+"""The ``rtdpd`` command line.
+
+Every bad flag or config value ends the command with exit status 2 and one line on
+standard error that names the flag or key; a plan the airframe cannot fly ends with 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from collections.abc import Callable, Sequence
+from typing import NoReturn
+
+from rtdpd import __version__
+from rtdpd.config import Config, load_config, replace_in
+from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+
+class UsageError(RtdpdError):
+    """A command-line flag has a value the command cannot use."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but its errors are one line (no usage dump) and exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        # "argument --lambda: --lambda must be ..." -> "--lambda must be ..."
+        match = re.match(r"argument (\S+): (.*)", message)
+        if match and match.group(2).startswith(match.group(1).split("/")[0]):
+            message = match.group(2)
+        raise UsageError(message)
+
+
+def _number(
+    flag: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False
+) -> Callable[[str], float]:
+    """An argparse type: a finite number within a range, with an error naming the flag."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{flag} must be a finite number, got {text!r}")
+        below = lo is not None and (value <= lo if lo_open else value < lo)
+        above = hi is not None and value > hi
+        if below or above:
+            left = "(" if lo_open else "["
+            raise argparse.ArgumentTypeError(f"{flag} must be within {left}{lo}, {hi}], got {text}")
+        return value
+
+    parse.__name__ = flag  # argparse shows the type's name in some messages
+    return parse
+
+
+def _integer(flag: str, lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be an integer, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{flag} must be within [{lo}, {hi}], got {text}")
+        return value
+
+    return parse
+
+
+# --------------------------------------------------------------------------- plan
+
+
+def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "plan",
+        help="fly the receding-horizon planner over a journey on its reduced model",
+        description="Replan at every interval on the planner's own model and print the velocity profile.",
+    )
+    p.add_argument(
+        "--lambda",
+        dest="lam",
+        type=_number("--lambda", 0.0, 1.0),
+        help="energy/time weight λ in [0, 1] (default: planner.default_lambda)",
+    )
+    p.add_argument(
+        "--distance",
+        type=_number("--distance", 0.0, 100_000.0, lo_open=True),
+        default=250.0,
+        help="journey length in m (default 250)",
+    )
+    p.add_argument("--interval", type=_number("--interval", 0.01, 100.0), help="distance interval Δx in m")
+    p.add_argument("--horizon", type=_integer("--horizon", 1, 200), help="stages per horizon")
+    p.add_argument("--dv", type=_number("--dv", 0.01, 5.0), help="velocity interval Δv in m/s")
+    p.add_argument("--vmax", type=_number("--vmax", 0.0, 40.0, lo_open=True), help="largest planned speed in m/s")
+    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="PNG", help="draw the velocity profile")
+    p.add_argument("--sweep-plot", metavar="PNG", help="draw one sweep's search space (Figure 4)")
+    p.add_argument(
+        "--initial-speed",
+        type=_number("--initial-speed", 0.0, 40.0),
+        default=0.0,
+        help="start speed of --sweep-plot in m/s (default 0)",
+    )
+    p.set_defaults(run=_run_plan)
+
+
+def _planner_config(args: argparse.Namespace) -> Config:
+    cfg = load_config(args.config)
+    changes = {
+        "interval_m": args.interval,
+        "horizon_stages": args.horizon,
+        "dv_mps": args.dv,
+        "v_max_mps": args.vmax,
+        "default_lambda": args.lam,
+    }
+    changes = {k: v for k, v in changes.items() if v is not None}
+    return replace_in(cfg, "planner", **changes) if changes else cfg
+
+
+def _run_plan(args: argparse.Namespace) -> int:
+    from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
+
+    cfg = _planner_config(args)
+    lam = cfg.planner.default_lambda
+    planner = Planner.from_config(cfg)
+    env = environment_from_config(cfg)
+
+    if args.sweep_plot:
+        from rtdpd.plots import plot_search_space
+
+        span = min(args.distance, cfg.planner.horizon_stages * env.interval_m)
+        tabs = planner.stage_tables(env, planner.final_lengths(span, env.interval_m, args.initial_speed))
+        plot_search_space(args.initial_speed, tabs, lam, args.sweep_plot)
+        if not args.json:
+            print(
+                f"search space of one final sweep ({len(tabs)} stages from {args.initial_speed:g} m/s)"
+                f" -> {args.sweep_plot}"
+            )
+        if args.plot is None and not args.json:
+            return EXIT_OK
+
+    journey = fly_receding_horizon(planner, args.distance, lam, env)
+    if args.plot:
+        from rtdpd.plots import plot_profile
+
+        plot_profile([journey], args.plot, title=f"RTDP velocity profile, {args.distance:g} m")
+    if args.json:
+        print(json.dumps(journey.to_json()))
+        return EXIT_OK
+    _print_journey(journey, cfg, args.distance)
+    if args.plot:
+        print(f"profile plot -> {args.plot}")
+    return EXIT_OK
+
+
+def _print_journey(journey, cfg: Config, distance: float) -> None:  # type: ignore[no-untyped-def]
+    pl = cfg.planner
+    print(
+        f"λ = {journey.lam:g}   {distance:g} m   Δx {pl.interval_m:g} m   horizon {pl.horizon_stages}   "
+        f"Δv {pl.dv_mps:g} m/s   v_max {pl.v_max_mps:g} m/s"
+    )
+    mean_power = journey.energy_j / journey.time_s if journey.time_s > 0 else float("nan")
+    print(
+        f"time {journey.time_s:.2f} s   energy {journey.energy_j / 1000:.2f} kJ   mean power {mean_power:.0f} W   "
+        f"max speed {journey.v_mps.max():.1f} m/s   "
+        f"replans {journey.replans} ({journey.final_sweeps} in the last horizon)"
+    )
+    n = len(journey.s_m)
+    step = max(1, (n - 1) // 25)
+    rows = sorted(set(range(0, n, step)) | {n - 1})
+    print("   s (m)   v (m/s)")
+    for i in rows:
+        print(f"{journey.s_m[i]:8.2f}   {journey.v_mps[i]:7.2f}")
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rtdpd", description="RTDP velocity-profile transport for multi-rotors.")
+    parser.add_argument("--version", action="version", version=f"rtdpd {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_plan(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if getattr(args, "run", None) is None:
+            raise UsageError("a command is required (try: rtdpd plan --lambda 0.7 --distance 250)")
+        return int(args.run(args))
+    except UsageError as exc:
+        print(f"rtdpd: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ConfigError as exc:
+        print(f"rtdpd: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except PlanInfeasible as exc:
+        print(f"rtdpd: cannot plan: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except RtdpdError as exc:
+        print(f"rtdpd: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # e.g. `rtdpd plan | head`
+        sys.stderr.close()
+        return EXIT_OK

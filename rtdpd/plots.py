@@ -1,0 +1,112 @@
+"""Figures: velocity profiles and a sweep's search space (the paper's Figure 4).
+
+matplotlib is an optional extra (``pip install 'rtdpd[plot]'``); it is imported only here,
+with the non-interactive Agg backend, so a headless companion computer can draw files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from rtdpd.errors import RtdpdError
+
+if TYPE_CHECKING:
+    from rtdpd.planner import JourneyResult, TransitionTables
+
+
+class PlotError(RtdpdError):
+    """A figure could not be drawn or written."""
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise PlotError("plotting needs matplotlib: pip install 'rtdpd[plot]'") from None
+    return plt
+
+
+def _save(fig: Any, path: str | Path) -> None:
+    try:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    except OSError as exc:
+        raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from None
+    finally:
+        _pyplot().close(fig)
+
+
+def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> None:
+    """Speed over distance and over time for one or more λ."""
+    plt = _pyplot()
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
+    for j in journeys:
+        label = f"λ = {j.lam:g}: {j.time_s:.1f} s, {j.energy_j / 1000:.1f} kJ"
+        ax_s.step(j.s_m, j.v_mps, where="post", label=label)
+        # Time at each boundary from the constant-acceleration kinematics of each interval.
+        ds = np.diff(j.s_m)
+        vs = j.v_mps
+        with np.errstate(divide="ignore"):
+            dt = np.where(vs[:-1] + vs[1:] > 0, 2 * ds / (vs[:-1] + vs[1:]), 0.0)
+        ax_t.plot(np.concatenate([[0.0], np.cumsum(dt)]), vs, label=label)
+    ax_s.set_xlabel("distance (m)")
+    ax_t.set_xlabel("time (s, constant-acceleration estimate)")
+    for ax in (ax_s, ax_t):
+        ax.set_ylabel("speed (m/s)")
+        ax.grid(alpha=0.3)
+    ax_s.legend()
+    if title:
+        fig.suptitle(title)
+    _save(fig, path)
+
+
+def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> None:
+    """Every feasible transition of one final-horizon sweep, coloured and widened by the
+    cumulative cost of reaching its end (Figure 4), with the optimal path on top."""
+    from matplotlib.collections import LineCollection
+
+    from rtdpd.planner.sweep import cost_to_arrive, sweep
+    from rtdpd.planner.tables import start_row
+
+    plt = _pyplot()
+    result = sweep(v0_mps, stage_tables, lam, final=True)
+    costs = cost_to_arrive(v0_mps, stage_tables, lam, final=True)
+    speeds = stage_tables[0].speeds
+    x = np.concatenate([[0.0], np.cumsum([t.env.interval_m for t in stage_tables])])
+    segments: list[list[tuple[float, float]]] = []
+    values: list[float] = []
+    v_start, e_row, t_row = start_row(stage_tables[0], v0_mps)
+    first = stage_tables[0].cost(e_row, t_row, lam)
+    for j in np.flatnonzero(np.isfinite(first)):
+        segments.append([(x[0], v_start), (x[1], speeds[j])])
+        values.append(first[j])
+    for s in range(1, len(stage_tables)):
+        matrix = stage_tables[s].cost_matrix(lam)
+        prev = costs[s - 1]
+        total = prev[:, None] + matrix
+        if s == len(stage_tables) - 1:
+            total[:, 1:] = np.inf
+        src, dst = np.nonzero(np.isfinite(total))
+        for i, j in zip(src, dst, strict=True):
+            segments.append([(x[s], speeds[i]), (x[s + 1], speeds[j])])
+            values.append(total[i, j])
+    vals = np.asarray(values)
+    norm = (vals - vals.min()) / max(np.ptp(vals), 1e-12)
+    fig, ax = plt.subplots(figsize=(9, 5))
+    lines = LineCollection(segments, array=norm, cmap="coolwarm", linewidths=0.3 + 2.5 * norm, alpha=0.6)
+    ax.add_collection(lines)
+    ax.plot(x, result.policy_mps, color="black", lw=2.5, marker="o", label=f"optimal policy, cost {result.cost:.3f}")
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(-0.05 * speeds[-1], speeds[-1] * 1.05)
+    ax.set_xlabel("distance (m)")
+    ax.set_ylabel("velocity state (m/s)")
+    ax.set_title(f"DP search space, λ = {lam:g}, Δv = {stage_tables[0].grid.dv_mps:g} m/s, final state 0 m/s")
+    fig.colorbar(lines, ax=ax, label="normalised cumulative cost")
+    ax.legend(loc="upper right")
+    _save(fig, path)

@@ -1,0 +1,96 @@
+"""``rtdpd plan``: its JSON, its plots, and one-line errors with exit status 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rtdpd.cli import main
+
+
+def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "--lambda", "0.7", "--distance", "50", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"lambda", "time_s", "energy_kj", "replans", "profile"}
+    assert out["lambda"] == 0.7 and out["replans"] == 50
+    assert out["profile"][0] == {"s_m": 0.0, "v_mps": 0.0} and out["profile"][-1]["s_m"] == 50.0
+    assert out["profile"][-1]["v_mps"] == 0.0
+    assert out["time_s"] > 0 and out["energy_kj"] > 0
+
+
+def test_plan_text_and_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    assert (
+        main(
+            [
+                "plan",
+                "--lambda",
+                "0.2",
+                "--distance",
+                "40",
+                "--interval",
+                "2",
+                "--dv",
+                "0.5",
+                "--vmax",
+                "10",
+                "--horizon",
+                "5",
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "Δx 2 m" in text and "horizon 5" in text and "replans 20 (5 in the last horizon)" in text
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--lambda", "1.5"], "--lambda must be within [0.0, 1.0], got 1.5"),
+        (["--distance", "-3"], "--distance must be within (0.0, 100000.0], got -3"),
+        (["--distance", "nan"], "--distance must be a finite number"),
+        (["--dv", "x"], "--dv must be a number"),
+        (["--horizon", "0"], "--horizon must be within [1, 200]"),
+        (["--vmax", "20"], "planner.v_max_mps: 20.0 m/s exceeds airframe.max_velocity_mps"),
+        (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+    ],
+)
+def test_bad_flags_exit_2_with_one_line(args: list[str], fragment: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", *args]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_misspelt_config_key_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "rtdpd.yaml"
+    bad.write_text("planner:\n  interval_mm: 2\n")
+    assert main(["plan", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "planner.interval_mm: unknown key" in err and err.count("\n") == 1
+
+
+def test_infeasible_plan_exits_1(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    weak = tmp_path / "weak.yaml"
+    weak.write_text("airframe:\n  max_accel_mps2: 0.05\nplanner:\n  dv_mps: 1.0\n")
+    assert main(["plan", "--config", str(weak), "--distance", "10"]) == 1
+    assert "cannot plan" in capsys.readouterr().err
+
+
+def test_plots_are_written(tmp_path: Path) -> None:
+    profile, space = tmp_path / "profile.png", tmp_path / "space.png"
+    assert main(["plan", "--distance", "30", "--plot", str(profile)]) == 0
+    assert main(["plan", "--dv", "1", "--sweep-plot", str(space), "--initial-speed", "2"]) == 0
+    for png in (profile, space):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_module_entry_point_runs() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "rtdpd", "plan", "--lambda", "1.5"], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 2 and done.stderr.strip() == "rtdpd: error: --lambda must be within [0.0, 1.0], got 1.5"

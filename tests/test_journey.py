@@ -1,0 +1,71 @@
+"""The receding-horizon planner over whole journeys on its reduced model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtdpd.config import Config, replace_in
+from rtdpd.planner import Environment, Planner, SweepMode, environment_from_config, fly_receding_horizon, split_distance
+
+
+def test_lambda_trades_time_for_energy(planner: Planner, env: Environment) -> None:
+    runs = {lam: fly_receding_horizon(planner, 250.0, lam, env) for lam in (0.7, 0.5, 0.2)}
+    times = [runs[lam].time_s for lam in (0.7, 0.5, 0.2)]
+    energies = [runs[lam].energy_j for lam in (0.7, 0.5, 0.2)]
+    assert times[0] > times[1] > times[2]
+    assert energies[0] < energies[1] < energies[2]
+    for r in runs.values():
+        assert r.v_mps[0] == 0.0 and r.v_mps[-1] == 0.0
+        assert r.s_m[-1] == pytest.approx(250.0)
+        assert r.replans == 250 and r.final_sweeps == 10
+        assert np.all(r.v_mps <= 12.0)
+
+
+def test_receding_horizon_is_close_to_but_never_better_than_the_global_optimum(
+    planner: Planner, env: Environment
+) -> None:
+    tab = planner.tables(env)
+    for lam in (0.2, 0.7):
+        rtdp = fly_receding_horizon(planner, 120.0, lam, env)
+        best = planner.global_optimum(120.0, lam, env)
+        j_rtdp = tab.cost(rtdp.energy_j, rtdp.time_s, lam)
+        assert best.cost <= j_rtdp + 1e-9
+        assert j_rtdp <= 1.05 * best.cost
+
+
+@pytest.mark.parametrize("distance", [0.4, 3.0, 17.3, 60.0, 250.0])
+def test_any_distance_ends_at_rest_on_the_goal(planner: Planner, env: Environment, distance: float) -> None:
+    r = fly_receding_horizon(planner, distance, 0.3, env)
+    assert r.s_m[-1] == pytest.approx(distance)
+    assert r.v_mps[-1] == 0.0
+
+
+def test_uneven_interval_gets_a_shorter_last_stage() -> None:
+    cfg = replace_in(Config(), "planner", interval_m=3.12)
+    pl = Planner.from_config(cfg)
+    env = environment_from_config(cfg)
+    assert split_distance(250.0, 3.12) == (80, pytest.approx(250.0 - 79 * 3.12))
+    r = fly_receding_horizon(pl, 250.0, 0.5, env)
+    assert r.replans == 80 and r.s_m[-1] == pytest.approx(250.0)
+
+
+def test_split_distance() -> None:
+    assert split_distance(10.0, 1.0) == (10, 1.0)
+    assert split_distance(10.2, 1.0) == (10, pytest.approx(1.2))
+    assert split_distance(10.7, 1.0) == (11, pytest.approx(0.7))
+    assert split_distance(0.3, 1.0) == (1, pytest.approx(0.3))
+    assert split_distance(0.0, 1.0) == (0, 0.0)
+
+
+def test_replan_switches_to_the_final_sweep_within_the_horizon(planner: Planner, env: Environment) -> None:
+    far = planner.replan(8.0, 100.0, 0.5, env)
+    assert far.mode is SweepMode.HORIZON and far.stages == 10
+    near = planner.replan(3.0, 6.0, 0.5, env)
+    assert near.mode is SweepMode.FINAL and near.stages == 6 and near.policy_mps[-1] == 0.0
+    # Approaching at speed, the horizon keeps the vehicle able to stop at the goal.
+    close = planner.replan(8.0, 14.0, 0.2, env)
+    assert close.mode is SweepMode.HORIZON
+    assert planner.replan(close.policy_mps[-1], 4.0, 0.2, env).policy_mps[-1] == 0.0
+    with pytest.raises(ValueError, match="already reached"):
+        planner.replan(0.0, 0.0, 0.5, env)
