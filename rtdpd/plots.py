@@ -48,15 +48,10 @@ def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str
     fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
     for j in journeys:
         label = f"λ = {j.lam:g}: {j.time_s:.1f} s, {j.energy_j / 1000:.1f} kJ"
-        ax_s.step(j.s_m, j.v_mps, where="post", label=label)
-        # Time at each boundary from the constant-acceleration kinematics of each interval.
-        ds = np.diff(j.s_m)
-        vs = j.v_mps
-        with np.errstate(divide="ignore"):
-            dt = np.where(vs[:-1] + vs[1:] > 0, 2 * ds / (vs[:-1] + vs[1:]), 0.0)
-        ax_t.plot(np.concatenate([[0.0], np.cumsum(dt)]), vs, label=label)
+        ax_s.plot(j.s_m, j.v_mps, label=label)
+        ax_t.plot(j.t_s, j.v_mps, label=label)
     ax_s.set_xlabel("distance (m)")
-    ax_t.set_xlabel("time (s, constant-acceleration estimate)")
+    ax_t.set_xlabel("time (s)")
     for ax in (ax_s, ax_t):
         ax.set_ylabel("speed (m/s)")
         ax.grid(alpha=0.3)

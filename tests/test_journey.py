@@ -20,6 +20,7 @@ def test_lambda_trades_time_for_energy(planner: Planner, env: Environment) -> No
         assert r.s_m[-1] == pytest.approx(250.0)
         assert r.replans == 250 and r.final_sweeps == 10
         assert np.all(r.v_mps <= 12.0)
+        assert r.t_s[-1] == pytest.approx(r.time_s) and np.all(np.diff(r.t_s) > 0)
 
 
 def test_receding_horizon_is_close_to_but_never_better_than_the_global_optimum(

@@ -97,6 +97,10 @@ def test_explicit_normalisers_are_used(env: Environment) -> None:
     cfg = replace_in(Config(), "planner", energy_norm_j=10000.0, time_norm_s=20.0)
     tab = Planner.from_config(cfg).tables(env)
     assert (tab.energy_norm_j, tab.time_norm_s) == (10000.0, 20.0)
+    from rtdpd.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="set both energy_norm_j and time_norm_s"):
+        Planner.from_config(replace_in(Config(), "planner", energy_norm_j=10000.0))
 
 
 def test_build_needs_a_feasible_transition() -> None:

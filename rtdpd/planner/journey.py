@@ -21,11 +21,13 @@ from rtdpd.planner.tables import Environment
 
 @dataclass(frozen=True)
 class JourneyResult:
-    """A flown profile: speeds at each boundary ``s_m[k]``, and the journey's totals."""
+    """A flown profile: speed ``v_mps[k]`` and time ``t_s[k]`` at each boundary ``s_m[k]``,
+    and the journey's totals."""
 
     lam: float
     s_m: NDArray[np.float64]
     v_mps: NDArray[np.float64]
+    t_s: NDArray[np.float64]
     energy_j: float
     time_s: float
     replans: int
@@ -56,6 +58,7 @@ def fly_receding_horizon(
         raise ValueError(f"distance must be > 0 m, got {distance_m}")
     s = [0.0]
     v = [v0_mps]
+    t = [0.0]
     energy = elapsed = 0.0
     sweep_max = 0.0
     finals = 0
@@ -67,10 +70,12 @@ def fly_receding_horizon(
         elapsed += float(result.stage_time_s[0])
         s.append(s[-1] + float(result.stage_length_m[0]))
         v.append(result.decision_mps)
+        t.append(elapsed)
     return JourneyResult(
         lam=lam,
         s_m=np.array(s),
         v_mps=np.array(v),
+        t_s=np.array(t),
         energy_j=energy,
         time_s=elapsed,
         replans=len(s) - 1,

@@ -153,7 +153,9 @@ def sweep(
         arr = back[s - 1]
         path.append(int(arr[0] if arr.size == 1 else arr[path[-1]]))
     path.reverse()
-    policy = np.concatenate([[v_start], first.speeds.take(path)])
+    policy = np.empty(n_stages + 1)
+    policy[0] = v_start
+    policy[1:] = first.speeds.take(path)
     energy = np.empty(n_stages)
     elapsed = np.empty(n_stages)
     energy[0], elapsed[0] = e_row[path[0]], t_row[path[0]]
@@ -161,7 +163,10 @@ def sweep(
         tab = stage_tables[s]
         energy[s] = tab.energy_j[path[s - 1], path[s]]
         elapsed[s] = tab.time_s[path[s - 1], path[s]]
-    lengths = np.array([t.env.interval_m for t in stage_tables])
+    if all(t is first for t in stage_tables):
+        lengths = np.full(n_stages, first.env.interval_m)
+    else:
+        lengths = np.array([t.env.interval_m for t in stage_tables])
     for arr in (policy, lengths, energy, elapsed):
         arr.flags.writeable = False
     return PlanResult(

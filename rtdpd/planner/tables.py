@@ -116,7 +116,7 @@ class TransitionTables:
 
     def cost(self, energy_j: ArrayLike, time_s: ArrayLike, lam: float) -> NDArray[np.float64]:
         """Eq. 7 with the table's normalisers: λ·E/Eₙ + (1−λ)·T/Tₙ (inf stays inf)."""
-        return lam * np.asarray(energy_j) / self.energy_norm_j + (1.0 - lam) * np.asarray(time_s) / self.time_norm_s
+        return np.asarray(energy_j) * (lam / self.energy_norm_j) + np.asarray(time_s) * ((1.0 - lam) / self.time_norm_s)
 
     def band_cost(self, lam: float, scale: float = 1.0) -> NDArray[np.float64]:
         """Banded stage cost ``(n, band)`` for λ, times ``scale`` (the terminal stage), cached."""
