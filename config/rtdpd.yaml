@@ -24,15 +24,39 @@ airframe:
     frontal_area_m2: 0.05         # seen from ahead when level
     top_area_m2: 0.10             # seen from above; pitching forward turns it into the wind
 
-controller:                       # Table 1 gains (the simulator's cascaded controllers)
-  position_kp: 0.4                # K_pp
-  altitude_kp: 1.0                # not in Table 1
-  velocity_kp: 0.15               # K_pv
-  velocity_ki: 0.001              # K_iv
-  velocity_kd: 0.04               # K_dv
-  attitude_kp: 20.0               # K_pθ, K_pφ
-  attitude_ki: 0.0
-  attitude_kd: 8.0
+controller:                       # Section 3.1 with Table 1 gains (simulator; position hold of the mission)
+  position_kp: 0.4                # K_pp (1/s): cross-track and along-track position hold
+  altitude_kp: 1.0                # (1/s) altitude hold, not in Table 1
+  vertical_velocity_kp: 3.0       # (1/s) climb-rate loop, not in Table 1
+  velocity_kp: 0.15               # K_pv: rad of tilt per m/s of velocity error
+  velocity_ki: 0.001              # K_iv (rad per m)
+  velocity_kd: 0.04               # K_dv (rad per m/s²)
+  attitude_kp: 20.0               # K_pθ, K_pφ: N of differential thrust per rad
+  attitude_ki: 0.0                # K_iθ, K_iφ
+  attitude_kd: 8.0                # K_dθ, K_dφ (N s/rad)
+  yaw_kp: 2.0                     # (N m/rad) yaw hold, not in Table 1
+  yaw_kd: 0.8                     # (N m s/rad)
+  max_tilt_deg: 45.0              # PX4 MPC_TILTMAX_AIR
+  max_speed_mps: 12.0             # PX4 MPC_XY_VEL_MAX
+  max_climb_mps: 3.0              # PX4 MPC_Z_VEL_MAX_UP
+  drag_feedforward: true          # add the tilt that balances drag at the set-point speed (see README)
+
+sim:                              # the 6-DOF simulator (rtdpd simulate, the test vehicle)
+  dt_s: 0.002                     # fixed RK4 step (at most 2 ms)
+  attitude_rate_hz: 250.0         # attitude PD and mixer (PX4's attitude loop rate)
+  control_rate_hz: 100.0          # position/velocity loops
+  mission_rate_hz: 50.0           # telemetry samples fed to the mission logic
+  log_rate_hz: 20.0               # rows of --csv and points of --plot
+  max_rotor_speed_rad_s: 1200.0   # motor limit (2312 on 4S)
+  rotor_inertia_kgm2: 3.0e-5      # j of Eqs. 11-12 (a 9.4-inch propeller)
+  timeout_s: 900.0                # a simulation that has not arrived by then fails
+
+mission:                          # the transport logic (simulator and daemon alike)
+  setpoint_lead_s: 1.0            # command the planned speed this far ahead (the velocity loop's lag)
+  arrival_tolerance_m: 0.3        # at B when this close ...
+  arrival_speed_mps: 0.2          # ... and this slow
+  stale_after_s: 0.5              # bad telemetry: repeat the last set-point this long, then hold
+  max_jump_mps: 40.0              # position steps implying more than this speed are rejected
 
 payload:                          # Section 3.4: a cube carried below the frame
   attached: true

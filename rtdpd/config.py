@@ -90,16 +90,53 @@ class AirframeConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Cascaded controller gains of Table 1 (used by the simulator)."""
+    """Cascaded controllers of Section 3.1 with Table 1's gains (simulator and mission hold).
 
-    position_kp: float = _num(0.4, 0.0, 100.0)
-    altitude_kp: float = _num(1.0, 0.0, 100.0)
-    velocity_kp: float = _num(0.15, 0.0, 100.0)
-    velocity_ki: float = _num(0.001, 0.0, 100.0)
-    velocity_kd: float = _num(0.04, 0.0, 100.0)
-    attitude_kp: float = _num(20.0, 0.0, 1000.0)
-    attitude_ki: float = _num(0.0, 0.0, 1000.0)
-    attitude_kd: float = _num(8.0, 0.0, 1000.0)
+    Velocity gains map m/s of error to radians of tilt; attitude gains map radians to
+    newtons of differential thrust (the u₁, u₂ of Eqs. 11-12). Keys marked "not in
+    Table 1" close loops the paper does not list.
+    """
+
+    position_kp: float = _num(0.4, 0.0, 100.0, unit="1/s")
+    altitude_kp: float = _num(1.0, 0.0, 100.0, unit="1/s")
+    vertical_velocity_kp: float = _num(3.0, 0.0, 100.0, unit="1/s")
+    velocity_kp: float = _num(0.15, 0.0, 100.0, unit="rad/(m/s)")
+    velocity_ki: float = _num(0.001, 0.0, 100.0, unit="rad/m")
+    velocity_kd: float = _num(0.04, 0.0, 100.0, unit="rad/(m/s^2)")
+    attitude_kp: float = _num(20.0, 0.0, 1000.0, unit="N/rad")
+    attitude_ki: float = _num(0.0, 0.0, 1000.0, unit="N/(rad s)")
+    attitude_kd: float = _num(8.0, 0.0, 1000.0, unit="N s/rad")
+    yaw_kp: float = _num(2.0, 0.0, 1000.0, unit="N m/rad")
+    yaw_kd: float = _num(0.8, 0.0, 1000.0, unit="N m s/rad")
+    max_tilt_deg: float = _num(45.0, 1.0, 80.0, unit="deg")
+    max_speed_mps: float = _num(12.0, 0.1, 40.0, unit="m/s")
+    max_climb_mps: float = _num(3.0, 0.1, 20.0, unit="m/s")
+    drag_feedforward: bool = True
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The 6-DOF simulator's integration and loop rates."""
+
+    dt_s: float = _num(0.002, 1e-4, 0.002, unit="s")
+    attitude_rate_hz: float = _num(250.0, 50.0, 5000.0, unit="Hz")
+    control_rate_hz: float = _num(100.0, 10.0, 1000.0, unit="Hz")
+    mission_rate_hz: float = _num(50.0, 1.0, 500.0, unit="Hz")
+    log_rate_hz: float = _num(20.0, 1.0, 500.0, unit="Hz")
+    max_rotor_speed_rad_s: float = _num(1200.0, 100.0, 10000.0, unit="rad/s")
+    rotor_inertia_kgm2: float = _num(3e-5, 0.0, 1.0, unit="kg m^2")
+    timeout_s: float = _num(900.0, 1.0, 86400.0, unit="s")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """The mission logic shared by the simulator and the daemon."""
+
+    setpoint_lead_s: float = _num(1.0, 0.0, 5.0, unit="s")
+    arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
+    arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
+    stale_after_s: float = _num(0.5, 0.05, 10.0, unit="s")
+    max_jump_mps: float = _num(40.0, 1.0, 1000.0, unit="m/s")
 
 
 @dataclass(frozen=True)
@@ -129,6 +166,7 @@ class PlannerConfig:
     dv_mps: float = _num(0.1, 0.01, 5.0, unit="m/s")
     v_max_mps: float = _num(12.0, 0.0, 40.0, lo_open=True, unit="m/s")
     default_lambda: float = _num(0.5, 0.0, 1.0)
+    terminal_cost: str = _choice("transition", ("transition", "hold"))
     terminal_cost_factor: float = _num(10.0, 0.0, 1000.0)
     energy_norm_j: float | None = _num(None, 0.0, 1e9, lo_open=True, unit="J")  # type: ignore[arg-type]
     time_norm_s: float | None = _num(None, 0.0, 1e6, lo_open=True, unit="s")  # type: ignore[arg-type]
@@ -164,6 +202,8 @@ class Config:
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
 
     @property
     def total_mass_kg(self) -> float:

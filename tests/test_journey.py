@@ -18,7 +18,8 @@ def test_lambda_trades_time_for_energy(planner: Planner, env: Environment) -> No
     for r in runs.values():
         assert r.v_mps[0] == 0.0 and r.v_mps[-1] == 0.0
         assert r.s_m[-1] == pytest.approx(250.0)
-        assert r.replans == 250 and r.final_sweeps == 10
+        # The final sweep takes over where stopping from top speed needs more than a horizon.
+        assert r.replans == 250 and r.final_sweeps == planner.final_stages(env, 1.0) > 10
         assert np.all(r.v_mps <= 12.0)
         assert r.t_s[-1] == pytest.approx(r.time_s) and np.all(np.diff(r.t_s) > 0)
 
@@ -64,9 +65,18 @@ def test_replan_switches_to_the_final_sweep_within_the_horizon(planner: Planner,
     assert far.mode is SweepMode.HORIZON and far.stages == 10
     near = planner.replan(3.0, 6.0, 0.5, env)
     assert near.mode is SweepMode.FINAL and near.stages == 6 and near.policy_mps[-1] == 0.0
-    # Approaching at speed, the horizon keeps the vehicle able to stop at the goal.
-    close = planner.replan(8.0, 14.0, 0.2, env)
-    assert close.mode is SweepMode.HORIZON
-    assert planner.replan(close.policy_mps[-1], 4.0, 0.2, env).policy_mps[-1] == 0.0
+    # Beyond the horizon but within stopping reach of top speed, the final sweep already plans to B.
+    reach = planner.final_stages(env, 1.0)
+    assert reach > 10
+    close = planner.replan(8.0, reach - 1.0, 0.2, env)
+    assert close.mode is SweepMode.FINAL and close.policy_mps[-1] == 0.0
+    assert planner.replan(8.0, reach + 1.0, 0.2, env).mode is SweepMode.HORIZON
+    # A vehicle too fast to stop in time: the sweep starts from the fastest speed that can.
+    clamped = planner.replan(11.0, 8.0, 0.5, env)
+    assert clamped.status.startswith("start clamped from 11.00") and clamped.policy_mps[-1] == 0.0
+    from rtdpd.errors import PlanInfeasible
+
+    with pytest.raises(PlanInfeasible):
+        planner.replan(11.0, 8.0, 0.5, env, clamp_start=False)
     with pytest.raises(ValueError, match="already reached"):
         planner.replan(0.0, 0.0, 0.5, env)

@@ -12,7 +12,7 @@ import pytest
 from rtdpd.config import Config
 from rtdpd.errors import PlanInfeasible
 from rtdpd.planner import Environment, Limits, SpeedGrid, build_tables, reduced_model, sweep
-from rtdpd.planner.sweep import cost_to_arrive
+from rtdpd.planner.sweep import TerminalCost, cost_to_arrive
 from rtdpd.planner.tables import start_row
 
 N_STAGES = 5
@@ -39,7 +39,7 @@ def _case(seed: int):  # type: ignore[no-untyped-def]
     return tables, lam, factor, v0
 
 
-def _enumerate(tables, v0: float, lam: float, *, final: bool, factor: float) -> float:  # type: ignore[no-untyped-def]
+def _enumerate(tables, v0: float, lam: float, *, final: bool, factor: float, hold: bool = False) -> float:  # type: ignore[no-untyped-def]
     _, e_row, t_row = start_row(tables, v0)
     first = tables.cost(e_row, t_row, lam)
     matrix = tables.cost_matrix(lam)
@@ -49,9 +49,12 @@ def _enumerate(tables, v0: float, lam: float, *, final: bool, factor: float) -> 
     if final:
         paths = np.hstack([paths, np.zeros((len(paths), 1), dtype=np.intp)])
     total = first[paths[:, 0]].copy()
+    last_scale = 1.0 if (final or hold) else 1.0 + factor
     for s in range(1, N_STAGES):
         step = matrix[paths[:, s - 1], paths[:, s]]
-        total += step * (1.0 + factor if (s == N_STAGES - 1 and not final) else 1.0)
+        total += step * (last_scale if s == N_STAGES - 1 else 1.0)
+    if hold and not final:
+        total += factor * np.diagonal(matrix)[paths[:, -1]]
     return float(total.min())
 
 
@@ -65,6 +68,9 @@ def test_sweep_equals_exhaustive_enumeration(seed: int, final: bool) -> None:
             sweep(v0, [tables] * N_STAGES, lam, final=final, terminal_factor=factor)
         return
     result = sweep(v0, [tables] * N_STAGES, lam, final=final, terminal_factor=factor)
+    if not final:
+        held = sweep(v0, [tables] * N_STAGES, lam, final=False, terminal_factor=factor, terminal=TerminalCost.HOLD)
+        assert held.cost == pytest.approx(_enumerate(tables, v0, lam, final=False, factor=factor, hold=True), abs=1e-9)
     assert result.cost == pytest.approx(best, abs=1e-9, rel=0)
     # The traced-back policy really has that cost.
     idx = np.rint(result.policy_mps[1:] / GRID.dv_mps).astype(int)
@@ -80,20 +86,6 @@ def test_sweep_equals_exhaustive_enumeration(seed: int, final: bool) -> None:
     # The dense reference recursion agrees with the banded one.
     dense = cost_to_arrive(v0, [tables] * N_STAGES, lam, final=final, terminal_factor=factor)
     assert float(np.min(dense[-1])) == pytest.approx(result.cost, abs=1e-9, rel=0)
-
-
-def test_masked_states_are_never_visited() -> None:
-    tables, lam, _, _ = _case(100)
-    rng = np.random.default_rng(5)
-    allowed = [rng.random(GRID.size) < 0.7 for _ in range(N_STAGES)]
-    for a in allowed:
-        a[3] = True  # keep a feasible corridor
-    try:
-        result = sweep(3.0, [tables] * N_STAGES, lam, final=False, terminal_factor=2.0, allowed=allowed)
-    except PlanInfeasible:
-        return
-    idx = np.rint(result.policy_mps[1:] / GRID.dv_mps).astype(int)
-    assert all(allowed[k][idx[k]] for k in range(N_STAGES))
 
 
 def test_no_feasible_path_raises_a_pilot_readable_error() -> None:

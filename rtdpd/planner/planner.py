@@ -3,6 +3,7 @@ and the choice between the horizon sweep and the final, finite-stage sweep."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -11,11 +12,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtdpd.config import Config
-from rtdpd.errors import ConfigError
+from rtdpd.errors import ConfigError, PlanInfeasible
 from rtdpd.physics.atmosphere import air_density
 from rtdpd.physics.trim import ReducedModel
 from rtdpd.physics.wind import headwind_component, wind_speed_at
-from rtdpd.planner.sweep import PlanResult, sweep
+from rtdpd.planner.sweep import PlanResult, TerminalCost, sweep
 from rtdpd.planner.tables import Environment, Limits, SpeedGrid, TransitionTables, build_tables
 
 #: Remaining distance below which the goal counts as reached (m).
@@ -102,6 +103,7 @@ class Planner:
     limits: Limits
     horizon_stages: int
     terminal_factor: float
+    terminal: TerminalCost = TerminalCost.TRANSITION
     norms: tuple[float, float] | None = None
 
     @classmethod
@@ -118,6 +120,7 @@ class Planner:
             limits=Limits(a.max_accel_mps2, math.radians(a.max_tilt_deg), a.velocity_rise_time_s),
             horizon_stages=pl.horizon_stages,
             terminal_factor=pl.terminal_cost_factor,
+            terminal=TerminalCost(pl.terminal_cost),
             norms=norms,
         )
 
@@ -149,26 +152,64 @@ class Planner:
                 out.append(build_tables(self.model, self.grid, self.limits, other, norms))
         return out
 
-    def replan(self, v0_mps: float, remaining_m: float, lam: float, env: Environment) -> PlanResult:
+    def replan(
+        self, v0_mps: float, remaining_m: float, lam: float, env: Environment, *, clamp_start: bool = True
+    ) -> PlanResult:
         """The sweep for a vehicle at an interval boundary, ``remaining_m`` from the goal.
 
-        Far from the goal: the horizon sweep with terminal cost, confined to speeds from
-        which the vehicle can still stop at the goal. Once the goal lies within the
-        horizon: the finite-stage sweep over the remaining intervals, ending at rest.
+        Far from the goal: the horizon sweep with terminal cost. Once the goal lies within
+        the horizon, or within the distance the vehicle may need to stop
+        (:meth:`final_stages`): the finite-stage sweep over the remaining intervals,
+        ending at rest.
+
+        A real vehicle lags its set-points and may reach a boundary faster than any plan
+        that still stops at B allows. With ``clamp_start`` the sweep then starts from the
+        fastest speed that can still stop there (the vehicle brakes to it at its limits)
+        and the result's ``status`` says so; without it, :class:`PlanInfeasible` is raised.
         """
+        try:
+            return self._replan(v0_mps, remaining_m, lam, env)
+        except PlanInfeasible:
+            if not clamp_start:
+                raise
+            v_ok = self.max_start_speed(remaining_m, env)
+            if v_ok is None or v_ok >= v0_mps:
+                raise
+            result = self._replan(v_ok, remaining_m, lam, env)
+            return dataclasses.replace(result, status=f"start clamped from {v0_mps:.2f} to {v_ok:.2f} m/s")
+
+    def max_start_speed(self, remaining_m: float, env: Environment) -> float | None:
+        """Fastest grid speed from which rest at ``remaining_m`` ahead is still reachable."""
+        lengths = self.final_lengths(remaining_m, env.interval_m, self.grid.v_max_mps)
+        if not lengths:
+            return None
+        sets = stoppable_sets(self.tables(env), self.stage_tables(env, lengths[-1:])[0])
+        ok = np.flatnonzero(sets[min(len(lengths), len(sets) - 1)])
+        return float(self.grid.speeds[ok[-1]]) if ok.size else None
+
+    def _replan(self, v0_mps: float, remaining_m: float, lam: float, env: Environment) -> PlanResult:
         lengths = self.final_lengths(remaining_m, env.interval_m, v0_mps)
         if not lengths:
             raise ValueError(f"the goal is already reached (remaining {remaining_m:.3f} m)")
-        if len(lengths) > self.horizon_stages:
-            n = self.horizon_stages
-            full = self.tables(env)
-            sets = stoppable_sets(full, self.stage_tables(env, lengths[-1:])[0])
-            count = len(lengths)
-            allowed = None
-            if count - n < len(sets) - 1:
-                allowed = [sets[min(count - k, len(sets) - 1)] for k in range(1, n + 1)]
-            return sweep(v0_mps, [full] * n, lam, final=False, terminal_factor=self.terminal_factor, allowed=allowed)
+        if len(lengths) > self.final_stages(env, lengths[-1]):
+            return sweep(
+                v0_mps,
+                [self.tables(env)] * self.horizon_stages,
+                lam,
+                final=False,
+                terminal_factor=self.terminal_factor,
+                terminal=self.terminal,
+            )
         return sweep(v0_mps, self.stage_tables(env, lengths), lam, final=True)
+
+    def final_stages(self, env: Environment, last_interval_m: float) -> int:
+        """How many intervals before the goal the finite-stage sweep takes over.
+
+        The horizon, or more when stopping from the fastest grid speed needs more intervals
+        than a horizon holds (a 10 m horizon cannot see a goal that takes 24 m to stop for).
+        """
+        sets = stoppable_sets(self.tables(env), self.stage_tables(env, [last_interval_m])[0])
+        return max(self.horizon_stages, len(sets) - 1)
 
     def global_optimum(self, distance_m: float, lam: float, env: Environment, v0_mps: float = 0.0) -> PlanResult:
         """One finite-stage sweep over the whole journey: the best any planner can do on this model."""

@@ -22,6 +22,13 @@ from rtdpd.errors import PlanInfeasible
 from rtdpd.planner.tables import TransitionTables, start_row
 
 
+class TerminalCost(enum.Enum):
+    """The form of g(x_N) in Eq. 1."""
+
+    TRANSITION = "transition"  # the paper: a multiple of the last transition's cost
+    HOLD = "hold"  # a multiple of the cost of holding the final speed for one interval
+
+
 class SweepMode(enum.Enum):
     """Which of the paper's two sweeps produced a result."""
 
@@ -92,32 +99,27 @@ def sweep(
     *,
     final: bool,
     terminal_factor: float = 0.0,
-    allowed: Sequence[NDArray[np.bool_] | None] | None = None,
+    terminal: TerminalCost = TerminalCost.TRANSITION,
 ) -> PlanResult:
     """One RTDP sweep from ``v0_mps`` over ``len(stage_tables)`` intervals.
 
-    ``final=False``: Eq. 1, the last stage's transition cost counts ``1 + terminal_factor``
-    times (the terminal cost g(x_N) is that multiple of the last transition cost).
+    ``final=False``: Eq. 1 with g(x_N) = ``terminal_factor`` × the last transition's cost
+    (:attr:`TerminalCost.TRANSITION`, the paper's form) or × the cost of holding the final
+    speed for one more interval (:attr:`TerminalCost.HOLD`, a function of x_N alone).
     ``final=True``: Eq. 2, the last stage must end at 0 m/s.
-    ``allowed[k]`` (optional, per stage) masks the grid states permitted at the end of
-    stage k; the planner uses it to keep every horizon inside the set of speeds from
-    which the vehicle can still stop at the goal.
     Raises :class:`PlanInfeasible` when no path satisfies the limits.
     """
     t_start = time.perf_counter()
     _check_inputs(v0_mps, lam, stage_tables)
     n_stages = len(stage_tables)
-    scale_last = 1.0 if final else 1.0 + terminal_factor
+    by_transition = terminal is TerminalCost.TRANSITION
+    scale_last = 1.0 + terminal_factor if (not final and by_transition) else 1.0
 
     first = stage_tables[0]
     v_start, e_row, t_row = start_row(first, v0_mps)
     cost = first.cost(e_row, t_row, lam)
     if n_stages == 1 and not final:
         cost = cost * scale_last
-    if allowed is not None and allowed[0] is not None:
-        cost = np.where(allowed[0], cost, np.inf)
-    else:
-        cost = np.array(cost)  # own copy: the stage loop writes into it
     back: list[NDArray[np.intp]] = []
 
     # One min-plus stage: cand[j, b] = cost[src(j, b)] + c(src(j, b) → j); arg-min over b.
@@ -134,14 +136,14 @@ def sweep(
         k = cand.argmin(axis=1)
         k += tab.band_row_base
         cost = cand.take(k)
-        if allowed is not None and allowed[s] is not None:
-            cost[~allowed[s]] = np.inf
         back.append(tab.band_index_flat.take(k))
 
     if final:
         end = 0
         best = float(cost[0])
     else:
+        if not by_transition and terminal_factor:
+            cost = cost + terminal_factor * stage_tables[-1].hold_cost(lam)
         end = int(cost.argmin())
         best = float(cost[end])
     if not np.isfinite(best):
@@ -204,6 +206,7 @@ def cost_to_arrive(
     *,
     final: bool,
     terminal_factor: float = 0.0,
+    terminal: TerminalCost = TerminalCost.TRANSITION,
 ) -> list[NDArray[np.float64]]:
     """Dense cost-to-arrive vectors J_k (k = 1..N) of a sweep, for plots and cross-checks.
 
@@ -213,7 +216,8 @@ def cost_to_arrive(
     _check_inputs(v0_mps, lam, stage_tables)
     n_stages = len(stage_tables)
     _, e_row, t_row = start_row(stage_tables[0], v0_mps)
-    scale_last = 1.0 if final else 1.0 + terminal_factor
+    by_transition = terminal is TerminalCost.TRANSITION
+    scale_last = 1.0 + terminal_factor if (not final and by_transition) else 1.0
     cost = stage_tables[0].cost(e_row, t_row, lam) * (scale_last if n_stages == 1 else 1.0)
     out = [cost]
     for s in range(1, n_stages):
@@ -224,4 +228,6 @@ def cost_to_arrive(
         last = np.full_like(out[-1], np.inf)
         last[0] = out[-1][0]
         out[-1] = last
+    elif not by_transition and terminal_factor:
+        out[-1] = out[-1] + terminal_factor * stage_tables[-1].hold_cost(lam)
     return out

@@ -130,6 +130,10 @@ class TransitionTables:
             self._cost_cache[key] = hit
         return hit
 
+    def hold_cost(self, lam: float) -> NDArray[np.float64]:
+        """Stage cost of holding each grid speed for one interval (``inf`` at rest)."""
+        return self.cost(np.diagonal(self.energy_j), np.diagonal(self.time_s), lam)
+
     def cost_matrix(self, lam: float) -> NDArray[np.float64]:
         """Dense ``(n, n)`` stage cost for λ (for plots and tests; the sweep uses the band)."""
         return self.cost(self.energy_j, self.time_s, lam)

@@ -1,0 +1,394 @@
+"""The brain of one transport, with no I/O: fed telemetry samples, returns set-points.
+
+The simulator and the daemon drive the same object. Along the track A→B it replans once
+for every distance-interval boundary crossed (Section 2.3.2) and commands the decided
+speed; across the track and vertically it holds position with K_pp (Section 3.1.1). In the
+last interval it follows the planned constant deceleration down to B, then holds B.
+
+Crossing detection counts the boundaries the along-track coordinate has passed; the count
+only grows, so noise around a boundary or a vehicle pushed backwards never triggers a
+second replan for the same boundary, and a sample that jumps several boundaries replans
+once, from the newest (events report every boundary passed).
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rtdpd.config import Config
+from rtdpd.errors import PlanInfeasible
+from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One telemetry sample: time (s, monotonic), position and velocity in local NED (m, m/s)."""
+
+    t_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_mps: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A velocity set-point in local NED (m/s) with yaw (deg) and why it was chosen."""
+
+    velocity_ned_mps: tuple[float, float, float]
+    yaw_deg: float
+    reason: str
+
+
+class Phase(enum.Enum):
+    IDLE = "idle"
+    TRANSPORT = "transport"  # horizon sweeps with terminal cost
+    FINAL = "final"  # the goal lies within the horizon: finite-stage sweeps
+    ARRIVING = "arriving"  # past the last decision: holding B until settled
+    ARRIVED = "arrived"
+
+
+@dataclass(frozen=True)
+class Replanned:
+    t_s: float
+    boundary: int  # boundaries passed since the track origin
+    s_m: float  # along-track position of that boundary
+    start_mps: float
+    result: PlanResult
+
+
+@dataclass(frozen=True)
+class BoundariesPassed:
+    t_s: float
+    first: int
+    last: int
+
+
+@dataclass(frozen=True)
+class PhaseChanged:
+    t_s: float
+    old: Phase
+    new: Phase
+    reason: str
+
+
+@dataclass(frozen=True)
+class PlanFailed:
+    t_s: float
+    message: str
+
+
+@dataclass(frozen=True)
+class TelemetryRejected:
+    t_s: float
+    field: str
+    reason: str
+
+
+Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """What the mission needs besides the planner."""
+
+    interval_m: float
+    position_kp: float  # K_pp: cross-track and final along-track hold (1/s)
+    altitude_kp: float  # vertical hold (1/s)
+    max_speed_mps: float
+    max_climb_mps: float
+    max_accel_mps2: float  # used by the emergency stopping ramp
+    arrival_tolerance_m: float = 0.3
+    arrival_speed_mps: float = 0.2
+    setpoint_lead_s: float = 0.0  # command the planned speed this far ahead in time
+    stale_after_s: float = 0.5  # repeat the last set-point this long, then hold
+    max_jump_mps: float = 40.0  # position steps faster than this are rejected as jumps
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> MissionSettings:
+        c = cfg.controller
+        return cls(
+            interval_m=cfg.planner.interval_m,
+            position_kp=c.position_kp,
+            altitude_kp=c.altitude_kp,
+            max_speed_mps=min(c.max_speed_mps, cfg.airframe.max_velocity_mps),
+            max_climb_mps=c.max_climb_mps,
+            max_accel_mps2=cfg.airframe.max_accel_mps2,
+            arrival_tolerance_m=cfg.mission.arrival_tolerance_m,
+            arrival_speed_mps=cfg.mission.arrival_speed_mps,
+            setpoint_lead_s=cfg.mission.setpoint_lead_s,
+            stale_after_s=cfg.mission.stale_after_s,
+            max_jump_mps=cfg.mission.max_jump_mps,
+        )
+
+
+@dataclass(frozen=True)
+class StepResult:
+    setpoint: Setpoint
+    events: list[Event] = field(default_factory=list)
+
+
+PlanFn = Callable[[float, float, float, Environment], PlanResult]
+
+
+class TransportMission:
+    """One A→B transport. Call :meth:`step` with every telemetry sample."""
+
+    def __init__(
+        self,
+        planner: Planner,
+        env: Environment,
+        settings: MissionSettings,
+        lam: float,
+        goal_ne_m: tuple[float, float],
+        *,
+        yaw_deg: float = 0.0,
+        plan_fn: PlanFn | None = None,
+    ) -> None:
+        _check_lambda(lam)
+        _check_goal(goal_ne_m)
+        self.planner = planner
+        self.env = env
+        self.settings = settings
+        self.lam = lam
+        self.goal_rel = goal_ne_m
+        self.yaw_deg = yaw_deg
+        self._plan = plan_fn or planner.replan
+        self.phase = Phase.IDLE
+        self.start_ned: tuple[float, float, float] | None = None
+        self._rebase_pending = True
+        self._last: Sample | None = None
+        self._last_setpoint = Setpoint((0.0, 0.0, 0.0), yaw_deg, "hold")
+        self.plan: PlanResult | None = None
+        self.replans = 0
+
+    # ------------------------------------------------------------------ commands
+
+    def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
+        """New goal, metres north/east of the mission start; takes effect on the next sample."""
+        _check_goal(goal_ne_m)
+        self.goal_rel = goal_ne_m
+        self._rebase_pending = True
+
+    def set_lambda(self, lam: float) -> None:
+        """New λ; replans from the next sample."""
+        _check_lambda(lam)
+        self.lam = lam
+        self._rebase_pending = True
+
+    @property
+    def goal_ned(self) -> tuple[float, float, float] | None:
+        if self.start_ned is None:
+            return None
+        n0, e0, d0 = self.start_ned
+        return (n0 + self.goal_rel[0], e0 + self.goal_rel[1], d0)
+
+    @property
+    def remaining_m(self) -> float:
+        """Straight-line distance from the last sample to B (m)."""
+        if self._last is None or self.goal_ned is None:
+            return float("nan")
+        g = self.goal_ned
+        p = self._last.position_ned_m
+        return math.hypot(g[0] - p[0], g[1] - p[1])
+
+    @property
+    def predicted_power_w(self) -> float:
+        """Model power of the interval being flown (W), from the current plan."""
+        if self.plan is None or self.plan.stage_time_s[0] <= 0:
+            return float("nan")
+        return float(self.plan.stage_energy_j[0] / self.plan.stage_time_s[0])
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(self, sample: Sample) -> StepResult:
+        """Consume one telemetry sample; return the set-point to send now and what happened."""
+        events: list[Event] = []
+        problem = self._validate(sample)
+        if problem is not None:
+            events.append(TelemetryRejected(sample.t_s, *problem))
+            return StepResult(self._fallback(sample.t_s), events)
+        self._last = sample
+        if self.start_ned is None:
+            self.start_ned = sample.position_ned_m
+        if self._rebase_pending:
+            self._rebase(sample, events)
+        if self.phase in (Phase.TRANSPORT, Phase.FINAL):
+            self._check_crossings(sample, events)
+        sp = self._setpoint(sample, events)
+        self._last_setpoint = sp
+        return StepResult(sp, events)
+
+    # ------------------------------------------------------------------ internals
+
+    def _validate(self, sample: Sample) -> tuple[str, str] | None:
+        values = (sample.t_s, *sample.position_ned_m, *sample.velocity_ned_mps)
+        names = ("time", "north", "east", "down", "v_north", "v_east", "v_down")
+        for name, v in zip(names, values, strict=True):
+            if not math.isfinite(v):
+                return (name, f"not a finite number ({v!r})")
+        prev = self._last
+        if prev is not None:
+            dt = sample.t_s - prev.t_s
+            if dt <= 0:
+                return ("time", f"did not advance ({sample.t_s:.3f} s after {prev.t_s:.3f} s)")
+            step = math.dist(sample.position_ned_m, prev.position_ned_m)
+            if step > self.settings.max_jump_mps * dt + 1.0:
+                return ("position", f"jumped {step:.1f} m in {dt:.3f} s")
+        return None
+
+    def _fallback(self, t_s: float) -> Setpoint:
+        if self._last is not None and t_s - self._last.t_s <= self.settings.stale_after_s:
+            return self._last_setpoint
+        return Setpoint((0.0, 0.0, 0.0), self.yaw_deg, "hold: no valid telemetry")
+
+    def _set_phase(self, new: Phase, t_s: float, reason: str, events: list[Event]) -> None:
+        if new is not self.phase:
+            events.append(PhaseChanged(t_s, self.phase, new, reason))
+            self.phase = new
+
+    def _rebase(self, sample: Sample, events: list[Event]) -> None:
+        """Start a track at the current position towards the goal and plan from here."""
+        self._rebase_pending = False
+        goal = self.goal_ned
+        assert goal is not None
+        n, e, _ = sample.position_ned_m
+        dn, de = goal[0] - n, goal[1] - e
+        dist = math.hypot(dn, de)
+        self.origin = (n, e)
+        self.down_hold = goal[2]
+        if dist <= self.settings.arrival_tolerance_m:
+            self.unit = (1.0, 0.0)
+            self.distance_m = dist
+            self.boundaries: list[float] = []
+            self.passed = 0
+            self.plan = None
+            self._set_phase(Phase.ARRIVING, sample.t_s, "goal within arrival tolerance", events)
+            return
+        self.unit = (dn / dist, de / dist)
+        self.distance_m = dist
+        v0 = max(0.0, self._along_speed(sample))
+        lengths = self.planner.final_lengths(dist, self.settings.interval_m, v0)
+        self.boundaries = list(np.cumsum(lengths))
+        self.passed = 0
+        self._replan(sample, 0, 0.0, v0, events)
+
+    def _along(self, sample: Sample) -> tuple[float, float]:
+        """(along-track s, signed cross-track offset) of a sample on the current track (m)."""
+        n, e, _ = sample.position_ned_m
+        rn, re = n - self.origin[0], e - self.origin[1]
+        u = self.unit
+        return rn * u[0] + re * u[1], -rn * u[1] + re * u[0]
+
+    def _along_speed(self, sample: Sample) -> float:
+        vn, ve, _ = sample.velocity_ned_mps
+        return vn * self.unit[0] + ve * self.unit[1]
+
+    def _check_crossings(self, sample: Sample, events: list[Event]) -> None:
+        s, _ = self._along(sample)
+        count = bisect.bisect_right(self.boundaries, s + 1e-9)
+        if count <= self.passed:
+            return
+        first = self.passed + 1
+        self.passed = count
+        events.append(BoundariesPassed(sample.t_s, first, count))
+        if count >= len(self.boundaries):
+            self._set_phase(Phase.ARRIVING, sample.t_s, "passed the last boundary", events)
+            return
+        v0 = max(0.0, self._along_speed(sample))
+        self._replan(sample, count, self.boundaries[count - 1], v0, events)
+
+    def _replan(self, sample: Sample, boundary: int, s_m: float, v0: float, events: list[Event]) -> None:
+        remaining = self.distance_m - s_m
+        try:
+            result = self._plan(v0, remaining, self.lam, self.env)
+        except PlanInfeasible as exc:
+            events.append(PlanFailed(sample.t_s, str(exc)))
+            self.plan = None
+            self._set_phase(Phase.FINAL, sample.t_s, "plan infeasible: braking to the goal", events)
+            return
+        self.plan = result
+        self._plan_origin_s = s_m
+        self._plan_edges = [0.0, *np.cumsum(result.stage_length_m).tolist()]
+        self.replans += 1
+        events.append(Replanned(sample.t_s, boundary, s_m, v0, result))
+        if result.mode is SweepMode.FINAL:
+            # The final sweep fixes the interval structure down to B.
+            self.boundaries = self.boundaries[:boundary] + list(s_m + np.cumsum(result.stage_length_m))
+            self._set_phase(Phase.FINAL, sample.t_s, "goal within the horizon", events)
+        else:
+            self._set_phase(Phase.TRANSPORT, sample.t_s, "horizon sweep", events)
+
+    def _along_setpoint(self, s: float, v_along: float) -> tuple[float, str]:
+        """Along-track speed to command (m/s) and why.
+
+        Horizon sweeps: the decided speed, as the paper does (the tail of a short horizon
+        is shaped by its terminal cost and is no profile to follow). Final sweeps plan all
+        the way to B, so there the command is the planned speed at the point the vehicle
+        will reach after ``setpoint_lead_s`` (v² linear in distance within each interval,
+        the planner's constant-acceleration model): a lead of about the velocity loop's
+        lag lets a real vehicle brake on the plan instead of a second behind it. Past the
+        plan's end: position hold on B.
+        """
+        st = self.settings
+        rem = self.distance_m - s
+        plan = self.plan
+        if plan is None:  # infeasible plan: the steepest allowed stop towards B
+            v = math.copysign(math.sqrt(2.0 * st.max_accel_mps2 * abs(rem)), rem)
+            return max(-st.max_speed_mps, min(st.max_speed_mps, v)), "braking"
+        if plan.mode is SweepMode.HORIZON:
+            return plan.decision_mps, "planned speed"
+        q = s + max(0.0, v_along) * st.setpoint_lead_s - self._plan_origin_s
+        edges = self._plan_edges
+        i = bisect.bisect_right(edges, q) - 1
+        pol = plan.policy_mps
+        if i >= plan.stages:
+            return max(0.0, st.position_kp * rem), "approaching B"
+        if i < 0:
+            return float(pol[1]), "planned speed"
+        frac = (q - edges[i]) / (edges[i + 1] - edges[i])
+        v0, v1 = float(pol[i]), float(pol[i + 1])
+        v = math.sqrt(max(0.0, v0 * v0 + (v1 * v1 - v0 * v0) * frac))
+        return max(v, min(st.position_kp * rem, v1 if v1 > 0 else st.position_kp * rem)), "final profile"
+
+    def _setpoint(self, sample: Sample, events: list[Event]) -> Setpoint:
+        st = self.settings
+        if self.phase is Phase.IDLE:
+            return Setpoint((0.0, 0.0, 0.0), self.yaw_deg, "idle")
+        vd = st.altitude_kp * (self.down_hold - sample.position_ned_m[2])
+        if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
+            goal = self.goal_ned
+            assert goal is not None
+            n, e, _ = sample.position_ned_m
+            vn, ve = st.position_kp * (goal[0] - n), st.position_kp * (goal[1] - e)
+            scale = min(1.0, st.max_speed_mps / max(math.hypot(vn, ve), 1e-12))
+            vn, ve = vn * scale, ve * scale
+            reason = "hold at B"
+        else:
+            s, cross = self._along(sample)
+            along, reason = self._along_setpoint(s, self._along_speed(sample))
+            u = self.unit
+            v_cross = -st.position_kp * cross
+            vn = along * u[0] - v_cross * u[1]
+            ve = along * u[1] + v_cross * u[0]
+        if self.phase in (Phase.FINAL, Phase.ARRIVING):
+            err = self.remaining_m
+            speed = math.hypot(*sample.velocity_ned_mps[:2])
+            if err <= st.arrival_tolerance_m and speed <= st.arrival_speed_mps:
+                self._set_phase(Phase.ARRIVED, sample.t_s, f"at B within {err:.2f} m", events)
+        vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+        return Setpoint((vn, ve, vd), self.yaw_deg, reason)
+
+
+def _check_lambda(lam: float) -> None:
+    if not (isinstance(lam, (int, float)) and math.isfinite(lam) and 0.0 <= lam <= 1.0):
+        raise ValueError(f"lambda must be a number within [0, 1], got {lam!r}")
+
+
+def _check_goal(goal: tuple[float, float]) -> None:
+    if len(goal) != 2 or not all(isinstance(g, (int, float)) and math.isfinite(g) for g in goal):
+        raise ValueError(f"goal must be two finite numbers (metres north, east), got {goal!r}")

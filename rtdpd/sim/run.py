@@ -1,0 +1,194 @@
+"""A whole transport in closed loop: the mission logic flying the 6-DOF hex-rotor.
+
+The mission sees telemetry at ``sim.mission_rate_hz`` and its velocity set-point drives the
+simulator's velocity loop, exactly as the daemon's set-points drive PX4's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rtdpd.config import Config
+from rtdpd.errors import RtdpdError
+from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
+from rtdpd.planner import Planner, environment_from_config
+from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+
+LOG_COLUMNS = (
+    "t_s",
+    "north_m",
+    "east_m",
+    "down_m",
+    "v_north_mps",
+    "v_east_mps",
+    "v_down_mps",
+    "sp_north_mps",
+    "sp_east_mps",
+    "pitch_deg",
+    "roll_deg",
+    "drag_n",
+    "power_w",
+    "energy_j",
+)
+
+
+class SimulationError(RtdpdError):
+    """The simulated transport did not reach its goal."""
+
+
+@dataclass(frozen=True)
+class GoalChange:
+    """At ``t_s`` seconds, move the goal to ``goal_ne_m`` (m north, east of A)."""
+
+    t_s: float
+    goal_ne_m: tuple[float, float]
+
+
+@dataclass
+class SimResult:
+    lam: float
+    time_s: float
+    energy_j: float
+    max_speed_mps: float
+    replans: int
+    sweep_ms_max: float
+    final_error_m: float
+    log: NDArray[np.float64]  # rows of LOG_COLUMNS
+    decisions: list[tuple[float, float, float]] = field(default_factory=list)  # (t, s, v decided)
+    plan_failures: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def to_json(self) -> dict[str, float | int]:
+        return {
+            "time_s": round(self.time_s, 3),
+            "energy_kj": round(self.energy_j / 1000.0, 4),
+            "max_speed_mps": round(self.max_speed_mps, 3),
+            "replans": self.replans,
+            "sweep_ms_max": round(self.sweep_ms_max, 3),
+            "final_error_m": round(self.final_error_m, 3),
+        }
+
+    def column(self, name: str) -> NDArray[np.float64]:
+        return self.log[:, LOG_COLUMNS.index(name)]
+
+
+def simulate_transport(
+    cfg: Config,
+    lam: float,
+    distance_m: float,
+    *,
+    goal_change: GoalChange | None = None,
+    payload_mass_kg: float | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimResult:
+    """Fly A → B (B ``distance_m`` north of A) and return time, energy and the flight log.
+
+    The vehicle starts hovering at A at the transport altitude. The journey ends when the
+    mission declares it has arrived (within ``sim.arrival_tolerance_m`` and slower than
+    ``sim.arrival_speed_mps``); ``SimulationError`` if that has not happened by
+    ``sim.timeout_s``. ``progress`` is called with the fraction of the distance covered.
+    """
+    wall = time.perf_counter()
+    planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
+    env = environment_from_config(cfg)
+    mission = TransportMission(planner, env, MissionSettings.from_config(cfg), lam, (distance_m, 0.0))
+    sim = cfg.sim
+    dt = sim.dt_s
+    att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
+    veh = Hexrotor(HexParams.from_config(cfg, payload_mass_kg), Environment6Dof(cfg), dt, att_every * dt)
+    ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
+    mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
+    log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))
+    dt_ctrl = ctrl_every * dt
+    max_steps = int(sim.timeout_s / dt)
+
+    setpoint = (0.0, 0.0, 0.0)
+    energy = 0.0
+    power = veh.electrical_power_w()
+    rows: list[list[float]] = []
+    decisions: list[tuple[float, float, float]] = []
+    failures: list[str] = []
+    sweep_max = 0.0
+    max_speed = 0.0
+    arrived_t: float | None = None
+    pending_goal = goal_change
+    next_progress = 0.0
+
+    for k in range(max_steps + 1):
+        t = k * dt
+        if k % mission_every == 0:
+            if pending_goal is not None and t >= pending_goal.t_s:
+                mission.set_goal(pending_goal.goal_ne_m)
+                pending_goal = None
+            out = mission.step(Sample(t, veh.ned_position(), veh.ned_velocity()))
+            setpoint = out.setpoint.velocity_ned_mps
+            for ev in out.events:
+                if isinstance(ev, Replanned):
+                    sweep_max = max(sweep_max, ev.result.sweep_s)
+                    decisions.append((t, ev.s_m, ev.result.decision_mps))
+                elif isinstance(ev, PlanFailed):
+                    failures.append(ev.message)
+            if mission.phase is Phase.ARRIVED:
+                arrived_t = t
+                break
+            if progress is not None and t >= next_progress:
+                progress(1.0 - mission.remaining_m / max(distance_m, 1e-9))
+                next_progress = t + 0.5
+        if k % ctrl_every == 0:
+            veh.velocity_control(setpoint, dt_ctrl)
+            power = veh.electrical_power_w()
+            energy += power * dt_ctrl
+            speed = math.hypot(veh.s[3], veh.s[4])
+            max_speed = max(max_speed, speed)
+        if k % log_every == 0:
+            n, e, d = veh.ned_position()
+            vn, ve, vd = veh.ned_velocity()
+            rows.append(
+                [
+                    t,
+                    n,
+                    e,
+                    d,
+                    vn,
+                    ve,
+                    vd,
+                    setpoint[0],
+                    setpoint[1],
+                    math.degrees(veh.s[7]),
+                    math.degrees(veh.s[6]),
+                    veh.drag_force_n(),
+                    power,
+                    energy,
+                ]
+            )
+        if k % att_every == 0:
+            veh.attitude_control()
+        veh.step()
+
+    if arrived_t is None:
+        raise SimulationError(
+            f"the transport did not arrive within sim.timeout_s = {sim.timeout_s:g} s "
+            f"({mission.remaining_m:.1f} m short of B)"
+        )
+    goal = mission.goal_ned
+    assert goal is not None
+    n, e, _ = veh.ned_position()
+    return SimResult(
+        lam=lam,
+        time_s=arrived_t,
+        energy_j=energy,
+        max_speed_mps=max_speed,
+        replans=mission.replans,
+        sweep_ms_max=sweep_max * 1e3,
+        final_error_m=math.hypot(goal[0] - n, goal[1] - e),
+        log=np.array(rows),
+        decisions=decisions,
+        plan_failures=failures,
+        wall_s=time.perf_counter() - wall,
+    )
