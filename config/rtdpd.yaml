@@ -19,10 +19,10 @@ airframe:
   velocity_rise_time_s: 0.5       # rise time of the velocity loop, Section 2.3.1
   max_thrust_ratio: 2.0           # cap on T/T_h of Eq. 29 where momentum theory breaks down
   inertia_kgm2: [0.037, 0.037, 0.05]   # Table 1: I_x, I_y, I_z (kg m²)
-  frame_drag:                     # bare frame, not given in the paper: a bluff body of these areas
-    coefficient: 1.1
-    frontal_area_m2: 0.05         # seen from ahead when level
-    top_area_m2: 0.10             # seen from above; pitching forward turns it into the wind
+  frame_drag:                     # frame, gear, battery and rotors' edgewise drag lumped; not in the paper
+    coefficient: 1.1              # (see docs/results.md for the parameter study behind the areas)
+    frontal_area_m2: 0.075        # seen from ahead when level
+    top_area_m2: 0.15             # seen from above; pitching forward turns it into the wind
 
 controller:                       # Section 3.1 with Table 1 gains (simulator; position hold of the mission)
   position_kp: 0.4                # K_pp (1/s): cross-track and along-track position hold

@@ -181,6 +181,148 @@ def _print_journey(journey, cfg: Config, distance: float) -> None:  # type: igno
         print(f"{journey.s_m[i]:8.2f}   {journey.v_mps[i]:7.2f}")
 
 
+# --------------------------------------------------------------------------- simulate
+
+
+def _lambdas(text: str) -> list[float]:
+    parse = _number("--lambda", 0.0, 1.0)
+    return [parse(part) for part in text.split(",") if part.strip()]
+
+
+def _goal_change(text: str) -> tuple[float, float]:
+    try:
+        t_text, x_text = text.split(":")
+        when, where = float(t_text), float(x_text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--goal-change must be SECONDS:METRES, e.g. 3.5:5; got {text!r}") from None
+    if not (math.isfinite(when) and math.isfinite(where) and when >= 0 and where > 0):
+        raise argparse.ArgumentTypeError(f"--goal-change needs a time >= 0 s and a goal > 0 m, got {text!r}")
+    return when, where
+
+
+def _hellman(text: str) -> float | str:
+    from rtdpd.physics.wind import HELLMAN_EXPONENTS
+
+    if text in HELLMAN_EXPONENTS:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--hellman must be a number in [0, 1] or one of {', '.join(HELLMAN_EXPONENTS)}; got {text!r}"
+        ) from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"--hellman must be within [0, 1], got {text}")
+    return value
+
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "simulate",
+        help="fly a transport in the 6-DOF simulator with the mission logic",
+        description="Closed-loop simulation of the transport (paper Section 3): planner, mission logic, "
+        "cascaded controllers and the 6-DOF hex-rotor.",
+    )
+    p.add_argument(
+        "--lambda", dest="lams", type=_lambdas, action="append", help="λ in [0, 1]; repeat or comma-separate to overlay"
+    )
+    p.add_argument(
+        "--distance",
+        type=_number("--distance", 0.0, 100_000.0, lo_open=True),
+        default=250.0,
+        help="A→B in m (default 250)",
+    )
+    p.add_argument("--interval", type=_number("--interval", 0.01, 100.0), help="distance interval Δx in m")
+    p.add_argument("--horizon", type=_integer("--horizon", 1, 200), help="stages per horizon")
+    p.add_argument("--dv", type=_number("--dv", 0.01, 5.0), help="velocity interval Δv in m/s")
+    p.add_argument(
+        "--payload-mass", type=_number("--payload-mass", 0.0, 50.0), help="payload mass in kg (Table 1: 0.586)"
+    )
+    p.add_argument("--wind", type=_number("--wind", 0.0, 40.0), help="head wind near the ground in m/s")
+    p.add_argument(
+        "--wind-height",
+        type=_number("--wind-height", 0.0, 1000.0, lo_open=True),
+        help="height of that measurement in m",
+    )
+    p.add_argument("--hellman", type=_hellman, help="Hellman exponent or Table 2 name, e.g. neutral-coast")
+    p.add_argument("--goal-change", type=_goal_change, metavar="T:X", help="at T s move the goal to X m")
+    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    p.add_argument("--json", action="store_true", help="print one JSON object per λ")
+    p.add_argument("--csv", metavar="CSV", help="write the flight log")
+    p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8")
+    p.set_defaults(run=_run_simulate)
+
+
+def _simulate_config(args: argparse.Namespace) -> Config:
+    cfg = load_config(args.config)
+    planner = {"interval_m": args.interval, "horizon_stages": args.horizon, "dv_mps": args.dv}
+    planner = {k: v for k, v in planner.items() if v is not None}
+    if planner:
+        cfg = replace_in(cfg, "planner", **planner)
+    if args.payload_mass is not None:
+        cfg = replace_in(cfg, "payload", mass_kg=args.payload_mass)
+    env = {"wind_speed_mps": args.wind, "wind_height_m": args.wind_height, "hellman": args.hellman}
+    env = {k: v for k, v in env.items() if v is not None}
+    if args.wind is not None:
+        env["wind_from_deg"] = 0.0  # the track runs north: a head wind
+    if env:
+        cfg = replace_in(cfg, "environment", **env)
+    return cfg
+
+
+def _progress_printer(label: str) -> Callable[[float], None] | None:
+    if not sys.stderr.isatty():
+        return None
+
+    def show(fraction: float) -> None:
+        done = max(0.0, min(1.0, fraction))
+        bar = "#" * int(30 * done)
+        sys.stderr.write(f"\r{label} [{bar:<30}] {100 * done:5.1f} %")
+        sys.stderr.flush()
+
+    return show
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from rtdpd.sim import GoalChange, simulate_transport
+
+    cfg = _simulate_config(args)
+    lams = [lam for group in (args.lams or [[cfg.planner.default_lambda]]) for lam in group]
+    if not lams:
+        raise UsageError("--lambda needs at least one value")
+    change = GoalChange(args.goal_change[0], (args.goal_change[1], 0.0)) if args.goal_change else None
+    results = []
+    for lam in lams:
+        progress = _progress_printer(f"λ = {lam:g}")
+        result = simulate_transport(cfg, lam, args.distance, goal_change=change, progress=progress)
+        if progress is not None:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+        results.append(result)
+    if args.csv:
+        from rtdpd.sim.logfile import write_sim_csv
+
+        write_sim_csv(results, args.csv)
+    if args.plot:
+        from rtdpd.plots import plot_flights
+
+        plot_flights(results, args.plot, title=f"6-DOF simulation, {args.distance:g} m")
+    for r in results:
+        if args.json:
+            print(json.dumps({"lambda": r.lam, **r.to_json()}))
+        else:
+            j = r.to_json()
+            print(
+                f"λ = {r.lam:g}: time {j['time_s']:.2f} s   energy {j['energy_kj']:.2f} kJ   "
+                f"max speed {j['max_speed_mps']:.1f} m/s   replans {j['replans']}   "
+                f"slowest sweep {j['sweep_ms_max']:.2f} ms   final error {j['final_error_m']:.2f} m"
+            )
+    if not args.json:
+        for path, what in ((args.csv, "flight log"), (args.plot, "plot")):
+            if path:
+                print(f"{what} -> {path}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -189,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rtdpd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_plan(sub)
+    _add_simulate(sub)
     return parser
 
 

@@ -56,8 +56,8 @@ class FrameDragConfig:
     """Bluff-body drag of the bare airframe; the area seen by the air changes with pitch."""
 
     coefficient: float = _num(1.1, 0.0, 3.0)
-    frontal_area_m2: float = _num(0.05, 0.0, 2.0, unit="m^2")
-    top_area_m2: float = _num(0.10, 0.0, 2.0, unit="m^2")
+    frontal_area_m2: float = _num(0.075, 0.0, 2.0, unit="m^2")
+    top_area_m2: float = _num(0.15, 0.0, 2.0, unit="m^2")
 
 
 @dataclass(frozen=True)

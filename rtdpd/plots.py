@@ -16,6 +16,7 @@ from rtdpd.errors import RtdpdError
 
 if TYPE_CHECKING:
     from rtdpd.planner import JourneyResult, TransitionTables
+    from rtdpd.sim import SimResult
 
 
 class PlotError(RtdpdError):
@@ -104,4 +105,30 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
     ax.set_title(f"DP search space, λ = {lam:g}, Δv = {stage_tables[0].grid.dv_mps:g} m/s, final state 0 m/s")
     fig.colorbar(lines, ax=ax, label="normalised cumulative cost")
     ax.legend(loc="upper right")
+    _save(fig, path)
+
+
+def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = "") -> None:
+    """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(5, 1, figsize=(9, 13), sharex=True)
+    panels = (
+        ("north_m", "position along track (m)", 1.0),
+        ("v_north_mps", "velocity (m/s)", 1.0),
+        ("pitch_deg", "pitch (deg)", 1.0),
+        ("drag_n", "drag force (N)", 1.0),
+        ("energy_j", "energy (kJ)", 1e-3),
+    )
+    for r in results:
+        t = r.column("t_s")
+        label = f"λ = {r.lam:g}: {r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ"
+        for ax, (name, _, scale) in zip(axes, panels, strict=True):
+            ax.plot(t, r.column(name) * scale, label=label, lw=1.2)
+    for ax, (_, ylabel, _) in zip(axes, panels, strict=True):
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right")
+    axes[-1].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
     _save(fig, path)

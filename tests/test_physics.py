@@ -126,7 +126,7 @@ def test_thrust_deficit_is_what_makes_speed_expensive(cfg: Config) -> None:
     fast_with = float(with_deficit.power(0.0, 12.0, rho)[0])
     fast_without = float(without.power(0.0, 12.0, rho)[0])
     assert without.hover_power(rho) == pytest.approx(hover)
-    assert fast_with > 1.8 * hover  # deficit at 31° pitch and 12 m/s
-    assert fast_without < 1.35 * hover  # only 1/cos θ more thrust
+    assert fast_with > 2.5 * hover  # deficit at high pitch and 12 m/s
+    assert fast_without < 1.6 * hover  # only 1/cos θ more thrust
     # Translational lift: moderate speed costs less than hover once the deficit model is on.
     assert float(with_deficit.power(0.0, 6.0, rho)[0]) < hover

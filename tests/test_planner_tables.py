@@ -88,7 +88,9 @@ def test_start_row_from_a_measured_speed(planner: Planner, env: Environment) -> 
         np.testing.assert_allclose(t[exact.feasible], exact.time_s[exact.feasible], rtol=1e-12)
     # Above the grid: computed exactly, not clipped.
     v_used, e, _ = start_row(tab, 12.05)
-    assert v_used == 12.05 and np.flatnonzero(np.isfinite(e)).tolist() == [118, 119, 120]  # slow to 11.8-12.0
+    exact = transitions(12.05, tab.speeds, planner.model, planner.limits, env, tab.cruise_power_w)
+    assert v_used == 12.05
+    np.testing.assert_array_equal(np.isfinite(e), exact.feasible)
 
 
 def test_explicit_normalisers_are_used(env: Environment) -> None:

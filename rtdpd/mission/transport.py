@@ -326,13 +326,14 @@ class TransportMission:
     def _along_setpoint(self, s: float, v_along: float) -> tuple[float, str]:
         """Along-track speed to command (m/s) and why.
 
-        Horizon sweeps: the decided speed, as the paper does (the tail of a short horizon
-        is shaped by its terminal cost and is no profile to follow). Final sweeps plan all
-        the way to B, so there the command is the planned speed at the point the vehicle
-        will reach after ``setpoint_lead_s`` (v² linear in distance within each interval,
-        the planner's constant-acceleration model): a lead of about the velocity loop's
-        lag lets a real vehicle brake on the plan instead of a second behind it. Past the
-        plan's end: position hold on B.
+        The command is the planned speed at the point the vehicle will reach after
+        ``setpoint_lead_s`` (v² linear in distance within each interval, the planner's
+        constant-acceleration model). A lead of about the velocity loop's lag lets a real
+        vehicle fly the plan instead of a second behind it: without it, every replan
+        starts from a lagging speed and the vehicle accelerates and brakes late (with
+        ``setpoint_lead_s = 0`` the first interval's decision is commanded, as in the
+        paper). In horizon sweeps the look-ahead stops at mid-horizon, whose tail is
+        shaped by the terminal cost. Past the end of a final plan: position hold on B.
         """
         st = self.settings
         rem = self.distance_m - s
@@ -340,10 +341,12 @@ class TransportMission:
         if plan is None:  # infeasible plan: the steepest allowed stop towards B
             v = math.copysign(math.sqrt(2.0 * st.max_accel_mps2 * abs(rem)), rem)
             return max(-st.max_speed_mps, min(st.max_speed_mps, v)), "braking"
-        if plan.mode is SweepMode.HORIZON:
-            return plan.decision_mps, "planned speed"
         q = s + max(0.0, v_along) * st.setpoint_lead_s - self._plan_origin_s
         edges = self._plan_edges
+        if plan.mode is SweepMode.HORIZON:
+            # Never look into the second half of a horizon: its tail is shaped by the
+            # terminal cost, not by where the vehicle is going.
+            q = min(q, edges[max(1, plan.stages // 2)])
         i = bisect.bisect_right(edges, q) - 1
         pol = plan.policy_mps
         if i >= plan.stages:
