@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from rtdpd.config import Config
 from rtdpd.errors import RtdpdError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
+from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
 
@@ -85,6 +86,7 @@ def simulate_transport(
     *,
     goal_change: GoalChange | None = None,
     payload_mass_kg: float | None = None,
+    cruise_mps: float | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> SimResult:
     """Fly A → B (B ``distance_m`` north of A) and return time, energy and the flight log.
@@ -93,11 +95,17 @@ def simulate_transport(
     mission declares it has arrived (within ``sim.arrival_tolerance_m`` and slower than
     ``sim.arrival_speed_mps``); ``SimulationError`` if that has not happened by
     ``sim.timeout_s``. ``progress`` is called with the fraction of the distance covered.
+    With ``cruise_mps`` the vehicle flies the PX4-style constant-speed leg instead of the
+    RTDP (``lam`` is then ignored).
     """
     wall = time.perf_counter()
     planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
     env = environment_from_config(cfg)
-    mission = TransportMission(planner, env, MissionSettings.from_config(cfg), lam, (distance_m, 0.0))
+    settings = MissionSettings.from_config(cfg)
+    if cruise_mps is None:
+        mission = TransportMission(planner, env, settings, lam, (distance_m, 0.0))
+    else:
+        mission = CruiseMission(planner, env, settings, (distance_m, 0.0), cruise_mps, cfg.airframe.max_accel_mps2)
     sim = cfg.sim
     dt = sim.dt_s
     att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))

@@ -1,0 +1,67 @@
+"""The 6-DOF simulator: hover power against the physics module, closed-loop transports."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from rtdpd.cli import main
+from rtdpd.config import Config, replace_in
+from rtdpd.physics import air_density
+from rtdpd.planner import reduced_model
+from rtdpd.sim import Environment6Dof, GoalChange, HexParams, Hexrotor, simulate_transport
+
+
+def test_simulator_hover_power_equals_the_physics_module() -> None:
+    cfg = Config()
+    veh = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s)
+    for _ in range(2000):  # 4 s of hover under control
+        veh.velocity_control((0.0, 0.0, 0.0), cfg.sim.dt_s)
+        veh.attitude_control()
+        veh.step()
+    expected = reduced_model(cfg).hover_power(air_density(cfg.environment.altitude_m))
+    assert veh.electrical_power_w() == pytest.approx(expected, rel=0.01)
+    assert abs(veh.ned_position()[2]) < 0.05 and abs(veh.s[7]) < 1e-3
+
+
+def test_lambda_orders_time_and_energy_in_closed_loop() -> None:
+    cfg = Config()
+    fast = simulate_transport(cfg, 0.2, 60.0)
+    slow = simulate_transport(cfg, 0.7, 60.0)
+    assert fast.time_s < slow.time_s and fast.energy_j > slow.energy_j
+    for r in (fast, slow):
+        assert r.final_error_m <= cfg.mission.arrival_tolerance_m
+        assert r.replans == 60 and not r.plan_failures
+        assert r.max_speed_mps <= cfg.controller.max_speed_mps + 0.2
+
+
+def test_goal_change_is_followed() -> None:
+    cfg = replace_in(Config(), "planner", interval_m=0.1)
+    r = simulate_transport(cfg, 0.7, 2.5, goal_change=GoalChange(3.5, (5.0, 0.0)))
+    assert r.column("north_m")[-1] == pytest.approx(5.0, abs=cfg.mission.arrival_tolerance_m)
+    t, north = r.column("t_s"), r.column("north_m")
+    assert north[t < 3.5].max() < 2.6  # was heading for 2.5 m until the change
+
+
+def test_head_wind_costs_energy() -> None:
+    calm = simulate_transport(Config(), 0.5, 40.0)
+    windy = simulate_transport(replace_in(Config(), "environment", wind_speed_mps=5.0), 0.5, 40.0)
+    assert windy.energy_j > calm.energy_j
+
+
+def test_simulate_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["simulate", "--lambda", "0.5", "--distance", "20", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"lambda", "time_s", "energy_kj", "max_speed_mps", "replans", "sweep_ms_max", "final_error_m"}
+    assert out["replans"] == 20 and out["final_error_m"] < 0.3
+    assert main(["simulate", "--goal-change", "soon"]) == 2
+    assert "--goal-change must be SECONDS:METRES" in capsys.readouterr().err
+
+
+def test_constant_cruise_baseline() -> None:
+    cfg = Config()
+    r = simulate_transport(cfg, 0.5, 60.0, cruise_mps=5.0)
+    assert r.replans == 0 and r.final_error_m <= cfg.mission.arrival_tolerance_m
+    assert 4.9 < r.max_speed_mps < 5.2
+    assert r.time_s > 60.0 / 5.0
