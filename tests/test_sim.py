@@ -65,3 +65,15 @@ def test_constant_cruise_baseline() -> None:
     assert r.replans == 0 and r.final_error_m <= cfg.mission.arrival_tolerance_m
     assert 4.9 < r.max_speed_mps < 5.2
     assert r.time_s > 60.0 / 5.0
+
+
+def test_simulate_cli_writes_log_and_figure(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:  # type: ignore[no-untyped-def]
+    csv_path, png = tmp_path / "flight.csv", tmp_path / "flight.png"
+    assert (
+        main(["simulate", "--lambda", "0.2,0.7", "--distance", "15", "--csv", str(csv_path), "--plot", str(png)]) == 0
+    )
+    text = capsys.readouterr().out
+    assert "λ = 0.2: time" in text and "λ = 0.7: time" in text
+    rows = csv_path.read_text().splitlines()
+    assert rows[0].startswith("lambda,t_s,north_m") and {r.split(",")[0] for r in rows[1:]} == {"0.2", "0.7"}
+    assert png.read_bytes()[:4] == b"\x89PNG"

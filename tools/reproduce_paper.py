@@ -165,28 +165,39 @@ def beyond(cfg: Config, runs: dict, lines: list[str]) -> None:  # type: ignore[t
             f"{pct(j.energy_j, ref.energy_j)} |"
         )
     for vc in (5.0, 8.0, 12.0):
-        r = simulate_transport(c, 0.5, 250.0, cruise_mps=vc)
+        r = simulate_transport(c, 0.5, 250.0, cruise_mps=vc)  # λ is unused by a cruise leg
         lines.append(
             f"| cruise {vc:g} m/s | {r.time_s:.2f} | {r.energy_j / 1000:.2f} | {pct(r.time_s, ref.time_s)} | "
             f"{pct(r.energy_j, ref.energy_j)} |"
         )
+    cruise = {vc: simulate_transport(c, 0.5, 250.0, cruise_mps=vc) for vc in (5.0, 12.0)}
     lines += [
         "",
-        "### Head wind and payload mass (6-DOF, Δx = 1 m, Δv = 0.1 m/s)",
+        "### Per row: against constant cruise, with a 5 m/s head wind, with the 0.586 kg payload",
         "",
-        "| case | λ | time (s) | energy (kJ) | time vs calm/weightless | energy vs calm/weightless |",
-        "|---|---|---|---|---|---|",
+        "6-DOF. Cruise columns: the RTDP row against the constant-speed leg (negative = RTDP better in "
+        "energy; time likewise). Head wind: 5 m/s at 10 m from B towards A (Eq. 26, neutral coast). "
+        "Payload: Table 1's 0.586 kg hung on the 3.4 kg vehicle (3.986 kg), the paper's other reading "
+        "of its mass.",
+        "",
+        "| Δx (m) | Δv (m/s) | λ | RTDP time (s) | RTDP energy (kJ) | vs 5 m/s: time, energy | "
+        "vs 12 m/s: time, energy | head wind: time, energy | 3.986 kg: time, energy |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    base = runs[(1.0, 0.1)]
-    windy_cfg = replace_in(with_planner(cfg, 1.0, 0.1), "environment", wind_speed_mps=5.0, wind_from_deg=0.0)
-    heavy_cfg = replace_in(with_planner(cfg, 1.0, 0.1), "payload", mass_kg=0.586)
-    for label, case_cfg in (("5 m/s head wind (at 10 m)", windy_cfg), ("payload 0.586 kg (3.986 kg total)", heavy_cfg)):
+    for (dx, dv), row in runs.items():
+        windy_cfg = replace_in(with_planner(cfg, dx, dv), "environment", wind_speed_mps=5.0, wind_from_deg=0.0)
+        heavy_cfg = replace_in(with_planner(cfg, dx, dv), "payload", mass_kg=0.586)
         for lam in LAMS:
-            r = simulate_transport(case_cfg, lam, 250.0)
-            b = base[lam]
+            r = row[lam]
+            w = simulate_transport(windy_cfg, lam, 250.0)
+            h = simulate_transport(heavy_cfg, lam, 250.0)
+            c5, c12 = cruise[5.0], cruise[12.0]
             lines.append(
-                f"| {label} | {lam} | {r.time_s:.2f} | {r.energy_j / 1000:.2f} | {pct(r.time_s, b.time_s)} | "
-                f"{pct(r.energy_j, b.energy_j)} |"
+                f"| {dx:g} | {dv:g} | {lam} | {r.time_s:.2f} | {r.energy_j / 1000:.2f} | "
+                f"{pct(r.time_s, c5.time_s)}, {pct(r.energy_j, c5.energy_j)} | "
+                f"{pct(r.time_s, c12.time_s)}, {pct(r.energy_j, c12.energy_j)} | "
+                f"{w.time_s:.1f} s, {w.energy_j / 1000:.1f} kJ ({pct(w.energy_j, r.energy_j)}) | "
+                f"{h.time_s:.1f} s, {h.energy_j / 1000:.1f} kJ ({pct(h.energy_j, r.energy_j)}) |"
             )
     lines.append("")
 
@@ -220,6 +231,38 @@ def parameter_studies(cfg: Config, lines: list[str]) -> None:
             else ""
         )
         lines.append(f"| {front:g}, {top:g}{mark} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "### Normalisers: the exchange rate between energy and time",
+        "",
+        "Eₙ/Tₙ as a multiple of the hover power (the default is 1; set through explicit "
+        "`energy_norm_j`/`time_norm_s`).",
+        "",
+        "| Eₙ/Tₙ | λ=0.2 time, energy | λ=0.5 time, energy | λ=0.7 time, energy |",
+        "|---|---|---|---|",
+    ]
+    tab = Planner.from_config(base).tables(environment_from_config(base))
+    for k in (0.5, 1.0, 2.0):
+        c = replace_in(base, "planner", energy_norm_j=k * tab.energy_norm_j, time_norm_s=tab.time_norm_s)
+        cells = []
+        for lam in LAMS:
+            r = simulate_transport(c, lam, 250.0)
+            cells.append(f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ, {r.max_speed_mps:.1f} m/s top")
+        lines.append(f"| {k:g} × hover power | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "### Acceleration limit of the planner (PX4 MPC_ACC_HOR)",
+        "",
+        "| a_max (m/s²) | λ=0.2 time, energy | λ=0.5 time, energy | λ=0.7 time, energy |",
+        "|---|---|---|---|",
+    ]
+    for acc in (2.0, 3.0, 4.0):
+        c = dataclasses.replace(base, airframe=dataclasses.replace(base.airframe, max_accel_mps2=acc))
+        cells = []
+        for lam in LAMS:
+            r = simulate_transport(c, lam, 250.0)
+            cells.append(f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ")
+        lines.append(f"| {acc:g} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "### Set-point lead of the mission logic",
