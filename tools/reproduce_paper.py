@@ -231,52 +231,45 @@ def parameter_studies(cfg: Config, lines: list[str]) -> None:
             else ""
         )
         lines.append(f"| {front:g}, {top:g}{mark} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "### Normalisers: the exchange rate between energy and time",
-        "",
-        "Eₙ/Tₙ as a multiple of the hover power (the default is 1; set through explicit "
-        "`energy_norm_j`/`time_norm_s`).",
-        "",
-        "| Eₙ/Tₙ | λ=0.2 time, energy | λ=0.5 time, energy | λ=0.7 time, energy |",
-        "|---|---|---|---|",
-    ]
     tab = Planner.from_config(base).tables(environment_from_config(base))
-    for k in (0.5, 1.0, 2.0):
-        c = replace_in(base, "planner", energy_norm_j=k * tab.energy_norm_j, time_norm_s=tab.time_norm_s)
-        cells = []
-        for lam in LAMS:
-            r = simulate_transport(c, lam, 250.0)
-            cells.append(f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ, {r.max_speed_mps:.1f} m/s top")
-        lines.append(f"| {k:g} × hover power | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "### Acceleration limit of the planner (PX4 MPC_ACC_HOR)",
-        "",
-        "| a_max (m/s²) | λ=0.2 time, energy | λ=0.5 time, energy | λ=0.7 time, energy |",
-        "|---|---|---|---|",
-    ]
-    for acc in (2.0, 3.0, 4.0):
-        c = dataclasses.replace(base, airframe=dataclasses.replace(base.airframe, max_accel_mps2=acc))
-        cells = []
-        for lam in LAMS:
-            r = simulate_transport(c, lam, 250.0)
-            cells.append(f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ")
-        lines.append(f"| {acc:g} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "### Set-point lead of the mission logic",
-        "",
-        "| lead (s) | λ=0.2 time, energy | λ=0.5 time, energy | λ=0.7 time, energy |",
-        "|---|---|---|---|",
-    ]
-    for lead in (0.0, 0.5, 1.0):
-        c = replace_in(base, "mission", setpoint_lead_s=lead)
-        cells = []
-        for lam in LAMS:
-            r = simulate_transport(c, lam, 250.0)
-            cells.append(f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ, {r.final_error_m:.2f} m final error")
-        lines.append(f"| {lead:g} | " + " | ".join(cells) + " |")
+    studies = (
+        (
+            "Normalisers: the exchange rate between energy and time",
+            "Eₙ/Tₙ as a multiple of the hover power (the default is 1; set through explicit "
+            "`energy_norm_j`/`time_norm_s`).",
+            "Eₙ/Tₙ",
+            [
+                (
+                    f"{k:g} × hover power",
+                    replace_in(base, "planner", energy_norm_j=k * tab.energy_norm_j, time_norm_s=tab.time_norm_s),
+                )
+                for k in (0.5, 1.0, 2.0)
+            ],
+            lambda r: f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ, {r.max_speed_mps:.1f} m/s top",
+        ),
+        (
+            "Acceleration limit of the planner (PX4 MPC_ACC_HOR)",
+            "",
+            "a_max (m/s²)",
+            [
+                (f"{acc:g}", dataclasses.replace(base, airframe=dataclasses.replace(base.airframe, max_accel_mps2=acc)))
+                for acc in (2.0, 3.0, 4.0)
+            ],
+            lambda r: f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ",
+        ),
+        (
+            "Set-point lead of the mission logic",
+            "",
+            "lead (s)",
+            [(f"{lead:g}", replace_in(base, "mission", setpoint_lead_s=lead)) for lead in (0.0, 0.5, 1.0)],
+            lambda r: f"{r.time_s:.1f} s, {r.energy_j / 1000:.1f} kJ, {r.final_error_m:.2f} m final error",
+        ),
+    )
+    for heading, note, column, cases, cell in studies:
+        lines += ["", f"### {heading}", ""] + ([note, ""] if note else [])
+        lines += [f"| {column} | λ=0.2 | λ=0.5 | λ=0.7 |", "|---|---|---|---|"]
+        for label, c in cases:
+            lines.append(f"| {label} | " + " | ".join(cell(simulate_transport(c, lam, 250.0)) for lam in LAMS) + " |")
     lines += [
         "",
         "### Terminal-cost factor (reduced model, gap to the global optimum)",
