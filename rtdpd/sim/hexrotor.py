@@ -154,6 +154,7 @@ class Hexrotor:
         self.s = [0.0] * 12
         self.omega2 = [params.mass_kg * G0 / (6 * params.k_b)] * 6  # hover
         self._minv = mixer_inverse(params.k_b, params.k_t).tolist()
+        self._constants: tuple[float, ...] | None = None
         self.rho, self.wx, self.wy = env.at(0.0)
         self._refresh_air_every = max(1, round(0.1 / dt_s))
         self._steps = 0
@@ -232,10 +233,13 @@ class Hexrotor:
         """Advance one classic RK4 step with the rotor speeds held over it (unrolled: hot loop)."""
         if self._steps % self._refresh_air_every == 0:
             self.rho, self.wx, self.wy = self.env.at(self.s[2])
+            self._constants = None
         self._steps += 1
         h = self.dt
         hh = 0.5 * h
-        c = self._step_constants()
+        c = self._constants
+        if c is None:  # rotor speeds or air changed since the last step
+            c = self._constants = self._step_constants()
         f = self._deriv
         x, y, z, vx, vy, vz, ph, th, ps, p, q, r = self.s
         # k1 at the start
@@ -337,6 +341,7 @@ class Hexrotor:
         t = self.thrust_sp
         hi = p.omega_max * p.omega_max
         self.omega2 = [min(hi, max(0.0, r0 * t + r1 * u1 + r2 * u2 + r3 * u3)) for r0, r1, r2, r3 in self._minv]
+        self._constants = None
 
     # ------------------------------------------------------------------ outputs
 
