@@ -81,3 +81,11 @@ environment:
   wind_height_m: 10.0             # height of that measurement above ground
   wind_from_deg: 0.0              # direction it blows from (0 = north: a head wind flying north)
   hellman: neutral-coast          # Table 2 name or an exponent in [0, 1]
+
+vehicle:                          # the PX4-like test vehicle (rtdpd sim-vehicle)
+  warmup_s: 5.0                   # estimator warm-up before position, home and arming are available
+  report_current: false           # PX4 SITL reports current as unknown (-1); true reports the model's
+  home_lat_deg: 47.397742         # PX4 SITL's default home
+  home_lon_deg: 8.545594
+  battery_cells: 4
+  battery_capacity_mah: 5000.0

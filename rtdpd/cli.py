@@ -323,6 +323,67 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- sim-vehicle
+
+
+def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "sim-vehicle",
+        help="run the PX4-like MAVLink test vehicle",
+        description="A simulated PX4 hex-rotor on UDP. Like PX4 SITL's onboard link it streams to the client's "
+        "address (connect with udpin://HOST:PORT) and answers whoever replies. Stop with Ctrl-C.",
+    )
+    p.add_argument(
+        "--listen", type=_loopback, default="127.0.0.1:14540", metavar="HOST:PORT", help="the client's udpin address"
+    )
+    p.add_argument("--speed-factor", type=_number("--speed-factor", 0.1, 50.0), default=1.0, help="physics speed-up")
+    p.add_argument("--warmup", type=_number("--warmup", 0.0, 120.0), help="estimator warm-up in s (vehicle.warmup_s)")
+    p.add_argument("--report-current", action="store_true", help="report the modelled battery current (SITL: -1)")
+    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    p.set_defaults(run=_run_sim_vehicle)
+
+
+def _loopback(text: str) -> str:
+    from rtdpd.sim.vehicle import VehicleLinkError, parse_udp_address
+
+    try:
+        host, port = parse_udp_address(text)
+    except VehicleLinkError as exc:
+        raise argparse.ArgumentTypeError(f"--listen: {exc}") from None
+    return f"{host}:{port}"
+
+
+def _run_sim_vehicle(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from rtdpd.sim.vehicle import TestVehicle
+
+    cfg = load_config(args.config)
+    vehicle = TestVehicle(
+        cfg,
+        args.listen,
+        speed_factor=args.speed_factor,
+        warmup_s=args.warmup,
+        report_current=True if args.report_current else None,
+    )
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    vehicle.start()
+    print(f"test vehicle streaming to {args.listen} (connect with udpin://{args.listen}); Ctrl-C stops", flush=True)
+    seen = 0
+    try:
+        while not stop.wait(0.2):
+            texts = vehicle.status_texts
+            for text in texts[seen:]:
+                print(f"[{vehicle.sim_s:8.2f} s] {text}", flush=True)
+            seen = len(texts)
+    finally:
+        vehicle.stop()
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -332,6 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_plan(sub)
     _add_simulate(sub)
+    _add_sim_vehicle(sub)
     return parser
 
 

@@ -194,6 +194,18 @@ class EnvironmentConfig:
 
 
 @dataclass(frozen=True)
+class VehicleConfig:
+    """The PX4-like test vehicle (``rtdpd sim-vehicle``, the tests, ``rtdpd demo``)."""
+
+    warmup_s: float = _num(5.0, 0.0, 120.0, unit="s")
+    report_current: bool = False
+    home_lat_deg: float = _num(47.397742, -90.0, 90.0, unit="deg")
+    home_lon_deg: float = _num(8.545594, -180.0, 180.0, unit="deg")
+    battery_cells: int = _num(4, 1, 14)
+    battery_capacity_mah: float = _num(5000.0, 100.0, 100000.0, unit="mAh")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole rtdpd configuration."""
 
@@ -204,6 +216,7 @@ class Config:
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
 
     @property
     def total_mass_kg(self) -> float:

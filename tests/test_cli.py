@@ -94,3 +94,8 @@ def test_module_entry_point_runs() -> None:
         [sys.executable, "-m", "rtdpd", "plan", "--lambda", "1.5"], capture_output=True, text=True, check=False
     )
     assert done.returncode == 2 and done.stderr.strip() == "rtdpd: error: --lambda must be within [0.0, 1.0], got 1.5"
+
+
+def test_sim_vehicle_refuses_other_addresses(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sim-vehicle", "--listen", "192.168.1.20:14540"]) == 2
+    assert "only talks on loopback" in capsys.readouterr().err

@@ -1,0 +1,722 @@
+"""A PX4-like MAVLink vehicle flying the 6-DOF simulator, for MAVSDK to connect to.
+
+Models (PX4 v1.15, from its source and the behaviour in shared/notes):
+- identity: HEARTBEAT as PX4 (autopilot 12) on a hex-rotor (type 13), PX4 custom main/sub
+  modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL; AUTOPILOT_VERSION
+  (v1.15.4, capabilities 0xE8FF) on request;
+- telemetry on the onboard link at PX4's rates, each settable with SET_MESSAGE_INTERVAL:
+  SYS_STATUS (present 0x0220002D, healthy incl. accel, PREARM_CHECK once armable),
+  GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
+  EXTENDED_SYS_STATE, HOME_POSITION (only once home is set), BATTERY_STATUS (current -1,
+  as SITL, unless configured to report the modelled current);
+- an estimator warm-up: no position, no home and not armable until it has passed;
+- parameters with PX4's defaults and bytewise INT32 encoding (PARAM_REQUEST_LIST/READ/SET,
+  silent on unknown names or wrong types, as PX4);
+- commands with PX4's COMMAND_ACK results: arm/disarm (force 21196), takeoff (climbs at
+  MPC_TKO_SPEED to MIS_TAKEOFF_ALT or param7, then Hold), land (MPC_LAND_SPEED, disarms
+  COM_DISARM_LAND after touchdown), DO_SET_MODE (TEMPORARILY_REJECTED when refused),
+  SET_MESSAGE_INTERVAL, REQUEST_MESSAGE (HOME_POSITION DENIED until home is set), the
+  legacy 520, DO_GRIPPER (an enabled gripper; ACCEPTED at once and moving for PD_GRIPPER_TO:
+  PX4 first answers IN_PROGRESS, which MAVSDK 4.1's gripper plugin reports as UNKNOWN);
+- offboard: OFFBOARD refused while armed unless a setpoint arrived within COM_OF_LOSS_T;
+  SET_POSITION_TARGET_LOCAL_NED velocity, position and position+velocity setpoints; loss
+  after COM_OF_LOSS_T switches to COM_OBL_RC_ACT (Position/Altitude/Manual hold position
+  here, as PX4 without RC ends up doing; Return, Land, Hold, Terminate, Disarm); setpoints
+  that resume after such a loss put the vehicle back in OFFBOARD by itself, unless a mode
+  was commanded meanwhile; horizontal acceleration and jerk of offboard velocity set-points
+  limited by MPC_ACC_HOR and MPC_JERK_MAX, as observed on SITL (PX4's source applies no
+  smoothing in OFFBOARD; the recorded behaviour is what the issue asks to model).
+
+Not modelled: RC and manual modes (they only hold position), missions, geofence, RTL's
+climb, the 12° ground tilt limit and spool-up, COM_DISARM_PRFLT auto-disarm, sensors and
+EKF innovations, MAVLink FTP and the events protocol, signing, and more than one client.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rtdpd.config import Config
+from rtdpd.physics.atmosphere import G0
+from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.vehicle import px4
+from rtdpd.sim.vehicle.geo import GeoReference
+from rtdpd.sim.vehicle.link import VehicleLink, mavlink
+from rtdpd.sim.vehicle.px4 import Mode
+
+#: Default telemetry rates of PX4's onboard link (Hz), by message id.
+DEFAULT_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 10.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+}
+HEARTBEAT_HZ = 1.0
+_POSITION_MESSAGES = (
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE,
+)
+_TYPE_MASK_VELOCITY = 0x09C7  # MAVSDK set_velocity_ned
+_IGNORE_POSITION = 0x0007
+_IGNORE_VELOCITY = 0x0038
+
+
+@dataclass(frozen=True)
+class ReceivedSetpoint:
+    """One SET_POSITION_TARGET_LOCAL_NED as it arrived (monotonic wall time, sim time)."""
+
+    wall_s: float
+    sim_s: float
+    type_mask: int
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_mps: tuple[float, float, float]
+    yaw_rad: float
+
+
+@dataclass
+class VehicleFaults:
+    """Switchable faults of the vehicle itself (link faults live on :attr:`TestVehicle.link`)."""
+
+    freeze_position: bool = False
+    corrupt_position: str | None = None  # "nan" or "jump"
+    refuse_offboard: bool = False
+    deny_arming: bool = False
+    ignore_setpoints: bool = False
+    battery_drain_per_s: float = 0.0  # extra state-of-charge lost per second (0..1)
+
+
+@dataclass
+class _Battery:
+    cells: int
+    capacity_mah: float
+    soc: float = 1.0
+    used_mah: float = 0.0
+    current_a: float = 0.0
+
+    def voltage(self) -> float:
+        cell = 3.5 + 0.7 * max(0.0, min(1.0, self.soc))  # 4.2 V full, 3.5 V empty
+        return self.cells * cell - 0.015 * self.current_a
+
+    def draw(self, power_w: float, dt: float, extra_soc_per_s: float) -> None:
+        v = max(self.voltage(), 1.0)
+        self.current_a = power_w / v
+        used = self.current_a * dt / 3.6  # mAh
+        self.used_mah += used
+        self.soc = max(0.0, self.soc - used / self.capacity_mah - extra_soc_per_s * dt)
+
+
+@dataclass
+class _OffboardState:
+    last_setpoint_wall: float = -math.inf
+    setpoint: ReceivedSetpoint | None = None
+    lost: bool = False  # in the offboard-loss fallback, intending to return to OFFBOARD
+    v_cmd: list[float] = field(default_factory=lambda: [0.0, 0.0])  # limited horizontal velocity
+    a_cmd: list[float] = field(default_factory=lambda: [0.0, 0.0])
+
+
+class TestVehicle:
+    """A simulated PX4 on a UDP link; :meth:`start` runs it in a background thread."""
+
+    __test__ = False  # not a pytest test class
+
+    def __init__(
+        self,
+        cfg: Config,
+        address: str = "127.0.0.1:14540",
+        *,
+        speed_factor: float = 1.0,
+        warmup_s: float | None = None,
+        report_current: bool | None = None,
+        seed: int = 0,
+    ) -> None:
+        if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
+            raise ValueError(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
+        vc = cfg.vehicle
+        self.cfg = cfg
+        self.speed_factor = speed_factor
+        self.warmup_s = vc.warmup_s if warmup_s is None else warmup_s
+        self.report_current = vc.report_current if report_current is None else report_current
+        self.link = VehicleLink(address, seed=seed)
+        self.faults = VehicleFaults()
+        self.params = px4.default_params()
+        self.params["MPC_XY_VEL_MAX"].value = cfg.controller.max_speed_mps
+        self.params["MPC_TILTMAX_AIR"].value = cfg.controller.max_tilt_deg
+        self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
+        self._hex = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+        self._hex.omega2 = [0.0] * 6
+        self._battery = _Battery(vc.battery_cells, vc.battery_capacity_mah)
+        self._rng = random.Random(seed)
+        self._lock = threading.RLock()
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        # Flight state.
+        self.mode = Mode.HOLD
+        self.armed = False
+        self.landed = True
+        self.sim_s = 0.0
+        self.home_set = False
+        self.gripper_grabbed: bool | None = None
+        self.gripper_commands: list[tuple[float, int, bool]] = []
+        self.setpoints: list[ReceivedSetpoint] = []
+        self.mode_log: list[tuple[float, Mode, str]] = []
+        self.status_texts: list[str] = []
+        self._target_ned = (0.0, 0.0, 0.0)
+        self._takeoff_alt_down = 0.0
+        self._landed_since: float | None = None
+        self._offboard = _OffboardState()
+        self._intervals = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
+        self._next_send: dict[int, float] = {}
+        self._next_heartbeat = 0.0
+        self._gripper_done_wall = 0.0
+        self._last_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._energy_j = 0.0
+        self._boot_wall = time.monotonic()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> TestVehicle:
+        if self._thread is not None:
+            raise RuntimeError("the test vehicle is already running")
+        self._running.set()
+        self._boot_wall = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="rtdpd-test-vehicle", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.link.close()
+
+    def __enter__(self) -> TestVehicle:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ what tests read
+
+    @property
+    def position_ned(self) -> tuple[float, float, float]:
+        with self._lock:
+            return self._hex.ned_position()
+
+    @property
+    def velocity_ned(self) -> tuple[float, float, float]:
+        with self._lock:
+            return self._hex.ned_velocity()
+
+    @property
+    def healthy(self) -> bool:
+        return self.sim_s >= self.warmup_s
+
+    def setpoints_since(self, wall_s: float) -> list[ReceivedSetpoint]:
+        with self._lock:
+            return [s for s in self.setpoints if s.wall_s >= wall_s]
+
+    def drop_link(self, seconds: float) -> None:
+        """Nothing passes either way for ``seconds`` of wall time."""
+        self.link.faults.down_until = time.monotonic() + seconds
+
+    # ------------------------------------------------------------------ the loop
+
+    def _run(self) -> None:
+        dt = self.cfg.sim.dt_s
+        ctrl_every = max(1, round(1.0 / (self.cfg.sim.control_rate_hz * dt)))
+        wall0 = time.monotonic()
+        steps = 0
+        while self._running.is_set():
+            now = time.monotonic()
+            for msg in self.link.receive():
+                with self._lock:
+                    self._handle(msg, now)
+            target = (now - wall0) * self.speed_factor
+            with self._lock:
+                while self.sim_s + dt <= target:
+                    if steps % ctrl_every == 0:
+                        self._control(ctrl_every * dt, now)
+                    self._physics_step(dt, steps)
+                    steps += 1
+                    self.sim_s = steps * dt
+                self._send_due(now)
+            time.sleep(0.002)
+
+    def _physics_step(self, dt: float, steps: int) -> None:
+        h = self._hex
+        if not self.armed:
+            h.omega2 = [0.0] * 6
+            h._constants = None
+        elif steps % 2 == 0:
+            h.attitude_control()
+        if self.landed and (not self.armed or self._thrust_below_weight()):
+            self._rest_on_ground()
+            return
+        h.step()
+        if h.s[2] <= 0.0 and h.s[5] <= 0.0:
+            self._rest_on_ground()
+        else:
+            self.landed = False
+            self._landed_since = None
+
+    def _thrust_below_weight(self) -> bool:
+        return self._hex.thrust_sp < 1.02 * self._hex.p.mass_kg * G0
+
+    def _rest_on_ground(self) -> None:
+        s = self._hex.s
+        s[2] = 0.0
+        for i in (3, 4, 5, 6, 7, 9, 10, 11):
+            s[i] = 0.0
+        if not self.landed:
+            self.landed = True
+            self._landed_since = self.sim_s
+
+    # ------------------------------------------------------------------ flight modes
+
+    def _set_mode(self, mode: Mode, reason: str, *, user: bool = False) -> None:
+        if user:
+            self._offboard.lost = False
+        if mode is self.mode:
+            return
+        n, e, d = self._hex.ned_position()
+        if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.LAND):
+            self._target_ned = (n, e, d)
+        if mode is Mode.OFFBOARD:
+            v = self._hex.ned_velocity()
+            self._offboard.v_cmd = [v[0], v[1]]
+            self._offboard.a_cmd = [0.0, 0.0]
+        self.mode = mode
+        self.mode_log.append((time.monotonic(), mode, reason))
+        self._status(f"mode {mode.name}: {reason}")
+
+    def _status(self, text: str, severity: int = 6) -> None:
+        self.status_texts.append(text)
+        self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+
+    def _control(self, dt: float, now: float) -> None:
+        h = self._hex
+        p = self.params
+        power = h.electrical_power_w() if self.armed else 0.0
+        self._energy_j += power * dt
+        self._battery.draw(power, dt, self.faults.battery_drain_per_s)
+        if not self.armed:
+            return
+        if self.mode is Mode.OFFBOARD and now - self._offboard.last_setpoint_wall > float(p["COM_OF_LOSS_T"].value):
+            self._offboard_lost()
+        n, e, d = h.ned_position()
+        if self.mode is Mode.OFFBOARD and self._offboard.setpoint is not None:
+            h.velocity_control(self._offboard_velocity(dt), dt)
+        elif self.mode is Mode.TAKEOFF:
+            tn, te, _ = self._target_ned
+            vd = -float(p["MPC_TKO_SPEED"].value) if d > self._takeoff_alt_down + 0.05 else 0.0
+            v = h.position_velocity((tn, te, d))
+            h.velocity_control((v[0], v[1], vd), dt)
+            if d <= self._takeoff_alt_down + 0.1:
+                self._set_mode(Mode.HOLD, "takeoff altitude reached")
+        elif self.mode is Mode.LAND:
+            tn, te, _ = self._target_ned
+            v = h.position_velocity((tn, te, d))
+            h.velocity_control((v[0], v[1], self._land_speed(-d)), dt)
+            since = self._landed_since
+            if self.landed and since is not None and self.sim_s - since >= float(p["COM_DISARM_LAND"].value):
+                self._disarm("landed")
+                self._set_mode(Mode.HOLD, "landed and disarmed")
+        elif self.mode is Mode.RTL:
+            v = h.position_velocity((0.0, 0.0, d))
+            speed = math.hypot(v[0], v[1])
+            cruise = float(p["MPC_XY_CRUISE"].value)
+            if speed > cruise:
+                v = (v[0] * cruise / speed, v[1] * cruise / speed, v[2])
+            h.velocity_control((v[0], v[1], 0.0), dt)
+            if math.hypot(n, e) < 0.5:
+                self._set_mode(Mode.LAND, "home reached")
+        elif self.mode is Mode.TERMINATION:
+            self._disarm("flight termination")
+        else:  # HOLD, POSCTL and the other position-holding states
+            h.velocity_control(h.position_velocity(self._target_ned), dt)
+
+    def _land_speed(self, height_m: float) -> float:
+        """PX4's descent: MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2."""
+        p = self.params
+        fast, slow = float(p["MPC_Z_VEL_MAX_DN"].value), float(p["MPC_LAND_SPEED"].value)
+        hi, lo = float(p["MPC_LAND_ALT1"].value), float(p["MPC_LAND_ALT2"].value)
+        if height_m >= hi:
+            return fast
+        if height_m <= lo:
+            return slow
+        return slow + (fast - slow) * (height_m - lo) / (hi - lo)
+
+    def _offboard_velocity(self, dt: float) -> tuple[float, float, float]:
+        """The set-point's velocity (plus position feedback), with PX4's horizontal acceleration
+        and jerk limits and vertical speed limits."""
+        h, p, sp = self._hex, self.params, self._offboard.setpoint
+        assert sp is not None
+        n, e, d = h.ned_position()
+        vn, ve, vd = (0.0, 0.0, 0.0)
+        if not sp.type_mask & _IGNORE_VELOCITY:
+            vn, ve, vd = sp.velocity_ned_mps
+        if not sp.type_mask & _IGNORE_POSITION:
+            kp, kz = h.p.kpp, h.p.kpz
+            vn += kp * (sp.position_ned_m[0] - n)
+            ve += kp * (sp.position_ned_m[1] - e)
+            vd += kz * (sp.position_ned_m[2] - d)
+        vmax = float(p["MPC_XY_VEL_MAX"].value)
+        speed = math.hypot(vn, ve)
+        if speed > vmax:
+            vn, ve = vn * vmax / speed, ve * vmax / speed
+        # A second-order tracking filter: acceleration towards the set-point limited to
+        # MPC_ACC_HOR, and that acceleration changing no faster than MPC_JERK_MAX.
+        acc_max, jerk_max = float(p["MPC_ACC_HOR"].value), float(p["MPC_JERK_MAX"].value)
+        off = self._offboard
+        ramp = acc_max / jerk_max
+        an, ae = (vn - off.v_cmd[0]) / ramp, (ve - off.v_cmd[1]) / ramp
+        mag = math.hypot(an, ae)
+        if mag > acc_max:
+            an, ae = an * acc_max / mag, ae * acc_max / mag
+        step = jerk_max * dt
+        for i, want in enumerate((an, ae)):
+            off.a_cmd[i] += max(-step, min(step, want - off.a_cmd[i]))
+            off.v_cmd[i] += off.a_cmd[i] * dt
+        vd = max(-float(p["MPC_Z_VEL_MAX_UP"].value), min(float(p["MPC_Z_VEL_MAX_DN"].value), vd))
+        return off.v_cmd[0], off.v_cmd[1], vd
+
+    def _offboard_lost(self) -> None:
+        action = int(self.params["COM_OBL_RC_ACT"].value)
+        self._status("Failsafe activated: no offboard", severity=4)
+        self._offboard.lost = True
+        if action == 7:
+            self._disarm("offboard loss: disarm")
+            return
+        self._set_mode(px4.OFFBOARD_LOSS_ACTION.get(action, Mode.POSCTL), f"offboard loss, COM_OBL_RC_ACT={action}")
+
+    def _disarm(self, reason: str) -> None:
+        if self.armed:
+            self.armed = False
+            self._status(f"Disarmed: {reason}")
+
+    # ------------------------------------------------------------------ incoming
+
+    def _handle(self, msg: Any, now: float) -> None:
+        kind = msg.get_type()
+        handler: Callable[[Any, float], None] | None = {
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_REQUEST_LIST": self._on_param_list,
+            "PARAM_SET": self._on_param_set,
+        }.get(kind)
+        if handler is not None:
+            handler(msg, now)
+
+    def _on_setpoint(self, msg: Any, now: float) -> None:
+        if self.faults.ignore_setpoints or msg.target_system not in (0, 1):
+            return
+        if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
+            return
+        sp = ReceivedSetpoint(now, self.sim_s, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), msg.yaw)
+        self.setpoints.append(sp)
+        off = self._offboard
+        off.last_setpoint_wall = now
+        off.setpoint = sp
+        if off.lost and self.armed and self.mode is not Mode.OFFBOARD:
+            self._set_mode(Mode.OFFBOARD, "offboard setpoints resumed")
+            off.lost = False
+
+    def _ack(self, msg: Any, command: int, result: int, progress: int = 0) -> None:
+        self.link.send(
+            self.link.mav.command_ack_encode(command, result, progress, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
+
+    def _on_command(self, msg: Any, now: float) -> None:
+        if msg.target_system not in (0, 1) or msg.target_component not in (0, 1):
+            return
+        cmd = msg.command
+        handler = {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mavlink.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink.MAV_CMD_NAV_LAND: self._cmd_land,
+            mavlink.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda m: self._mode_request(Mode.RTL),
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_interval,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda m: self._request(
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            ),
+            mavlink.MAV_CMD_DO_GRIPPER: lambda m: self._cmd_gripper(m, now),
+            mavlink.MAV_CMD_DO_CHANGE_SPEED: lambda m: px4.ACCEPTED,
+        }.get(cmd)
+        result = px4.UNSUPPORTED if handler is None else handler(msg)
+        if result is not None:
+            self._ack(msg, cmd, result)
+
+    def _cmd_arm(self, msg: Any) -> int | None:
+        want, force = msg.param1, msg.param2 == 21196
+        if want not in (0.0, 1.0):
+            return None  # PX4 does not answer
+        if want == 0.0:
+            if self.armed and not self.landed and not force:
+                return px4.TEMPORARILY_REJECTED
+            self._disarm("commanded")
+            return px4.ACCEPTED
+        if self.armed:
+            return px4.ACCEPTED
+        if not force:
+            if self.faults.deny_arming or not self.healthy:
+                self._status("Arming denied: Resolve system health failures first", severity=3)
+                return px4.TEMPORARILY_REJECTED
+            if self.mode is Mode.OFFBOARD and time.monotonic() - self._offboard.last_setpoint_wall > 1.0:
+                self._status("Arming denied: No offboard signal", severity=3)
+                return px4.TEMPORARILY_REJECTED
+        self.armed = True
+        self._target_ned = self._hex.ned_position()
+        self._status("Armed by external command")
+        return px4.ACCEPTED
+
+    def _cmd_takeoff(self, msg: Any) -> int:
+        if not self.armed:
+            return px4.TEMPORARILY_REJECTED
+        alt = float(self.params["MIS_TAKEOFF_ALT"].value)
+        _, _, d = self._hex.ned_position()
+        if math.isfinite(msg.param7):
+            self._takeoff_alt_down = -(msg.param7 - self.home_ref.alt_m)
+        else:
+            self._takeoff_alt_down = d - alt
+        self._target_ned = self._hex.ned_position()
+        self._set_mode(Mode.TAKEOFF, "takeoff command", user=True)
+        return px4.ACCEPTED
+
+    def _cmd_land(self, msg: Any) -> int:
+        self._set_mode(Mode.LAND, "land command", user=True)
+        return px4.ACCEPTED
+
+    def _cmd_set_mode(self, msg: Any) -> int:
+        if not int(msg.param1) & px4.MODE_FLAG_CUSTOM:
+            return px4.UNSUPPORTED
+        mode = Mode.from_command(int(msg.param2), int(msg.param3))
+        if mode is None:
+            self._status("Unsupported mode", severity=4)
+            return px4.TEMPORARILY_REJECTED
+        return self._mode_request(mode)
+
+    def _mode_request(self, mode: Mode) -> int:
+        if mode is Mode.OFFBOARD and self.armed:
+            fresh = time.monotonic() - self._offboard.last_setpoint_wall <= float(self.params["COM_OF_LOSS_T"].value)
+            if self.faults.refuse_offboard or not fresh or not self.healthy:
+                self._status("Switching to Offboard is currently not available", severity=4)
+                return px4.TEMPORARILY_REJECTED
+        if mode is Mode.OFFBOARD and self.faults.refuse_offboard:
+            return px4.TEMPORARILY_REJECTED
+        self._set_mode(mode, "commanded", user=True)
+        return px4.ACCEPTED
+
+    def _cmd_interval(self, msg: Any) -> int:
+        msg_id, interval_us = int(msg.param1), msg.param2
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or msg_id not in DEFAULT_RATES_HZ:
+            return px4.FAILED
+        if interval_us == 0:
+            self._intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
+        elif interval_us < 0:
+            self._intervals[msg_id] = math.inf
+        else:
+            self._intervals[msg_id] = max(interval_us * 1e-6, 0.002)
+        self._next_send[msg_id] = 0.0
+        return px4.ACCEPTED
+
+    def _cmd_request_message(self, msg: Any) -> int:
+        return self._request(int(msg.param1))
+
+    def _request(self, msg_id: int) -> int:
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION and not self.home_set:
+            return px4.DENIED
+        if msg_id != mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION and msg_id not in DEFAULT_RATES_HZ:
+            return px4.UNSUPPORTED
+        self._send_message(msg_id)
+        return px4.ACCEPTED
+
+    def _cmd_gripper(self, msg: Any, now: float) -> int | None:
+        if int(self.params["PD_GRIPPER_EN"].value) == 0:
+            return None  # PX4 without a gripper configured stays silent
+        extra = (msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        if (
+            int(msg.param1) not in range(0, 7)
+            or msg.param2 not in (0.0, 1.0)
+            or any(math.isfinite(x) and x != 0.0 for x in extra)
+        ):
+            return px4.DENIED
+        grab = msg.param2 == 1.0
+        self.gripper_commands.append((now, int(msg.param1), grab))
+        self.gripper_grabbed = grab
+        self._gripper_done_wall = now + float(self.params["PD_GRIPPER_TO"].value) / self.speed_factor
+        return px4.ACCEPTED
+
+    @property
+    def gripper_moving(self) -> bool:
+        """True while the gripper is still actuating (PD_GRIPPER_TO after its command)."""
+        return time.monotonic() < self._gripper_done_wall
+
+    # ------------------------------------------------------------------ parameters
+
+    def _send_param(self, param: px4.Param) -> None:
+        names = list(self.params)
+        self.link.send(
+            self.link.mav.param_value_encode(
+                param.name.encode(), param.wire_value(), param.type, len(names), names.index(param.name)
+            )
+        )
+
+    def _on_param_read(self, msg: Any, now: float) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
+        if msg.param_index >= 0:
+            names = list(self.params)
+            if msg.param_index < len(names):
+                self._send_param(self.params[names[msg.param_index]])
+            return
+        if name in self.params:
+            self._send_param(self.params[name])
+
+    def _on_param_list(self, msg: Any, now: float) -> None:
+        for param in self.params.values():
+            self._send_param(param)
+
+    def _on_param_set(self, msg: Any, now: float) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
+        param = self.params.get(name)
+        if param is not None and param.set_from_wire(msg.param_value, msg.param_type):
+            self._send_param(param)
+
+    # ------------------------------------------------------------------ telemetry
+
+    def _send_due(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + 1.0 / HEARTBEAT_HZ
+            self._send_heartbeat()
+        for msg_id, interval in self._intervals.items():
+            if math.isinf(interval) or now < self._next_send.get(msg_id, 0.0):
+                continue
+            self._next_send[msg_id] = now + interval
+            self._send_message(msg_id)
+
+    def _send_heartbeat(self) -> None:
+        base = self.mode.base_flags | (px4.MODE_FLAG_ARMED if self.armed else 0)
+        if self.armed:
+            status = px4.STATE_CRITICAL if self._offboard.lost else px4.STATE_ACTIVE
+        else:
+            status = px4.STATE_STANDBY if self.healthy else px4.STATE_UNINIT
+        self.link.send(
+            self.link.mav.heartbeat_encode(
+                px4.MAV_TYPE_HEXAROTOR, px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
+            )
+        )
+
+    def _telemetry_position(self) -> tuple[float, float, float] | None:
+        """NED position as the estimator reports it (faults applied), or None before warm-up."""
+        if not self.healthy:
+            return None
+        pos = self._hex.ned_position()
+        if self.faults.freeze_position:
+            return self._last_position
+        if self.faults.corrupt_position == "nan":
+            return (math.nan, pos[1], pos[2])
+        if self.faults.corrupt_position == "jump":
+            pos = (pos[0] + 500.0, pos[1], pos[2])
+        self._last_position = pos
+        return pos
+
+    def _send_message(self, msg_id: int) -> None:
+        if not self.home_set and self.healthy:
+            self.home_set = True
+            self._status("home set")
+        mav = self.link.mav
+        t_ms = int(self.sim_s * 1000) & 0xFFFFFFFF
+        h = self._hex
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            mav_msg = mav.autopilot_version_encode(
+                px4.CAPABILITIES, px4.FLIGHT_SW_VERSION, px4.FLIGHT_SW_VERSION, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                0x26AC, 0x0011, 0x5254_4450_0000_0001,
+            )  # fmt: skip
+        elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            health = px4.SENSORS_HEALTHY if self.healthy else px4.SENSORS_HEALTHY & ~(px4.SENSOR_GPS | px4.SENSOR_AHRS)
+            if self.healthy and not self.faults.deny_arming:
+                health |= px4.PREARM_CHECK
+            enabled = px4.SENSORS_PRESENT | px4.SENSOR_RC
+            current = int(self._battery.current_a * 100) if self.report_current else -1
+            mav_msg = mav.sys_status_encode(
+                px4.SENSORS_PRESENT, enabled, health, 200, int(self._battery.voltage() * 1000), current,
+                math.ceil(self._battery.soc * 100), 0, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+        elif msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            v = self._battery.voltage()
+            cells = [int(v / self._battery.cells * 1000)] * self._battery.cells + [65535] * (10 - self._battery.cells)
+            current = int(self._battery.current_a * 100) if self.report_current else -1
+            consumed = int(self._battery.used_mah) if self.report_current else 0
+            mav_msg = mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells, current,
+                consumed, -1, round(self._battery.soc * 100),
+            )  # fmt: skip
+        elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            s = h.s
+            # The simulator's frame is x north / y west / z up: its roll is NED roll, its
+            # pitch (positive accelerates north) is nose-down, its yaw is anticlockwise.
+            mav_msg = mav.attitude_encode(t_ms, s[6], -s[7], -s[8], s[9], -s[10], -s[11])
+        elif msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            if self.landed:
+                landed = px4.LANDED_ON_GROUND
+            elif self.mode is Mode.TAKEOFF:
+                landed = px4.LANDED_TAKEOFF
+            elif self.mode is Mode.LAND:
+                landed = px4.LANDED_LANDING
+            else:
+                landed = px4.LANDED_IN_AIR
+            mav_msg = mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+        elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            if not self.home_set:
+                return
+            r = self.home_ref
+            mav_msg = mav.home_position_encode(
+                int(r.lat_deg * 1e7), int(r.lon_deg * 1e7), int(r.alt_m * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                0.0, 0.0, 0.0,
+            )  # fmt: skip
+        elif msg_id in _POSITION_MESSAGES:
+            pos = self._telemetry_position()
+            if pos is None:
+                return
+            mav_msg = self._position_message(msg_id, pos, t_ms)
+        else:
+            return
+        self.link.send(mav_msg)
+
+    def _position_message(self, msg_id: int, pos: tuple[float, float, float], t_ms: int) -> Any:
+        mav = self.link.mav
+        vn, ve, vd = self._hex.ned_velocity()
+        lat, lon, alt = self.home_ref.to_global(*pos) if math.isfinite(pos[0]) else (math.nan, math.nan, math.nan)
+        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return mav.local_position_ned_encode(t_ms, pos[0], pos[1], pos[2], vn, ve, vd)
+        lat_e7 = int(lat * 1e7) if math.isfinite(lat) else 0x7FFFFFFF
+        lon_e7 = int(lon * 1e7) if math.isfinite(lon) else 0x7FFFFFFF
+        alt_mm = int(alt * 1000) if math.isfinite(alt) else 0
+        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            hdg = int((math.degrees(-self._hex.s[8]) % 360.0) * 100)
+            return mav.global_position_int_encode(
+                t_ms, lat_e7, lon_e7, alt_mm, int(-pos[2] * 1000), int(vn * 100), int(ve * 100), int(vd * 100), hdg
+            )
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            speed = int(math.hypot(vn, ve) * 100)
+            return mav.gps_raw_int_encode(int(self.sim_s * 1e6), 3, lat_e7, lon_e7, alt_mm, 80, 110, speed, 65535, 12)
+        return mav.altitude_encode(
+            int(self.sim_s * 1e6), alt, alt, -pos[2], -pos[2], -pos[2], math.nan
+        )  # ALTITUDE: monotonic, amsl, local, relative, terrain, bottom clearance
