@@ -149,7 +149,25 @@ async def test_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
             return (await drone.telemetry.position_velocity_ned()).position.north_m > 400.0
 
         await wait_for(jumped, 3.0, "a 500 m position jump in telemetry")
+        vehicle.faults.corrupt_position = "nan"
+
+        async def nan_north() -> bool:
+            return math.isnan((await drone.telemetry.position_velocity_ned()).position.north_m)
+
+        await wait_for(nan_north, 3.0, "a NaN position in telemetry")
         vehicle.faults.corrupt_position = None
+        vehicle.faults.refuse_offboard = True
+        await drone.action.arm()
+        await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        with pytest.raises(OffboardError):
+            await drone.offboard.start()
+        vehicle.faults.refuse_offboard = False
+        await drone.action.disarm()
+        vehicle.link.faults.delay_s = 0.3
+        t0 = time.monotonic()
+        assert await drone.param.get_param_float("MPC_ACC_HOR") == 3.0
+        assert time.monotonic() - t0 >= 0.6  # both ways delayed
+        vehicle.link.faults.delay_s = 0.0
         vehicle.drop_link(3.5)
 
         async def disconnected() -> bool:
