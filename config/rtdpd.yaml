@@ -89,3 +89,18 @@ vehicle:                          # the PX4-like test vehicle (rtdpd sim-vehicle
   home_lon_deg: 8.545594
   battery_cells: 4
   battery_capacity_mah: 5000.0
+
+gripper:                          # the payload gripper (rtdpd.io.gripper)
+  backend: none                   # serial (EPM on an Arduino), mavlink (MAV_CMD_DO_GRIPPER) or none
+  port: ""                        # serial device, e.g. /dev/ttyACM0
+  baudrate: 115200
+  grab_command: "GRAB\n"           # sent as is ("\n": newline)
+  release_command: "RELEASE\n"
+  status_command: "STATUS\n"
+  ok_prefix: OK                   # a reply starting with this succeeded ...
+  error_prefix: ERR               # ... with this failed; anything else is an error too
+  reply_timeout_s: 1.0
+  reopen_interval_s: 1.0          # after an unplug, try the port again this often
+  magnetise_s: 0.75               # EPM settle times: wait this long before trusting the payload held ...
+  release_s: 1.2                  # ... or gone
+  mavlink_instance: 1             # gripper instance for the mavlink backend

@@ -194,6 +194,25 @@ class EnvironmentConfig:
 
 
 @dataclass(frozen=True)
+class GripperConfig:
+    """The payload gripper (Section 5's EPM on an Arduino), see rtdpd.io.gripper."""
+
+    backend: str = _choice("none", ("serial", "mavlink", "none"))
+    port: str = ""
+    baudrate: int = _num(115200, 300, 4_000_000, unit="baud")
+    grab_command: str = "GRAB\n"
+    release_command: str = "RELEASE\n"
+    status_command: str = "STATUS\n"
+    ok_prefix: str = "OK"
+    error_prefix: str = "ERR"
+    reply_timeout_s: float = _num(1.0, 0.05, 30.0, unit="s")
+    reopen_interval_s: float = _num(1.0, 0.0, 60.0, unit="s")
+    magnetise_s: float = _num(0.75, 0.0, 30.0, unit="s")
+    release_s: float = _num(1.2, 0.0, 30.0, unit="s")
+    mavlink_instance: int = _num(1, 0, 6)
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The PX4-like test vehicle (``rtdpd sim-vehicle``, the tests, ``rtdpd demo``)."""
 
@@ -217,6 +236,7 @@ class Config:
     mission: MissionConfig = field(default_factory=MissionConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
 
     @property
     def total_mass_kg(self) -> float:

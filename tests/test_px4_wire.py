@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import struct
 
 import pytest
@@ -41,3 +42,23 @@ def test_geo_round_trip() -> None:
     assert lat > ref.lat_deg and lon < ref.lon_deg and alt == pytest.approx(498.0)
     n, e, d = ref.to_local(lat, lon, alt)
     assert (n, e, d) == pytest.approx((250.0, -30.0, -10.0), abs=1e-6)
+
+
+def test_offboard_velocity_steps_are_acceleration_and_jerk_limited() -> None:
+    from rtdpd.config import Config
+    from rtdpd.sim.vehicle import ReceivedSetpoint, TestVehicle
+
+    veh = TestVehicle(Config(), "127.0.0.1:9", warmup_s=0.0)  # never started: no traffic
+    try:
+        veh._offboard.setpoint = ReceivedSetpoint(0.0, 0.0, 0x09C7, (0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 0.0)
+        dt, v, a = 0.01, [0.0], [0.0]
+        for _ in range(400):
+            v.append(veh._offboard_velocity(dt)[0])
+            a.append((v[-1] - v[-2]) / dt)
+        acc = veh.params["MPC_ACC_HOR"].value
+        jerk = veh.params["MPC_JERK_MAX"].value
+        assert max(a) <= acc + 1e-9  # never faster than MPC_ACC_HOR
+        assert max(abs(a2 - a1) / dt for a1, a2 in itertools.pairwise(a)) <= jerk + 1e-6
+        assert v[30] < 1.5 and abs(v[-1] - 5.0) < 0.01  # not followed instantly, but followed
+    finally:
+        veh.stop()
