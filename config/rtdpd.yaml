@@ -104,3 +104,26 @@ gripper:                          # the payload gripper (rtdpd.io.gripper)
   magnetise_s: 0.75               # EPM settle times: wait this long before trusting the payload held ...
   release_s: 1.2                  # ... or gone
   mavlink_instance: 1             # gripper instance for the mavlink backend
+
+link:                             # the daemon's connection to PX4 (MAVSDK)
+  url: udpin://0.0.0.0:14540      # SITL; on the drone e.g. serial:///dev/ttyACM0:921600
+  connect_timeout_s: 30.0
+  health_timeout_s: 90.0          # waiting for local/global/home position and armable
+  max_offboard_loss_s: 2.0        # refuse to fly if PX4's COM_OF_LOSS_T is longer (or missing)
+  safe_offboard_loss_actions: [3, 4]   # COM_OBL_RC_ACT values that end the flight: 3 Return, 4 Land
+  telemetry_rate_hz: 30.0         # position/velocity rate asked of PX4
+
+service:                          # rtdpd serve
+  setpoint_rate_hz: 20.0          # offboard set-point rate (10-50 Hz), on a deadline clock
+  watchdog_s: 0.5                 # loop, planner or telemetry stalled this long: the daemon commands Hold
+  socket_path: /run/rtdpd/rtdpd.sock
+  log_dir: /var/lib/rtdpd/flights
+  takeoff_altitude_m: 10.0        # transport altitude when a mission asks for a take-off
+  log_rate_hz: 10.0               # flight-log rows per second
+
+power:                            # battery / power sensor (rtdpd.io.power)
+  backend: mavlink                # mavlink (BATTERY_STATUS via MAVSDK), serial, or none
+  port: ""                        # serial sensor device, e.g. /dev/ttyUSB0
+  baudrate: 115200
+  line_format: "{voltage},{current}"   # one reading per line, volts and amperes
+  battery_rate_hz: 10.0           # BATTERY_STATUS rate asked of PX4 (it may ignore it)

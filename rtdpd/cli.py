@@ -384,6 +384,196 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# --------------------------------------------------------------------------- daemon and its clients
+
+
+def _pair(flag: str) -> Callable[[str], tuple[float, float]]:
+    def parse(text: str) -> tuple[float, float]:
+        parts = text.split(",")
+        try:
+            a, b = (float(p) for p in parts)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be two numbers NORTH,EAST in metres, got {text!r}") from None
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise argparse.ArgumentTypeError(f"{flag} must be finite, got {text!r}")
+        return a, b
+
+    return parse
+
+
+def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "serve", help="run the onboard daemon", description="Connect to PX4 and serve the control socket."
+    )
+    p.add_argument(
+        "--config", metavar="F", default=None, help="YAML configuration (on the drone: /etc/rtdpd/rtdpd.yaml)"
+    )
+    p.add_argument("--json-logs", action="store_true", help="JSON lines even on a terminal")
+    p.set_defaults(run=_run_serve)
+
+    m = sub.add_parser("mission", help="start, change or abort a transport on the running daemon")
+    m.add_argument("--config", metavar="F", help="YAML configuration (for service.socket_path)")
+    m.add_argument("--socket", help="control socket path (default: service.socket_path)")
+    msub = m.add_subparsers(dest="mission_cmd", metavar="ACTION", parser_class=_Parser, required=True)
+    start = msub.add_parser("start", help="start a transport")
+    start.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), required=True)
+    start.add_argument("--goal", type=_pair("--goal"), required=True, metavar="N,E", help="metres north,east of here")
+    start.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="goal as WGS-84 degrees instead")
+    start.add_argument("--alt", type=_number("--alt", 1.0, 500.0), help="take-off altitude (m)")
+    start.add_argument("--takeoff", action="store_true", help="arm and take off first (SITL)")
+    start.add_argument("--release-at-goal", action="store_true", help="release the payload at B")
+    start.add_argument("--land", action="store_true", help="land at B instead of handing back in Hold")
+    goal = msub.add_parser("goal", help="move the goal mid-flight")
+    goal.add_argument("goal", type=_pair("goal"), metavar="N,E")
+    lam = msub.add_parser("lambda", help="change λ mid-flight")
+    lam.add_argument("lam", type=_number("lambda", 0.0, 1.0), metavar="L")
+    msub.add_parser("abort", help="stop the transport: the vehicle holds where it is")
+    m.set_defaults(run=_run_mission)
+
+    s = sub.add_parser("status", help="the daemon's phase, position, speed, set-point, energy, ETA")
+    s.add_argument("--config", metavar="F")
+    s.add_argument("--socket")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--follow", action="store_true", help="print again every 0.5 s until Ctrl-C")
+    s.set_defaults(run=_run_status)
+
+    g = sub.add_parser("gripper", help="grab or release the payload through the daemon")
+    g.add_argument("action", choices=("grab", "release", "status"))
+    g.add_argument("--config", metavar="F")
+    g.add_argument("--socket")
+    g.set_defaults(run=_run_gripper)
+
+    pl = sub.add_parser("plot", help="draw a flight log (the panels of the paper's Figure 15)")
+    pl.add_argument("flight", metavar="FLIGHT.csv")
+    pl.add_argument("-o", "--output", required=True, metavar="PNG")
+    pl.set_defaults(run=_run_plot)
+
+    d = sub.add_parser("demo", help="test vehicle + daemon + one mission, in one process")
+    d.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), default=0.7)
+    d.add_argument("--distance", type=_number("--distance", 1.0, 5000.0), default=250.0)
+    d.add_argument("--speed-factor", type=_number("--speed-factor", 0.5, 10.0), default=1.0)
+    d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)")
+    d.add_argument("--config", metavar="F")
+    d.set_defaults(run=_run_demo)
+
+
+def _socket_path(args: argparse.Namespace) -> str:
+    if getattr(args, "socket", None):
+        return str(args.socket)
+    return load_config(args.config).service.socket_path
+
+
+def _client(args: argparse.Namespace, payload: dict[str, object]) -> dict[str, object]:
+    from rtdpd.service.control import request
+
+    reply = request(_socket_path(args), payload)
+    if not reply.get("ok"):
+        raise RtdpdError(f"the daemon refused: {reply.get('error')}")
+    return reply
+
+
+def _run_serve(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from rtdpd.service.logs import configure, event_logger
+    from rtdpd.service.serve import serve
+
+    cfg = load_config(args.config)
+    logger = configure(True if args.json_logs else None)
+    asyncio.run(serve(cfg, event_logger(logger)))
+    return EXIT_OK
+
+
+def _run_mission(args: argparse.Namespace) -> int:
+    if args.mission_cmd == "start":
+        goal = args.goal
+        if args.goal_gps is not None:
+            raise UsageError("--goal-gps needs the vehicle's home position: use --goal N,E with this daemon version")
+        payload: dict[str, object] = {"cmd": "mission.start", "lambda": args.lam, "goal": list(goal)}
+        if args.alt is not None:
+            payload["alt"] = args.alt
+        for flag in ("takeoff", "release_at_goal", "land"):
+            payload[flag] = bool(getattr(args, flag))
+        reply = _client(args, payload)
+        print(f"mission started ({reply.get('state')})")
+    elif args.mission_cmd == "goal":
+        _client(args, {"cmd": "mission.goal", "goal": list(args.goal)})
+        print(f"goal now {args.goal[0]:g} m north, {args.goal[1]:g} m east of the start")
+    elif args.mission_cmd == "lambda":
+        _client(args, {"cmd": "mission.lambda", "lambda": args.lam})
+        print(f"λ now {args.lam:g}")
+    else:
+        reply = _client(args, {"cmd": "mission.abort"})
+        print(f"aborted: vehicle in Hold ({reply.get('state')})")
+    return EXIT_OK
+
+
+def _run_status(args: argparse.Namespace) -> int:
+    import time as _time
+
+    while True:
+        status = _client(args, {"cmd": "status"})["status"]
+        if args.json:
+            print(json.dumps(status), flush=True)
+        else:
+            assert isinstance(status, dict)
+            pos = status.get("position_ned_m")
+            print(
+                f"{status['state']} ({status['reason']})  mode {status['flight_mode']}  "
+                f"pos {pos}  speed {status.get('speed_mps')}  setpoint {status.get('setpoint_ned_mps')}  "
+                f"energy {status.get('energy_j')} J  remaining {status.get('remaining_m')} m  "
+                f"ETA {status.get('eta_s')} s",
+                flush=True,
+            )
+        if not args.follow:
+            return EXIT_OK
+        _time.sleep(0.5)
+
+
+def _run_gripper(args: argparse.Namespace) -> int:
+    reply = _client(args, {"cmd": "gripper", "action": args.action})
+    print(f"gripper {reply.get('gripper')}: {reply.get('reply')} (settle {reply.get('settle_s')} s)")
+    return EXIT_OK
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from rtdpd.io.flightlog import read_flight_log
+    from rtdpd.plots import plot_flight_log
+
+    plot_flight_log(read_flight_log(args.flight), args.output, title=str(args.flight))
+    print(f"plot -> {args.output}")
+    return EXIT_OK
+
+
+def _run_demo(args: argparse.Namespace) -> int:
+    import asyncio
+    from pathlib import Path
+
+    from rtdpd.service.demo import run_demo
+    from rtdpd.service.logs import configure, event_logger
+
+    cfg = load_config(args.config)
+    log = event_logger(configure())
+    summary = asyncio.run(run_demo(cfg, args.lam, args.distance, args.speed_factor, Path(args.log_dir), log))
+    log_path = summary.get("log")
+    sp = summary.get("setpoints", {})
+    print(
+        f"demo: λ = {args.lam:g}, {args.distance:g} m: time {summary.get('time_s')} s, "
+        f"energy {summary.get('energy_j')} J ({summary.get('energy_source')}), "
+        f"{summary.get('remaining_m')} m from B, {summary.get('replans')} replans, "
+        f"set-point gaps max {sp.get('gap_ms_max', float('nan')):.1f} ms / "
+        f"p99 {sp.get('gap_ms_p99', float('nan')):.1f} ms"
+    )
+    if log_path:
+        from rtdpd.io.flightlog import read_flight_log
+        from rtdpd.plots import plot_flight_log
+
+        png = str(Path(str(log_path)).with_suffix(".png"))
+        plot_flight_log(read_flight_log(str(log_path)), png, title=f"rtdpd demo, λ = {args.lam:g}")
+        print(f"flight log -> {log_path}\nplot -> {png}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -394,6 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plan(sub)
     _add_simulate(sub)
     _add_sim_vehicle(sub)
+    _add_daemon(sub)
     return parser
 
 

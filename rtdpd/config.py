@@ -213,6 +213,41 @@ class GripperConfig:
 
 
 @dataclass(frozen=True)
+class LinkConfig:
+    """The daemon's MAVLink connection to the autopilot (MAVSDK)."""
+
+    url: str = "udpin://0.0.0.0:14540"
+    connect_timeout_s: float = _num(30.0, 1.0, 3600.0, unit="s")
+    health_timeout_s: float = _num(90.0, 1.0, 3600.0, unit="s")
+    max_offboard_loss_s: float = _num(2.0, 0.1, 10.0, unit="s")
+    safe_offboard_loss_actions: tuple[int, ...] = field(default=(3, 4), metadata={"lo": 0, "hi": 7})
+    telemetry_rate_hz: float = _num(30.0, 1.0, 100.0, unit="Hz")
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """The daemon: set-point loop, watchdog, control socket, flight logs."""
+
+    setpoint_rate_hz: float = _num(20.0, 10.0, 50.0, unit="Hz")
+    watchdog_s: float = _num(0.5, 0.1, 5.0, unit="s")
+    socket_path: str = "/run/rtdpd/rtdpd.sock"
+    log_dir: str = "/var/lib/rtdpd/flights"
+    takeoff_altitude_m: float = _num(10.0, 1.0, 500.0, unit="m")
+    log_rate_hz: float = _num(10.0, 1.0, 100.0, unit="Hz")
+
+
+@dataclass(frozen=True)
+class PowerConfig:
+    """The battery / power sensor logged beside every flight (rtdpd.io.power)."""
+
+    backend: str = _choice("mavlink", ("mavlink", "serial", "none"))
+    port: str = ""
+    baudrate: int = _num(115200, 300, 4_000_000, unit="baud")
+    line_format: str = "{voltage},{current}"
+    battery_rate_hz: float = _num(10.0, 0.1, 100.0, unit="Hz")
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The PX4-like test vehicle (``rtdpd sim-vehicle``, the tests, ``rtdpd demo``)."""
 
@@ -237,6 +272,9 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+    power: PowerConfig = field(default_factory=PowerConfig)
 
     @property
     def total_mass_kg(self) -> float:
@@ -312,6 +350,10 @@ def _coerce(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any]) -> A
         raise ConfigError(path, f"must be {' or '.join(allowed)}; got {value!r}")
     if origin is tuple:
         args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:  # tuple[int, ...]: any length
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(path, f"must be a list, got {value!r}")
+            return tuple(_coerce_scalar(f"{path}[{i}]", args[0], v, meta) for i, v in enumerate(value))
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
             raise ConfigError(path, f"must be a list of {len(args)} numbers, got {value!r}")
         return tuple(

@@ -132,3 +132,62 @@ def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = ""
     if title:
         fig.suptitle(title)
     _save(fig, path)
+
+
+def plot_flight_log(log: dict[str, list[Any]], path: str | Path, title: str = "") -> None:
+    """The panels of Figure 15: trajectory, velocity, power and energy, along-track progress
+    with the replans marked by sweep kind."""
+    plt = _pyplot()
+
+    def col(name: str) -> np.ndarray:
+        return np.array([np.nan if v is None or isinstance(v, str) else v for v in log.get(name, [])], dtype=float)
+
+    t = col("t_s")
+    if t.size == 0:
+        raise PlotError("the flight log has no rows")
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    ax = axes[0, 0]
+    ax.plot(col("east_m"), col("north_m"))
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title("(a) trajectory")
+    ax.axis("equal")
+    ax = axes[0, 1]
+    ax.plot(t, np.hypot(col("v_north_mps"), col("v_east_mps")), label="flown")
+    ax.plot(t, np.hypot(col("sp_north_mps"), col("sp_east_mps")), label="set-point", alpha=0.7)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_title("(b) velocity")
+    ax.legend()
+    ax = axes[1, 0]
+    ax.plot(t, col("power_w"), label="measured power")
+    ax.plot(t, col("predicted_power_w"), label="model power", alpha=0.7)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("power (W)")
+    energy = col("energy_j")
+    if np.isfinite(energy).any():
+        twin = ax.twinx()
+        twin.plot(t, energy / 1000.0, color="black", lw=1, label="energy")
+        twin.set_ylabel("measured energy (kJ)")
+    ax.set_title("(c) power and energy")
+    ax.legend(loc="upper left")
+    ax = axes[1, 1]
+    north = col("north_m")
+    ax.plot(t, north, color="grey")
+    events = log.get("event", [])
+    phases = log.get("phase", [])
+    for i, ev in enumerate(events):
+        if isinstance(ev, str) and ev.startswith("replan"):
+            final = i < len(phases) and phases[i] == "final horizon"
+            ax.plot(t[i], north[i], "o", ms=3, color="tab:red" if final else "tab:blue")
+    ax.plot([], [], "o", color="tab:blue", label="sweep with terminal cost")
+    ax.plot([], [], "o", color="tab:red", label="finite-stage sweep")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("north (m)")
+    ax.set_title("(d) progress and replans")
+    ax.legend()
+    for a in axes.ravel():
+        a.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    _save(fig, path)

@@ -165,6 +165,7 @@ class TransportMission:
         self._last_setpoint = Setpoint((0.0, 0.0, 0.0), yaw_deg, "hold")
         self.plan: PlanResult | None = None
         self.replans = 0
+        self.predicted_energy_j = 0.0  # the model's energy for every interval flown so far
 
     # ------------------------------------------------------------------ commands
 
@@ -312,6 +313,7 @@ class TransportMission:
             self._set_phase(Phase.FINAL, sample.t_s, "plan infeasible: braking to the goal", events)
             return
         self.plan = result
+        self.predicted_energy_j += float(result.stage_energy_j[0])
         self._plan_origin_s = s_m
         self._plan_edges = [0.0, *np.cumsum(result.stage_length_m).tolist()]
         self.replans += 1

@@ -1,0 +1,1 @@
+"""The asyncio daemon (``rtdpd serve``) and its control socket."""

@@ -1,0 +1,75 @@
+"""``rtdpd demo``: the test vehicle, the daemon and one mission in one process tree.
+
+The vehicle runs in a thread, the daemon on this event loop, and the mission is started
+through the control socket exactly as ``rtdpd mission start`` would.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import socket
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from rtdpd.config import Config, replace_in
+from rtdpd.errors import RtdpdError
+from rtdpd.service.control import ControlServer, handle_request
+from rtdpd.service.daemon import Daemon, State
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def run_demo(
+    cfg: Config, lam: float, distance_m: float, speed_factor: float, log_dir: Path, log: Any
+) -> dict[str, Any]:
+    from rtdpd.sim.vehicle import TestVehicle
+
+    port = _free_port()
+    with tempfile.TemporaryDirectory(prefix="rtdpd-demo-") as tmp:
+        cfg = replace_in(cfg, "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=30.0)
+        cfg = replace_in(cfg, "service", socket_path=str(Path(tmp) / "rtdpd.sock"), log_dir=str(log_dir))
+        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", speed_factor=speed_factor, warmup_s=1.0)
+        vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
+        vehicle.start()
+        daemon = Daemon(cfg, log=log)
+        server = ControlServer(daemon, cfg.service.socket_path)
+        try:
+            await daemon.start()
+            await server.start()
+            reply = await handle_request(
+                daemon,
+                (
+                    f'{{"cmd": "mission.start", "lambda": {lam}, "goal": [{distance_m}, 0], "takeoff": true, '
+                    f'"alt": {cfg.service.takeoff_altitude_m}, "land": true}}'
+                ).encode(),
+            )
+            if not reply["ok"]:
+                raise RtdpdError(f"the daemon refused the mission: {reply['error']}")
+            deadline = time.monotonic() + 120.0 + 3.0 * distance_m / speed_factor
+            while daemon.state not in (State.IDLE, State.ABORTED) and time.monotonic() < deadline:
+                await asyncio.sleep(0.2)
+            if daemon.state is not State.IDLE:
+                raise RtdpdError(f"the demo mission ended {daemon.state.value}: {daemon.reason}")
+            deadline = time.monotonic() + 60.0
+            while vehicle.armed and time.monotonic() < deadline:  # landing
+                await asyncio.sleep(0.2)
+            summary = dict(daemon.last_summary or {})
+            summary["vehicle_setpoint_gap_ms_max"] = _max_gap_ms(vehicle)
+            summary["log"] = str(daemon.last_log_path) if daemon.last_log_path else None
+            return summary
+        finally:
+            await server.close()
+            await daemon.close()
+            vehicle.stop()
+
+
+def _max_gap_ms(vehicle: Any) -> float | None:
+    t = [s.wall_s for s in vehicle.setpoints]
+    return round(max((b - a) * 1000 for a, b in itertools.pairwise(t)), 2) if len(t) > 1 else None
