@@ -50,6 +50,9 @@ sim:                              # the 6-DOF simulator (rtdpd simulate, the tes
   max_rotor_speed_rad_s: 1200.0   # motor limit (2312 on 4S)
   rotor_inertia_kgm2: 3.0e-5      # j of Eqs. 11-12 (a 9.4-inch propeller)
   timeout_s: 900.0                # a simulation that has not arrived by then fails
+  px4_setpoint_shaping: false     # shape velocity set-points as PX4 does (airframe.max_accel_mps2 and ...
+  px4_jerk_max_mps3: 8.0          # ... MPC_JERK_MAX): true predicts a PX4 flight (and the test vehicle);
+                                  # false is the paper's Simulink vehicle (docs/results.md)
 
 mission:                          # the transport logic (simulator and daemon alike)
   setpoint_lead_s: 1.0            # command the planned speed this far ahead (the velocity loop's lag)

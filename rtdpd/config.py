@@ -126,6 +126,8 @@ class SimConfig:
     max_rotor_speed_rad_s: float = _num(1200.0, 100.0, 10000.0, unit="rad/s")
     rotor_inertia_kgm2: float = _num(3e-5, 0.0, 1.0, unit="kg m^2")
     timeout_s: float = _num(900.0, 1.0, 86400.0, unit="s")
+    px4_setpoint_shaping: bool = False
+    px4_jerk_max_mps3: float = _num(8.0, 0.1, 100.0, unit="m/s^3")
 
 
 @dataclass(frozen=True)

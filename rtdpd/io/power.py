@@ -63,8 +63,8 @@ def line_parser(fmt: str) -> Callable[[str], tuple[float, float]]:
             names.append(part[1:-1])
         elif part == "{_}":
             pattern += r"\S*"
-        else:
-            pattern += r"\s*".join(re.escape(w) for w in part.split())
+        else:  # literal text; any run of blanks matches any run of blanks
+            pattern += re.sub(r"(\\s\*)+", r"\\s*", "".join(r"\s*" if ch.isspace() else re.escape(ch) for ch in part))
     regex = re.compile(r"^\s*" + pattern + r"\s*$")
 
     def parse(line: str) -> tuple[float, float]:

@@ -110,7 +110,7 @@ class Daemon:
         self._fly_task: asyncio.Task[None] | None = None
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="rtdpd-mission")
         self._stop = threading.Event()
-        self._beats = {"loop": time.monotonic(), "telemetry": time.monotonic()}
+        self._beats = {"loop": time.monotonic()}
         self._mission_busy_since: float | None = None
         self._watchdog_thread: threading.Thread | None = None
         self._watchdog_fired: str | None = None
@@ -118,7 +118,6 @@ class Daemon:
         self._power: Any = None
         self._t_transport: float | None = None
         self._replan_latency_ms: list[float] = []
-        self._pending_crossing: float | None = None
         self._mission_lock = threading.Lock()
 
     # ------------------------------------------------------------------ lifecycle
@@ -314,16 +313,20 @@ class Daemon:
             sample = await self.link.next_sample(self.cfg.service.watchdog_s)
             if sample is None:
                 continue  # the watchdog acts on stale telemetry
-            self._beats["telemetry"] = time.monotonic()
             self._mission_busy_since = time.monotonic()
             result = await loop.run_in_executor(self._executor, self._locked_step, mission, sample)
             self._mission_busy_since = None
             if self._watchdog_fired:
                 raise RtdpdError(f"watchdog: {self._watchdog_fired}")
             self.setpoint = result.setpoint
+            if any(isinstance(ev, Replanned) for ev in result.events):
+                # A new decision goes out now, not at the next tick of the set-point loop.
+                await self.link.send_velocity(result.setpoint.velocity_ned_mps, result.setpoint.yaw_deg)
+                sent = time.monotonic()
+                self.sends.times.append(sent)
+                self._replan_latency_ms.append((sent - sample.t_s) * 1000.0)
             for ev in result.events:
                 if isinstance(ev, Replanned):
-                    self._pending_crossing = time.monotonic()
                     self._log_row(
                         event=f"replan at boundary {ev.boundary}",
                         decision_mps=ev.result.decision_mps,
@@ -369,9 +372,6 @@ class Daemon:
                 await self.link.send_velocity(sp.velocity_ned_mps, sp.yaw_deg)
                 sent = time.monotonic()
                 self.sends.times.append(sent)
-                if self._pending_crossing is not None:
-                    self._replan_latency_ms.append((sent - self._pending_crossing) * 1000.0)
-                    self._pending_crossing = None
                 if k % log_every == 0:
                     self._log_row()
 
@@ -473,8 +473,9 @@ class Daemon:
                 stalled = f"set-point loop stalled {now - self._beats['loop']:.2f} s"
             elif self._mission_busy_since is not None and now - self._mission_busy_since > bound:
                 stalled = f"planner stalled {now - self._mission_busy_since:.2f} s"
-            elif self.state is not State.STARTING and now - self._beats["telemetry"] > bound:
-                stalled = f"telemetry stale {now - self._beats['telemetry']:.2f} s"
+            elif (sample := self.link.sample) is None or now - sample.t_s > bound:
+                age = math.inf if sample is None else now - sample.t_s
+                stalled = f"telemetry stale {age:.2f} s"
             if stalled is None or self._watchdog_fired:
                 continue
             self._watchdog_fired = stalled

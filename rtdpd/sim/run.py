@@ -20,6 +20,7 @@ from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample,
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.shaping import SetpointShaper
 
 LOG_COLUMNS = (
     "t_s",
@@ -117,6 +118,7 @@ def simulate_transport(
     max_steps = int(sim.timeout_s / dt)
 
     setpoint = (0.0, 0.0, 0.0)
+    shaper = SetpointShaper(cfg.airframe.max_accel_mps2, sim.px4_jerk_max_mps3) if sim.px4_setpoint_shaping else None
     energy = 0.0
     power = veh.electrical_power_w()
     rows: list[list[float]] = []
@@ -149,7 +151,11 @@ def simulate_transport(
                 progress(1.0 - mission.remaining_m / max(distance_m, 1e-9))
                 next_progress = t + 0.5
         if k % ctrl_every == 0:
-            veh.velocity_control(setpoint, dt_ctrl)
+            if shaper is not None:
+                sn, se = shaper.step(setpoint[0], setpoint[1], dt_ctrl)
+                veh.velocity_control((sn, se, setpoint[2]), dt_ctrl)
+            else:
+                veh.velocity_control(setpoint, dt_ctrl)
             power = veh.electrical_power_w()
             energy += power * dt_ctrl
             speed = math.hypot(veh.s[3], veh.s[4])

@@ -45,6 +45,7 @@ from typing import Any
 from rtdpd.config import Config
 from rtdpd.physics.atmosphere import G0
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.shaping import SetpointShaper
 from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.geo import GeoReference
 from rtdpd.sim.vehicle.link import VehicleLink, mavlink
@@ -123,8 +124,7 @@ class _OffboardState:
     last_setpoint_wall: float = -math.inf
     setpoint: ReceivedSetpoint | None = None
     lost: bool = False  # in the offboard-loss fallback, intending to return to OFFBOARD
-    v_cmd: list[float] = field(default_factory=lambda: [0.0, 0.0])  # limited horizontal velocity
-    a_cmd: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    shaper: SetpointShaper = field(default_factory=lambda: SetpointShaper(3.0, 8.0))
 
 
 class TestVehicle:
@@ -297,8 +297,7 @@ class TestVehicle:
             self._target_ned = (n, e, d)
         if mode is Mode.OFFBOARD:
             v = self._hex.ned_velocity()
-            self._offboard.v_cmd = [v[0], v[1]]
-            self._offboard.a_cmd = [0.0, 0.0]
+            self._offboard.shaper.reset(v[0], v[1])
         self.mode = mode
         self.mode_log.append((time.monotonic(), mode, reason))
         self._status(f"mode {mode.name}: {reason}")
@@ -378,21 +377,11 @@ class TestVehicle:
         speed = math.hypot(vn, ve)
         if speed > vmax:
             vn, ve = vn * vmax / speed, ve * vmax / speed
-        # A second-order tracking filter: acceleration towards the set-point limited to
-        # MPC_ACC_HOR, and that acceleration changing no faster than MPC_JERK_MAX.
-        acc_max, jerk_max = float(p["MPC_ACC_HOR"].value), float(p["MPC_JERK_MAX"].value)
-        off = self._offboard
-        ramp = acc_max / jerk_max
-        an, ae = (vn - off.v_cmd[0]) / ramp, (ve - off.v_cmd[1]) / ramp
-        mag = math.hypot(an, ae)
-        if mag > acc_max:
-            an, ae = an * acc_max / mag, ae * acc_max / mag
-        step = jerk_max * dt
-        for i, want in enumerate((an, ae)):
-            off.a_cmd[i] += max(-step, min(step, want - off.a_cmd[i]))
-            off.v_cmd[i] += off.a_cmd[i] * dt
+        shaper = self._offboard.shaper
+        shaper.accel_max, shaper.jerk_max = float(p["MPC_ACC_HOR"].value), float(p["MPC_JERK_MAX"].value)
+        vn, ve = shaper.step(vn, ve, dt)
         vd = max(-float(p["MPC_Z_VEL_MAX_UP"].value), min(float(p["MPC_Z_VEL_MAX_DN"].value), vd))
-        return off.v_cmd[0], off.v_cmd[1], vd
+        return vn, ve, vd
 
     def _offboard_lost(self) -> None:
         action = int(self.params["COM_OBL_RC_ACT"].value)
