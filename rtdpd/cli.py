@@ -417,14 +417,16 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     msub = m.add_subparsers(dest="mission_cmd", metavar="ACTION", parser_class=_Parser, required=True)
     start = msub.add_parser("start", help="start a transport")
     start.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), required=True)
-    start.add_argument("--goal", type=_pair("--goal"), required=True, metavar="N,E", help="metres north,east of here")
-    start.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="goal as WGS-84 degrees instead")
+    where = start.add_mutually_exclusive_group(required=True)
+    where.add_argument("--goal", type=_pair("--goal"), metavar="N,E", help="metres north,east of here")
+    where.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="the goal in WGS-84 degrees")
     start.add_argument("--alt", type=_number("--alt", 1.0, 500.0), help="take-off altitude (m)")
     start.add_argument("--takeoff", action="store_true", help="arm and take off first (SITL)")
     start.add_argument("--release-at-goal", action="store_true", help="release the payload at B")
     start.add_argument("--land", action="store_true", help="land at B instead of handing back in Hold")
-    goal = msub.add_parser("goal", help="move the goal mid-flight")
+    goal = msub.add_parser("goal", help="move the goal mid-flight (metres north,east of the mission start)")
     goal.add_argument("goal", type=_pair("goal"), metavar="N,E")
+    goal.add_argument("--gps", action="store_true", help="the goal is LAT,LON in WGS-84 degrees")
     lam = msub.add_parser("lambda", help="change λ mid-flight")
     lam.add_argument("lam", type=_number("lambda", 0.0, 1.0), metavar="L")
     msub.add_parser("abort", help="stop the transport: the vehicle holds where it is")
@@ -486,10 +488,11 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _run_mission(args: argparse.Namespace) -> int:
     if args.mission_cmd == "start":
-        goal = args.goal
+        payload: dict[str, object] = {"cmd": "mission.start", "lambda": args.lam}
         if args.goal_gps is not None:
-            raise UsageError("--goal-gps needs the vehicle's home position: use --goal N,E with this daemon version")
-        payload: dict[str, object] = {"cmd": "mission.start", "lambda": args.lam, "goal": list(goal)}
+            payload["goal_gps"] = list(args.goal_gps)
+        else:
+            payload["goal"] = list(args.goal)
         if args.alt is not None:
             payload["alt"] = args.alt
         for flag in ("takeoff", "release_at_goal", "land"):
@@ -497,8 +500,13 @@ def _run_mission(args: argparse.Namespace) -> int:
         reply = _client(args, payload)
         print(f"mission started ({reply.get('state')})")
     elif args.mission_cmd == "goal":
-        _client(args, {"cmd": "mission.goal", "goal": list(args.goal)})
-        print(f"goal now {args.goal[0]:g} m north, {args.goal[1]:g} m east of the start")
+        _client(args, {"cmd": "mission.goal", ("goal_gps" if args.gps else "goal"): list(args.goal)})
+        where = (
+            f"{args.goal[0]:.7f}, {args.goal[1]:.7f}"
+            if args.gps
+            else f"{args.goal[0]:g} m north, {args.goal[1]:g} m east of the start"
+        )
+        print(f"goal now {where}")
     elif args.mission_cmd == "lambda":
         _client(args, {"cmd": "mission.lambda", "lambda": args.lam})
         print(f"λ now {args.lam:g}")

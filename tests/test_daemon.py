@@ -103,10 +103,15 @@ async def test_goal_change_abort_and_refusals(rig: Rig, capsys: pytest.CaptureFi
     assert await rig.cli("mission", "start", "--lambda", "0.5", "--goal", "10,0") == 1
     assert "already running" in capsys.readouterr().err
     assert await rig.cli("mission", "lambda", "1.5") == 2
-    assert await rig.cli("mission", "goal", "30,20") == 0
+    from rtdpd.physics.geo import GeoReference
+
+    lat, lon, _ = GeoReference(rig.vehicle.home_ref.lat_deg, rig.vehicle.home_ref.lon_deg, 0.0).to_global(
+        30.0, 20.0, 0.0
+    )
+    assert await rig.cli("mission", "goal", "--gps", f"{lat},{lon}") == 0
     await asyncio.sleep(4.0)
     m = rig.daemon.mission
-    assert m is not None and m.goal_rel == (30.0, 20.0)
+    assert m is not None and m.goal_rel == pytest.approx((30.0, 20.0), abs=0.5)
     ve = rig.vehicle.velocity_ned[1]
     assert ve > 0.3  # heading east now
     assert await rig.cli("mission", "abort") == 0
@@ -214,3 +219,80 @@ async def test_sigkill_leaves_the_vehicle_to_px4_and_a_readable_log(tmp_path: Pa
             proc.kill()
         proc.wait(timeout=10)
         vehicle.stop()
+
+
+async def test_refusals_at_start_name_what_to_fix(tmp_path: Path) -> None:
+    from rtdpd.io.link import LinkError, UnsafeVehicleConfig
+
+    port = free_udp_port()
+    cfg = replace_in(rig_config(tmp_path, port), "link", health_timeout_s=1.0)
+    with TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=60.0):
+        daemon = Daemon(cfg)
+        with pytest.raises(LinkError, match="local position, global position, home position, armable not OK"):
+            await daemon.start()
+        await daemon.close()
+    port = free_udp_port()
+    cfg = rig_config(tmp_path, port)
+    with TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.3):  # PX4's default COM_OBL_RC_ACT = 0
+        daemon = Daemon(cfg)
+        with pytest.raises(
+            UnsafeVehicleConfig, match=r"COM_OBL_RC_ACT is 0 \(Position\).*one of 3 \(Return\), 4 \(Land\)"
+        ):
+            await daemon.start()
+        await daemon.close()
+
+
+async def test_link_drop_ends_in_hold_and_never_resumes_old_setpoints(rig: Rig) -> None:
+    assert await rig.cli("mission", "start", "--lambda", "0.5", "--goal", "120,0", "--takeoff") == 0
+    await rig.wait_state((State.TRANSPORT,), 40.0)
+    await asyncio.sleep(2.0)
+    rig.vehicle.drop_link(3.0)
+    await asyncio.sleep(3.5)  # link back
+    t_back = time.monotonic()
+    while time.monotonic() - t_back < 4.0:
+        await asyncio.sleep(0.1)
+    assert rig.daemon.state is State.ABORTED
+    assert rig.vehicle.mode is Mode.HOLD
+    offboard_after = [w for w, m, _ in rig.vehicle.mode_log if m is Mode.OFFBOARD and w > t_back + 1.0]
+    assert not offboard_after
+    assert abs(rig.vehicle.velocity_ned[0]) < 1.0  # holding, not flying a stale set-point
+
+
+async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
+    import socket as _socket
+
+    port = free_udp_port()
+    cfg = rig_config(tmp_path, port)
+    config_file = tmp_path / "rtdpd.yaml"
+    config_file.write_text(
+        yaml.safe_dump(
+            {
+                "link": {"url": cfg.link.url},
+                "service": {"socket_path": cfg.service.socket_path, "log_dir": cfg.service.log_dir},
+            }
+        )
+    )
+    notify_path = tmp_path / "notify.sock"
+    with (
+        TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.3) as vehicle,
+        _socket.socket(_socket.AF_UNIX, _socket.SOCK_DGRAM) as sd,
+    ):
+        vehicle.params["COM_OBL_RC_ACT"].value = 4
+        sd.bind(str(notify_path))
+        sd.settimeout(20.0)
+        env = {**os.environ, "NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "1000000"}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rtdpd", "serve", "--config", str(config_file)], env=env, stderr=subprocess.DEVNULL
+        )
+        try:
+            seen = ""
+            while "READY=1" not in seen or "WATCHDOG=1" not in seen:
+                seen += (await asyncio.to_thread(sd.recv, 4096)).decode() + "\n"
+            proc.send_signal(signal.SIGTERM)
+            while "STOPPING=1" not in seen:
+                seen += (await asyncio.to_thread(sd.recv, 4096)).decode() + "\n"
+            assert await asyncio.to_thread(proc.wait, 20) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)

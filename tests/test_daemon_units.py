@@ -93,3 +93,38 @@ async def test_bad_requests_get_clear_errors_and_change_nothing(raw: bytes, frag
     reply = await handle_request(daemon, raw)
     assert reply["ok"] is False and fragment in reply["error"]
     assert daemon.state is State.IDLE and daemon.mission is None
+
+
+async def test_serial_power_sensor_through_a_pty(tmp_path: Path) -> None:
+    import asyncio
+    import dataclasses
+    import os
+    import tty
+
+    from rtdpd.config import PowerConfig
+    from rtdpd.io.power import SerialPower
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = tmp_path / "ttyUSB0"
+    link.symlink_to(os.ttyname(slave))
+    sensor = SerialPower(dataclasses.replace(PowerConfig(), backend="serial", port=str(link)))
+    await sensor.start()
+    try:
+        await asyncio.sleep(0.3)
+        os.write(master, b"16.4,12.5\ngarbage\n16.3,-1\n")
+        for _ in range(50):
+            await asyncio.sleep(0.05)
+            if sensor.bad_lines and sensor.latest is not None and sensor.latest.voltage_v == 16.3:
+                break
+        assert sensor.bad_lines == 1 and "'garbage' does not match" in (sensor.last_error or "")
+        assert sensor.latest is not None and sensor.latest.current_a is None  # -1: unknown, not negative power
+        os.close(master)  # unplugged
+        for _ in range(50):
+            await asyncio.sleep(0.05)
+            if sensor.last_error and "ttyUSB0" in sensor.last_error:
+                break
+        assert "ttyUSB0" in (sensor.last_error or "")
+    finally:
+        await sensor.close()
+        os.close(slave)

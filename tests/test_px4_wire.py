@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from rtdpd.sim.vehicle.geo import GeoReference
+from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.vehicle.px4 import PARAM_INT32, PARAM_REAL32, Mode, Param, default_params
 
 

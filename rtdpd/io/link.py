@@ -48,6 +48,8 @@ class VehicleState:
     in_air: bool = False
     flight_mode: str = "UNKNOWN"
     relative_altitude_m: float = math.nan
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
 
 
 class MavsdkLink:
@@ -197,6 +199,7 @@ class MavsdkLink:
         async def altitude() -> None:
             async for pos in self.telemetry.subscribe_position():
                 self.state.relative_altitude_m = pos.relative_altitude_m
+                self.state.lat_deg, self.state.lon_deg = pos.latitude_deg, pos.longitude_deg
 
         await asyncio.gather(armed(), in_air(), altitude())
 

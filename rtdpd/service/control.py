@@ -48,7 +48,24 @@ def _number(req: dict[str, Any], key: str, lo: float, hi: float, default: float 
     return float(v)
 
 
-def _goal(req: dict[str, Any]) -> tuple[float, float]:
+def _goal(req: dict[str, Any], daemon: Daemon | None = None) -> tuple[float, float]:
+    if "goal_gps" in req:
+        if "goal" in req:
+            raise RequestError("give 'goal' or 'goal_gps', not both")
+        gps = req["goal_gps"]
+        if (
+            not isinstance(gps, list)
+            or len(gps) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in gps)
+        ):
+            raise RequestError(f"'goal_gps' must be [latitude_deg, longitude_deg], got {gps!r}")
+        if not (-90.0 <= gps[0] <= 90.0 and -180.0 <= gps[1] <= 180.0):
+            raise RequestError(f"'goal_gps' is not a position on Earth: {gps!r}")
+        assert daemon is not None
+        north, east = daemon.goal_from_gps(float(gps[0]), float(gps[1]))
+        if math.hypot(north, east) > 100_000:
+            raise RequestError(f"'goal_gps' is {math.hypot(north, east) / 1000:.0f} km away; at most 100 km")
+        return north, east
     g = req.get("goal")
     if not isinstance(g, list) or len(g) != 2:
         raise RequestError(f"'goal' must be [north_m, east_m], got {g!r}")
@@ -68,8 +85,8 @@ def _flag(req: dict[str, Any], key: str) -> bool:
 
 
 _KEYS = {
-    "mission.start": {"cmd", "lambda", "goal", "alt", "takeoff", "release_at_goal", "land"},
-    "mission.goal": {"cmd", "goal"},
+    "mission.start": {"cmd", "lambda", "goal", "goal_gps", "alt", "takeoff", "release_at_goal", "land"},
+    "mission.goal": {"cmd", "goal", "goal_gps"},
     "mission.lambda": {"cmd", "lambda"},
     "mission.abort": {"cmd"},
     "status": {"cmd"},
@@ -96,7 +113,7 @@ async def handle_request(daemon: Daemon, raw: bytes) -> dict[str, Any]:
         if cmd == "mission.start":
             mreq = MissionRequest(
                 lam=_number(req, "lambda", 0.0, 1.0, daemon.cfg.planner.default_lambda),
-                goal_ne_m=_goal(req),
+                goal_ne_m=_goal(req, daemon),
                 altitude_m=_number(req, "alt", 1.0, 500.0, daemon.cfg.service.takeoff_altitude_m),
                 takeoff=_flag(req, "takeoff"),
                 release_at_goal=_flag(req, "release_at_goal"),
@@ -105,7 +122,7 @@ async def handle_request(daemon: Daemon, raw: bytes) -> dict[str, Any]:
             daemon.start_mission(mreq)
             return {"ok": True, "state": daemon.state.value}
         if cmd == "mission.goal":
-            daemon.set_goal(_goal(req))
+            daemon.set_goal(_goal(req, daemon))
             return {"ok": True}
         if cmd == "mission.lambda":
             daemon.set_lambda(_number(req, "lambda", 0.0, 1.0))

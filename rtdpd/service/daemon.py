@@ -33,6 +33,7 @@ from rtdpd.io.gripper import Gripper, GripperError, open_gripper
 from rtdpd.io.link import MavsdkLink
 from rtdpd.io.power import EnergyCounter, open_power
 from rtdpd.mission import MissionSettings, Phase, PhaseChanged, PlanFailed, Replanned, Setpoint, TransportMission
+from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
 
 
@@ -140,6 +141,7 @@ class Daemon:
             asyncio.create_task(self._setpoint_loop(), name="setpoint-loop"),
             asyncio.create_task(self._reconnect_guard(), name="reconnect-guard"),
         ]
+        self._loop = asyncio.get_running_loop()
         self._watchdog_thread = threading.Thread(target=self._watchdog, name="rtdpd-watchdog", daemon=True)
         self._watchdog_thread.start()
 
@@ -181,6 +183,19 @@ class Daemon:
         self.mission = None
         self._set_state(State.TAKEOFF if req.takeoff else State.STARTING, "mission accepted")
         self._fly_task = asyncio.create_task(self._fly(req), name="mission")
+
+    def goal_from_gps(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """A WGS-84 goal as metres north, east of the mission start (or of here, before one)."""
+        st, s = self.link.state, self.link.sample
+        if not (math.isfinite(st.lat_deg) and math.isfinite(st.lon_deg)) or s is None:
+            raise MissionRefused("no global position from the vehicle yet: give the goal as north,east metres")
+        here = GeoReference(st.lat_deg, st.lon_deg, 0.0)
+        north, east, _ = here.to_local(lat_deg, lon_deg, 0.0)
+        m = self.mission
+        if m is not None and m.start_ned is not None and self.state not in (State.IDLE, State.ABORTED):
+            north += s.position_ned_m[0] - m.start_ned[0]
+            east += s.position_ned_m[1] - m.start_ned[1]
+        return north, east
 
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
         if self.mission is None or self.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
@@ -480,9 +495,12 @@ class Daemon:
                 continue
             self._watchdog_fired = stalled
             self.setpoint = None
+            self.state, self.reason = State.ABORTED, f"watchdog: {stalled}"
             self.log("watchdog.hold", reason=stalled)
+            # Stop MAVSDK's automatic re-send as soon as the loop can run (it may be the stuck
+            # part): a stale set-point reaching PX4 later would put it back in OFFBOARD.
+            asyncio.run_coroutine_threadsafe(self._safe_hold(f"watchdog: {stalled}"), self._loop)
             try:
                 self.link.hold_now()
-            except Exception as exc:
+            except Exception as exc:  # any failure: nothing else is left to try from here
                 self.log("watchdog.hold_failed", error=str(exc))
-            self.state, self.reason = State.ABORTED, f"watchdog: {stalled}"

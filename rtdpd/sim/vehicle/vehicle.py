@@ -44,10 +44,10 @@ from typing import Any
 
 from rtdpd.config import Config
 from rtdpd.physics.atmosphere import G0
+from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
 from rtdpd.sim.shaping import SetpointShaper
 from rtdpd.sim.vehicle import px4
-from rtdpd.sim.vehicle.geo import GeoReference
 from rtdpd.sim.vehicle.link import VehicleLink, mavlink
 from rtdpd.sim.vehicle.px4 import Mode
 
