@@ -20,6 +20,7 @@ import contextlib
 import enum
 import math
 import statistics
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -125,6 +126,9 @@ class Daemon:
 
     async def start(self) -> None:
         """Connect, check the vehicle, and start the background tasks."""
+        # The mission worker and MAVSDK's callbacks are Python threads: hand the GIL over
+        # every millisecond (not every 5) so the set-point loop is never kept waiting long.
+        sys.setswitchinterval(0.001)
         await self.link.connect()
         self.log("link.connected", url=self.cfg.link.url)
         await self.link.wait_healthy(self.cfg.link.health_timeout_s)
@@ -267,6 +271,10 @@ class Daemon:
                 await self._takeoff(req.altitude_m or cfg.service.takeoff_altitude_m)
             planner = Planner.from_config(cfg)
             env = environment_from_config(cfg)
+            # Build the tables this transport needs before the set-point stream starts.
+            distance = math.hypot(*req.goal_ne_m)
+            loop = asyncio.get_running_loop()
+            await loop.run_in_executor(self._executor, planner.replan, 0.0, distance, req.lam, env)
             mission = TransportMission(
                 planner, env, MissionSettings.from_config(cfg), req.lam, req.goal_ne_m, plan_fn=self._plan_fn
             )
