@@ -128,3 +128,18 @@ async def test_serial_power_sensor_through_a_pty(tmp_path: Path) -> None:
     finally:
         await sensor.close()
         os.close(slave)
+
+
+def test_plot_cli_draws_a_flight_log(tmp_path: Path) -> None:
+    from rtdpd.cli import main
+
+    log = FlightLog(tmp_path, "f")
+    for i in range(50):
+        log.write({"t_s": i * 0.1, "phase": "transport", "north_m": i * 0.5, "east_m": 0.0, "v_north_mps": 5.0,
+                   "v_east_mps": 0.0, "sp_north_mps": 5.0, "sp_east_mps": 0.0, "predicted_power_w": 600.0,
+                   "event": "replan at boundary 1" if i % 5 == 0 else None})  # fmt: skip
+    log.close()
+    out = tmp_path / "f.png"
+    assert main(["plot", str(tmp_path / "f.csv"), "-o", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    assert main(["plot", str(tmp_path / "missing.csv"), "-o", str(out)]) == 1
