@@ -51,6 +51,15 @@ class Rig:
         return time.monotonic() - t0
 
 
+def write_config(tmp_path: Path, cfg: Config) -> Path:
+    """The YAML a separate ``rtdpd serve`` process reads for this rig."""
+    path = tmp_path / "rtdpd.yaml"
+    link = {"url": cfg.link.url, "health_timeout_s": cfg.link.health_timeout_s}
+    service = {"socket_path": cfg.service.socket_path, "log_dir": cfg.service.log_dir}
+    path.write_text(yaml.safe_dump({"link": link, "service": service}))
+    return path
+
+
 def rig_config(tmp_path: Path, port: int) -> Config:
     cfg = replace_in(Config(), "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=20.0, connect_timeout_s=10.0)
     return replace_in(cfg, "service", socket_path=str(tmp_path / "rtdpd.sock"), log_dir=str(tmp_path / "flights"))
@@ -167,15 +176,7 @@ async def test_watchdog_holds_when_the_planner_hangs(rig: Rig) -> None:
 async def test_sigkill_leaves_the_vehicle_to_px4_and_a_readable_log(tmp_path: Path) -> None:
     port = free_udp_port()
     cfg = rig_config(tmp_path, port)
-    config_file = tmp_path / "rtdpd.yaml"
-    config_file.write_text(
-        yaml.safe_dump(
-            {
-                "link": {"url": cfg.link.url, "health_timeout_s": 20.0},
-                "service": {"socket_path": cfg.service.socket_path, "log_dir": cfg.service.log_dir},
-            }
-        )
-    )
+    config_file = write_config(tmp_path, cfg)
     vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.5)
     vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land
     vehicle.start()
@@ -265,15 +266,7 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
 
     port = free_udp_port()
     cfg = rig_config(tmp_path, port)
-    config_file = tmp_path / "rtdpd.yaml"
-    config_file.write_text(
-        yaml.safe_dump(
-            {
-                "link": {"url": cfg.link.url},
-                "service": {"socket_path": cfg.service.socket_path, "log_dir": cfg.service.log_dir},
-            }
-        )
-    )
+    config_file = write_config(tmp_path, cfg)
     notify_path = tmp_path / "notify.sock"
     with (
         TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.3) as vehicle,
