@@ -32,7 +32,6 @@ from rtdpd.errors import PlanInfeasible
 from rtdpd.physics.trim import ReducedModel
 
 _EPS = 1e-12
-_GRID_SNAP = 1e-9
 #: Start speeds are resolved to Δv / START_SUBDIVISION (their rows are built with the table).
 START_SUBDIVISION = 4
 

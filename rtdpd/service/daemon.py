@@ -30,7 +30,7 @@ from typing import Any
 from rtdpd.config import Config
 from rtdpd.errors import RtdpdError
 from rtdpd.io.flightlog import FlightLog, new_log_name
-from rtdpd.io.gripper import Gripper, GripperError, open_gripper
+from rtdpd.io.gripper import Gripper, open_gripper
 from rtdpd.io.link import MavsdkLink
 from rtdpd.io.power import EnergyCounter, open_power
 from rtdpd.mission import MissionSettings, Phase, PhaseChanged, PlanFailed, Replanned, Setpoint, TransportMission
@@ -307,7 +307,7 @@ class Daemon:
             if self.mission is not None:
                 self._summary(self.mission, arrived=False)
             raise
-        except (RtdpdError, GripperError, Exception) as exc:
+        except Exception as exc:  # any failure, ours or MAVSDK's or the gripper's: end safe
             self.log("mission.failed", error=str(exc))
             if self.mission is not None:
                 self._summary(self.mission, arrived=False)
