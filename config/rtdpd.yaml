@@ -58,8 +58,12 @@ mission:                          # the transport logic (simulator and daemon al
   setpoint_lead_s: 1.0            # command the planned speed this far ahead (the velocity loop's lag)
   arrival_tolerance_m: 0.3        # at B when this close ...
   arrival_speed_mps: 0.2          # ... and this slow
-  stale_after_s: 0.5              # bad telemetry: repeat the last set-point this long, then hold
-  max_jump_mps: 40.0              # position steps implying more than this speed are rejected
+  stale_after_s: 0.5              # no trustworthy position this long: the daemon commands PX4 Hold
+  position_tolerance_m: 2.0       # a position this far from the velocity-integrated one is a jump ...
+  position_tolerance_growth_mps: 0.5   # ... plus this much per second since the last good sample
+  frozen_after_m: 0.5             # position unchanged while the velocity says it moved this far: frozen
+  max_goal_distance_m: 5000.0     # goals farther from the vehicle are refused
+  min_battery_percent: 20.0       # a mission is refused below this battery charge (PX4's failsafes act in flight)
 
 payload:                          # Section 3.4: a cube carried below the frame
   attached: true
@@ -94,7 +98,7 @@ vehicle:                          # the PX4-like test vehicle (rtdpd sim-vehicle
   battery_capacity_mah: 5000.0
 
 gripper:                          # the payload gripper (rtdpd.io.gripper)
-  backend: none                   # serial (EPM on an Arduino), mavlink (MAV_CMD_DO_GRIPPER) or none
+  backend: none                   # serial (EPM on an Arduino), mavlink (MAV_CMD_DO_GRIPPER), virtual (tests) or none
   port: ""                        # serial device, e.g. /dev/ttyACM0
   baudrate: 115200
   grab_command: "GRAB\n"           # sent as is ("\n": newline)
@@ -115,6 +119,9 @@ link:                             # the daemon's connection to PX4 (MAVSDK)
   max_offboard_loss_s: 2.0        # refuse to fly if PX4's COM_OF_LOSS_T is longer (or missing)
   safe_offboard_loss_actions: [3, 4]   # COM_OBL_RC_ACT values that end the flight: 3 Return, 4 Land
   telemetry_rate_hz: 30.0         # position/velocity rate asked of PX4
+  lost_after_s: 1.5               # no telemetry this long: the link is lost (judged by age, not MAVSDK's flag)
+  call_timeout_s: 3.0             # every call that waits on the vehicle gives up after this long
+  command_retry_s: 6.0            # arm, take-off, offboard start and Hold are retried within this bound
 
 service:                          # rtdpd serve
   setpoint_rate_hz: 20.0          # offboard set-point rate (10-50 Hz), on a deadline clock
@@ -123,9 +130,11 @@ service:                          # rtdpd serve
   log_dir: /var/lib/rtdpd/flights
   takeoff_altitude_m: 10.0        # transport altitude when a mission asks for a take-off
   log_rate_hz: 10.0               # flight-log rows per second
+  max_connections: 64             # control-socket connections at once (the oldest idle one makes room)
+  idle_timeout_s: 5.0             # a control connection that sends no request this long is closed
 
 power:                            # battery / power sensor (rtdpd.io.power)
-  backend: mavlink                # mavlink (BATTERY_STATUS via MAVSDK), serial, or none
+  backend: mavlink                # mavlink (BATTERY_STATUS via MAVSDK), serial, virtual (tests) or none
   port: ""                        # serial sensor device, e.g. /dev/ttyUSB0
   baudrate: 115200
   line_format: "{voltage},{current}"   # one reading per line, volts and amperes

@@ -16,15 +16,11 @@ from typing import NoReturn
 
 from rtdpd import __version__
 from rtdpd.config import Config, load_config, replace_in
-from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError
+from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError, UsageError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
-
-
-class UsageError(RtdpdError):
-    """A command-line flag has a value the command cannot use."""
 
 
 class _Parser(argparse.ArgumentParser):

@@ -138,7 +138,11 @@ class MissionConfig:
     arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
     arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
     stale_after_s: float = _num(0.5, 0.05, 10.0, unit="s")
-    max_jump_mps: float = _num(40.0, 1.0, 1000.0, unit="m/s")
+    position_tolerance_m: float = _num(2.0, 0.1, 100.0, unit="m")
+    position_tolerance_growth_mps: float = _num(0.5, 0.0, 10.0, unit="m/s")
+    frozen_after_m: float = _num(0.5, 0.05, 50.0, unit="m")
+    max_goal_distance_m: float = _num(5000.0, 1.0, 100_000.0, unit="m")
+    min_battery_percent: float = _num(20.0, 0.0, 100.0, unit="%")
 
 
 @dataclass(frozen=True)
@@ -199,7 +203,7 @@ class EnvironmentConfig:
 class GripperConfig:
     """The payload gripper (Section 5's EPM on an Arduino), see rtdpd.io.gripper."""
 
-    backend: str = _choice("none", ("serial", "mavlink", "none"))
+    backend: str = _choice("none", ("serial", "mavlink", "virtual", "none"))
     port: str = ""
     baudrate: int = _num(115200, 300, 4_000_000, unit="baud")
     grab_command: str = "GRAB\n"
@@ -224,6 +228,9 @@ class LinkConfig:
     max_offboard_loss_s: float = _num(2.0, 0.1, 10.0, unit="s")
     safe_offboard_loss_actions: tuple[int, ...] = field(default=(3, 4), metadata={"lo": 0, "hi": 7})
     telemetry_rate_hz: float = _num(30.0, 1.0, 100.0, unit="Hz")
+    lost_after_s: float = _num(1.5, 0.2, 30.0, unit="s")
+    call_timeout_s: float = _num(3.0, 0.5, 60.0, unit="s")
+    command_retry_s: float = _num(6.0, 0.5, 60.0, unit="s")
 
 
 @dataclass(frozen=True)
@@ -236,13 +243,15 @@ class ServiceConfig:
     log_dir: str = "/var/lib/rtdpd/flights"
     takeoff_altitude_m: float = _num(10.0, 1.0, 500.0, unit="m")
     log_rate_hz: float = _num(10.0, 1.0, 100.0, unit="Hz")
+    max_connections: int = _num(64, 1, 4096)
+    idle_timeout_s: float = _num(5.0, 0.1, 3600.0, unit="s")
 
 
 @dataclass(frozen=True)
 class PowerConfig:
     """The battery / power sensor logged beside every flight (rtdpd.io.power)."""
 
-    backend: str = _choice("mavlink", ("mavlink", "serial", "none"))
+    backend: str = _choice("mavlink", ("mavlink", "serial", "virtual", "none"))
     port: str = ""
     baudrate: int = _num(115200, 300, 4_000_000, unit="baud")
     line_format: str = "{voltage},{current}"

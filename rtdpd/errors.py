@@ -1,4 +1,32 @@
-"""The exceptions rtdpd raises: one base class, each message a pilot can act on."""
+"""Every exception rtdpd raises on purpose: one tree, each message a pilot can act on.
+
+::
+
+    RtdpdError
+    ├── InvalidArgument      a value passed to a function is outside its domain (also a ValueError)
+    ├── ConfigError          a configuration value or file; ``path`` names the key (also a ValueError)
+    ├── UsageError           a command-line flag
+    ├── PhysicsError         a physics routine got input outside its domain (also a ValueError)
+    ├── PlanInfeasible       no velocity profile satisfies the airframe's limits
+    ├── SimulationError      the closed-loop simulation did not arrive
+    ├── PlotError            matplotlib is missing or a figure cannot be written
+    ├── MissionRefused       a control request the daemon cannot carry out now
+    ├── RequestError         a malformed control-socket request; the message names the field
+    ├── ControlError         the CLI cannot reach the daemon
+    ├── DaemonConflict       another live daemon owns the control socket or the autopilot link
+    ├── LinkError            the autopilot cannot be reached, is not ready, or did not answer
+    │   ├── LinkTimeout      a call that waits on the vehicle ran out of time
+    │   └── UnsafeVehicleConfig  PX4 parameters that would keep a lost vehicle flying
+    ├── DeviceError          a hardware backend beside the autopilot
+    │   ├── GripperError     the gripper did not do what it was told
+    │   └── PowerSensorError a power reading could not be understood or the sensor failed
+    ├── FlightLogError       the flight log cannot be written or read
+    └── VehicleLinkError     the test vehicle cannot open or use its endpoint
+
+Code outside this module raises only these (``InvalidArgument`` where a plain
+``ValueError`` would otherwise be raised), so a caller can catch ``RtdpdError`` and know it
+holds a message written for a person.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +35,16 @@ class RtdpdError(Exception):
     """Base of every error rtdpd raises on purpose."""
 
 
-class ConfigError(RtdpdError, ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range.
+class InvalidArgument(RtdpdError, ValueError):
+    """A value passed to a function is outside its domain; the message names it."""
 
-    ``path`` is the dotted key path (``planner.horizon_stages``) so the message can
-    point at the line to fix.
+
+class ConfigError(RtdpdError, ValueError):
+    """A configuration value is missing, unknown, of the wrong type or out of range, or the
+    file itself cannot be read.
+
+    ``path`` is the dotted key path (``planner.horizon_stages``), a line (``line 3``) or
+    ``(file)``, so the message can point at what to fix.
     """
 
     def __init__(self, path: str, problem: str, source: str | None = None) -> None:
@@ -22,9 +55,69 @@ class ConfigError(RtdpdError, ValueError):
         super().__init__(f"{where}{path}: {problem}")
 
 
+class UsageError(RtdpdError):
+    """A command-line flag has a value the command cannot use."""
+
+
 class PhysicsError(RtdpdError, ValueError):
     """A physics routine got input outside its domain or did not converge."""
 
 
 class PlanInfeasible(RtdpdError):
     """No velocity profile satisfies the airframe's limits for the requested sweep."""
+
+
+class SimulationError(RtdpdError):
+    """A closed-loop simulation did not reach B within ``sim.timeout_s``."""
+
+
+class PlotError(RtdpdError):
+    """A figure cannot be drawn (matplotlib missing) or written."""
+
+
+class MissionRefused(RtdpdError):
+    """A control request the daemon cannot carry out now; the message says why."""
+
+
+class RequestError(RtdpdError):
+    """A control request that is malformed; the message names the field."""
+
+
+class ControlError(RtdpdError):
+    """The CLI cannot reach the daemon; the message says where it looked."""
+
+
+class DaemonConflict(RtdpdError):
+    """Another live ``rtdpd serve`` owns the control socket or the autopilot link."""
+
+
+class LinkError(RtdpdError):
+    """The autopilot cannot be reached or is not ready; the message says which check failed."""
+
+
+class LinkTimeout(LinkError):
+    """A call that waits on the vehicle did not complete in time; the message names it."""
+
+
+class UnsafeVehicleConfig(LinkError):
+    """PX4 parameters that make an unattended transport unsafe; the message says what to set."""
+
+
+class DeviceError(RtdpdError):
+    """A hardware backend beside the autopilot (gripper, power sensor) failed."""
+
+
+class GripperError(DeviceError):
+    """The gripper did not do what it was told; the message says what to check."""
+
+
+class PowerSensorError(DeviceError):
+    """A power reading could not be understood (the message quotes the line) or the sensor failed."""
+
+
+class FlightLogError(RtdpdError):
+    """The flight log cannot be written or read; the path and the reason say what to fix."""
+
+
+class VehicleLinkError(RtdpdError):
+    """The test vehicle cannot open or use its endpoint."""

@@ -12,15 +12,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import PlotError
 
 if TYPE_CHECKING:
     from rtdpd.planner import JourneyResult, TransitionTables
     from rtdpd.sim import SimResult
-
-
-class PlotError(RtdpdError):
-    """A figure could not be drawn or written."""
 
 
 def _pyplot() -> Any:

@@ -52,7 +52,7 @@ def test_one_replan_per_boundary_on_a_noisy_non_monotonic_trace() -> None:
 def test_a_jump_over_several_boundaries_replans_once() -> None:
     m = _mission()
     m.step(_sample(0.0, 0.0))
-    out = m.step(_sample(0.1, 3.5, v=8.0))
+    out = m.step(_sample(0.7, 3.5, v=7.0))  # a slow telemetry gap: 0.7 s between samples
     passed = [e for e in out.events if isinstance(e, BoundariesPassed)]
     assert len(passed) == 1 and (passed[0].first, passed[0].last) == (1, 3)
     assert [e.boundary for e in out.events if isinstance(e, Replanned)] == [3]
@@ -61,7 +61,7 @@ def test_a_jump_over_several_boundaries_replans_once() -> None:
 def test_setpoint_holds_track_and_altitude() -> None:
     m = _mission(goal=(100.0, 0.0))
     m.step(_sample(0.0, 0.0))
-    sp = m.step(_sample(0.1, 0.2, east=2.0, down=-9.0)).setpoint.velocity_ned_mps
+    sp = m.step(_sample(1.0, 3.0, east=2.0, down=-9.0)).setpoint.velocity_ned_mps
     kpp, kpz = Config().controller.position_kp, Config().controller.altitude_kp
     assert sp[0] > 0  # along track, towards B
     assert sp[1] == pytest.approx(-kpp * 2.0)  # back onto the track

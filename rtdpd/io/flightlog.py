@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import FlightLogError
 
 COLUMNS: tuple[str, ...] = (
     "t_s",
@@ -44,10 +44,6 @@ COLUMNS: tuple[str, ...] = (
     "sweep_ms",
     "event",
 )
-
-
-class FlightLogError(RtdpdError):
-    """The flight log cannot be written; the path and the reason say what to fix."""
 
 
 def _cell(value: Any) -> str:

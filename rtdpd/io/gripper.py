@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from rtdpd.config import GripperConfig
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import GripperError
 
 try:  # POSIX serial ports report some unplugs through termios, not OSError
     import termios
@@ -32,10 +32,6 @@ try:  # POSIX serial ports report some unplugs through termios, not OSError
     _PORT_ERRORS: tuple[type[BaseException], ...] = (OSError, ValueError, TypeError, termios.error)
 except ImportError:  # pragma: no cover - Windows
     _PORT_ERRORS = (OSError, ValueError, TypeError)
-
-
-class GripperError(RtdpdError):
-    """The gripper did not do what it was told; the message says what to check."""
 
 
 class GripperState(enum.Enum):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rtdpd.config import LinkConfig
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import LinkError, UnsafeVehicleConfig
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -29,14 +29,6 @@ OBL_ACTIONS = {
     6: "Terminate",
     7: "Disarm",
 }
-
-
-class LinkError(RtdpdError):
-    """The autopilot cannot be reached or is not ready; the message says which check failed."""
-
-
-class UnsafeVehicleConfig(RtdpdError):
-    """PX4 parameters that make an unattended transport unsafe; the message says what to set."""
 
 
 @dataclass

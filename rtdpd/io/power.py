@@ -22,13 +22,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from rtdpd.config import PowerConfig
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import PowerSensorError
 
 _NUMBER = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|nan|NaN)"
-
-
-class PowerSensorError(RtdpdError):
-    """A power reading could not be understood; the message quotes the line."""
 
 
 @dataclass(frozen=True)

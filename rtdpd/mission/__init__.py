@@ -1,5 +1,6 @@
 """Mission logic with no I/O: telemetry samples in, velocity set-points and events out."""
 
+from rtdpd.mission.telemetry import GuardSettings, Rejection, TelemetryGuard
 from rtdpd.mission.transport import (
     BoundariesPassed,
     Event,
@@ -8,24 +9,26 @@ from rtdpd.mission.transport import (
     PhaseChanged,
     PlanFailed,
     Replanned,
-    Sample,
-    Setpoint,
     StepResult,
     TelemetryRejected,
     TransportMission,
 )
+from rtdpd.mission.types import Sample, Setpoint
 
 __all__ = [
     "BoundariesPassed",
     "Event",
+    "GuardSettings",
     "MissionSettings",
     "Phase",
     "PhaseChanged",
     "PlanFailed",
+    "Rejection",
     "Replanned",
     "Sample",
     "Setpoint",
     "StepResult",
+    "TelemetryGuard",
     "TelemetryRejected",
     "TransportMission",
 ]

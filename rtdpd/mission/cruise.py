@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 
+from rtdpd.errors import InvalidArgument
 from rtdpd.mission.transport import Event, MissionSettings, Phase, Sample, TransportMission
 from rtdpd.planner import Environment, Planner
 
@@ -27,7 +28,7 @@ class CruiseMission(TransportMission):
         accel_mps2: float,
     ) -> None:
         if not (math.isfinite(cruise_mps) and cruise_mps > 0 and math.isfinite(accel_mps2) and accel_mps2 > 0):
-            raise ValueError(f"cruise speed and acceleration must be > 0, got {cruise_mps!r}, {accel_mps2!r}")
+            raise InvalidArgument(f"cruise speed and acceleration must be > 0, got {cruise_mps!r}, {accel_mps2!r}")
         super().__init__(planner, env, settings, 0.5, goal_ne_m)
         self.cruise_mps = min(cruise_mps, settings.max_speed_mps)
         self.accel_mps2 = accel_mps2

@@ -22,26 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rtdpd.config import Config
-from rtdpd.errors import PlanInfeasible
+from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
+from rtdpd.mission.types import Sample, Setpoint
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One telemetry sample: time (s, monotonic), position and velocity in local NED (m, m/s)."""
-
-    t_s: float
-    position_ned_m: tuple[float, float, float]
-    velocity_ned_mps: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """A velocity set-point in local NED (m/s) with yaw (deg) and why it was chosen."""
-
-    velocity_ned_mps: tuple[float, float, float]
-    yaw_deg: float
-    reason: str
 
 
 class Phase(enum.Enum):
@@ -105,8 +89,7 @@ class MissionSettings:
     arrival_tolerance_m: float = 0.3
     arrival_speed_mps: float = 0.2
     setpoint_lead_s: float = 0.0  # command the planned speed this far ahead in time
-    stale_after_s: float = 0.5  # repeat the last set-point this long, then hold
-    max_jump_mps: float = 40.0  # position steps faster than this are rejected as jumps
+    guard: GuardSettings = field(default_factory=GuardSettings)  # what telemetry is trusted
 
     @classmethod
     def from_config(cls, cfg: Config) -> MissionSettings:
@@ -121,8 +104,12 @@ class MissionSettings:
             arrival_tolerance_m=cfg.mission.arrival_tolerance_m,
             arrival_speed_mps=cfg.mission.arrival_speed_mps,
             setpoint_lead_s=cfg.mission.setpoint_lead_s,
-            stale_after_s=cfg.mission.stale_after_s,
-            max_jump_mps=cfg.mission.max_jump_mps,
+            guard=GuardSettings(
+                stale_after_s=cfg.mission.stale_after_s,
+                position_tolerance_m=cfg.mission.position_tolerance_m,
+                position_tolerance_growth_mps=cfg.mission.position_tolerance_growth_mps,
+                frozen_after_m=cfg.mission.frozen_after_m,
+            ),
         )
 
 
@@ -162,6 +149,7 @@ class TransportMission:
         self.start_ned: tuple[float, float, float] | None = None
         self._rebase_pending = True
         self._last: Sample | None = None
+        self.guard = TelemetryGuard(settings.guard)
         self._last_setpoint = Setpoint((0.0, 0.0, 0.0), yaw_deg, "hold")
         self.plan: PlanResult | None = None
         self.replans = 0
@@ -209,9 +197,9 @@ class TransportMission:
     def step(self, sample: Sample) -> StepResult:
         """Consume one telemetry sample; return the set-point to send now and what happened."""
         events: list[Event] = []
-        problem = self._validate(sample)
-        if problem is not None:
-            events.append(TelemetryRejected(sample.t_s, *problem))
+        rejection = self.guard.check(sample)
+        if rejection is not None:
+            events.append(TelemetryRejected(sample.t_s, rejection.field, rejection.reason))
             return StepResult(self._fallback(sample.t_s), events)
         self._last = sample
         if self.start_ned is None:
@@ -226,24 +214,10 @@ class TransportMission:
 
     # ------------------------------------------------------------------ internals
 
-    def _validate(self, sample: Sample) -> tuple[str, str] | None:
-        values = (sample.t_s, *sample.position_ned_m, *sample.velocity_ned_mps)
-        names = ("time", "north", "east", "down", "v_north", "v_east", "v_down")
-        for name, v in zip(names, values, strict=True):
-            if not math.isfinite(v):
-                return (name, f"not a finite number ({v!r})")
-        prev = self._last
-        if prev is not None:
-            dt = sample.t_s - prev.t_s
-            if dt <= 0:
-                return ("time", f"did not advance ({sample.t_s:.3f} s after {prev.t_s:.3f} s)")
-            step = math.dist(sample.position_ned_m, prev.position_ned_m)
-            if step > self.settings.max_jump_mps * dt + 1.0:
-                return ("position", f"jumped {step:.1f} m in {dt:.3f} s")
-        return None
-
     def _fallback(self, t_s: float) -> Setpoint:
-        if self._last is not None and t_s - self._last.t_s <= self.settings.stale_after_s:
+        """While telemetry is bad: the last set-point for ``stale_after_s``, then a hold (the
+        daemon commands PX4 Hold by then; the simulator has no one else to ask)."""
+        if self._last is not None and t_s - self._last.t_s <= self.settings.guard.stale_after_s:
             return self._last_setpoint
         return Setpoint((0.0, 0.0, 0.0), self.yaw_deg, "hold: no valid telemetry")
 
@@ -391,9 +365,9 @@ class TransportMission:
 
 def _check_lambda(lam: float) -> None:
     if not (isinstance(lam, (int, float)) and math.isfinite(lam) and 0.0 <= lam <= 1.0):
-        raise ValueError(f"lambda must be a number within [0, 1], got {lam!r}")
+        raise InvalidArgument(f"lambda must be a number within [0, 1], got {lam!r}")
 
 
 def _check_goal(goal: tuple[float, float]) -> None:
     if len(goal) != 2 or not all(isinstance(g, (int, float)) and math.isfinite(g) for g in goal):
-        raise ValueError(f"goal must be two finite numbers (metres north, east), got {goal!r}")
+        raise InvalidArgument(f"goal must be two finite numbers (metres north, east), got {goal!r}")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from rtdpd.errors import InvalidArgument
 from rtdpd.planner.planner import ARRIVAL_TOL_M, Planner
 from rtdpd.planner.sweep import PlanResult, SweepMode
 from rtdpd.planner.tables import Environment
@@ -55,7 +56,7 @@ def fly_receding_horizon(
     """Replan at every boundary and execute the first decision, from ``v0_mps`` to rest at the goal."""
     wall = time.perf_counter()
     if not (distance_m > 0.0):
-        raise ValueError(f"distance must be > 0 m, got {distance_m}")
+        raise InvalidArgument(f"distance must be > 0 m, got {distance_m}")
     s = [0.0]
     v = [v0_mps]
     t = [0.0]

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtdpd.config import Config
-from rtdpd.errors import ConfigError, PlanInfeasible
+from rtdpd.errors import ConfigError, InvalidArgument, PlanInfeasible
 from rtdpd.physics.atmosphere import air_density
 from rtdpd.physics.trim import ReducedModel
 from rtdpd.physics.wind import headwind_component, wind_speed_at
@@ -190,7 +190,7 @@ class Planner:
     def _replan(self, v0_mps: float, remaining_m: float, lam: float, env: Environment) -> PlanResult:
         lengths = self.final_lengths(remaining_m, env.interval_m, v0_mps)
         if not lengths:
-            raise ValueError(f"the goal is already reached (remaining {remaining_m:.3f} m)")
+            raise InvalidArgument(f"the goal is already reached (remaining {remaining_m:.3f} m)")
         if len(lengths) > self.final_stages(env, lengths[-1]):
             return sweep(
                 v0_mps,
@@ -215,5 +215,5 @@ class Planner:
         """One finite-stage sweep over the whole journey: the best any planner can do on this model."""
         lengths = self.final_lengths(distance_m, env.interval_m, v0_mps)
         if not lengths:
-            raise ValueError(f"distance must be > 0 m, got {distance_m}")
+            raise InvalidArgument(f"distance must be > 0 m, got {distance_m}")
         return sweep(v0_mps, self.stage_tables(env, lengths), lam, final=True)

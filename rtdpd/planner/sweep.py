@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from rtdpd.errors import PlanInfeasible
+from rtdpd.errors import InvalidArgument, PlanInfeasible
 from rtdpd.planner.tables import TransitionTables, start_row
 
 
@@ -79,17 +79,17 @@ class PlanResult:
 
 def _check_inputs(v0_mps: float, lam: float, stage_tables: Sequence[TransitionTables]) -> None:
     if not math.isfinite(v0_mps) or v0_mps < 0.0:
-        raise ValueError(f"start speed must be a finite speed >= 0 m/s along track, got {v0_mps!r}")
+        raise InvalidArgument(f"start speed must be a finite speed >= 0 m/s along track, got {v0_mps!r}")
     if not (0.0 <= lam <= 1.0):
-        raise ValueError(f"lambda must be within [0, 1], got {lam!r}")
+        raise InvalidArgument(f"lambda must be within [0, 1], got {lam!r}")
     if not stage_tables:
-        raise ValueError("a sweep needs at least one stage")
+        raise InvalidArgument("a sweep needs at least one stage")
     first = stage_tables[0]
     for tab in stage_tables[1:]:
         if tab is not first and (
             tab.grid != first.grid or (tab.energy_norm_j, tab.time_norm_s) != (first.energy_norm_j, first.time_norm_s)
         ):
-            raise ValueError("all stages of a sweep must share one speed grid and one pair of normalisers")
+            raise InvalidArgument("all stages of a sweep must share one speed grid and one pair of normalisers")
 
 
 def sweep(

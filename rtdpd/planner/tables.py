@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rtdpd.errors import PlanInfeasible
+from rtdpd.errors import InvalidArgument, PlanInfeasible
 from rtdpd.physics.trim import ReducedModel
 
 _EPS = 1e-12
@@ -45,7 +45,7 @@ class SpeedGrid:
 
     def __post_init__(self) -> None:
         if not (self.dv_mps > 0 and self.v_max_mps >= self.dv_mps):
-            raise ValueError(f"speed grid needs 0 < dv <= v_max, got dv={self.dv_mps}, v_max={self.v_max_mps}")
+            raise InvalidArgument(f"speed grid needs 0 < dv <= v_max, got dv={self.dv_mps}, v_max={self.v_max_mps}")
 
     @property
     def size(self) -> int:

@@ -20,19 +20,11 @@ import socket
 from pathlib import Path
 from typing import Any
 
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import ControlError, RequestError
 from rtdpd.io.gripper import GripperError
 from rtdpd.service.daemon import Daemon, MissionRefused, MissionRequest
 
 MAX_REQUEST_BYTES = 4096
-
-
-class RequestError(RtdpdError):
-    """A control request that is malformed; the message names the field."""
-
-
-class ControlError(RtdpdError):
-    """The CLI cannot reach the daemon; the message says where it looked."""
 
 
 def _number(req: dict[str, Any], key: str, lo: float, hi: float, default: float | None = None) -> float:
@@ -133,9 +125,7 @@ async def handle_request(daemon: Daemon, raw: bytes) -> dict[str, Any]:
         action = req.get("action")
         if action not in ("grab", "release", "status"):
             raise RequestError(f"'action' must be grab, release or status, got {action!r}")
-        assert daemon.gripper is not None
-        result = await getattr(daemon.gripper, action)()
-        return {"ok": True, "gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
+        return {"ok": True, **(await daemon.gripper_command(action))}
     except (RequestError, MissionRefused, GripperError, ValueError) as exc:
         return {"ok": False, "error": str(exc)}
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rtdpd.config import Config
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import MissionRefused, RtdpdError
 from rtdpd.io.flightlog import FlightLog, new_log_name
 from rtdpd.io.gripper import Gripper, open_gripper
 from rtdpd.io.link import MavsdkLink
@@ -36,10 +36,6 @@ from rtdpd.io.power import EnergyCounter, open_power
 from rtdpd.mission import MissionSettings, Phase, PhaseChanged, PlanFailed, Replanned, Setpoint, TransportMission
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
-
-
-class MissionRefused(RtdpdError):
-    """A control request the daemon cannot carry out now; the message says why."""
 
 
 class State(enum.Enum):
@@ -180,6 +176,9 @@ class Daemon:
             raise MissionRefused(f"goal must be finite metres north, east; got {req.goal_ne_m!r}")
         if math.hypot(*req.goal_ne_m) < self.cfg.mission.arrival_tolerance_m:
             raise MissionRefused("goal is where the vehicle already is")
+        sample = self.link.sample
+        if sample is None or time.monotonic() - sample.t_s > self.cfg.link.lost_after_s:
+            raise MissionRefused("no position telemetry from the vehicle: check the link before starting")
         if not req.takeoff and not self.link.state.in_air:
             raise MissionRefused("the vehicle is on the ground: take off first or pass --takeoff")
         self.request = req
@@ -223,6 +222,13 @@ class Daemon:
                 await task
         await self._safe_hold(reason)
         self._set_state(State.ABORTED, reason)
+
+    async def gripper_command(self, action: str) -> dict[str, Any]:
+        """``grab``, ``release`` or ``status`` on the configured gripper (GripperError on failure)."""
+        if self.gripper is None:
+            raise MissionRefused("the daemon is not connected yet: no gripper")
+        result = await getattr(self.gripper, action)()
+        return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
         s = self.link.sample

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rtdpd.config import Config
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import SimulationError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
@@ -38,10 +38,6 @@ LOG_COLUMNS = (
     "power_w",
     "energy_j",
 )
-
-
-class SimulationError(RtdpdError):
-    """The simulated transport did not reach its goal."""
 
 
 @dataclass(frozen=True)

@@ -18,13 +18,9 @@ os.environ.setdefault("MAVLINK20", "1")  # PX4 and MAVSDK speak MAVLink 2
 
 from pymavlink import mavutil
 
-from rtdpd.errors import RtdpdError
+from rtdpd.errors import VehicleLinkError
 
 mavlink = mavutil.mavlink
-
-
-class VehicleLinkError(RtdpdError):
-    """The test vehicle cannot open or use its UDP endpoint."""
 
 
 def parse_udp_address(text: str) -> tuple[str, int]:

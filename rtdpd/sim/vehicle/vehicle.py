@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rtdpd.config import Config
+from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.physics.atmosphere import G0
 from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
@@ -143,7 +144,7 @@ class TestVehicle:
         seed: int = 0,
     ) -> None:
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
-            raise ValueError(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
+            raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
         self.cfg = cfg
         self.speed_factor = speed_factor
@@ -189,7 +190,7 @@ class TestVehicle:
 
     def start(self) -> TestVehicle:
         if self._thread is not None:
-            raise RuntimeError("the test vehicle is already running")
+            raise VehicleLinkError("the test vehicle is already running")
         self._running.set()
         self._boot_wall = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="rtdpd-test-vehicle", daemon=True)

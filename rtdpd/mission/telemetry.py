@@ -1,0 +1,121 @@
+"""Telemetry you can trust, or none: the check every position sample passes before it steers.
+
+A sample is rejected when a value is not finite, when time does not advance, when the
+position stands still while the velocity says the vehicle moved (a frozen estimator or
+feed), or when it lies away from where the velocity integrated since the last good sample
+puts the vehicle (a jump). The reference is dead reckoning from the last *good* sample, so a
+false position is never adopted later however long it persists; only a position that agrees
+with the vehicle's own velocity is. :meth:`TelemetryGuard.fault` says, for a clock reading,
+whether good telemetry has been missing for longer than ``stale_after_s`` and why; the
+daemon then commands Hold, and PX4's own estimator holds the vehicle.
+
+No I/O and no clock of its own: times are the samples' and the caller's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rtdpd.mission.types import Sample
+
+_NAMES = ("time", "north", "east", "down", "v_north", "v_east", "v_down")
+
+
+@dataclass(frozen=True)
+class GuardSettings:
+    """Tolerances of :class:`TelemetryGuard` (``mission.*`` in the configuration)."""
+
+    stale_after_s: float = 0.5  # no good sample this long: a fault
+    position_tolerance_m: float = 2.0  # allowed distance from the dead-reckoned position ...
+    position_tolerance_growth_mps: float = 0.5  # ... growing this much per second since the last good sample
+    frozen_after_m: float = 0.5  # unchanged position while the velocity integrates to this: frozen
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why one sample was not used: the field at fault and what is wrong with it."""
+
+    t_s: float
+    field: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.field} {self.reason}"
+
+
+class TelemetryGuard:
+    """Accepts or rejects samples one by one; see the module docstring."""
+
+    def __init__(self, settings: GuardSettings | None = None) -> None:
+        self.settings = settings or GuardSettings()
+        self.last_good: Sample | None = None
+        self.last_rejection: Rejection | None = None
+        self.rejected = 0
+        self._last_seen: Sample | None = None  # newest sample with finite values, good or not
+        self._dead_reckoned: tuple[float, float, float] | None = None
+        self._unchanged_since: tuple[float, float, float] | None = None  # position when it stopped changing
+        self._unchanged_m = 0.0  # distance the velocity integrated while the position did not change
+
+    def check(self, sample: Sample) -> Rejection | None:
+        """None when ``sample`` can steer the vehicle; otherwise why not (and it is counted)."""
+        problem = self._problem(sample)
+        if problem is None:
+            self.last_good = sample
+            self._dead_reckoned = sample.position_ned_m
+            self.last_rejection = None
+            return None
+        self.rejected += 1
+        self.last_rejection = Rejection(sample.t_s, *problem)
+        return self.last_rejection
+
+    def fault(self, now_s: float) -> str | None:
+        """Why no trustworthy position has arrived for more than ``stale_after_s`` before
+        ``now_s``, or None while telemetry is good."""
+        good = self.last_good
+        age = math.inf if good is None else now_s - good.t_s
+        if age <= self.settings.stale_after_s:
+            return None
+        rej = self.last_rejection
+        if rej is not None and (good is None or rej.t_s > good.t_s):
+            return f"no trustworthy position for {age:.1f} s: {rej}"
+        if good is None:
+            return "no position telemetry"
+        return f"no position telemetry for {age:.1f} s"
+
+    # ------------------------------------------------------------------ internals
+
+    def _problem(self, sample: Sample) -> tuple[str, str] | None:
+        values = (sample.t_s, *sample.position_ned_m, *sample.velocity_ned_mps)
+        for name, v in zip(_NAMES, values, strict=True):
+            if not math.isfinite(v):
+                return (name, f"is not a finite number ({v!r})")
+        prev = self._last_seen
+        if prev is not None and sample.t_s <= prev.t_s:
+            return ("time", f"did not advance ({sample.t_s:.3f} s after {prev.t_s:.3f} s)")
+        self._last_seen = sample
+        if prev is None or self.last_good is None or self._dead_reckoned is None:
+            return None
+        dt = sample.t_s - prev.t_s
+        # Dead reckoning: the trapezoid of the two velocities, from the last good position on.
+        step = tuple(0.5 * (a + b) * dt for a, b in zip(prev.velocity_ned_mps, sample.velocity_ned_mps, strict=True))
+        self._dead_reckoned = tuple(p + d for p, d in zip(self._dead_reckoned, step, strict=True))  # type: ignore[assignment]
+        moved = math.dist(sample.position_ned_m, prev.position_ned_m)
+        st = self.settings
+        if moved < 1e-4:
+            if self._unchanged_since is None:
+                self._unchanged_since, self._unchanged_m = sample.position_ned_m, 0.0
+            self._unchanged_m += math.hypot(*step)
+            if self._unchanged_m > st.frozen_after_m:
+                return (
+                    "position",
+                    f"is frozen: unchanged while the velocity says {self._unchanged_m:.1f} m were flown",
+                )
+        else:
+            self._unchanged_since, self._unchanged_m = None, 0.0
+        assert self._dead_reckoned is not None
+        error = math.dist(sample.position_ned_m, self._dead_reckoned)
+        allowed = st.position_tolerance_m + st.position_tolerance_growth_mps * (sample.t_s - self.last_good.t_s)
+        if error > allowed:
+            return ("position", f"jumped {error:.1f} m from where the velocity puts the vehicle")
+        return None

@@ -1,0 +1,23 @@
+"""The currency between the mission logic and everything else: samples in, set-points out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One telemetry sample: time (s, monotonic), position and velocity in local NED (m, m/s)."""
+
+    t_s: float
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_mps: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A velocity set-point in local NED (m/s) with yaw (deg) and why it was chosen."""
+
+    velocity_ned_mps: tuple[float, float, float]
+    yaw_deg: float
+    reason: str
