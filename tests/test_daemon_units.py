@@ -83,7 +83,7 @@ def test_systemd_notify(tmp_path: Path) -> None:
             b'{"cmd": "mission.start", "lambda": 0.5, "goal": [10, 0], "takeoff": "yes"}',
             "'takeoff' must be true or false",
         ),
-        (b'{"cmd": "mission.start", "lambda": 0.5, "goal": [10, 0]}', "on the ground: take off first"),
+        (b'{"cmd": "mission.start", "lambda": 0.5, "goal": [10, 0]}', "no position telemetry"),
         (b'{"cmd": "mission.goal", "goal": [1, 2]}', "no transport in flight"),
         (b'{"cmd": "gripper", "action": "wiggle"}', "'action' must be grab, release or status"),
     ],
