@@ -116,3 +116,49 @@ def test_hanging_planner_can_be_injected() -> None:
     m.step(_sample(0.0, 0.0))
     assert calls == [(3.0, 60.0)]
     assert m.phase is Phase.TRANSPORT
+
+
+def test_a_failed_sweep_brakes_at_the_limit_and_never_speeds_up() -> None:
+    """The fallback of a failed sweep is a stop from the speed flown now, not a top-speed profile."""
+    from rtdpd.errors import PlanInfeasible
+
+    cfg = Config()
+    planner = Planner.from_config(cfg)
+    calls = {"n": 0}
+
+    def failing_after_three(v0: float, remaining: float, lam: float, env: object):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise PlanInfeasible("injected")
+        return planner.replan(v0, remaining, lam, environment_from_config(cfg))
+
+    m = _mission(goal=(200.0, 0.0), plan_fn=failing_after_three)
+    a_max = cfg.airframe.max_accel_mps2
+    t, north, v = 0.0, 0.0, 6.0
+    speeds: list[tuple[float, float]] = []
+    v_at_failure = None
+    while t < 20.0:
+        out = m.step(Sample(t, (north, 0.0, -10.0), (v, 0.0, 0.0)))
+        sp = out.setpoint.velocity_ned_mps[0]
+        if m.phase in (Phase.BRAKING, Phase.FAILED):
+            v_at_failure = v if v_at_failure is None else v_at_failure
+            speeds.append((t, sp))
+        v = sp  # a vehicle that follows its set-points exactly
+        north += v * 0.02
+        t += 0.02
+        if m.phase is Phase.FAILED:
+            break
+    assert speeds and v_at_failure is not None and speeds[0][1] <= v_at_failure + 1e-9
+    for (t0, v0), (t1, v1) in zip(speeds, speeds[1:], strict=False):
+        assert v1 <= v0 + 1e-9 or m.phase is Phase.FAILED  # only slower
+        assert v0 - v1 <= a_max * (t1 - t0) + 1e-6  # at the limit, not harder
+    assert m.phase is Phase.FAILED  # stopped, retried from rest, still no plan: holds there
+    assert abs(m.step(Sample(t + 0.02, (north, 0.0, -10.0), (0.0, 0.0, 0.0))).setpoint.velocity_ned_mps[0]) < 0.1
+
+
+def test_lambda_zero_and_one_plan_everywhere(planner: Planner, env) -> None:  # type: ignore[no-untyped-def]
+    for lam in (0.0, 1.0):
+        for v0 in (0.0, 3.3, 11.9):
+            for remaining in (0.7, 5.0, 40.0, 300.0):
+                r = planner.replan(v0, remaining, lam, env)
+                assert np.all(np.isfinite(r.policy_mps)) and math.isfinite(r.cost)

@@ -34,6 +34,8 @@ class Phase(enum.Enum):
     FINAL = "final"  # the goal lies within the horizon: finite-stage sweeps
     ARRIVING = "arriving"  # past the last decision: holding B until settled
     ARRIVED = "arrived"
+    BRAKING = "braking"  # a sweep failed: braking at the airframe's limits to a stop
+    FAILED = "failed"  # stopped, and no plan from rest either: holding where it stopped
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,16 @@ class MissionSettings:
         )
 
 
+@dataclass
+class _Brake:
+    """A stop begun when a sweep failed: from ``v0_mps`` at ``t0_s`` at the acceleration limit."""
+
+    t0_s: float
+    v0_mps: float
+    reason: str
+    retried: bool = False
+
+
 @dataclass(frozen=True)
 class StepResult:
     setpoint: Setpoint
@@ -154,6 +166,9 @@ class TransportMission:
         self.plan: PlanResult | None = None
         self.replans = 0
         self.predicted_energy_j = 0.0  # the model's energy for every interval flown so far
+        self._brake: _Brake | None = None
+        self._now = 0.0
+        self._hold_ne: tuple[float, float] | None = None  # where a failed mission holds
 
     # ------------------------------------------------------------------ commands
 
@@ -202,11 +217,12 @@ class TransportMission:
             events.append(TelemetryRejected(sample.t_s, rejection.field, rejection.reason))
             return StepResult(self._fallback(sample.t_s), events)
         self._last = sample
+        self._now = sample.t_s
         if self.start_ned is None:
             self.start_ned = sample.position_ned_m
         if self._rebase_pending:
             self._rebase(sample, events)
-        if self.phase in (Phase.TRANSPORT, Phase.FINAL):
+        if self.phase in (Phase.TRANSPORT, Phase.FINAL, Phase.BRAKING):
             self._check_crossings(sample, events)
         sp = self._setpoint(sample, events)
         self._last_setpoint = sp
@@ -283,9 +299,9 @@ class TransportMission:
             result = self._plan(v0, remaining, self.lam, self.env)
         except PlanInfeasible as exc:
             events.append(PlanFailed(sample.t_s, str(exc)))
-            self.plan = None
-            self._set_phase(Phase.FINAL, sample.t_s, "plan infeasible: braking to the goal", events)
+            self._start_braking(sample, str(exc), events)
             return
+        self._brake = None
         self.plan = result
         self.predicted_energy_j += float(result.stage_energy_j[0])
         self._plan_origin_s = s_m
@@ -298,6 +314,25 @@ class TransportMission:
             self._set_phase(Phase.FINAL, sample.t_s, "goal within the horizon", events)
         else:
             self._set_phase(Phase.TRANSPORT, sample.t_s, "horizon sweep", events)
+
+    def _start_braking(self, sample: Sample, why: str, events: list[Event]) -> None:
+        """A sweep failed: never fall back to a fast profile; brake from the speed flown now
+        at the airframe's acceleration limit (a stop already begun goes on)."""
+        self.plan = None
+        if self._brake is None:
+            self._brake = _Brake(sample.t_s, max(0.0, self._along_speed(sample)), why)
+        a = self.settings.max_accel_mps2
+        self._set_phase(Phase.BRAKING, sample.t_s, f"plan failed: braking to a stop at {a:g} m/s^2", events)
+
+    def _braking_speed(self, s: float) -> float:
+        """Along-track speed of the stop: down from the speed at the failure at ``max_accel``,
+        and never faster than a stop at B at that rate allows."""
+        brake = self._brake
+        assert brake is not None
+        a = self.settings.max_accel_mps2
+        v = max(0.0, brake.v0_mps - a * (self._now - brake.t0_s))
+        rem = self.distance_m - s
+        return min(v, math.sqrt(2.0 * a * max(0.0, rem)))
 
     def _along_setpoint(self, s: float, v_along: float) -> tuple[float, str]:
         """Along-track speed to command (m/s) and why.
@@ -314,9 +349,8 @@ class TransportMission:
         st = self.settings
         rem = self.distance_m - s
         plan = self.plan
-        if plan is None:  # infeasible plan: the steepest allowed stop towards B
-            v = math.copysign(math.sqrt(2.0 * st.max_accel_mps2 * abs(rem)), rem)
-            return max(-st.max_speed_mps, min(st.max_speed_mps, v)), "braking"
+        if plan is None:
+            return self._braking_speed(s), "braking: no plan"
         q = s + max(0.0, v_along) * st.setpoint_lead_s - self._plan_origin_s
         edges = self._plan_edges
         if plan.mode is SweepMode.HORIZON:
@@ -339,6 +373,12 @@ class TransportMission:
         if self.phase is Phase.IDLE:
             return Setpoint((0.0, 0.0, 0.0), self.yaw_deg, "idle")
         vd = st.altitude_kp * (self.down_hold - sample.position_ned_m[2])
+        if self.phase is Phase.FAILED:
+            assert self._hold_ne is not None
+            n, e, _ = sample.position_ned_m
+            vn, ve = st.position_kp * (self._hold_ne[0] - n), st.position_kp * (self._hold_ne[1] - e)
+            vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+            return Setpoint((vn, ve, vd), self.yaw_deg, "hold: no feasible plan")
         if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
             goal = self.goal_ned
             assert goal is not None
@@ -347,6 +387,7 @@ class TransportMission:
             scale = min(1.0, st.max_speed_mps / max(math.hypot(vn, ve), 1e-12))
             vn, ve = vn * scale, ve * scale
             reason = "hold at B"
+            along = math.nan
         else:
             s, cross = self._along(sample)
             along, reason = self._along_setpoint(s, self._along_speed(sample))
@@ -354,6 +395,8 @@ class TransportMission:
             v_cross = -st.position_kp * cross
             vn = along * u[0] - v_cross * u[1]
             ve = along * u[1] + v_cross * u[0]
+        if self.phase is Phase.BRAKING and along <= 0.0 and abs(self._along_speed(sample)) <= st.arrival_speed_mps:
+            self._stopped_after_failure(sample, events)
         if self.phase in (Phase.FINAL, Phase.ARRIVING):
             err = self.remaining_m
             speed = math.hypot(*sample.velocity_ned_mps[:2])
@@ -361,6 +404,23 @@ class TransportMission:
                 self._set_phase(Phase.ARRIVED, sample.t_s, f"at B within {err:.2f} m", events)
         vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
         return Setpoint((vn, ve, vd), self.yaw_deg, reason)
+
+
+    def _stopped_after_failure(self, sample: Sample, events: list[Event]) -> None:
+        """At rest after a failed sweep: plan once more from here and from rest; if that
+        fails too, hold here (the daemon ends the mission with PX4 Hold)."""
+        brake = self._brake
+        assert brake is not None
+        if self.remaining_m <= self.settings.arrival_tolerance_m:
+            self._brake = None
+            self._set_phase(Phase.ARRIVING, sample.t_s, "stopped at B after a failed plan", events)
+        elif not brake.retried:
+            brake.retried = True
+            self._rebase_pending = True  # the next sample plans a new track from rest
+        else:
+            n, e, _ = sample.position_ned_m
+            self._hold_ne = (n, e)
+            self._set_phase(Phase.FAILED, sample.t_s, f"stopped; no feasible plan: {brake.reason}", events)
 
 
 def _check_lambda(lam: float) -> None:

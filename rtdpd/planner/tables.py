@@ -114,8 +114,14 @@ class TransitionTables:
         return self.grid.speeds
 
     def cost(self, energy_j: ArrayLike, time_s: ArrayLike, lam: float) -> NDArray[np.float64]:
-        """Eq. 7 with the table's normalisers: λ·E/Eₙ + (1−λ)·T/Tₙ (inf stays inf)."""
-        return np.asarray(energy_j) * (lam / self.energy_norm_j) + np.asarray(time_s) * ((1.0 - lam) / self.time_norm_s)
+        """Eq. 7 with the table's normalisers: λ·E/Eₙ + (1−λ)·T/Tₙ.
+
+        An infeasible transition (inf energy and time) costs inf for every λ: at λ = 0 or 1
+        one weight is zero and 0 × inf would be NaN, which would poison every sweep.
+        """
+        with np.errstate(invalid="ignore"):
+            c = np.asarray(energy_j) * (lam / self.energy_norm_j) + np.asarray(time_s) * ((1.0 - lam) / self.time_norm_s)
+        return np.where(np.isnan(c), np.inf, c)
 
     def band_cost(self, lam: float, scale: float = 1.0) -> NDArray[np.float64]:
         """Banded stage cost ``(n, band)`` for λ, times ``scale`` (the terminal stage), cached."""

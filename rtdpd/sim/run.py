@@ -143,6 +143,11 @@ def simulate_transport(
             if mission.phase is Phase.ARRIVED:
                 arrived_t = t
                 break
+            if mission.phase is Phase.FAILED:
+                raise SimulationError(
+                    f"the transport stopped {mission.remaining_m:.1f} m before B at t = {t:.1f} s: "
+                    f"no feasible plan ({failures[-1] if failures else 'no reason given'})"
+                )
             if progress is not None and t >= next_progress:
                 progress(1.0 - mission.remaining_m / max(distance_m, 1e-9))
                 next_progress = t + 0.5
