@@ -3,6 +3,7 @@ goal and λ changes."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -149,7 +150,7 @@ def test_a_failed_sweep_brakes_at_the_limit_and_never_speeds_up() -> None:
         if m.phase is Phase.FAILED:
             break
     assert speeds and v_at_failure is not None and speeds[0][1] <= v_at_failure + 1e-9
-    for (t0, v0), (t1, v1) in zip(speeds, speeds[1:], strict=False):
+    for (t0, v0), (t1, v1) in itertools.pairwise(speeds):
         assert v1 <= v0 + 1e-9 or m.phase is Phase.FAILED  # only slower
         assert v0 - v1 <= a_max * (t1 - t0) + 1e-6  # at the limit, not harder
     assert m.phase is Phase.FAILED  # stopped, retried from rest, still no plan: holds there

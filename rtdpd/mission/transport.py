@@ -405,7 +405,6 @@ class TransportMission:
         vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
         return Setpoint((vn, ve, vd), self.yaw_deg, reason)
 
-
     def _stopped_after_failure(self, sample: Sample, events: list[Event]) -> None:
         """At rest after a failed sweep: plan once more from here and from rest; if that
         fails too, hold here (the daemon ends the mission with PX4 Hold)."""

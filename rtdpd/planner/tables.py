@@ -120,7 +120,8 @@ class TransitionTables:
         one weight is zero and 0 × inf would be NaN, which would poison every sweep.
         """
         with np.errstate(invalid="ignore"):
-            c = np.asarray(energy_j) * (lam / self.energy_norm_j) + np.asarray(time_s) * ((1.0 - lam) / self.time_norm_s)
+            e_term = np.asarray(energy_j) * (lam / self.energy_norm_j)
+            c = e_term + np.asarray(time_s) * ((1.0 - lam) / self.time_norm_s)
         return np.where(np.isnan(c), np.inf, c)
 
     def band_cost(self, lam: float, scale: float = 1.0) -> NDArray[np.float64]:
