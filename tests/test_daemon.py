@@ -28,6 +28,22 @@ from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
 
 
+class EventLog:
+    """The daemon's log(event, level, **fields) calls, kept for assertions; warnings and
+    errors also go to stderr, where pytest shows them for a failing test."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str, dict[str, Any]]] = []
+
+    def __call__(self, event: str, level: str = "info", **fields: Any) -> None:
+        self.events.append((event, level, fields))
+        if level in ("warning", "error", "critical"):
+            print(f"[{level}] {event} {fields}", file=sys.stderr)
+
+    def named(self, event: str) -> list[dict[str, Any]]:
+        return [f for e, _, f in self.events if e == event]
+
+
 @dataclasses.dataclass
 class Rig:
     cfg: Config
@@ -73,7 +89,7 @@ async def rig(tmp_path: Path, request: pytest.FixtureRequest) -> AsyncIterator[R
     vehicle.params["COM_OBL_RC_ACT"].value = 4
     vehicle.start()
     plan_factory = getattr(request, "param", None)
-    daemon = Daemon(cfg, plan_fn=plan_factory() if plan_factory else None)
+    daemon = Daemon(cfg, log=EventLog(), plan_fn=plan_factory() if plan_factory else None)
     server = ControlServer(daemon, cfg.service.socket_path)
     await daemon.start()
     await server.start()
@@ -164,7 +180,7 @@ async def test_watchdog_holds_when_the_planner_hangs(rig: Rig) -> None:
     while rig.vehicle.mode is Mode.OFFBOARD:
         assert time.monotonic() - t0 < 30.0, "the vehicle never left OFFBOARD"
         await asyncio.sleep(0.01)
-    hang_seen = rig.daemon._mission_busy_since  # still stuck in the planner
+    hang_seen = rig.daemon._busy_since  # still stuck in the planner
     try:
         assert rig.vehicle.mode is Mode.HOLD and "planner stalled" in rig.daemon.reason
         assert hang_seen is not None

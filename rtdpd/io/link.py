@@ -1,22 +1,41 @@
-"""The daemon's link to PX4 through MAVSDK (``mavsdk`` ≥ 4, ``mavsdk.asyncio``).
+"""The daemon's link to PX4 through MAVSDK (``mavsdk`` ≥ 4, the native binding).
 
-Connects as a companion computer, waits for health naming the checks that fail, refuses an
-autopilot whose offboard-loss settings would keep an unattended vehicle flying, keeps the
-newest position sample, and offers the few commands the daemon needs. A synchronous Hold is
-kept ready for the watchdog thread, which must act when the event loop itself is stuck.
+What this module guarantees the daemon:
+
+* **Every call that waits on the vehicle has a timeout** (``link.call_timeout_s``) and runs
+  on daemon threads (:mod:`rtdpd.io.calls`), so neither a stuck call nor shutdown can hang.
+* **Commands that need an acknowledgement are retried within a bound** (arm, take-off,
+  offboard start, Hold, land: ``link.command_retry_s``), stopping as soon as the vehicle shows
+  the effect, because at 50 % packet loss one command in four loses its ACK.
+* **The link is judged by the age of telemetry**, not MAVSDK's heartbeat flag, which flaps
+  under packet loss. MAVSDK's callbacks write the newest telemetry into a
+  :class:`VehicleCache` from its own threads; the loop and the watchdog read consistent
+  :class:`VehicleSnapshot` objects, so a stuck event loop cannot make the watchdog blind.
+* **The flight mode is trusted only when fresh**: reported by a heartbeat received since
+  telemetry last resumed after an outage. A Hold commanded on a stale belief would cancel
+  the Land or Return that PX4 began while the link was down.
+* **One mission, one set-point stream** (:class:`OffboardStream`): its own MAVSDK Offboard
+  plugin and its own sender thread. Destroying the plugin ends MAVSDK's automatic 20 Hz
+  re-send without any mode command — the only way to go silent without overriding PX4 —
+  and a stream once silenced can never speak again, so an old mission cannot reach PX4.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import math
+import socket
+import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rtdpd.config import LinkConfig
-from rtdpd.errors import LinkError, UnsafeVehicleConfig
+from rtdpd.errors import DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
+from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -30,95 +49,419 @@ OBL_ACTIONS = {
     7: "Disarm",
 }
 
+#: MAVSDK results that mean PX4 (or MAVSDK's own checks) refused: retrying will not help.
+_FINAL_RESULTS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "COMMAND_DENIED_LANDED_STATE_UNKNOWN",
+                  "NO_SETPOINT_SET", "UNSUPPORTED", "INVALID_ARGUMENT", "PARAMETER_ERROR"}  # fmt: skip
 
-@dataclass
-class VehicleState:
-    """What the daemon tracks of the vehicle besides position."""
+Log = Callable[..., None]
 
-    connected: bool = False
+
+def _quiet(event: str, **kw: Any) -> None:
+    return None
+
+
+# --------------------------------------------------------------------------- telemetry cache
+
+
+@dataclass(frozen=True)
+class VehicleSnapshot:
+    """The vehicle as last reported, read at ``now_s`` (monotonic)."""
+
+    now_s: float
+    lost_after_s: float
+    sample: Sample | None = None
+    flight_mode: str = "UNKNOWN"
+    mode_t_s: float = -math.inf  # when a heartbeat last reported the mode
+    regained_t_s: float = -math.inf  # when telemetry last resumed after an outage
     armed: bool = False
     in_air: bool = False
-    flight_mode: str = "UNKNOWN"
     relative_altitude_m: float = math.nan
     lat_deg: float = math.nan
     lon_deg: float = math.nan
+    battery_pct: float | None = None
+    battery_v: float | None = None
+
+    @property
+    def telemetry_age_s(self) -> float:
+        return math.inf if self.sample is None else self.now_s - self.sample.t_s
+
+    @property
+    def alive(self) -> bool:
+        """Telemetry is arriving (the only honest test of a link under packet loss)."""
+        return self.telemetry_age_s <= self.lost_after_s
+
+    @property
+    def mode_trusted(self) -> bool:
+        """The mode comes from a heartbeat received since the link last came back."""
+        return self.alive and self.mode_t_s >= self.regained_t_s and math.isfinite(self.mode_t_s)
+
+    def in_mode(self, *names: str) -> bool:
+        return self.mode_trusted and self.flight_mode in names
+
+
+class VehicleCache:
+    """Newest telemetry, written by MAVSDK's callback threads, read by anyone."""
+
+    def __init__(self, lost_after_s: float, on_sample: Callable[[], None] | None = None) -> None:
+        self._lock = threading.Lock()
+        self._snap = VehicleSnapshot(0.0, lost_after_s)
+        self._on_sample = on_sample
+        self.samples = 0
+
+    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
+        with self._lock:
+            snap = self._snap
+        return replace(snap, now_s=time.monotonic() if now_s is None else now_s)
+
+    def _update(self, **fields: Any) -> None:
+        with self._lock:
+            self._snap = replace(self._snap, **fields)
+
+    def position_velocity(self, pv: Any) -> None:
+        now = time.monotonic()
+        p, v = pv.position, pv.velocity
+        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s))
+        with self._lock:
+            old = self._snap
+            fields: dict[str, Any] = {"sample": sample}
+            if old.sample is not None and now - old.sample.t_s > old.lost_after_s:
+                fields["regained_t_s"] = now  # an outage ended: modes heard before it are stale
+            self._snap = replace(old, **fields)
+            self.samples += 1
+        if self._on_sample is not None:
+            self._on_sample()
+
+    def flight_mode(self, mode: Any) -> None:
+        self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=time.monotonic())
+
+    def armed(self, value: Any) -> None:
+        self._update(armed=bool(value))
+
+    def in_air(self, value: Any) -> None:
+        self._update(in_air=bool(value))
+
+    def position(self, pos: Any) -> None:
+        self._update(relative_altitude_m=pos.relative_altitude_m, lat_deg=pos.latitude_deg, lon_deg=pos.longitude_deg)
+
+    def battery(self, b: Any) -> None:
+        pct = b.remaining_percent
+        volts = b.voltage_v
+        self._update(
+            battery_pct=float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None,
+            battery_v=float(volts) if volts is not None and math.isfinite(volts) and volts > 0 else None,
+        )
+
+
+# --------------------------------------------------------------------------- set-point stream
+
+
+class OffboardStream:
+    """One mission's velocity set-points to PX4.
+
+    :meth:`post` never blocks: the newest set-point wins and a sender thread of its own hands
+    it to MAVSDK, so a slow serial port or a stuck MAVSDK call delays only that thread (the
+    watchdog sees its :attr:`last_send_s` age). :meth:`silence` destroys the MAVSDK Offboard
+    plugin, which ends MAVSDK's 20 Hz re-send of the last set-point, and stops the thread.
+    """
+
+    def __init__(self, system: Any, name: str = "rtdpd-setpoints") -> None:
+        from mavsdk.plugins.offboard import Offboard
+
+        self._plugin: Any = Offboard(system)
+        self._cond = threading.Condition()
+        self._pending: tuple[tuple[float, float, float], float] | None = None
+        self._silenced = False
+        self.send_times: list[float] = []  # completed sends (monotonic), appended by the sender thread
+        self.last_send_s: float | None = None
+        self.errors = 0
+        self.last_error: str | None = None
+        self._first_sent = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    @property
+    def silenced(self) -> bool:
+        return self._silenced
+
+    def post(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
+        with self._cond:
+            if self._silenced:
+                return
+            self._pending = (velocity_ned, yaw_deg)
+            self._cond.notify()
+
+    def _run(self) -> None:
+        from mavsdk.plugins.offboard import VelocityNedYaw
+
+        while True:
+            with self._cond:
+                while self._pending is None and not self._silenced:
+                    self._cond.wait()
+                if self._silenced:
+                    return
+                (vn, ve, vd), yaw = self._pending  # type: ignore[misc]
+                self._pending = None
+                plugin = self._plugin
+            try:
+                plugin.set_velocity_ned(VelocityNedYaw(vn, ve, vd, yaw))
+            except Exception as exc:  # a MAVSDK error or a destroyed plugin: counted, never fatal here
+                self.errors += 1
+                self.last_error = str(exc)
+                continue
+            now = time.monotonic()
+            self.last_send_s = now
+            self.send_times.append(now)
+            self._first_sent.set()
+
+    async def wait_first_send(self, timeout_s: float) -> None:
+        ok = await asyncio.to_thread(self._first_sent.wait, timeout_s)
+        if not ok:
+            raise LinkTimeout(
+                f"the first set-point did not go out within {timeout_s:g} s ({self.last_error or 'no error'})"
+            )
+
+    def start_call(self) -> Callable[[], Any]:
+        """The blocking ``offboard.start()`` of this stream's plugin (for :meth:`MavsdkLink.command`)."""
+        return self._plugin.start
+
+    def silence(self) -> None:
+        """Stop for good, from any thread: no more sends from us or from MAVSDK's re-send."""
+        with self._cond:
+            if self._silenced:
+                return
+            self._silenced = True
+            self._cond.notify()
+        self._thread.join(1.0)
+        with contextlib.suppress(Exception):
+            self._plugin.destroy()
+
+
+# --------------------------------------------------------------------------- the link
+
+
+def check_link_free(url: str) -> None:
+    """Refuse a ``udpin://HOST:PORT`` link another process already listens on.
+
+    MAVSDK would share the port and two daemons would both command the vehicle; a second
+    ``serve`` must stop here and say so. Serial ports are left to the control-socket lock.
+    """
+    if not url.startswith("udpin://") and not url.startswith("udp://"):
+        return
+    host, _, port_text = url.split("://", 1)[1].rpartition(":")
+    try:
+        port = int(port_text)
+    except ValueError:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host or "0.0.0.0", port))
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise DaemonConflict(
+                    f"UDP port {port} of the autopilot link {url} is already in use: another rtdpd serve "
+                    "(or another MAVLink program) owns the link; stop it first"
+                ) from None
 
 
 class MavsdkLink:
-    def __init__(self, cfg: LinkConfig) -> None:
+    """Connection, health, safety checks and commands; see the module docstring."""
+
+    def __init__(self, cfg: LinkConfig, log: Log | None = None) -> None:
         self.cfg = cfg
-        self.state = VehicleState()
-        self.sample: Sample | None = None
-        self.samples = 0
-        self._sample_event = asyncio.Event()
+        self.log = log or _quiet
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._sample_event: asyncio.Event | None = None
+        self._wake_pending = threading.Event()
+        self.cache = VehicleCache(cfg.lost_after_s, self._wake_loop)
+        self._pool = DaemonThreadPool(4, "rtdpd-mavsdk")
         self._mavsdk: Any = None
-        self._cm: Any = None
         self.system: Any = None
-        self._tasks: list[asyncio.Task[None]] = []
-        self._sync_action: Any = None
+        self.telemetry: Any = None
+        self.action: Any = None
+        self.param: Any = None
+        self._subscriptions: list[tuple[Any, Any]] = []
+        self._hold_results: list[str] = []
+
+    # ------------------------------------------------------------------ reading
+
+    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
+        return self.cache.snapshot(now_s)
+
+    @property
+    def sample(self) -> Sample | None:
+        return self.cache.snapshot().sample
+
+    def _wake_loop(self) -> None:
+        loop = self._loop
+        if loop is None or self._wake_pending.is_set():
+            return
+        self._wake_pending.set()
+        with contextlib.suppress(RuntimeError):  # the loop is closing: nobody waits any more
+            loop.call_soon_threadsafe(self._set_sample_event)
+
+    def _set_sample_event(self) -> None:
+        self._wake_pending.clear()
+        if self._sample_event is not None:
+            self._sample_event.set()
+
+    async def next_sample(self, timeout_s: float) -> Sample | None:
+        """Wait for a sample newer than the one seen when called (None on timeout)."""
+        assert self._sample_event is not None
+        before = self.cache.samples
+        self._sample_event.clear()
+        if self.cache.samples != before:
+            return self.sample
+        try:
+            await asyncio.wait_for(self._sample_event.wait(), timeout_s)
+        except TimeoutError:
+            return None
+        return self.sample
+
+    # ------------------------------------------------------------------ calls
+
+    async def call(self, fn: Callable[..., Any], *args: Any, what: str, timeout_s: float | None = None) -> Any:
+        """A blocking MAVSDK call on the link's threads, bounded by ``link.call_timeout_s``."""
+        return await bounded(self._pool, fn, *args, timeout_s=timeout_s or self.cfg.call_timeout_s, what=what)
+
+    async def command(
+        self,
+        what: str,
+        fn: Callable[..., Any],
+        *args: Any,
+        done: Callable[[VehicleSnapshot], bool] | None = None,
+        still_wanted: Callable[[VehicleSnapshot], bool] | None = None,
+        budget_s: float | None = None,
+    ) -> None:
+        """A command that needs PX4's acknowledgement, retried within ``link.command_retry_s``.
+
+        Stops at once when ``done`` shows the effect (the ACK may be lost while the command
+        was carried out) or when ``still_wanted`` says it no longer applies; a refusal by PX4
+        is final and raised as :class:`LinkError`.
+        """
+        budget = self.cfg.command_retry_s if budget_s is None else budget_s
+        deadline = time.monotonic() + budget
+        attempts, last = 0, "no attempt"
+        while True:
+            snap = self.snapshot()
+            if done is not None and done(snap):
+                return
+            if still_wanted is not None and not still_wanted(snap):
+                return
+            attempts += 1
+            remaining = deadline - time.monotonic()
+            try:
+                await self.call(fn, *args, what=what, timeout_s=max(0.2, min(self.cfg.call_timeout_s, remaining)))
+                return
+            except LinkTimeout as exc:
+                last = str(exc)
+            except Exception as exc:  # MAVSDK's ActionError / OffboardError carry a result name
+                name = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
+                if name in _FINAL_RESULTS:
+                    raise LinkError(f"{what}: PX4 refused ({name})") from None
+                last = name
+            if done is not None and done(self.snapshot()):
+                return
+            if time.monotonic() >= deadline:
+                raise LinkError(f"{what}: no success after {attempts} attempts in {budget:g} s (last: {last})")
+            self.log("link.retry", level="warning", what=what, attempt=attempts, error=last)
+            await asyncio.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
 
     # ------------------------------------------------------------------ connection
 
     async def connect(self) -> None:
-        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-        from mavsdk.asyncio.plugins.action import ActionAsync
-        from mavsdk.asyncio.plugins.gripper import GripperAsync
-        from mavsdk.asyncio.plugins.offboard import OffboardAsync
-        from mavsdk.asyncio.plugins.param import ParamAsync
-        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+        from mavsdk.component_type import ComponentType
+        from mavsdk.mavsdk import Configuration, Mavsdk
         from mavsdk.plugins.action import Action
+        from mavsdk.plugins.param import Param
+        from mavsdk.plugins.telemetry import Telemetry
 
-        self._cm = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
-        self._mavsdk = await self._cm.__aenter__()
+        self._loop = asyncio.get_running_loop()
+        self._sample_event = asyncio.Event()
+        cfg = self.cfg
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
         try:
-            await self._mavsdk.add_any_connection(self.cfg.url)
-        except Exception as exc:
-            raise LinkError(f"cannot open the autopilot link {self.cfg.url}: {exc}") from None
-        system = await self._mavsdk.first_autopilot(timeout_s=self.cfg.connect_timeout_s)
+            await self.call(self._mavsdk.add_any_connection_with_handle, cfg.url, what=f"opening {cfg.url}")
+        except ConnectionError as exc:
+            raise LinkError(f"cannot open the autopilot link {cfg.url} (link.url): {exc}") from None
+        system = await self._first_autopilot(cfg.connect_timeout_s)
         if system is None:
             raise LinkError(
-                f"no autopilot answered on {self.cfg.url} within {self.cfg.connect_timeout_s:g} s "
+                f"no autopilot answered on {cfg.url} within {cfg.connect_timeout_s:g} s "
                 "(link.url, link.connect_timeout_s): check the cable or that PX4 is running"
             )
         self.system = system
-        self.telemetry = TelemetryAsync(system)
-        self.action = ActionAsync(system)
-        self.offboard = OffboardAsync(system)
-        self.param = ParamAsync(system)
-        self.gripper_plugin = GripperAsync(system)
-        self._sync_action = Action(system._system)
-        self.state.connected = True
-        for coro in (self._follow_position(), self._follow_mode(), self._follow_flags(), self._follow_connection()):
-            self._tasks.append(asyncio.create_task(coro))
+        self.telemetry = Telemetry(system)
+        self.action = Action(system)
+        self.param = Param(system)
+        tel, cache = self.telemetry, self.cache
+        for sub, unsub, cb in (
+            (tel.subscribe_position_velocity_ned, tel.unsubscribe_position_velocity_ned, cache.position_velocity),
+            (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, cache.flight_mode),
+            (tel.subscribe_armed, tel.unsubscribe_armed, cache.armed),
+            (tel.subscribe_in_air, tel.unsubscribe_in_air, cache.in_air),
+            (tel.subscribe_position, tel.unsubscribe_position, cache.position),
+            (tel.subscribe_battery, tel.unsubscribe_battery, cache.battery),
+        ):
+            handle = await self.call(sub, _drop_user_data(cb), what="subscribing to telemetry")
+            self._subscriptions.append((unsub, handle))
+
+    async def _first_autopilot(self, timeout_s: float) -> Any:
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Any] = loop.create_future()
+
+        def on_result(system: Any) -> None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(lambda: fut.done() or fut.set_result(system))
+
+        handle = self._mavsdk.first_autopilot_async(timeout_s, on_result)
+        try:
+            return await asyncio.wait_for(fut, timeout_s + 1.0)
+        except TimeoutError:
+            return None
+        finally:
+            with contextlib.suppress(Exception):
+                self._mavsdk.cancel_first_autopilot(handle)
 
     async def close(self) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
-        self._tasks.clear()
-        if self._cm is not None:
-            with contextlib.suppress(Exception):
-                await self._cm.__aexit__(None, None, None)
-            self._cm = None
+        """Unsubscribe and destroy MAVSDK, never waiting more than about 2 s in all."""
+        subs, self._subscriptions = self._subscriptions, []
+        mavsdk, self._mavsdk = self._mavsdk, None
+
+        def teardown() -> None:
+            for unsub, handle in subs:
+                with contextlib.suppress(Exception):
+                    unsub(handle)
+            if mavsdk is not None:
+                with contextlib.suppress(Exception):
+                    mavsdk.destroy()
+
+        thread = threading.Thread(target=teardown, name="rtdpd-mavsdk-teardown", daemon=True)
+        thread.start()
+        await asyncio.to_thread(thread.join, 2.0)
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
     # ------------------------------------------------------------------ readiness
 
-    async def wait_healthy(self, timeout_s: float) -> None:
+    async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
-        failing: list[str] = []
+        failing: list[str] = ["no health report"]
         while time.monotonic() < deadline:
-            h = await self.telemetry.health()
-            checks = {
-                "local position": h.is_local_position_ok,
-                "global position": h.is_global_position_ok,
-                "home position": h.is_home_position_ok,
-                "armable": h.is_armable,
-            }
-            failing = [name for name, ok in checks.items() if not ok]
-            if not failing:
-                return
+            try:
+                h = await self.call(self.telemetry.health, what="reading health")
+            except LinkTimeout:
+                h = None
+            if h is not None:
+                checks = {
+                    "local position": h.is_local_position_ok,
+                    "global position": h.is_global_position_ok,
+                    "home position": h.is_home_position_ok,
+                    "armable": h.is_armable,
+                }
+                failing = [name for name, ok in checks.items() if not ok]
+                if not failing:
+                    return
+            if on_wait is not None:
+                on_wait(", ".join(failing) + " not OK")
             await asyncio.sleep(0.2)
         raise LinkError(
             f"the vehicle is not ready after {timeout_s:g} s: {', '.join(failing)} not OK (link.health_timeout_s)"
@@ -127,16 +470,8 @@ class MavsdkLink:
     async def check_offboard_safety(self) -> dict[str, float | int]:
         """Read COM_OF_LOSS_T and COM_OBL_RC_ACT; raise :class:`UnsafeVehicleConfig` if a lost
         companion would leave the vehicle flying."""
-        try:
-            loss_t = await self.param.get_param_float("COM_OF_LOSS_T")
-        except Exception:
-            raise UnsafeVehicleConfig(
-                "cannot read PX4 parameter COM_OF_LOSS_T; without it a lost companion computer is not detected"
-            ) from None
-        try:
-            action = await self.param.get_param_int("COM_OBL_RC_ACT")
-        except Exception:
-            raise UnsafeVehicleConfig("cannot read PX4 parameter COM_OBL_RC_ACT (offboard-loss action)") from None
+        loss_t = await self._param("COM_OF_LOSS_T", self.param.get_param_float, "a lost companion is not detected")
+        action = await self._param("COM_OBL_RC_ACT", self.param.get_param_int, "the offboard-loss action is unknown")
         if not math.isfinite(loss_t) or loss_t <= 0 or loss_t > self.cfg.max_offboard_loss_s:
             raise UnsafeVehicleConfig(
                 f"PX4 COM_OF_LOSS_T is {loss_t:g} s; set it to at most {self.cfg.max_offboard_loss_s:g} s "
@@ -150,63 +485,76 @@ class MavsdkLink:
             )
         return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": action}
 
+    async def _param(self, name: str, getter: Callable[[str], Any], why: str) -> Any:
+        deadline = time.monotonic() + self.cfg.command_retry_s
+        while True:
+            try:
+                return await self.call(getter, name, what=f"reading PX4 parameter {name}")
+            except Exception as exc:
+                if time.monotonic() >= deadline:
+                    raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from None
+            await asyncio.sleep(0.2)
+
     async def set_rates(self, rate_hz: float) -> None:
         for setter in (self.telemetry.set_rate_position_velocity_ned, self.telemetry.set_rate_position):
             with contextlib.suppress(Exception):  # a vehicle that refuses keeps its default rate
-                await setter(rate_hz)
-
-    # ------------------------------------------------------------------ telemetry
-
-    async def _follow_position(self) -> None:
-        async for pv in self.telemetry.subscribe_position_velocity_ned():
-            p, v = pv.position, pv.velocity
-            self.sample = Sample(
-                time.monotonic(), (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s)
-            )
-            self.samples += 1
-            self._sample_event.set()
-
-    async def next_sample(self, timeout_s: float) -> Sample | None:
-        """Wait for a sample newer than the last one returned (None on timeout)."""
-        self._sample_event.clear()
-        try:
-            await asyncio.wait_for(self._sample_event.wait(), timeout_s)
-        except TimeoutError:
-            return None
-        return self.sample
-
-    async def _follow_mode(self) -> None:
-        async for mode in self.telemetry.subscribe_flight_mode():
-            self.state.flight_mode = mode.name
-
-    async def _follow_flags(self) -> None:
-        async def armed() -> None:
-            async for a in self.telemetry.subscribe_armed():
-                self.state.armed = bool(a)
-
-        async def in_air() -> None:
-            async for a in self.telemetry.subscribe_in_air():
-                self.state.in_air = bool(a)
-
-        async def altitude() -> None:
-            async for pos in self.telemetry.subscribe_position():
-                self.state.relative_altitude_m = pos.relative_altitude_m
-                self.state.lat_deg, self.state.lon_deg = pos.latitude_deg, pos.longitude_deg
-
-        await asyncio.gather(armed(), in_air(), altitude())
-
-    async def _follow_connection(self) -> None:
-        async for connected in self.system.is_connected_state():
-            self.state.connected = bool(connected)
+                await self.call(setter, rate_hz, what="setting a telemetry rate")
 
     # ------------------------------------------------------------------ commands
 
-    async def send_velocity(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
-        from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+    def open_stream(self) -> OffboardStream:
+        if self.system is None:
+            raise LinkError("not connected to the autopilot")
+        return OffboardStream(self.system)
 
-        await self.offboard.set_velocity_ned(VelocityNedYaw(*velocity_ned, yaw_deg))
+    async def hold_if_offboard(
+        self, reason: str, *, wait_mode_s: float | None = None, ours: tuple[str, ...] = ("OFFBOARD",)
+    ) -> str:
+        """Command Hold only while PX4 is (freshly known to be) in a mode we put it in —
+        OFFBOARD, or TAKEOFF while our take-off climbs; say what was done.
 
-    def hold_now(self) -> None:
-        """Command Hold synchronously, from any thread (the watchdog's last resort)."""
-        if self._sync_action is not None:
-            self._sync_action.hold()
+        A vehicle in Land, Return or any mode PX4 or a pilot chose is left alone, and no
+        command goes out on a belief older than the last outage: the autopilot has the last word.
+        """
+        deadline = time.monotonic() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
+        snap = self.snapshot()
+        while not snap.mode_trusted and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+            snap = self.snapshot()
+        if not snap.mode_trusted:
+            why = "no fresh flight mode from PX4 (link down): its offboard-loss action ends the flight"
+            self.log("vehicle.hold_skipped", level="warning", reason=reason, why=why)
+            return "not sent: link down"
+        if snap.flight_mode not in ours:
+            self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
+            return f"not sent: PX4 in {snap.flight_mode}"
+        self.log("vehicle.hold", level="warning", reason=reason)
+        await self.command(
+            "Hold",
+            self.action.hold,
+            done=lambda s: s.in_mode("HOLD"),
+            still_wanted=lambda s: not s.mode_trusted or s.flight_mode in ours,
+        )
+        return "sent"
+
+    def hold_nowait(self, on_result: Callable[[str], None] | None = None) -> bool:
+        """Hold from any thread without waiting (the watchdog's call, which must not block),
+        only if PX4 is freshly known to be in OFFBOARD. True if the command went out."""
+        if self.action is None or not self.snapshot().in_mode("OFFBOARD"):
+            return False
+
+        def done(result: Any, _user_data: Any = None) -> None:
+            if on_result is not None:
+                on_result(getattr(result, "name", str(result)))
+
+        self.action.hold_async(done)
+        return True
+
+
+def _drop_user_data(cb: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+    """MAVSDK's callbacks take (data, user_data); ours take the data alone."""
+
+    def wrapped(data: Any, _user_data: Any = None) -> None:
+        cb(data)
+
+    return wrapped

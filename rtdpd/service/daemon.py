@@ -1,376 +1,613 @@
 """``rtdpd serve``: the onboard daemon wiring the mission logic to PX4.
 
-Tasks on one asyncio loop: the vehicle link's telemetry, the mission worker (each sample goes
-through :class:`TransportMission` in a one-thread executor, so a sweep or a table build never
-runs on the loop), the set-point loop (a deadline clock: it always sends the newest set-point
-and records its own send times), the flight log, and the control socket. A watchdog *thread*
-commands Hold through a synchronous MAVSDK call when the loop, the planner or telemetry has
-stalled beyond ``service.watchdog_s`` — MAVSDK's own 20 Hz re-send of a stale set-point would
-otherwise hide the stall from PX4.
+One event loop owns everything that changes: the state machine (:mod:`.state`), the current
+mission's record (:mod:`.summary`) and the set-point of the moment. Around it:
 
-Mission state machine: idle → (arm, take-off) → offboard → transport → hover at B →
-(gripper release, settle) → Hold or land → idle; abort from any state → Hold.
+* the **mission worker** (a coroutine) feeds every new telemetry sample to
+  :class:`TransportMission` on a one-thread executor of the mission's own, so a sweep or a
+  table build never runs on the loop and a planner that hangs takes only its own thread;
+* the **set-point loop** ticks on a deadline clock, posts the newest set-point to the
+  mission's :class:`OffboardStream` (which never blocks), and watches: telemetry that cannot
+  be trusted for ``mission.stale_after_s`` (Hold), PX4 leaving OFFBOARD without being asked
+  (hand over, stop streaming), the link's age, the battery; an exception in a tick is logged
+  and the loop goes on;
+* the **watchdog thread** (:mod:`.watchdog`) commands Hold and asks the loop to end the
+  mission when the loop, the planner or the set-point sender stalls.
+
+A mission ends exactly once, through :meth:`Daemon.end_mission`: the mission task is
+cancelled and awaited, Hold is commanded only where PX4 is still in OFFBOARD (a vehicle in
+Land, Return or a pilot's mode is left alone), the stream is silenced for good, the state
+changes, and the summary is written. A new mission is refused until that has finished.
 """
 
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
-import enum
 import math
-import statistics
 import sys
-import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 from rtdpd.config import Config
-from rtdpd.errors import MissionRefused, RtdpdError
+from rtdpd.errors import DeviceError, GripperError, LinkError, MissionRefused, RtdpdError
+from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.flightlog import FlightLog, new_log_name
-from rtdpd.io.gripper import Gripper, open_gripper
-from rtdpd.io.link import MavsdkLink
-from rtdpd.io.power import EnergyCounter, open_power
-from rtdpd.mission import MissionSettings, Phase, PhaseChanged, PlanFailed, Replanned, Setpoint, TransportMission
+from rtdpd.io.gripper import open_gripper
+from rtdpd.io.link import MavsdkLink, VehicleSnapshot, check_link_free
+from rtdpd.io.power import open_power
+from rtdpd.mission import (
+    MissionSettings,
+    Phase,
+    PhaseChanged,
+    PlanFailed,
+    Replanned,
+    Sample,
+    Setpoint,
+    StepResult,
+    TelemetryRejected,
+    TransportMission,
+)
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
+from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
+from rtdpd.service.summary import MissionRequest, MissionRun, build_summary
+from rtdpd.service.watchdog import Beats, Watchdog
 
-
-class State(enum.Enum):
-    IDLE = "idle"
-    TAKEOFF = "takeoff"
-    STARTING = "starting offboard"
-    TRANSPORT = "transport"
-    FINAL = "final horizon"
-    AT_GOAL = "hover at B"
-    RELEASING = "releasing payload"
-    HANDBACK = "handing back"
-    ABORTED = "aborted"
-
-
-@dataclass(frozen=True)
-class MissionRequest:
-    lam: float
-    goal_ne_m: tuple[float, float]
-    altitude_m: float | None = None
-    takeoff: bool = False
-    release_at_goal: bool = False
-    land: bool = False
-
-
-@dataclass
-class SendStats:
-    """The daemon's own set-point sends (not MAVSDK's automatic re-sends)."""
-
-    times: list[float] = field(default_factory=list)
-
-    def gaps_ms(self) -> list[float]:
-        return [(b - a) * 1000.0 for a, b in zip(self.times, self.times[1:], strict=False)]
-
-    def summary(self) -> dict[str, float]:
-        gaps = sorted(self.gaps_ms())
-        if not gaps:
-            return {"sends": len(self.times)}
-        p99 = gaps[min(len(gaps) - 1, math.ceil(0.99 * len(gaps)) - 1)]
-        return {
-            "sends": len(self.times),
-            "gap_ms_max": gaps[-1],
-            "gap_ms_p99": p99,
-            "gap_ms_median": statistics.median(gaps),
-        }
-
+__all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
 
 Log = Callable[..., None]
+
+#: Flight modes in which a mission may take over the vehicle (PX4's own or a pilot's
+#: controlled hover); never Land, Return, Mission or another controller's Offboard.
+_START_MODES = frozenset({"HOLD", "POSCTL", "ALTCTL", "READY", "MANUAL", "STABILIZED"})
 
 
 def _quiet_log(event: str, **kw: Any) -> None:
     return None
 
 
+class MissionFailed(RtdpdError):
+    """The mission logic cannot go on (no feasible plan from rest); the message says why."""
+
+
 class Daemon:
     def __init__(self, cfg: Config, *, log: Log | None = None, plan_fn: Any = None) -> None:
         self.cfg = cfg
-        self.log = log or _quiet_log
-        self.link = MavsdkLink(cfg.link)
-        self.state = State.IDLE
-        self.reason = "started"
-        self.request: MissionRequest | None = None
-        self.mission: TransportMission | None = None
+        self.log: Log = log or _quiet_log
+        self.link = MavsdkLink(cfg.link, log=self.log)
+        self.sm = StateMachine(self.log, self._on_transition)
+        self.run: MissionRun | None = None
         self.setpoint: Setpoint | None = None
-        self.sends = SendStats()
         self.last_summary: dict[str, Any] | None = None
-        self.flight_log: FlightLog | None = None
         self.last_log_path: Any = None
-        self.gripper: Gripper | None = None
-        self._plan_fn = plan_fn
-        self._fly_task: asyncio.Task[None] | None = None
-        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="rtdpd-mission")
-        self._stop = threading.Event()
-        self._beats = {"loop": time.monotonic()}
-        self._mission_busy_since: float | None = None
-        self._watchdog_thread: threading.Thread | None = None
-        self._watchdog_fired: str | None = None
-        self._energy = EnergyCounter()
+        self.gripper: Any = None
+        self.gripper_error: str | None = None
         self._power: Any = None
-        self._t_transport: float | None = None
-        self._replan_latency_ms: list[float] = []
-        self._mission_lock = threading.Lock()
+        self._plan_fn = plan_fn
+        self._planner: Planner | None = None
+        self._env: Any = None
+        self._settings = MissionSettings.from_config(cfg)
+        self._fly_task: asyncio.Task[None] | None = None
+        self._end_task: asyncio.Task[None] | None = None
+        self._aux_task: asyncio.Task[Any] | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._beat_s = time.monotonic()
+        self._busy_since: float | None = None
+        self._link_up = False
+        self._warned: set[str] = set()
+        self.log_error: str | None = None
+        self._tick_errors = 0
+        self._watchdog = Watchdog(
+            cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
+        )
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def state(self) -> State:
+        return self.sm.state
+
+    @property
+    def reason(self) -> str:
+        return self.sm.reason
+
+    @property
+    def mission(self) -> TransportMission | None:
+        return self.run.mission if self.run is not None else None
 
     # ------------------------------------------------------------------ lifecycle
 
     async def start(self) -> None:
-        """Connect, check the vehicle, and start the background tasks."""
-        # The mission worker and MAVSDK's callbacks are Python threads: hand the GIL over
-        # every millisecond (not every 5) so the set-point loop is never kept waiting long.
+        """Connect, check the vehicle, and start the background tasks (cancellable at any point)."""
+        # MAVSDK's callbacks and the mission worker are Python threads: hand the GIL over every
+        # millisecond (not every 5) so the set-point loop is never kept waiting long.
         sys.setswitchinterval(0.001)
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self.sm.bind_to_this_thread()
+        # asyncio.to_thread and MAVSDK's asyncio wrappers use the default executor; its workers
+        # must be daemon threads, or a call that never returns would hang shutdown.
+        loop.set_default_executor(DaemonThreadPool(4, "rtdpd-default"))
+        cfg = self.cfg
+        self._planner = Planner.from_config(cfg)
+        self._env = environment_from_config(cfg)
+        await asyncio.to_thread(self._planner.tables, self._env)  # built once, before any flight
+        check_link_free(cfg.link.url)
+        self.sm.to(State.CONNECTING, f"connecting to {cfg.link.url}")
         await self.link.connect()
-        self.log("link.connected", url=self.cfg.link.url)
-        await self.link.wait_healthy(self.cfg.link.health_timeout_s)
+        self.log("link.connected", url=cfg.link.url)
+        self._tasks.append(asyncio.create_task(self._setpoint_loop(), name="setpoint-loop"))
+        self._watchdog.start()
+        self.sm.to(State.CONNECTING, "waiting for health")
+        await self.link.wait_healthy(cfg.link.health_timeout_s, on_wait=self._waiting_for)
         params = await self.link.check_offboard_safety()
         self.log("link.params_ok", **params)
-        await self.link.set_rates(self.cfg.link.telemetry_rate_hz)
-        if self.link.state.in_air:
-            # Never resume an old mission: PX4 would go back to OFFBOARD by itself.
-            await self._safe_hold("started with the vehicle in the air")
-        self.gripper = open_gripper(self.cfg.gripper, self.link.system)
-        self._power = open_power(self.cfg.power, self.link.telemetry)
-        await self._power.start()
-        self._tasks = [
-            asyncio.create_task(self._setpoint_loop(), name="setpoint-loop"),
-            asyncio.create_task(self._reconnect_guard(), name="reconnect-guard"),
-        ]
-        self._loop = asyncio.get_running_loop()
-        self._watchdog_thread = threading.Thread(target=self._watchdog, name="rtdpd-watchdog", daemon=True)
-        self._watchdog_thread.start()
+        await self.link.set_rates(cfg.link.telemetry_rate_hz)
+        await self._open_devices()
+        deadline = time.monotonic() + 3.0
+        while not self.link.snapshot().mode_trusted and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)  # a heartbeat's flight mode, at most a second away
+        snap = self.link.snapshot()
+        if snap.in_air:
+            # Never resume an old mission (PX4 would go back to OFFBOARD by itself), and never
+            # cancel a Land or Return that PX4 began when the last daemon died.
+            await self.link.hold_if_offboard("started with the vehicle in the air", wait_mode_s=3.0)
+        self.sm.to(State.IDLE, "ready")
 
-    async def close(self) -> None:
-        self._stop.set()
-        if self._fly_task is not None:
-            self._fly_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await self._fly_task
-        for task in getattr(self, "_tasks", []):
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
-        if self._power is not None:
-            await self._power.close()
-        if self.gripper is not None:
-            await self.gripper.close()
-        self._close_log()
+    def _waiting_for(self, why: str) -> None:
+        self.sm.to(State.CONNECTING, f"waiting for health: {why}")
+
+    async def _open_devices(self) -> None:
+        cfg = self.cfg
+        self.gripper = open_gripper(cfg.gripper, self.link.system)
+        opener = getattr(self.gripper, "open", None)
+        if opener is not None:
+            try:
+                await asyncio.wait_for(opener(), cfg.gripper.reply_timeout_s + 2.0)
+            except (DeviceError, TimeoutError) as exc:
+                self.gripper_error = str(exc) or "no answer"
+                self.log("gripper.unavailable", level="error", error=self.gripper_error)
+        self._power = open_power(cfg.power, _AsyncTelemetry(self.link))
+        await self._power.start()
+
+    async def close(self, budget_s: float = 1.8) -> None:
+        """End any mission (Hold where it flies) and release everything, within about ``budget_s``."""
+        if self.sm.active:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.end_mission("abort", "daemon stopping"), budget_s)
+        elif self._end_task is not None and not self._end_task.done():
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.shield(self._end_task), budget_s)
+        for task in (*self._tasks, self._fly_task, self._aux_task):
+            if task is not None and not task.done():
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await asyncio.wait_for(task, 0.5)
+        self._watchdog.stop()
+        run = self.run
+        if run is not None and run.stream is not None:
+            run.stream.silence()
+        for closer in (getattr(self._power, "close", None), getattr(self.gripper, "close", None)):
+            if closer is not None:
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(closer(), 0.5)
         await self.link.close()
-        self._executor.shutdown(wait=False, cancel_futures=True)
 
     # ------------------------------------------------------------------ commands
 
     def start_mission(self, req: MissionRequest) -> None:
-        if self.state not in (State.IDLE, State.ABORTED):
-            raise MissionRefused(f"a mission is already running ({self.state.value}); abort it first")
-        if self._mission_busy_since is not None:
-            raise MissionRefused("the planner of the last mission is still busy; restart the daemon")
+        """Accept a mission or raise :class:`MissionRefused` saying why (nothing changes then)."""
+        cfg = self.cfg
+        if self.sm.state is State.CONNECTING:
+            raise MissionRefused(f"the daemon is not ready yet ({self.sm.reason})")
+        if self.sm.state not in READY:
+            raise MissionRefused(f"a mission is already running ({self.sm.state.value}); abort it first")
+        if any(t is not None and not t.done() for t in (self._fly_task, self._end_task)):
+            raise MissionRefused("the previous mission is still ending; try again in a moment")
         if not (math.isfinite(req.lam) and 0.0 <= req.lam <= 1.0):
             raise MissionRefused(f"lambda must be within [0, 1], got {req.lam!r}")
         if not all(math.isfinite(g) for g in req.goal_ne_m):
             raise MissionRefused(f"goal must be finite metres north, east; got {req.goal_ne_m!r}")
-        if math.hypot(*req.goal_ne_m) < self.cfg.mission.arrival_tolerance_m:
+        dist = math.hypot(*req.goal_ne_m)
+        if dist < cfg.mission.arrival_tolerance_m:
             raise MissionRefused("goal is where the vehicle already is")
-        sample = self.link.sample
-        if sample is None or time.monotonic() - sample.t_s > self.cfg.link.lost_after_s:
-            raise MissionRefused("no position telemetry from the vehicle: check the link before starting")
-        if not req.takeoff and not self.link.state.in_air:
+        if dist > cfg.mission.max_goal_distance_m:
+            raise MissionRefused(
+                f"goal is {dist:.0f} m away; at most {cfg.mission.max_goal_distance_m:g} m "
+                "(mission.max_goal_distance_m)"
+            )
+        snap = self.link.snapshot()
+        if not snap.alive:
+            raise MissionRefused(
+                f"no position telemetry from the vehicle for {snap.telemetry_age_s:.1f} s: the link is down"
+            )
+        if not snap.mode_trusted:
+            raise MissionRefused("no fresh flight mode from PX4 yet (the link just came back); try again")
+        if req.takeoff and snap.in_air:
+            raise MissionRefused("the vehicle is already in the air: start without --takeoff")
+        if not req.takeoff and not snap.in_air:
             raise MissionRefused("the vehicle is on the ground: take off first or pass --takeoff")
-        self.request = req
-        self._watchdog_fired = None
-        self.mission = None
-        self._set_state(State.TAKEOFF if req.takeoff else State.STARTING, "mission accepted")
-        self._fly_task = asyncio.create_task(self._fly(req), name="mission")
+        if snap.flight_mode not in _START_MODES:
+            raise MissionRefused(
+                f"PX4 is in {snap.flight_mode}: a mission would override what PX4 or the pilot is doing; "
+                "switch to Hold first"
+            )
+        if snap.battery_pct is not None and snap.battery_pct < cfg.mission.min_battery_percent:
+            raise MissionRefused(
+                f"battery at {snap.battery_pct:.0f} %, below mission.min_battery_percent "
+                f"({cfg.mission.min_battery_percent:g} %)"
+            )
+        if req.release_at_goal:
+            if cfg.gripper.backend == "none":
+                raise MissionRefused("--release-at-goal needs a gripper: set gripper.backend (serial or mavlink)")
+            if self.gripper_error is not None:
+                raise MissionRefused(f"--release-at-goal: the gripper is not available ({self.gripper_error})")
+        run = MissionRun(req, battery_start_pct=snap.battery_pct, start_mode=snap.flight_mode)
+        self.run = run
+        self._watchdog.rearm()
+        self.setpoint = None
+        first = State.TAKEOFF if req.takeoff else State.STARTING
+        self.sm.to(first, f"mission accepted: λ {req.lam:g}, goal {req.goal_ne_m[0]:g} N {req.goal_ne_m[1]:g} E")
+        self._fly_task = asyncio.create_task(self._fly(run), name="mission")
 
     def goal_from_gps(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         """A WGS-84 goal as metres north, east of the mission start (or of here, before one)."""
-        st, s = self.link.state, self.link.sample
-        if not (math.isfinite(st.lat_deg) and math.isfinite(st.lon_deg)) or s is None:
+        snap = self.link.snapshot()
+        s = snap.sample
+        if not (math.isfinite(snap.lat_deg) and math.isfinite(snap.lon_deg)) or s is None:
             raise MissionRefused("no global position from the vehicle yet: give the goal as north,east metres")
-        here = GeoReference(st.lat_deg, st.lon_deg, 0.0)
+        here = GeoReference(snap.lat_deg, snap.lon_deg, 0.0)
         north, east, _ = here.to_local(lat_deg, lon_deg, 0.0)
         m = self.mission
-        if m is not None and m.start_ned is not None and self.state not in (State.IDLE, State.ABORTED):
+        if m is not None and m.start_ned is not None and self.sm.active:
             north += s.position_ned_m[0] - m.start_ned[0]
             east += s.position_ned_m[1] - m.start_ned[1]
         return north, east
 
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
-        if self.mission is None or self.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
-            raise MissionRefused(f"no transport in flight ({self.state.value})")
-        with self._mission_lock:
-            self.mission.set_goal(goal_ne_m)
-        if self.state is State.AT_GOAL:
-            self._set_state(State.TRANSPORT, "goal changed")
+        run = self.run
+        if run is None or run.mission is None or self.sm.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+            raise MissionRefused(f"no transport in flight ({self.sm.state.value})")
+        if not all(math.isfinite(g) for g in goal_ne_m):
+            raise MissionRefused(f"goal must be finite metres north, east; got {goal_ne_m!r}")
+        m = run.mission
+        s = run.mission.guard.last_good
+        if m.start_ned is not None and s is not None:
+            here = (s.position_ned_m[0] - m.start_ned[0], s.position_ned_m[1] - m.start_ned[1])
+            dist = math.hypot(goal_ne_m[0] - here[0], goal_ne_m[1] - here[1])
+            if dist > self.cfg.mission.max_goal_distance_m:
+                raise MissionRefused(
+                    f"the new goal is {dist:.0f} m from the vehicle; at most "
+                    f"{self.cfg.mission.max_goal_distance_m:g} m (mission.max_goal_distance_m)"
+                )
+        run.pending_goal = goal_ne_m
+        self.log("mission.goal", goal_ne_m=list(goal_ne_m))
 
     def set_lambda(self, lam: float) -> None:
-        if self.mission is None or self.state not in (State.TRANSPORT, State.FINAL):
-            raise MissionRefused(f"no transport in flight ({self.state.value})")
-        with self._mission_lock:
-            self.mission.set_lambda(lam)
+        run = self.run
+        if run is None or run.mission is None or self.sm.state not in (State.TRANSPORT, State.FINAL):
+            raise MissionRefused(f"no transport in flight ({self.sm.state.value})")
+        if not (math.isfinite(lam) and 0.0 <= lam <= 1.0):
+            raise MissionRefused(f"lambda must be within [0, 1], got {lam!r}")
+        run.pending_lambda = lam
+        self.log("mission.lambda", lam=lam)
 
-    async def abort(self, reason: str = "abort requested") -> None:
-        task = self._fly_task
-        if task is not None and not task.done():
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
-        await self._safe_hold(reason)
-        self._set_state(State.ABORTED, reason)
+    async def abort(self, reason: str = "abort requested") -> str:
+        """End the mission with Hold where PX4 is in OFFBOARD; say what was done."""
+        if not self.sm.active:
+            return "nothing to abort: no mission is running"
+        await self.end_mission("abort", reason)
+        return f"aborted ({self.sm.state.value}: {self.sm.reason})"
 
     async def gripper_command(self, action: str) -> dict[str, Any]:
         """``grab``, ``release`` or ``status`` on the configured gripper (GripperError on failure)."""
         if self.gripper is None:
             raise MissionRefused("the daemon is not connected yet: no gripper")
-        result = await getattr(self.gripper, action)()
+        if action not in ("grab", "release", "status"):
+            raise MissionRefused(f"unknown gripper action {action!r}")
+        try:
+            result = await asyncio.wait_for(getattr(self.gripper, action)(), self.cfg.gripper.reply_timeout_s + 2.0)
+        except TimeoutError:
+            raise GripperError(f"the gripper did not answer {action} in time") from None
+        self.log("gripper.command", action=action, state=result.state.value, reply=result.reply)
         return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
-        s = self.link.sample
+        snap = self.link.snapshot()
+        s = snap.sample
+        run = self.run
         m = self.mission
         out: dict[str, Any] = {
-            "state": self.state.value,
-            "reason": self.reason,
-            "connected": self.link.state.connected,
-            "flight_mode": self.link.state.flight_mode,
-            "armed": self.link.state.armed,
+            "state": self.sm.state.value,
+            "reason": self.sm.reason,
+            "connected": snap.alive,
+            "telemetry_age_s": round(snap.telemetry_age_s, 2) if math.isfinite(snap.telemetry_age_s) else None,
+            "flight_mode": snap.flight_mode if snap.mode_trusted else f"{snap.flight_mode} (stale)",
+            "armed": snap.armed,
+            "in_air": snap.in_air,
+            "battery_pct": snap.battery_pct,
+            "battery_v": round(snap.battery_v, 2) if snap.battery_v is not None else None,
+            "log_error": self.log_error,
+            "gripper_error": self.gripper_error,
         }
-        if s is not None:
-            out["position_ned_m"] = [round(v, 3) for v in s.position_ned_m]
-            out["speed_mps"] = round(math.hypot(*s.velocity_ned_mps[:2]), 3)
+        good = m.guard.last_good if m is not None else s
+        if good is not None:
+            out["position_ned_m"] = [round(v, 3) for v in good.position_ned_m]
+            out["speed_mps"] = round(math.hypot(*good.velocity_ned_mps[:2]), 3)
         if self.setpoint is not None:
             out["setpoint_ned_mps"] = [round(v, 3) for v in self.setpoint.velocity_ned_mps]
-        if m is not None:
+        if m is not None and self.sm.active:
             out["lambda"] = m.lam
-            out["remaining_m"] = round(m.remaining_m, 2)
+            out["remaining_m"] = round(m.remaining_m, 2) if math.isfinite(m.remaining_m) else None
             speed = out.get("speed_mps", 0.0)
             out["eta_s"] = round(m.remaining_m / speed, 1) if speed and speed > 0.3 else None
             out["replans"] = m.replans
-        out["energy_j"] = round(self._energy.energy_j, 1)
+        if run is not None:
+            out["energy_j"] = round(run.energy.energy_j, 1) if run.energy.covered_s > 0 else None
         if self.last_summary is not None:
             out["last_flight"] = self.last_summary
         return out
 
+    # ------------------------------------------------------------------ ending a mission
+
+    async def end_mission(self, kind: str, reason: str, *, link_down: bool = False) -> None:
+        """End the current mission once (``kind``: ``abort`` or ``handover``) and wait for it."""
+        self._request_end(kind, reason, link_down=link_down)
+        if self._end_task is not None:
+            await asyncio.shield(self._end_task)
+
+    def _request_end(self, kind: str, reason: str, *, link_down: bool = False) -> None:
+        """From anywhere on the loop: end the mission; the first reason wins."""
+        if self._end_task is not None and not self._end_task.done():
+            return
+        run = self.run
+        if run is None or run.outcome is not None or not self.sm.active:
+            return
+        self._end_task = asyncio.create_task(self._end(run, kind, reason, link_down), name="mission-end")
+
+    async def _end(self, run: MissionRun, kind: str, reason: str, link_down: bool) -> None:
+        stream = run.stream
+        if kind == "handover" or link_down:
+            # PX4 has the vehicle (or nobody can reach it): not one more set-point from us.
+            self.setpoint = None
+            if stream is not None:
+                stream.silence()
+        elif stream is not None:
+            self.setpoint = Setpoint((0.0, 0.0, 0.0), 0.0, "stop: mission ending")
+        task = self._fly_task
+        if task is not None and not task.done() and task is not asyncio.current_task():
+            task.cancel()
+            await asyncio.wait({task}, timeout=2.0)
+        end_state = State.HANDED_OVER if kind == "handover" else State.ABORTED
+        run.outcome = f"{end_state.value}: {reason}"
+        self.sm.to(end_state, reason)
+        if kind == "abort" and not link_down:
+            try:
+                await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"))
+            except LinkError as exc:
+                self.log("vehicle.hold_failed", level="error", reason=reason, error=str(exc))
+        self.setpoint = None
+        if stream is not None:
+            stream.silence()
+        await self._finish(run)
+
+    async def _finish(self, run: MissionRun) -> None:
+        """The summary and the flight log of a mission that has ended (once)."""
+        if run.summary is not None:
+            return
+        snap = self.link.snapshot()
+        summary = build_summary(run, self.cfg, battery_pct=snap.battery_pct, log_error=self.log_error)
+        run.summary = summary
+        self.last_summary = summary
+        level = "info" if run.arrived and run.outcome == "arrived" else "warning"
+        self.log("mission.summary", level=level, **{k: v for k, v in summary.items() if k != "settings"})
+        log, run.log = run.log, None
+        if log is not None:
+            ok = await asyncio.to_thread(log.close, summary)
+            if ok is False:
+                self.log("flightlog.summary_failed", level="error", path=str(log.summary_path))
+
     # ------------------------------------------------------------------ the flight
 
-    def _set_state(self, state: State, reason: str) -> None:
-        if state is not self.state:
-            self.log("mission.state", old=self.state.value, new=state.value, reason=reason)
-        self.state, self.reason = state, reason
-        if self.flight_log is not None:
-            self._log_row(event=f"{state.value}: {reason}")
+    def _on_transition(self, t: Transition) -> None:
+        if self.run is not None:
+            self._log_row(f"{t.new.value}: {t.reason}")
 
-    async def _fly(self, req: MissionRequest) -> None:
-        cfg = self.cfg
+    def _open_log(self, run: MissionRun) -> None:
         try:
-            self.flight_log = FlightLog(cfg.service.log_dir, new_log_name())
-            self.last_log_path = self.flight_log.path
-            self._energy = EnergyCounter()
-            self.sends = SendStats()
-            self._replan_latency_ms = []
+            run.log = FlightLog(self.cfg.service.log_dir, new_log_name(), on_error=self._log_failed_threadsafe)
+        except RtdpdError as exc:
+            self.log_error = str(exc)
+            self.log("flightlog.unavailable", level="error", error=str(exc))
+            return
+        self.last_log_path = run.log.path
+
+    def _log_failed_threadsafe(self, message: str) -> None:
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._log_failed, message)
+
+    def _log_failed(self, message: str) -> None:
+        self.log_error = message
+        self.log("flightlog.write_failed", level="error", error=message)
+
+    async def _fly(self, run: MissionRun) -> None:
+        cfg, req = self.cfg, run.request
+        executor = DaemonThreadPool(1, "rtdpd-mission")
+        run.executor = executor
+        try:
+            self._open_log(run)
             if req.takeoff:
-                await self._takeoff(req.altitude_m or cfg.service.takeoff_altitude_m)
-            planner = Planner.from_config(cfg)
-            env = environment_from_config(cfg)
-            # Build the tables this transport needs before the set-point stream starts.
-            distance = math.hypot(*req.goal_ne_m)
-            loop = asyncio.get_running_loop()
-            await loop.run_in_executor(self._executor, planner.replan, 0.0, distance, req.lam, env)
+                await self._takeoff(run, req.altitude_m or cfg.service.takeoff_altitude_m)
+            assert self._planner is not None
             mission = TransportMission(
-                planner, env, MissionSettings.from_config(cfg), req.lam, req.goal_ne_m, plan_fn=self._plan_fn
+                self._planner, self._env, self._settings, req.lam, req.goal_ne_m, plan_fn=self._plan_fn
             )
-            self._set_state(State.STARTING, "first set-point")
-            sample = self.link.sample or await self.link.next_sample(2.0)
+            # This journey's tables, built before the set-point stream starts.
+            await bounded(executor, self._planner.replan, 0.0, math.hypot(*req.goal_ne_m), req.lam, self._env,
+                          timeout_s=10.0, what="building the planner's tables")  # fmt: skip
+            run.mission = mission
+            sample = self.link.sample
+            if sample is None or time.monotonic() - sample.t_s > cfg.mission.stale_after_s:
+                sample = await self.link.next_sample(2.0)
             if sample is None:
-                raise RtdpdError("no position telemetry: cannot start the transport")
-            first = await asyncio.get_running_loop().run_in_executor(self._executor, mission.step, sample)
-            self.mission = mission
+                raise LinkError("no position telemetry: cannot start the transport")
+            first = await self._step(run, sample)
+            if mission.guard.last_good is None:
+                raise LinkError(f"position telemetry cannot be trusted: {mission.guard.last_rejection}")
+            run.stream = stream = self.link.open_stream()
             self.setpoint = first.setpoint
-            await self.link.send_velocity(first.setpoint.velocity_ned_mps, first.setpoint.yaw_deg)
-            await self.link.offboard.start()
-            self._t_transport = time.monotonic()
-            self._set_state(State.TRANSPORT, "offboard started")
-            await self._mission_worker(mission)
-            self._set_state(State.AT_GOAL, f"within {mission.remaining_m:.2f} m of B")
+            stream.post(first.setpoint.velocity_ned_mps, first.setpoint.yaw_deg)
+            await stream.wait_first_send(2.0)
+            self.sm.to(State.STARTING, "first set-point sent")
+            # From the first set-point on, every sample steers (and is checked), also while
+            # PX4 is switching to OFFBOARD.
+            worker = asyncio.create_task(self._mission_worker(run), name="mission-worker")
+            try:
+                await self.link.command("offboard start", stream.start_call(), done=lambda s: s.in_mode("OFFBOARD"))
+                deadline = time.monotonic() + 3.0
+                while not self.link.snapshot().in_mode("OFFBOARD"):
+                    if time.monotonic() > deadline:
+                        raise LinkError("PX4 accepted offboard but did not report OFFBOARD within 3 s")
+                    if worker.done():
+                        break
+                    await asyncio.sleep(0.05)
+                run.offboard_confirmed = True
+                run.transport_s = time.monotonic()
+                self.sm.to(State.TRANSPORT, "offboard started")
+                await worker
+            finally:
+                worker.cancel()
+            while True:
+                run.arrived = True
+                self.sm.to(State.AT_GOAL, f"within {mission.remaining_m:.2f} m of B")
+                if run.pending_goal is None:
+                    break
+                run.arrived = False
+                self.sm.to(State.TRANSPORT, "goal changed at B")
+                await self._mission_worker(run)
             if req.release_at_goal:
-                self._set_state(State.RELEASING, "release at goal")
-                assert self.gripper is not None
-                result = await self.gripper.release()
+                self.sm.to(State.RELEASING, "release at goal")
+                try:
+                    result = await asyncio.wait_for(self.gripper.release(), cfg.gripper.reply_timeout_s + 2.0)
+                except (DeviceError, TimeoutError) as exc:
+                    run.released = False
+                    run.outcome = None
+                    self._request_end("abort", f"arrived, not released: {exc or 'no answer'}")
+                    return
+                run.released = True
+                self.log("gripper.released", reply=result.reply, settle_s=result.settle_s)
                 await asyncio.sleep(result.settle_s)
-            self._set_state(State.HANDBACK, "land" if req.land else "hold")
-            self._summary(mission, arrived=True)
-            await self.link.offboard.stop()  # leaves PX4 in Hold
+            self.sm.to(State.HANDBACK, "land" if req.land else "hold")
             if req.land:
-                await self.link.action.land()
+                await self.link.command("land", self.link.action.land, done=lambda s: s.in_mode("LAND"))
+            else:
+                await self.link.command("Hold", self.link.action.hold, done=lambda s: s.in_mode("HOLD"))
             self.setpoint = None
-            self._set_state(State.IDLE, "mission complete")
+            stream.silence()
+            run.outcome = "arrived" if run.released is not False else "arrived, not released"
+            self.sm.to(State.IDLE, "mission complete")
+            await self._finish(run)
         except asyncio.CancelledError:
-            if self.mission is not None:
-                self._summary(self.mission, arrived=False)
-            raise
-        except Exception as exc:  # any failure, ours or MAVSDK's or the gripper's: end safe
-            self.log("mission.failed", error=str(exc))
-            if self.mission is not None:
-                self._summary(self.mission, arrived=False)
-            await self._safe_hold(f"mission failed: {exc}")
-            self._set_state(State.ABORTED, f"mission failed: {exc}")
+            raise  # whoever cancelled ends the mission (end_mission)
+        except Exception as exc:  # ours, MAVSDK's or the gripper's: end safe, say why
+            self.log("mission.failed", level="error", error=str(exc))
+            self._request_end("abort", f"mission failed: {exc}")
         finally:
-            self._mission_busy_since = None
-            self._close_log()
+            executor.shutdown(wait=False, cancel_futures=True)
 
-    async def _takeoff(self, altitude_m: float) -> None:
-        self._set_state(State.TAKEOFF, f"take-off to {altitude_m:g} m")
-        await self.link.action.set_takeoff_altitude(altitude_m)
-        await self.link.action.arm()
-        await self.link.action.takeoff()
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline:
-            alt = self.link.state.relative_altitude_m
-            if alt > altitude_m - 0.5 and self.link.state.flight_mode == "HOLD":
-                return
-            await asyncio.sleep(0.1)
-        raise RtdpdError(f"take-off to {altitude_m:g} m did not complete within 60 s")
-
-    async def _mission_worker(self, mission: TransportMission) -> None:
-        loop = asyncio.get_running_loop()
+    async def _takeoff(self, run: MissionRun, altitude_m: float) -> None:
+        link = self.link
+        act = link.action
+        self.sm.to(State.TAKEOFF, f"take-off to {altitude_m:g} m")
+        await link.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
+        await link.command("arm", act.arm, done=lambda s: s.armed)
+        await link.command(
+            "take-off",
+            act.takeoff,
+            done=lambda s: s.in_mode("TAKEOFF") or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
+        )
+        deadline = time.monotonic() + 30.0 + 2.0 * altitude_m
         while True:
-            sample = await self.link.next_sample(self.cfg.service.watchdog_s)
+            snap = link.snapshot()
+            if snap.in_mode("TAKEOFF"):
+                run.takeoff_seen = True
+            if snap.relative_altitude_m > altitude_m - 0.5 and snap.in_mode("HOLD"):
+                return
+            if time.monotonic() > deadline:
+                raise LinkError(f"take-off to {altitude_m:g} m did not complete in {deadline - run.accepted_s:.0f} s")
+            await asyncio.sleep(0.1)
+
+    async def _step(self, run: MissionRun, sample: Sample) -> StepResult:
+        loop = asyncio.get_running_loop()
+        self._busy_since = time.monotonic()
+        try:
+            return await loop.run_in_executor(run.executor, run.mission.step, sample)
+        finally:
+            self._busy_since = None
+
+    async def _mission_worker(self, run: MissionRun) -> None:
+        mission: TransportMission = run.mission
+        stale = self.cfg.mission.stale_after_s
+        while True:
+            goal = run.pending_goal
+            if goal is not None:
+                run.pending_goal = None
+                mission.set_goal(goal)
+                self._log_row(f"goal changed to {goal[0]:g} N {goal[1]:g} E")
+            lam = run.pending_lambda
+            if lam is not None:
+                run.pending_lambda = None
+                mission.set_lambda(lam)
+                self._log_row(f"lambda changed to {lam:g}")
+            sample = await self.link.next_sample(stale)
             if sample is None:
-                continue  # the watchdog acts on stale telemetry
-            self._mission_busy_since = time.monotonic()
-            result = await loop.run_in_executor(self._executor, self._locked_step, mission, sample)
-            self._mission_busy_since = None
-            if self._watchdog_fired:
-                raise RtdpdError(f"watchdog: {self._watchdog_fired}")
-            self.setpoint = result.setpoint
-            if any(isinstance(ev, Replanned) for ev in result.events):
-                # A new decision goes out now, not at the next tick of the set-point loop.
-                await self.link.send_velocity(result.setpoint.velocity_ned_mps, result.setpoint.yaw_deg)
-                sent = time.monotonic()
-                self.sends.times.append(sent)
-                self._replan_latency_ms.append((sent - sample.t_s) * 1000.0)
-            for ev in result.events:
-                if isinstance(ev, Replanned):
-                    self._log_row(
-                        event=f"replan at boundary {ev.boundary}",
-                        decision_mps=ev.result.decision_mps,
-                        sweep_ms=ev.result.sweep_s * 1000.0,
-                    )
-                elif isinstance(ev, PlanFailed):
-                    self._log_row(event=f"plan failed: {ev.message}")
-                elif isinstance(ev, PhaseChanged) and ev.new is Phase.FINAL:
-                    self._set_state(State.FINAL, ev.reason)
+                continue  # the set-point loop acts on stale telemetry
+            result = await self._step(run, sample)
+            self._handle_events(run, sample, result)
+            if not any(isinstance(ev, TelemetryRejected) for ev in result.events):
+                self.setpoint = result.setpoint
             if mission.phase is Phase.ARRIVED:
                 return
+            if mission.phase is Phase.FAILED:
+                raise MissionFailed(f"no feasible plan, stopped {mission.remaining_m:.1f} m before B")
 
-    def _locked_step(self, mission: TransportMission, sample: Any) -> Any:
-        with self._mission_lock:
-            return mission.step(sample)
+    def _handle_events(self, run: MissionRun, sample: Sample, result: StepResult) -> None:
+        for ev in result.events:
+            if isinstance(ev, Replanned):
+                stream = run.stream
+                if stream is not None and self.sm.streaming:
+                    # A new decision goes out now, not at the next tick of the set-point loop.
+                    sp = result.setpoint
+                    stream.post(sp.velocity_ned_mps, sp.yaw_deg)
+                    run.replan_latency_ms.append((time.monotonic() - sample.t_s) * 1000.0)
+                self._log_row(
+                    f"replan at boundary {ev.boundary}",
+                    decision_mps=ev.result.decision_mps,
+                    sweep_ms=ev.result.sweep_s * 1000.0,
+                )
+            elif isinstance(ev, TelemetryRejected):
+                run.rejected_samples += 1
+                text = f"telemetry rejected: {ev.field} {ev.reason}"
+                self._log_row(text, position=False)
+                if run.rejected_samples == 1 or run.rejected_samples % 100 == 0:
+                    self.log("telemetry.rejected", level="warning", field=ev.field, reason=ev.reason,
+                             count=run.rejected_samples)  # fmt: skip
+            elif isinstance(ev, PlanFailed):
+                self.log("mission.plan_failed", level="warning", error=ev.message)
+                self._log_row(f"plan failed: {ev.message}")
+            elif isinstance(ev, PhaseChanged):
+                if ev.new is Phase.FINAL and self.sm.state is State.TRANSPORT:
+                    self.sm.to(State.FINAL, ev.reason)
+                elif ev.new is Phase.TRANSPORT and self.sm.state is State.FINAL:
+                    self.sm.to(State.TRANSPORT, ev.reason)
+                elif ev.new in (Phase.BRAKING, Phase.FAILED):
+                    self.log("mission.braking" if ev.new is Phase.BRAKING else "mission.stopped",
+                             level="warning", reason=ev.reason)  # fmt: skip
 
     # ------------------------------------------------------------------ set-point loop
 
@@ -379,142 +616,147 @@ class Daemon:
         log_every = max(1, round(self.cfg.service.setpoint_rate_hz / self.cfg.service.log_rate_hz))
         t0 = time.monotonic()
         k = 0
-        while not self._stop.is_set():
+        while True:
             k += 1
-            deadline = t0 + k * period
-            delay = deadline - time.monotonic()
+            delay = t0 + k * period - time.monotonic()
             if delay > 0:
                 await asyncio.sleep(delay)
             else:  # late: do not burst to catch up, keep the grid
                 k += int(-delay // period)
             now = time.monotonic()
-            self._beats["loop"] = now
-            self._sample_power(now)
-            sp = self.setpoint
-            if sp is not None and self.state in (
-                State.STARTING,
-                State.TRANSPORT,
-                State.FINAL,
-                State.AT_GOAL,
-                State.RELEASING,
-            ):
-                await self.link.send_velocity(sp.velocity_ned_mps, sp.yaw_deg)
-                sent = time.monotonic()
-                self.sends.times.append(sent)
-                if k % log_every == 0:
-                    self._log_row()
+            self._beat_s = now
+            try:
+                self._tick(now, k % log_every == 0)
+            except Exception as exc:  # one bad tick must not end the stream; say so, rarely
+                self._tick_errors += 1
+                if self._tick_errors == 1 or self._tick_errors % 100 == 0:
+                    self.log("setpoint_loop.error", level="error", error=repr(exc), count=self._tick_errors)
 
-    def _sample_power(self, now: float) -> None:
-        latest = getattr(self._power, "latest", None)
-        if latest is not None and self.state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
-            self._energy.add(latest)
-
-    def _log_row(self, **extra: Any) -> None:
-        log = self.flight_log
-        if log is None:
+    def _tick(self, now: float, log_now: bool) -> None:
+        snap = self.link.snapshot(now)
+        self._watch_link(snap)
+        run = self.run
+        if run is None or not self.sm.active:
             return
-        s = self.link.sample
-        sp = self.setpoint
-        m = self.mission
+        self._watch_mode(run, snap)
+        state = self.sm.state
+        if state in STREAMING and run.mission is not None:
+            fault = run.mission.guard.fault(now)
+            if fault is not None and run.outcome is None:
+                # No samples at all: the link is down, and a Hold sent now could land on a
+                # vehicle that PX4 is already landing. Untrustworthy samples: the link is up.
+                down = snap.telemetry_age_s > self.cfg.mission.stale_after_s
+                self.log("telemetry.fault", level="warning", fault=fault, link_down=down)
+                self._request_end("abort", f"telemetry: {fault}", link_down=down)
         latest = getattr(self._power, "latest", None)
-        row: dict[str, Any] = {
-            "t_s": time.monotonic() - (self._t_transport or time.monotonic()),
-            "phase": self.state.value,
-        }
-        if s is not None:
-            row.update(zip(("north_m", "east_m", "down_m"), s.position_ned_m, strict=True))
-            row.update(zip(("v_north_mps", "v_east_mps", "v_down_mps"), s.velocity_ned_mps, strict=True))
+        if latest is not None and state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+            run.energy.add(latest)
+        sp, stream = self.setpoint, run.stream
+        if state in STREAMING and sp is not None and stream is not None and not stream.silenced:
+            stream.post(sp.velocity_ned_mps, sp.yaw_deg)
+        pct = snap.battery_pct
+        if pct is not None and pct < self.cfg.mission.min_battery_percent and "battery" not in self._warned:
+            self._warned.add("battery")
+            self.log("battery.low", level="warning", battery_pct=pct,
+                     note="PX4's battery failsafe decides; the daemon hands over when it acts")  # fmt: skip
+        if log_now:
+            self._log_row()
+
+    def _watch_link(self, snap: VehicleSnapshot) -> None:
+        up = snap.alive
+        if up == self._link_up:
+            return
+        self._link_up = up
+        if not up:
+            self.log("link.lost", level="warning", telemetry_age_s=round(snap.telemetry_age_s, 2))
+            return
+        self.log("link.regained")
+        if not self.sm.active and snap.in_air and (self._aux_task is None or self._aux_task.done()):
+            self._aux_task = asyncio.create_task(
+                self.link.hold_if_offboard("reconnected with the vehicle in the air", wait_mode_s=3.0)
+            )
+
+    def _watch_mode(self, run: MissionRun, snap: VehicleSnapshot) -> None:
+        """PX4 or a pilot left the mode the mission needs: hand over at once."""
+        if not snap.mode_trusted or run.outcome is not None:
+            return
+        mode, state = snap.flight_mode, self.sm.state
+        if run.offboard_confirmed:
+            expected: set[str] = {"OFFBOARD"}
+        elif state is State.TAKEOFF and run.takeoff_seen:
+            expected = {"TAKEOFF", "HOLD"}
+        else:
+            expected = {"OFFBOARD", "TAKEOFF", "HOLD", run.start_mode}
+        if state is State.HANDBACK or mode in expected:
+            return
+        self.log("vehicle.taken_over", level="warning", flight_mode=mode, state=state.value)
+        self._request_end("handover", f"handed over: {mode}")
+
+    def _log_row(self, event: str | None = None, *, position: bool = True, **extra: Any) -> None:
+        run = self.run
+        log = run.log if run is not None else None
+        if log is None or run is None:
+            return
+        m = run.mission
+        good = m.guard.last_good if m is not None else self.link.sample
+        row: dict[str, Any] = {"t_s": time.monotonic() - run.accepted_s, "phase": self.sm.state.value}
+        if good is not None and position:
+            row.update(zip(("north_m", "east_m", "down_m"), good.position_ned_m, strict=True))
+            row.update(zip(("v_north_mps", "v_east_mps", "v_down_mps"), good.velocity_ned_mps, strict=True))
+        sp = self.setpoint
         if sp is not None:
             row.update(zip(("sp_north_mps", "sp_east_mps", "sp_down_mps"), sp.velocity_ned_mps, strict=True))
+        latest = getattr(self._power, "latest", None)
         if latest is not None:
             row.update(voltage_v=latest.voltage_v, current_a=latest.current_a, power_w=latest.power_w)
-        row["energy_j"] = self._energy.energy_j if self._energy.covered_s > 0 else None
+        row["energy_j"] = run.energy.energy_j if run.energy.covered_s > 0 else None
         if m is not None:
             row["predicted_power_w"] = m.predicted_power_w
+            row["predicted_energy_j"] = m.predicted_energy_j
             row["lambda"] = m.lam
+        if event is not None:
+            row["event"] = event
         row.update(extra)
         log.write(row)
 
-    def _summary(self, mission: TransportMission, *, arrived: bool) -> None:
-        t = time.monotonic() - self._t_transport if self._t_transport else 0.0
-        measured_ok = self._energy.covered_s >= 0.9 * t if t > 0 else False
-        summary: dict[str, Any] = {
-            "arrived": arrived,
-            "time_s": round(t, 3),
-            "lambda": mission.lam,
-            "goal_ne_m": list(mission.goal_rel),
-            "remaining_m": round(mission.remaining_m, 3),
-            "replans": mission.replans,
-            "energy_measured_j": round(self._energy.energy_j, 1) if measured_ok else None,
-            "energy_predicted_j": round(mission.predicted_energy_j, 1),
-            "energy_source": "measured" if measured_ok else "predicted: the power sensor gave no current",
-            "setpoints": self.sends.summary(),
-            "replan_latency_ms_max": round(max(self._replan_latency_ms), 2) if self._replan_latency_ms else None,
-            "settings": {
-                "interval_m": self.cfg.planner.interval_m,
-                "horizon_stages": self.cfg.planner.horizon_stages,
-                "dv_mps": self.cfg.planner.dv_mps,
-                "setpoint_rate_hz": self.cfg.service.setpoint_rate_hz,
-            },
-        }
-        summary["energy_j"] = summary["energy_measured_j"] if measured_ok else summary["energy_predicted_j"]
-        self.last_summary = summary
-        self._pending_summary = summary
-        self.log("mission.summary", **{k: v for k, v in summary.items() if k != "settings"})
+    # ------------------------------------------------------------------ watchdog hooks (its thread)
 
-    def _close_log(self) -> None:
-        log, self.flight_log = self.flight_log, None
-        if log is not None:
-            log.close(getattr(self, "_pending_summary", None))
-            self._pending_summary = None
+    def _beats(self) -> Beats:
+        run = self.run
+        stream = run.stream if run is not None else None
+        return Beats(
+            streaming=self.sm.state in STREAMING and stream is not None and not stream.silenced,
+            loop_s=self._beat_s,
+            planner_busy_since_s=self._busy_since,
+            last_send_s=stream.last_send_s if stream is not None else None,
+        )
 
-    # ------------------------------------------------------------------ safety
+    def _watchdog_hold(self) -> bool:
+        return self.link.hold_nowait()
 
-    async def _safe_hold(self, reason: str) -> None:
-        self.setpoint = None
-        self.log("vehicle.hold", reason=reason)
-        with contextlib.suppress(Exception):
-            await self.link.offboard.stop()
-        with contextlib.suppress(Exception):
-            await self.link.action.hold()
+    def _watchdog_fire(self, reason: str) -> None:
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._request_end, "abort", f"watchdog: {reason}")
 
-    async def _reconnect_guard(self) -> None:
-        was = self.link.state.connected
-        while not self._stop.is_set():
-            now = self.link.state.connected
-            if now and not was:
-                self.log("link.reconnected")
-                if self.state not in (State.IDLE, State.ABORTED):
-                    await self.abort("link lost and regained: not resuming the old set-points")
-                elif self.link.state.in_air:
-                    await self._safe_hold("reconnected with the vehicle in the air")
-            was = now
-            await asyncio.sleep(0.2)
 
-    def _watchdog(self) -> None:
-        bound = self.cfg.service.watchdog_s
-        while not self._stop.wait(bound / 5):
-            if self.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL, State.STARTING):
-                continue
-            now = time.monotonic()
-            stalled = None
-            if now - self._beats["loop"] > bound:
-                stalled = f"set-point loop stalled {now - self._beats['loop']:.2f} s"
-            elif self._mission_busy_since is not None and now - self._mission_busy_since > bound:
-                stalled = f"planner stalled {now - self._mission_busy_since:.2f} s"
-            elif (sample := self.link.sample) is None or now - sample.t_s > bound:
-                age = math.inf if sample is None else now - sample.t_s
-                stalled = f"telemetry stale {age:.2f} s"
-            if stalled is None or self._watchdog_fired:
-                continue
-            self._watchdog_fired = stalled
-            self.setpoint = None
-            self.state, self.reason = State.ABORTED, f"watchdog: {stalled}"
-            self.log("watchdog.hold", reason=stalled)
-            # Stop MAVSDK's automatic re-send as soon as the loop can run (it may be the stuck
-            # part): a stale set-point reaching PX4 later would put it back in OFFBOARD.
-            asyncio.run_coroutine_threadsafe(self._safe_hold(f"watchdog: {stalled}"), self._loop)
-            try:
-                self.link.hold_now()
-            except Exception as exc:  # any failure: nothing else is left to try from here
-                self.log("watchdog.hold_failed", error=str(exc))
+class _AsyncTelemetry:
+    """The slice of MAVSDK's asyncio telemetry the mavlink power backend uses, on our link's
+    bounded threads (its own wrappers would use the event loop's default executor)."""
+
+    def __init__(self, link: MavsdkLink) -> None:
+        self._link = link
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._async = TelemetryAsync.__new__(TelemetryAsync)
+        self._async._plugin = link.telemetry
+
+    async def set_rate_battery(self, rate_hz: float) -> None:
+        await self._link.call(self._link.telemetry.set_rate_battery, rate_hz, what="setting the battery rate")
+
+    def subscribe_battery(self) -> Any:
+        return self._async.subscribe_battery()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._async, name)

@@ -18,6 +18,7 @@ from rtdpd.config import Config, replace_in
 from rtdpd.errors import RtdpdError
 from rtdpd.service.control import ControlServer, handle_request
 from rtdpd.service.daemon import Daemon, State
+from rtdpd.service.state import READY
 
 
 def _free_port() -> int:
@@ -53,7 +54,7 @@ async def run_demo(
             if not reply["ok"]:
                 raise RtdpdError(f"the daemon refused the mission: {reply['error']}")
             deadline = time.monotonic() + 120.0 + 3.0 * distance_m / speed_factor
-            while daemon.state not in (State.IDLE, State.ABORTED) and time.monotonic() < deadline:
+            while daemon.state not in READY and time.monotonic() < deadline:
                 await asyncio.sleep(0.2)
             if daemon.state is not State.IDLE:
                 raise RtdpdError(f"the demo mission ended {daemon.state.value}: {daemon.reason}")

@@ -9,6 +9,8 @@ from typing import Any
 
 import structlog
 
+_LEVELS = {"debug", "info", "warning", "error", "critical"}
+
 
 def configure(json_lines: bool | None = None) -> Any:
     """Configure structlog once and return a bound logger."""
@@ -31,9 +33,11 @@ def configure(json_lines: bool | None = None) -> Any:
 
 
 def event_logger(logger: Any) -> Any:
-    """A ``log(event, **fields)`` callable for the daemon."""
+    """A ``log(event, level="info", **fields)`` callable for the daemon: the level names the
+    journal's priority (warning for refusals, holds and link loss; error for failures)."""
 
-    def log(event: str, **fields: Any) -> None:
-        logger.info(event, **fields)
+    def log(event: str, level: str = "info", **fields: Any) -> None:
+        method = level if level in _LEVELS else "info"
+        getattr(logger, method)(event, **fields)
 
     return log

@@ -1,4 +1,11 @@
-"""Running the daemon: connect, open the control socket, tell systemd, stop on SIGTERM."""
+"""Running the daemon: the control socket first, then the vehicle, systemd told, SIGTERM obeyed.
+
+The control socket (and its lock) comes first, so a second ``serve`` on the same config stops
+before it touches the autopilot link, and ``rtdpd status`` answers while the daemon is still
+connecting. SIGTERM or SIGINT is honoured at every moment — connecting, waiting for health,
+during a take-off or a transport — and ends the process within about two seconds, with Hold
+commanded where PX4 is still in OFFBOARD and the mission's summary written.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +18,7 @@ from typing import Any
 from rtdpd.config import Config
 from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
-from rtdpd.service.daemon import Daemon, State
+from rtdpd.service.daemon import Daemon
 
 
 async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> None:
@@ -21,27 +28,34 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     notifier = SystemdNotifier()
-    notifier.notify(STATUS=f"connecting to {cfg.link.url}")
     daemon = Daemon(cfg, log=log)
     server = ControlServer(daemon, cfg.service.socket_path)
     try:
-        await daemon.start()
         await server.start()
+        notifier.notify(STATUS=f"connecting to {cfg.link.url}")
+        starting = asyncio.create_task(daemon.start(), name="daemon-start")
+        stopping = asyncio.create_task(stop.wait(), name="stop-signal")
+        await asyncio.wait({starting, stopping}, return_when=asyncio.FIRST_COMPLETED)
+        if not starting.done():
+            log("service.stopping", level="warning", during=daemon.reason)
+            starting.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await starting
+            return
+        stopping.cancel()
+        starting.result()  # a refusal to start (link, health, PX4 parameters) ends serve here
         log("service.ready", socket=str(server.path))
         notifier.notify(READY=1, STATUS="ready: idle")
+        ping = 1.0 if notifier.watchdog_interval_s is None else min(1.0, notifier.watchdog_interval_s)
         while not stop.is_set():
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(
-                    stop.wait(), 1.0 if notifier.watchdog_interval_s is None else min(1.0, notifier.watchdog_interval_s)
-                )
+                await asyncio.wait_for(stop.wait(), ping)
             # Only a live set-point loop earns systemd's watchdog ping.
-            if time.monotonic() - daemon._beats["loop"] < 2 * cfg.service.watchdog_s:
+            if time.monotonic() - daemon._beat_s < 2 * cfg.service.watchdog_s:
                 notifier.notify(WATCHDOG=1, STATUS=f"{daemon.state.value}: {daemon.reason}")
-        log("service.stopping")
-        notifier.notify(STOPPING=1)
-        if daemon.state not in (State.IDLE, State.ABORTED):
-            await daemon.abort("daemon stopping")
+        log("service.stopping", state=daemon.state.value)
     finally:
-        await server.close()
+        notifier.notify(STOPPING=1)
         await daemon.close()
+        await server.close()
         notifier.close()
