@@ -8,7 +8,16 @@ import struct
 import pytest
 
 from rtdpd.physics.geo import GeoReference
-from rtdpd.sim.vehicle.px4 import PARAM_INT32, PARAM_REAL32, Mode, Param, default_params
+from rtdpd.sim.vehicle.px4 import (
+    PARAM_INT32,
+    PARAM_REAL32,
+    BatteryWarning,
+    Mode,
+    Param,
+    battery_failsafe_mode,
+    battery_warning,
+    default_params,
+)
 
 
 @pytest.mark.parametrize(
@@ -60,5 +69,67 @@ def test_offboard_velocity_steps_are_acceleration_and_jerk_limited() -> None:
         assert max(a) <= acc + 1e-9  # never faster than MPC_ACC_HOR
         assert max(abs(a2 - a1) / dt for a1, a2 in itertools.pairwise(a)) <= jerk + 1e-6
         assert v[30] < 1.5 and abs(v[-1] - 5.0) < 0.01  # not followed instantly, but followed
+    finally:
+        veh.stop()
+
+
+@pytest.mark.parametrize(
+    ("act", "critical", "emergency"),
+    [(0, None, None), (1, Mode.RTL, Mode.RTL), (2, Mode.LAND, Mode.LAND), (3, Mode.RTL, Mode.LAND), (9, None, None)],
+)
+def test_battery_failsafe_actions_are_px4s(act: int, critical: Mode | None, emergency: Mode | None) -> None:
+    # Failsafe::fromBatteryWarningActParam (commander/failsafe/failsafe.cpp)
+    assert battery_failsafe_mode(act, BatteryWarning.LOW) is None
+    assert battery_failsafe_mode(act, BatteryWarning.CRITICAL) is critical
+    assert battery_failsafe_mode(act, BatteryWarning.EMERGENCY) is emergency
+
+
+def test_battery_warning_thresholds_and_defaults() -> None:
+    p = default_params()
+    low, crit, emerg = (float(p[k].value) for k in ("BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR"))
+    assert (low, crit, emerg) == pytest.approx((0.15, 0.07, 0.05))
+    assert p["COM_LOW_BAT_ACT"].value == 0 and p["COM_LOW_BAT_ACT"].type == PARAM_INT32
+    assert battery_warning(0.15, low, crit, emerg) is BatteryWarning.NONE  # strictly below a threshold
+    assert battery_warning(0.149, low, crit, emerg) is BatteryWarning.LOW
+    assert battery_warning(0.069, low, crit, emerg) is BatteryWarning.CRITICAL
+    assert battery_warning(0.0, low, crit, emerg) is BatteryWarning.EMERGENCY
+
+
+def test_px4_timers_run_on_the_simulated_clock() -> None:
+    """Offboard loss and the failsafe Hold count simulated seconds, however little wall time passed; after
+    the loss a battery failsafe, and then a user's mode change, keep resumed set-points from restoring OFFBOARD."""
+    from rtdpd.config import Config
+    from rtdpd.sim.vehicle import ReceivedSetpoint, TestVehicle
+    from rtdpd.sim.vehicle.link import mavlink
+
+    veh = TestVehicle(Config(), "127.0.0.1:9", speed_factor=50.0, warmup_s=0.0)  # never started: no traffic
+    setpoint = veh.link.mav.set_position_target_local_ned_encode(
+        0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x09C7, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+    def at(sim_s: float) -> Mode:
+        veh.sim_s = sim_s
+        veh._control(0.01)
+        return veh.mode
+
+    try:
+        veh.armed, veh.landed, veh.mode = True, False, Mode.OFFBOARD
+        veh._hex.s[0], veh._hex.s[2] = 20.0, 5.0  # 20 m north of home, 5 m up
+        veh._offboard.setpoint = ReceivedSetpoint(0.0, 0.0, 0x09C7, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
+        veh._offboard.last_setpoint_sim = 0.0
+        assert at(1.0) is Mode.OFFBOARD  # COM_OF_LOSS_T after the set-point: not yet lost
+        assert at(1.01) is Mode.POSCTL and veh.mode_log[-1].sim_s == 1.01  # COM_OBL_RC_ACT = 0
+        veh.params["COM_LOW_BAT_ACT"].value = 3
+        veh._battery.soc = 0.06  # critical
+        assert at(10.0) is Mode.HOLD and veh.battery_failsafe_active
+        assert "Failsafe activated: entering Hold for 5 seconds" in veh.status_texts
+        veh._on_setpoint(setpoint, 0.0)  # the companion is back: the battery failsafe stays
+        assert at(14.99) is Mode.HOLD
+        assert at(15.0) is Mode.RTL and veh.mode_log[-1].sim_s == 15.0  # COM_FAIL_ACT_T later
+        veh._on_setpoint(setpoint, 0.0)
+        assert at(15.5) is Mode.RTL
+        assert veh.mode_change_from_gcs(Mode.HOLD) == 0 and not veh.battery_failsafe_active
+        veh._on_setpoint(setpoint, 0.0)
+        assert at(16.0) is Mode.HOLD  # a user's mode change is final too
     finally:
         veh.stop()

@@ -1,12 +1,15 @@
 """The PX4-like MAVLink test vehicle: the 6-DOF simulator behind PX4's wire behaviour."""
 
 from rtdpd.sim.vehicle.link import LinkFaults, VehicleLinkError, parse_udp_address
-from rtdpd.sim.vehicle.px4 import Mode
-from rtdpd.sim.vehicle.vehicle import ReceivedSetpoint, TestVehicle, VehicleFaults
+from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
+from rtdpd.sim.vehicle.vehicle import GripperCommand, ModeChange, ReceivedSetpoint, TestVehicle, VehicleFaults
 
 __all__ = [
+    "BatteryWarning",
+    "GripperCommand",
     "LinkFaults",
     "Mode",
+    "ModeChange",
     "ReceivedSetpoint",
     "TestVehicle",
     "VehicleFaults",

@@ -1,7 +1,8 @@
 """What PX4 v1.15 looks like on the wire: modes, parameters, status bits.
 
 Values read from PX4's source (commander/px4_custom_mode.h, mavlink streams, parameter
-definitions) and from the behaviour recorded in ``shared/notes/px4_and_mavsdk_facts.md``.
+definitions, commander/failsafe/failsafe.cpp and framework.cpp, lib/battery) and from the behaviour
+recorded in ``shared/notes/px4_and_mavsdk_facts.md``.
 """
 
 from __future__ import annotations
@@ -86,6 +87,48 @@ OFFBOARD_LOSS_ACTION = {
     6: Mode.TERMINATION,
 }
 
+
+class BatteryWarning(enum.IntEnum):
+    """battery_status.warning as PX4's battery library sets it (lib/battery: state of charge *below* a threshold)."""
+
+    NONE = 0
+    LOW = 1  # < BAT_LOW_THR
+    CRITICAL = 2  # < BAT_CRIT_THR
+    EMERGENCY = 3  # < BAT_EMERGEN_THR
+
+    @property
+    def text(self) -> str:
+        """The cause as PX4's failsafe notification names it."""
+        return {1: "Low battery level", 2: "Critical battery level", 3: "Emergency battery level"}.get(self, "")
+
+
+def battery_warning(soc: float, low: float, critical: float, emergency: float) -> BatteryWarning:
+    """Battery::determineWarning: the worst threshold the state of charge (0..1) is below."""
+    if soc < emergency:
+        return BatteryWarning.EMERGENCY
+    if soc < critical:
+        return BatteryWarning.CRITICAL
+    if soc < low:
+        return BatteryWarning.LOW
+    return BatteryWarning.NONE
+
+
+def battery_failsafe_mode(com_low_bat_act: int, warning: BatteryWarning) -> Mode | None:
+    """Failsafe::fromBatteryWarningActParam: the mode COM_LOW_BAT_ACT asks for at this warning, None = warn only.
+
+    COM_LOW_BAT_ACT: 0 Warning (default), 2 Land, 3 Return at critical and Land at emergency; 1 (Return at
+    both) is no longer offered by the parameter's metadata but the failsafe code still handles it.
+    """
+    if warning is BatteryWarning.CRITICAL:
+        return {1: Mode.RTL, 2: Mode.LAND, 3: Mode.RTL}.get(com_low_bat_act)
+    if warning is BatteryWarning.EMERGENCY:
+        return {1: Mode.RTL, 2: Mode.LAND, 3: Mode.LAND}.get(com_low_bat_act)
+    return None
+
+
+#: Failsafe action names in PX4's notifications (events failsafe_action_t).
+FAILSAFE_ACTION_NAME = {Mode.HOLD: "Hold", Mode.RTL: "Return", Mode.LAND: "Land"}
+
 PARAM_REAL32 = 9
 PARAM_INT32 = 6
 
@@ -136,9 +179,13 @@ def default_params() -> dict[str, Param]:
         "MIS_TAKEOFF_ALT": 2.5,
         "RTL_RETURN_ALT": 30.0,
         "PD_GRIPPER_TO": 1.0,
+        "BAT_LOW_THR": 0.15,
+        "BAT_CRIT_THR": 0.07,
+        "BAT_EMERGEN_THR": 0.05,
     }
     ints = {
         "COM_OBL_RC_ACT": 0,
+        "COM_LOW_BAT_ACT": 0,
         "COM_RCL_EXCEPT": 0,
         "COM_DL_LOSS_T": 10,
         "NAV_DLL_ACT": 0,

@@ -1,14 +1,19 @@
 """A PX4-like MAVLink vehicle flying the 6-DOF simulator, for MAVSDK to connect to.
 
 Models (PX4 v1.15, from its source and the behaviour in shared/notes):
+- clocks: PX4's timers run on the simulated clock ``sim_s`` (``speed_factor`` x wall time), as SITL
+  in lockstep: offboard loss after COM_OF_LOSS_T, OFFBOARD and arming refused without a set-point
+  within COM_OF_LOSS_T, the COM_FAIL_ACT_T Hold, COM_DISARM_LAND, PD_GRIPPER_TO, the estimator
+  warm-up. The link (faults, telemetry rates, HEARTBEAT) is real and runs on wall time. A starved
+  loop slows the simulation down rather than jump ahead, so load cannot fake a set-point gap;
 - identity: HEARTBEAT as PX4 (autopilot 12) on a hex-rotor (type 13), PX4 custom main/sub
-  modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL; AUTOPILOT_VERSION
-  (v1.15.4, capabilities 0xE8FF) on request;
+  modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL (CRITICAL in a failsafe);
+  AUTOPILOT_VERSION (v1.15.4, capabilities 0xE8FF) on request;
 - telemetry on the onboard link at PX4's rates, each settable with SET_MESSAGE_INTERVAL:
   SYS_STATUS (present 0x0220002D, healthy incl. accel, PREARM_CHECK once armable),
   GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
   EXTENDED_SYS_STATE, HOME_POSITION (only once home is set), BATTERY_STATUS (current -1,
-  as SITL, unless configured to report the modelled current);
+  as SITL, unless configured to report the modelled current; charge_state from BAT_*_THR);
 - an estimator warm-up: no position, no home and not armable until it has passed;
 - parameters with PX4's defaults and bytewise INT32 encoding (PARAM_REQUEST_LIST/READ/SET,
   silent on unknown names or wrong types, as PX4);
@@ -18,18 +23,26 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   SET_MESSAGE_INTERVAL, REQUEST_MESSAGE (HOME_POSITION DENIED until home is set), the
   legacy 520, DO_GRIPPER (an enabled gripper; ACCEPTED at once and moving for PD_GRIPPER_TO:
   PX4 first answers IN_PROGRESS, which MAVSDK 4.1's gripper plugin reports as UNKNOWN);
-- offboard: OFFBOARD refused while armed unless a setpoint arrived within COM_OF_LOSS_T;
-  SET_POSITION_TARGET_LOCAL_NED velocity, position and position+velocity setpoints; loss
-  after COM_OF_LOSS_T switches to COM_OBL_RC_ACT (Position/Altitude/Manual hold position
-  here, as PX4 without RC ends up doing; Return, Land, Hold, Terminate, Disarm); setpoints
-  that resume after such a loss put the vehicle back in OFFBOARD by itself, unless a mode
-  was commanded meanwhile; horizontal acceleration and jerk of offboard velocity set-points
-  limited by MPC_ACC_HOR and MPC_JERK_MAX, as observed on SITL (PX4's source applies no
-  smoothing in OFFBOARD; the recorded behaviour is what the issue asks to model).
+- offboard: SET_POSITION_TARGET_LOCAL_NED velocity, position and position+velocity set-points;
+  loss after COM_OF_LOSS_T switches to COM_OBL_RC_ACT (Position/Altitude/Manual hold position
+  here, as PX4 without RC ends up doing; Return, Land, Hold, Terminate, Disarm); set-points
+  that resume after such a loss put the vehicle back in OFFBOARD by itself, never after a
+  user's mode change (a command, or :meth:`TestVehicle.mode_change_from_gcs` as a ground
+  station's DO_SET_MODE) nor during a battery failsafe; horizontal acceleration and jerk of
+  offboard velocity set-points limited by MPC_ACC_HOR and MPC_JERK_MAX, as observed on SITL
+  (PX4's source applies no smoothing in OFFBOARD; the recorded behaviour is what the issue asks
+  to model);
+- battery failsafe (commander/failsafe/failsafe.cpp, framework.cpp): warnings below BAT_LOW_THR,
+  BAT_CRIT_THR, BAT_EMERGEN_THR as STATUSTEXT (PX4 sends them as events); while armed and in the
+  air, COM_LOW_BAT_ACT's action at critical/emergency (2 Land; 3 Return then Land; 1 Return),
+  first COM_FAIL_ACT_T in Hold unless already in a failsafe, none for a level already present at
+  arming; the action stays (set-points do not bring OFFBOARD back) until a user's mode change
+  takes over, which a worse level overrides again.
 
 Not modelled: RC and manual modes (they only hold position), missions, geofence, RTL's
-climb, the 12° ground tilt limit and spool-up, COM_DISARM_PRFLT auto-disarm, sensors and
-EKF innovations, MAVLink FTP and the events protocol, signing, and more than one client.
+climb (Return flies home level, then Land, reported as LAND), the 12° ground tilt limit and
+spool-up, COM_DISARM_PRFLT auto-disarm, the battery's remaining-flight-time failsafe, sensors
+and EKF innovations, MAVLink FTP and the events protocol, signing, and more than one client.
 """
 
 from __future__ import annotations
@@ -50,7 +63,7 @@ from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
 from rtdpd.sim.shaping import SetpointShaper
 from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.link import VehicleLink, mavlink
-from rtdpd.sim.vehicle.px4 import Mode
+from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 
 #: Default telemetry rates of PX4's onboard link (Hz), by message id.
 DEFAULT_RATES_HZ = {
@@ -74,6 +87,35 @@ _POSITION_MESSAGES = (
 _TYPE_MASK_VELOCITY = 0x09C7  # MAVSDK set_velocity_ned
 _IGNORE_POSITION = 0x0007
 _IGNORE_VELOCITY = 0x0038
+#: Most simulated time one loop iteration may advance: a thread starved on a loaded machine slows the
+#: simulation down (as lockstep SITL does) instead of jumping, which would fake a gap in the set-points.
+_MAX_CATCH_UP_S = 0.1
+#: STATUSTEXT severity and PX4's advice for each battery warning level (commander/failsafe/framework.cpp).
+_BATTERY_WARNING_TEXT = {
+    BatteryWarning.LOW: (mavlink.MAV_SEVERITY_WARNING, "return advised"),
+    BatteryWarning.CRITICAL: (mavlink.MAV_SEVERITY_CRITICAL, "land now"),
+    BatteryWarning.EMERGENCY: (mavlink.MAV_SEVERITY_EMERGENCY, "land immediately"),
+}
+
+
+@dataclass(frozen=True)
+class ModeChange:
+    """One entry of :attr:`TestVehicle.mode_log`: when (monotonic wall time and simulated time), to what, why."""
+
+    wall_s: float
+    sim_s: float
+    mode: Mode
+    reason: str
+
+
+@dataclass(frozen=True)
+class GripperCommand:
+    """One accepted MAV_CMD_DO_GRIPPER (monotonic wall time, sim time, instance 0..6, grab or release)."""
+
+    wall_s: float
+    sim_s: float
+    instance: int
+    grab: bool
 
 
 @dataclass(frozen=True)
@@ -94,10 +136,11 @@ class VehicleFaults:
 
     freeze_position: bool = False
     corrupt_position: str | None = None  # "nan" or "jump"
+    jump_m: float = 500.0  # how far north "jump" moves the reported position
     refuse_offboard: bool = False
     deny_arming: bool = False
     ignore_setpoints: bool = False
-    battery_drain_per_s: float = 0.0  # extra state-of-charge lost per second (0..1)
+    battery_drain_per_s: float = 0.0  # extra state of charge lost per simulated second (0..1)
 
 
 @dataclass
@@ -122,10 +165,29 @@ class _Battery:
 
 @dataclass
 class _OffboardState:
-    last_setpoint_wall: float = -math.inf
+    last_setpoint_sim: float = -math.inf
     setpoint: ReceivedSetpoint | None = None
     lost: bool = False  # in the offboard-loss fallback, intending to return to OFFBOARD
     shaper: SetpointShaper = field(default_factory=lambda: SetpointShaper(3.0, 8.0))
+
+
+@dataclass
+class _BatteryFailsafe:
+    """PX4's battery failsafe (commander/failsafe): warnings latched per level, COM_LOW_BAT_ACT's action."""
+
+    warned: BatteryWarning = BatteryWarning.NONE  # worst level announced since arming
+    handled: BatteryWarning = BatteryWarning.NONE  # worst level acted on (or present at arming: no action)
+    action: Mode | None = None  # RTL or LAND while the failsafe flies the vehicle
+    delayed: Mode | None = None  # the action waiting for the COM_FAIL_ACT_T Hold to end
+    hold_until_s: float = math.inf  # sim time that Hold ends
+
+    @property
+    def in_charge(self) -> bool:
+        return self.action is not None or self.delayed is not None
+
+    def stand_down(self) -> None:
+        """A user's mode change takes over (PX4 allows it by mode switch); a worse level acts again."""
+        self.action, self.delayed, self.hold_until_s = None, None, math.inf
 
 
 class TestVehicle:
@@ -170,18 +232,19 @@ class TestVehicle:
         self.sim_s = 0.0
         self.home_set = False
         self.gripper_grabbed: bool | None = None
-        self.gripper_commands: list[tuple[float, int, bool]] = []
+        self.gripper_commands: list[GripperCommand] = []
         self.setpoints: list[ReceivedSetpoint] = []
-        self.mode_log: list[tuple[float, Mode, str]] = []
+        self.mode_log: list[ModeChange] = []
         self.status_texts: list[str] = []
         self._target_ned = (0.0, 0.0, 0.0)
         self._takeoff_alt_down = 0.0
         self._landed_since: float | None = None
         self._offboard = _OffboardState()
+        self._battery_fs = _BatteryFailsafe()
         self._intervals = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
         self._next_send: dict[int, float] = {}
         self._next_heartbeat = 0.0
-        self._gripper_done_wall = 0.0
+        self._gripper_done_sim = -math.inf
         self._last_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._energy_j = 0.0
         self._boot_wall = time.monotonic()
@@ -226,13 +289,44 @@ class TestVehicle:
     def healthy(self) -> bool:
         return self.sim_s >= self.warmup_s
 
+    @property
+    def battery_remaining(self) -> float:
+        """State of charge, 0..1 (BATTERY_STATUS reports it in percent)."""
+        return self._battery.soc
+
+    @property
+    def battery_warning(self) -> BatteryWarning:
+        """PX4's battery warning level for the current charge and BAT_*_THR."""
+        with self._lock:
+            return self._battery_level()
+
+    @property
+    def battery_failsafe_active(self) -> bool:
+        """True while PX4's battery failsafe flies the vehicle (its Hold delay, Return or Land)."""
+        return self._battery_fs.in_charge
+
     def setpoints_since(self, wall_s: float) -> list[ReceivedSetpoint]:
         with self._lock:
             return [s for s in self.setpoints if s.wall_s >= wall_s]
 
     def drop_link(self, seconds: float) -> None:
-        """Nothing passes either way for ``seconds`` of wall time."""
+        """Nothing passes either way for ``seconds`` of wall time (the link is real, not simulated)."""
         self.link.faults.down_until = time.monotonic() + seconds
+
+    def mode_change_from_gcs(self, mode: Mode) -> int:
+        """A ground station's (or pilot's) MAV_CMD_DO_SET_MODE to ``mode``, taken through the same handler as
+        one on the wire: a user's mode change, so set-points that keep arriving do not bring OFFBOARD back.
+
+        Returns PX4's MAV_RESULT; the COMMAND_ACK would go to the ground station, so none is sent here.
+        """
+        if not isinstance(mode, Mode):
+            raise InvalidArgument(f"mode must be a Mode, got {mode!r}")
+        main, sub = mode.value
+        msg = self.link.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, float(px4.MODE_FLAG_CUSTOM), float(main), float(sub), 0, 0, 0, 0
+        )
+        with self._lock:
+            return self._cmd_set_mode(msg)
 
     # ------------------------------------------------------------------ the loop
 
@@ -247,10 +341,13 @@ class TestVehicle:
                 with self._lock:
                     self._handle(msg, now)
             target = (now - wall0) * self.speed_factor
+            if target - self.sim_s > _MAX_CATCH_UP_S:
+                wall0 += (target - self.sim_s - _MAX_CATCH_UP_S) / self.speed_factor
+                target = self.sim_s + _MAX_CATCH_UP_S
             with self._lock:
                 while self.sim_s + dt <= target:
                     if steps % ctrl_every == 0:
-                        self._control(ctrl_every * dt, now)
+                        self._control(ctrl_every * dt)
                     self._physics_step(dt, steps)
                     steps += 1
                     self.sim_s = steps * dt
@@ -289,8 +386,11 @@ class TestVehicle:
     # ------------------------------------------------------------------ flight modes
 
     def _set_mode(self, mode: Mode, reason: str, *, user: bool = False) -> None:
+        """Switch the navigation state; ``user`` marks a user's intent (a command), which ends both the wish
+        to return to OFFBOARD after an offboard loss and a battery failsafe's hold on the vehicle."""
         if user:
             self._offboard.lost = False
+            self._battery_fs.stand_down()
         if mode is self.mode:
             return
         n, e, d = self._hex.ned_position()
@@ -300,14 +400,15 @@ class TestVehicle:
             v = self._hex.ned_velocity()
             self._offboard.shaper.reset(v[0], v[1])
         self.mode = mode
-        self.mode_log.append((time.monotonic(), mode, reason))
+        self.mode_log.append(ModeChange(time.monotonic(), self.sim_s, mode, reason))
         self._status(f"mode {mode.name}: {reason}")
 
     def _status(self, text: str, severity: int = 6) -> None:
         self.status_texts.append(text)
         self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
 
-    def _control(self, dt: float, now: float) -> None:
+    def _control(self, dt: float) -> None:
+        """One control period; PX4's timers (offboard loss, Hold delay, auto-disarm) all run on ``sim_s``."""
         h = self._hex
         p = self.params
         power = h.electrical_power_w() if self.armed else 0.0
@@ -315,7 +416,9 @@ class TestVehicle:
         self._battery.draw(power, dt, self.faults.battery_drain_per_s)
         if not self.armed:
             return
-        if self.mode is Mode.OFFBOARD and now - self._offboard.last_setpoint_wall > float(p["COM_OF_LOSS_T"].value):
+        self._battery_failsafe()
+        since_setpoint = self.sim_s - self._offboard.last_setpoint_sim
+        if self.mode is Mode.OFFBOARD and since_setpoint > float(p["COM_OF_LOSS_T"].value):
             self._offboard_lost()
         n, e, d = h.ned_position()
         if self.mode is Mode.OFFBOARD and self._offboard.setpoint is not None:
@@ -393,9 +496,65 @@ class TestVehicle:
             return
         self._set_mode(px4.OFFBOARD_LOSS_ACTION.get(action, Mode.POSCTL), f"offboard loss, COM_OBL_RC_ACT={action}")
 
+    def _battery_level(self) -> BatteryWarning:
+        p = self.params
+        return px4.battery_warning(
+            self._battery.soc,
+            float(p["BAT_LOW_THR"].value),
+            float(p["BAT_CRIT_THR"].value),
+            float(p["BAT_EMERGEN_THR"].value),
+        )
+
+    def _battery_failsafe(self) -> None:
+        """PX4's battery failsafe, while armed: a warning at each new level; at critical and emergency the
+        COM_LOW_BAT_ACT action, once in the air, after COM_FAIL_ACT_T in Hold unless already in a failsafe.
+
+        As PX4's framework: no action for a level already present at arming; the action lasts (the charge
+        does not come back), so set-points that continue never return the vehicle to OFFBOARD; a user's mode
+        change takes over until a worse level; no new Return while already returning or landing.
+        """
+        fs, p = self._battery_fs, self.params
+        if fs.delayed is not None and self.sim_s >= fs.hold_until_s:
+            mode, fs.delayed, fs.hold_until_s = fs.delayed, None, math.inf
+            fs.action = mode
+            self._status("Failsafe activated", severity=mavlink.MAV_SEVERITY_CRITICAL)
+            self._set_mode(mode, f"battery failsafe, Hold of COM_FAIL_ACT_T over: {mode.name}")
+        level = max(self._battery_level(), fs.warned)
+        act = int(p["COM_LOW_BAT_ACT"].value)
+        wanted = px4.battery_failsafe_mode(act, level)
+        acts = wanted is not None and level > fs.handled and not self.landed
+        if level > fs.warned:  # PX4 sends these as events; STATUSTEXT here, as there is no events protocol
+            fs.warned = level
+            severity, advice = _BATTERY_WARNING_TEXT[level]
+            if acts and wanted is not None:
+                self._status(f"{level.text}: switching to {px4.FAILSAFE_ACTION_NAME[wanted]}", severity)
+            else:
+                self._status(f"{level.text}, {advice}", severity)
+        if not acts or wanted is None:
+            return
+        fs.handled = level
+        reason = f"battery {level.name.lower()}, COM_LOW_BAT_ACT={act}"
+        if fs.delayed is not None:  # a worse level during the Hold: its action follows when the Hold ends
+            fs.delayed = wanted
+            return
+        if wanted is Mode.RTL and self.mode in (Mode.RTL, Mode.LAND):
+            fs.action = self.mode  # PX4 restarts no Return and turns no landing into one
+            return
+        delay = float(p["COM_FAIL_ACT_T"].value)
+        in_failsafe = fs.action is not None or (self._offboard.lost and self.mode in (Mode.RTL, Mode.LAND))
+        if delay > 0.1 and not in_failsafe:
+            fs.delayed, fs.hold_until_s = wanted, self.sim_s + delay
+            self._status(f"Failsafe activated: entering Hold for {round(delay)} seconds", mavlink.MAV_SEVERITY_CRITICAL)
+            self._set_mode(Mode.HOLD, f"{reason}: Hold {delay:g} s, then {wanted.name}")
+            return
+        fs.action = wanted
+        self._status("Failsafe activated", severity=mavlink.MAV_SEVERITY_CRITICAL)
+        self._set_mode(wanted, reason)
+
     def _disarm(self, reason: str) -> None:
         if self.armed:
             self.armed = False
+            self._battery_fs.stand_down()
             self._status(f"Disarmed: {reason}")
 
     # ------------------------------------------------------------------ incoming
@@ -421,9 +580,10 @@ class TestVehicle:
         sp = ReceivedSetpoint(now, self.sim_s, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), msg.yaw)
         self.setpoints.append(sp)
         off = self._offboard
-        off.last_setpoint_wall = now
+        off.last_setpoint_sim = self.sim_s
         off.setpoint = sp
-        if off.lost and self.armed and self.mode is not Mode.OFFBOARD:
+        # Only the offboard-loss fallback ends when set-points resume; a battery failsafe stays.
+        if off.lost and self.armed and self.mode is not Mode.OFFBOARD and not self._battery_fs.in_charge:
             self._set_mode(Mode.OFFBOARD, "offboard setpoints resumed")
             off.lost = False
 
@@ -469,10 +629,13 @@ class TestVehicle:
             if self.faults.deny_arming or not self.healthy:
                 self._status("Arming denied: Resolve system health failures first", severity=3)
                 return px4.TEMPORARILY_REJECTED
-            if self.mode is Mode.OFFBOARD and time.monotonic() - self._offboard.last_setpoint_wall > 1.0:
+            loss_t = float(self.params["COM_OF_LOSS_T"].value)
+            if self.mode is Mode.OFFBOARD and self.sim_s - self._offboard.last_setpoint_sim > loss_t:
                 self._status("Arming denied: No offboard signal", severity=3)
                 return px4.TEMPORARILY_REJECTED
         self.armed = True
+        level = self._battery_level()  # PX4 acts only on a battery level worse than the one at arming
+        self._battery_fs = _BatteryFailsafe(handled=level)
         self._target_ned = self._hex.ned_position()
         self._status("Armed by external command")
         return px4.ACCEPTED
@@ -505,7 +668,7 @@ class TestVehicle:
 
     def _mode_request(self, mode: Mode) -> int:
         if mode is Mode.OFFBOARD and self.armed:
-            fresh = time.monotonic() - self._offboard.last_setpoint_wall <= float(self.params["COM_OF_LOSS_T"].value)
+            fresh = self.sim_s - self._offboard.last_setpoint_sim <= float(self.params["COM_OF_LOSS_T"].value)
             if self.faults.refuse_offboard or not fresh or not self.healthy:
                 self._status("Switching to Offboard is currently not available", severity=4)
                 return px4.TEMPORARILY_REJECTED
@@ -549,15 +712,15 @@ class TestVehicle:
         ):
             return px4.DENIED
         grab = msg.param2 == 1.0
-        self.gripper_commands.append((now, int(msg.param1), grab))
+        self.gripper_commands.append(GripperCommand(now, self.sim_s, int(msg.param1), grab))
         self.gripper_grabbed = grab
-        self._gripper_done_wall = now + float(self.params["PD_GRIPPER_TO"].value) / self.speed_factor
+        self._gripper_done_sim = self.sim_s + float(self.params["PD_GRIPPER_TO"].value)
         return px4.ACCEPTED
 
     @property
     def gripper_moving(self) -> bool:
-        """True while the gripper is still actuating (PD_GRIPPER_TO after its command)."""
-        return time.monotonic() < self._gripper_done_wall
+        """True while the gripper is still actuating (PD_GRIPPER_TO of sim time after its command)."""
+        return self.sim_s < self._gripper_done_sim
 
     # ------------------------------------------------------------------ parameters
 
@@ -604,7 +767,8 @@ class TestVehicle:
     def _send_heartbeat(self) -> None:
         base = self.mode.base_flags | (px4.MODE_FLAG_ARMED if self.armed else 0)
         if self.armed:
-            status = px4.STATE_CRITICAL if self._offboard.lost else px4.STATE_ACTIVE
+            failsafe = self._offboard.lost or self._battery_fs.in_charge
+            status = px4.STATE_CRITICAL if failsafe else px4.STATE_ACTIVE
         else:
             status = px4.STATE_STANDBY if self.healthy else px4.STATE_UNINIT
         self.link.send(
@@ -623,7 +787,7 @@ class TestVehicle:
         if self.faults.corrupt_position == "nan":
             return (math.nan, pos[1], pos[2])
         if self.faults.corrupt_position == "jump":
-            pos = (pos[0] + 500.0, pos[1], pos[2])
+            pos = (pos[0] + self.faults.jump_m, pos[1], pos[2])
         self._last_position = pos
         return pos
 
@@ -654,9 +818,10 @@ class TestVehicle:
             cells = [int(v / self._battery.cells * 1000)] * self._battery.cells + [65535] * (10 - self._battery.cells)
             current = int(self._battery.current_a * 100) if self.report_current else -1
             consumed = int(self._battery.used_mah) if self.report_current else 0
+            charge_state = mavlink.MAV_BATTERY_CHARGE_STATE_OK + int(self._battery_level())  # OK .. EMERGENCY
             mav_msg = mav.battery_status_encode(
                 0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells, current,
-                consumed, -1, round(self._battery.soc * 100),
+                consumed, -1, round(self._battery.soc * 100), 0, charge_state,
             )  # fmt: skip
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             s = h.s
