@@ -12,7 +12,7 @@ from rtdpd.config import Config
 from rtdpd.io.flightlog import FlightLog
 from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import handle_request
-from rtdpd.service.daemon import Daemon, State
+from rtdpd.service.daemon import Daemon
 
 
 def test_systemd_notify(tmp_path: Path) -> None:

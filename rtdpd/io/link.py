@@ -29,7 +29,7 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -502,6 +502,10 @@ class MavsdkLink:
 
     # ------------------------------------------------------------------ commands
 
+    def battery_source(self) -> _BatterySource:
+        """BATTERY_STATUS for the ``mavlink`` power backend, on this link's bounded threads."""
+        return _BatterySource(self)
+
     def open_stream(self) -> OffboardStream:
         if self.system is None:
             raise LinkError("not connected to the autopilot")
@@ -558,3 +562,38 @@ def _drop_user_data(cb: Callable[[Any], None]) -> Callable[[Any, Any], None]:
         cb(data)
 
     return wrapped
+
+
+class _BatterySource:
+    """The two calls the mavlink power backend makes (``set_rate_battery``,
+    ``subscribe_battery``), served without the event loop's default executor."""
+
+    def __init__(self, link: MavsdkLink) -> None:
+        self._link = link
+
+    async def set_rate_battery(self, rate_hz: float) -> None:
+        link = self._link
+        await link.call(link.telemetry.set_rate_battery, rate_hz, what="setting the battery telemetry rate")
+
+    async def subscribe_battery(self) -> AsyncIterator[Any]:
+        link = self._link
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[Any] = asyncio.Queue(maxsize=100)
+
+        def on_battery(data: Any, _user_data: Any = None) -> None:
+            with contextlib.suppress(RuntimeError):  # the loop is closing
+                loop.call_soon_threadsafe(_put_newest, queue, data)
+
+        handle = await link.call(link.telemetry.subscribe_battery, on_battery, what="subscribing to the battery")
+        try:
+            while True:
+                yield await queue.get()
+        finally:
+            with contextlib.suppress(Exception):
+                link.telemetry.unsubscribe_battery(handle)
+
+
+def _put_newest(queue: asyncio.Queue[Any], item: Any) -> None:
+    if queue.full():
+        queue.get_nowait()
+    queue.put_nowait(item)

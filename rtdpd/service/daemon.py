@@ -163,15 +163,15 @@ class Daemon:
     async def _open_devices(self) -> None:
         cfg = self.cfg
         self.gripper = open_gripper(cfg.gripper, self.link.system)
-        opener = getattr(self.gripper, "open", None)
-        if opener is not None:
+        if cfg.gripper.backend != "none":
+            # "A serial gripper is opened and asked its status when the daemon starts."
             try:
-                await asyncio.wait_for(opener(), cfg.gripper.reply_timeout_s + 2.0)
+                await asyncio.wait_for(self.gripper.open(), self.gripper.open_timeout_s + 1.0)
             except (DeviceError, TimeoutError) as exc:
                 self.gripper_error = str(exc) or "no answer"
                 self.log("gripper.unavailable", level="error", error=self.gripper_error)
-        self._power = open_power(cfg.power, _AsyncTelemetry(self.link))
-        await self._power.start()
+        self._power = open_power(cfg.power, self.link.battery_source())
+        await self._power.start()  # never raises: a missing sensor shows in status, the flight uses the model
 
     async def close(self, budget_s: float = 1.8) -> None:
         """End any mission (Hold where it flies) and release everything, within about ``budget_s``."""
@@ -640,15 +640,9 @@ class Daemon:
             return
         self._watch_mode(run, snap)
         state = self.sm.state
-        if state in STREAMING and run.mission is not None:
-            fault = run.mission.guard.fault(now)
-            if fault is not None and run.outcome is None:
-                # No samples at all: the link is down, and a Hold sent now could land on a
-                # vehicle that PX4 is already landing. Untrustworthy samples: the link is up.
-                down = snap.telemetry_age_s > self.cfg.mission.stale_after_s
-                self.log("telemetry.fault", level="warning", fault=fault, link_down=down)
-                self._request_end("abort", f"telemetry: {fault}", link_down=down)
-        latest = getattr(self._power, "latest", None)
+        if state in STREAMING and run.mission is not None and run.outcome is None:
+            self._check_telemetry(run, snap, now)
+        latest = self._power.fresh(now) if self._power is not None else None
         if latest is not None and state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
             run.energy.add(latest)
         sp, stream = self.setpoint, run.stream
@@ -661,6 +655,27 @@ class Daemon:
                      note="PX4's battery failsafe decides; the daemon hands over when it acts")  # fmt: skip
         if log_now:
             self._log_row()
+
+    def _check_telemetry(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
+        """No trustworthy position for ``mission.stale_after_s``: end the mission.
+
+        No samples at all means the link is down, and a Hold sent now could arrive over the
+        Land that PX4's offboard-loss failsafe is about to begin: go silent instead. Samples
+        that arrive but are rejected mean the link is up: Hold. Samples that arrive but have
+        not been checked yet mean the mission worker is stuck: that is the watchdog's call.
+        """
+        guard = run.mission.guard
+        fault = guard.fault(now)
+        if fault is None:
+            return
+        down = snap.telemetry_age_s > self.cfg.mission.stale_after_s
+        rejection = guard.last_rejection
+        good = guard.last_good
+        rejected = rejection is not None and (good is None or rejection.t_s > good.t_s)
+        if not (down or rejected):
+            return
+        self.log("telemetry.fault", level="warning", fault=fault, link_down=down)
+        self._request_end("abort", f"telemetry: {fault}", link_down=down)
 
     def _watch_link(self, snap: VehicleSnapshot) -> None:
         up = snap.alive
@@ -706,7 +721,7 @@ class Daemon:
         sp = self.setpoint
         if sp is not None:
             row.update(zip(("sp_north_mps", "sp_east_mps", "sp_down_mps"), sp.velocity_ned_mps, strict=True))
-        latest = getattr(self._power, "latest", None)
+        latest = self._power.fresh() if self._power is not None else None
         if latest is not None:
             row.update(voltage_v=latest.voltage_v, current_a=latest.current_a, power_w=latest.power_w)
         row["energy_j"] = run.energy.energy_j if run.energy.covered_s > 0 else None
@@ -739,24 +754,3 @@ class Daemon:
         if loop is not None:
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(self._request_end, "abort", f"watchdog: {reason}")
-
-
-class _AsyncTelemetry:
-    """The slice of MAVSDK's asyncio telemetry the mavlink power backend uses, on our link's
-    bounded threads (its own wrappers would use the event loop's default executor)."""
-
-    def __init__(self, link: MavsdkLink) -> None:
-        self._link = link
-        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-
-        self._async = TelemetryAsync.__new__(TelemetryAsync)
-        self._async._plugin = link.telemetry
-
-    async def set_rate_battery(self, rate_hz: float) -> None:
-        await self._link.call(self._link.telemetry.set_rate_battery, rate_hz, what="setting the battery rate")
-
-    def subscribe_battery(self) -> Any:
-        return self._async.subscribe_battery()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._async, name)

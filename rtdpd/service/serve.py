@@ -29,7 +29,7 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
             loop.add_signal_handler(sig, stop.set)
     notifier = SystemdNotifier()
     daemon = Daemon(cfg, log=log)
-    server = ControlServer(daemon, cfg.service.socket_path)
+    server = ControlServer(daemon, cfg.service.socket_path, log=log)
     try:
         await server.start()
         notifier.notify(STATUS=f"connecting to {cfg.link.url}")
