@@ -56,6 +56,7 @@ COLUMNS: tuple[str, ...] = (
     "decision_mps",
     "sweep_ms",
     "event",
+    "battery_pct",
 )
 
 

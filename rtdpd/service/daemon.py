@@ -205,8 +205,6 @@ class Daemon:
             raise MissionRefused(f"the daemon is not ready yet ({self.sm.reason})")
         if self.sm.state not in READY:
             raise MissionRefused(f"a mission is already running ({self.sm.state.value}); abort it first")
-        if any(t is not None and not t.done() for t in (self._fly_task, self._end_task)):
-            raise MissionRefused("the previous mission is still ending; try again in a moment")
         if not (math.isfinite(req.lam) and 0.0 <= req.lam <= 1.0):
             raise MissionRefused(f"lambda must be within [0, 1], got {req.lam!r}")
         if not all(math.isfinite(g) for g in req.goal_ne_m):
@@ -226,6 +224,8 @@ class Daemon:
             )
         if not snap.mode_trusted:
             raise MissionRefused("no fresh flight mode from PX4 yet (the link just came back); try again")
+        if any(t is not None and not t.done() for t in (self._fly_task, self._end_task)):
+            raise MissionRefused("the previous mission is still ending; try again in a moment")
         if req.takeoff and snap.in_air:
             raise MissionRefused("the vehicle is already in the air: start without --takeoff")
         if not req.takeoff and not snap.in_air:
@@ -705,7 +705,7 @@ class Daemon:
         if state is State.HANDBACK or mode in expected:
             return
         self.log("vehicle.taken_over", level="warning", flight_mode=mode, state=state.value)
-        self._request_end("handover", f"handed over: {mode}")
+        self._request_end("handover", f"PX4 in {mode}")
 
     def _log_row(self, event: str | None = None, *, position: bool = True, **extra: Any) -> None:
         run = self.run
@@ -725,6 +725,7 @@ class Daemon:
         if latest is not None:
             row.update(voltage_v=latest.voltage_v, current_a=latest.current_a, power_w=latest.power_w)
         row["energy_j"] = run.energy.energy_j if run.energy.covered_s > 0 else None
+        row["battery_pct"] = self.link.snapshot().battery_pct
         if m is not None:
             row["predicted_power_w"] = m.predicted_power_w
             row["predicted_energy_j"] = m.predicted_energy_j

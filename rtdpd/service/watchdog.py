@@ -51,7 +51,8 @@ class Watchdog:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(1.0)
+        if self._thread.is_alive():
+            self._thread.join(1.0)
 
     def rearm(self) -> None:
         """A new mission starts: one firing per mission."""

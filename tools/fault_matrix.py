@@ -1,0 +1,65 @@
+#!/usr/bin/env python3
+"""The safety core's fault matrix: every fault of the hostile-field table flown against the
+test vehicle through the real MAVSDK, printed as expected / happened / figure / verdict.
+
+The scenarios are the ones tests/test_faults.py asserts on (tests/fault_scenarios.py).
+
+    tools/fault_matrix.py [--json] [--only telemetry,sigkill] [--distance 250]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import fault_scenarios  # lives beside the tests that share it
+
+
+async def _run(names: list[str], distance_m: float) -> list[fault_scenarios.FaultResult]:
+    results: list[fault_scenarios.FaultResult] = []
+    for name in names:
+        with tempfile.TemporaryDirectory(prefix=f"rtdpd-fault-{name}-") as tmp:
+            scenario = fault_scenarios.SCENARIOS[name]
+            try:
+                if name == "packet_loss":
+                    out = await fault_scenarios.packet_loss(Path(tmp), distance_m)
+                else:
+                    out = await scenario(Path(tmp))
+            except Exception as exc:  # a scenario that cannot even finish is a failed row, not a crash
+                out = fault_scenarios.FaultResult(name, "the scenario completes", f"error: {exc}", "-", None, False)
+        results.extend(out if isinstance(out, list) else [out])
+    return results
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="one JSON object per fault")
+    ap.add_argument("--only", help=f"comma-separated scenarios: {', '.join(fault_scenarios.SCENARIOS)}")
+    ap.add_argument("--distance", type=float, default=250.0, help="length of the packet-loss mission (m)")
+    args = ap.parse_args()
+    names = [n.strip() for n in args.only.split(",")] if args.only else list(fault_scenarios.SCENARIOS)
+    unknown = [n for n in names if n not in fault_scenarios.SCENARIOS]
+    if unknown:
+        ap.error(f"unknown scenario(s): {', '.join(unknown)}")
+    for r in (results := asyncio.run(_run(names, args.distance))):
+        if args.json:
+            print(json.dumps(r.as_dict(), default=str), flush=True)
+        else:
+            print(f"{'PASS' if r.passed else 'FAIL'}  {r.fault}")
+            print(f"      expected: {r.expected}")
+            print(f"      happened: {r.happened}")
+            print(f"      {r.figure}: {r.value}", flush=True)
+    failed = [r for r in results if not r.passed]
+    if not args.json:
+        print(f"\n{len(results) - len(failed)}/{len(results)} faults pass")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
