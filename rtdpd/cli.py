@@ -108,6 +108,23 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
     p.set_defaults(run=_run_plan)
 
 
+def _validated(cfg: Config, source: str | None) -> Config:
+    """The shared check of ``plan``, ``simulate`` and ``serve`` (rtdpd.planner.validate_config),
+    so the three accept and refuse the same files; its errors name the file they came from."""
+    from rtdpd.planner import validate_config
+
+    try:
+        return validate_config(cfg)
+    except ConfigError as exc:
+        if source is not None and exc.source is None:
+            raise ConfigError(exc.path, exc.problem, source) from None
+        raise
+    except PlanInfeasible as exc:  # an airframe that cannot start any journey: exit 1, as plan always did
+        if source is not None:
+            raise PlanInfeasible(f"{source}: {exc}") from None
+        raise
+
+
 def _planner_config(args: argparse.Namespace) -> Config:
     cfg = load_config(args.config)
     changes = {
@@ -118,7 +135,7 @@ def _planner_config(args: argparse.Namespace) -> Config:
         "default_lambda": args.lam,
     }
     changes = {k: v for k, v in changes.items() if v is not None}
-    return replace_in(cfg, "planner", **changes) if changes else cfg
+    return _validated(replace_in(cfg, "planner", **changes) if changes else cfg, args.config)
 
 
 def _run_plan(args: argparse.Namespace) -> int:
@@ -263,7 +280,7 @@ def _simulate_config(args: argparse.Namespace) -> Config:
         env["wind_from_deg"] = 0.0  # the track runs north: a head wind
     if env:
         cfg = replace_in(cfg, "environment", **env)
-    return cfg
+    return _validated(cfg, args.config)
 
 
 def _progress_printer(label: str) -> Callable[[float], None] | None:
@@ -471,12 +488,14 @@ def _client(args: argparse.Namespace, payload: dict[str, object]) -> dict[str, o
 
 
 def _run_serve(args: argparse.Namespace) -> int:
+    # Everything plan would refuse is refused first: before logging, the socket or the link.
+    cfg = _validated(load_config(args.config), args.config)
+
     import asyncio
 
     from rtdpd.service.logs import configure, event_logger
     from rtdpd.service.serve import serve
 
-    cfg = load_config(args.config)
     logger = configure(True if args.json_logs else None)
     asyncio.run(serve(cfg, event_logger(logger)))
     return EXIT_OK

@@ -10,13 +10,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import reprlib
+import stat
 import types
 import typing
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
 
 import yaml
+from yaml.composer import Composer
+from yaml.constructor import SafeConstructor
+from yaml.events import AliasEvent, ScalarEvent
+from yaml.nodes import MappingNode, Node, ScalarNode
+from yaml.resolver import BaseResolver, Resolver
 
 from rtdpd.errors import ConfigError
 from rtdpd.physics.wind import HELLMAN_EXPONENTS
@@ -47,6 +56,12 @@ def _choice(default: str, choices: tuple[str, ...]) -> Any:
 def _vec(default: tuple[float, ...], lo: float | None = None, hi: float | None = None) -> Any:
     return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": False, "hi_open": False})
 
+
+#: PX4 COM_OBL_RC_ACT values that end the flight when the companion computer goes silent:
+#: the only ones ``link.safe_offboard_loss_actions`` may list.
+OFFBOARD_LOSS_ENDS_FLIGHT: dict[int, str] = {3: "Return", 4: "Land", 6: "Terminate", 7: "Disarm"}
+#: COM_OBL_RC_ACT values that leave an unattended vehicle in the air (0 is PX4's default).
+OFFBOARD_LOSS_KEEPS_FLYING: dict[int, str] = {0: "Position", 1: "Altitude", 2: "Manual", 5: "Hold"}
 
 # --------------------------------------------------------------------------- schema
 
@@ -226,7 +241,16 @@ class LinkConfig:
     connect_timeout_s: float = _num(30.0, 1.0, 3600.0, unit="s")
     health_timeout_s: float = _num(90.0, 1.0, 3600.0, unit="s")
     max_offboard_loss_s: float = _num(2.0, 0.1, 10.0, unit="s")
-    safe_offboard_loss_actions: tuple[int, ...] = field(default=(3, 4), metadata={"lo": 0, "hi": 7})
+    safe_offboard_loss_actions: tuple[int, ...] = field(
+        default=(3, 4),
+        metadata={
+            "allowed": OFFBOARD_LOSS_ENDS_FLIGHT,
+            "refused": OFFBOARD_LOSS_KEEPS_FLYING,
+            "refused_why": "keeps the vehicle flying after the companion computer is lost, "
+            "which defeats the daemon's interlock",
+            "min_items": 1,
+        },
+    )
     telemetry_rate_hz: float = _num(30.0, 1.0, 100.0, unit="Hz")
     lost_after_s: float = _num(1.5, 0.2, 30.0, unit="s")
     call_timeout_s: float = _num(3.0, 0.5, 60.0, unit="s")
@@ -292,6 +316,51 @@ class Config:
         return self.airframe.mass_kg + self.payload.carried_mass_kg
 
 
+# --------------------------------------------------------------------------- limits
+
+#: A config file larger than this is refused before it is parsed (the shipped one is 9 KiB).
+MAX_FILE_BYTES = 256 * 1024
+#: Deepest nesting of mappings and lists (the schema needs 4).
+MAX_DEPTH = 32
+#: Most YAML values (scalars, lists, mappings) in one file (the shipped one has 254).
+MAX_NODES = 10_000
+#: Longest scalar in a file and longest string value (a path, a URL, a serial command).
+MAX_STRING_CHARS = 4096
+#: Most digits a number may be written with; checked before int() or float() sees it.
+MAX_NUMBER_DIGITS = 30
+#: Values quoted in error messages are cut to this many characters.
+SHOW_CHARS = 60
+
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = SHOW_CHARS
+_SHOW.maxother = SHOW_CHARS
+_SHOW.maxlong = SHOW_CHARS
+_SHOW.maxlevel = 2
+for _attr in ("maxlist", "maxtuple", "maxdict", "maxset", "maxfrozenset", "maxdeque", "maxarray"):
+    setattr(_SHOW, _attr, 4)
+
+
+def _show(value: object) -> str:
+    """A short, one-line rendering of any value for an error message.
+
+    A pilot's terminal should not fill with a 4000-digit number (whose repr Python may even
+    refuse) or a megabyte string, so everything is cut to about :data:`SHOW_CHARS`.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        return f"{'a negative' if value < 0 else 'an'} integer of about {digits} digits"
+    text = " ".join(_SHOW.repr(value).split())
+    return text if len(text) <= SHOW_CHARS else text[: SHOW_CHARS - 3] + "..."
+
+
+def _show_key(key: object) -> str:
+    """A mapping key as it appears in a dotted path (strings unquoted, everything short)."""
+    if isinstance(key, str):
+        text = " ".join(key.split()) or repr(key)
+        return text if len(text) <= SHOW_CHARS else text[: SHOW_CHARS - 3] + "..."
+    return _show(key)
+
+
 # --------------------------------------------------------------------------- validation
 
 
@@ -302,40 +371,66 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def _check_range(path: str, value: float, meta: typing.Mapping[str, Any]) -> None:
+def _check_range(path: str, value: int | float, meta: typing.Mapping[str, Any]) -> None:
+    """Range check that never converts: an int of any size compares exactly with the bounds
+    (``math.isfinite`` or ``float()`` would raise OverflowError on a 4000-digit one)."""
     lo, hi = meta.get("lo"), meta.get("hi")
-    if not math.isfinite(value):
-        raise ConfigError(path, f"must be a finite number, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(path, f"must be a finite number, got {_show(value)}")
     lo_ok = lo is None or (value > lo if meta.get("lo_open") else value >= lo)
     hi_ok = hi is None or (value < hi if meta.get("hi_open") else value <= hi)
     if not (lo_ok and hi_ok):
         left = "(" if meta.get("lo_open") else "["
         right = ")" if meta.get("hi_open") else "]"
         unit = f" {meta['unit']}" if meta.get("unit") else ""
-        raise ConfigError(path, f"must be within {left}{lo}, {hi}{right}{unit}, got {value!r}")
+        raise ConfigError(path, f"must be within {left}{lo}, {hi}{right}{unit}, got {_show(value)}")
+
+
+def _check_allowed(path: str, value: int, meta: typing.Mapping[str, Any]) -> None:
+    """An integer restricted to a set of named values (``link.safe_offboard_loss_actions``)."""
+    allowed: dict[int, str] = meta["allowed"]
+    if value in allowed:
+        return
+    listing = ", ".join(f"{k} ({v})" for k, v in allowed.items())
+    refused: dict[int, str] = meta.get("refused", {})
+    if value in refused:
+        raise ConfigError(path, f"{value} ({refused[value]}) {meta['refused_why']}; allowed: {listing}")
+    raise ConfigError(path, f"must be one of {listing}; got {_show(value)}")
 
 
 def _coerce_scalar(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any]) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(path, f"must be true or false, got {value!r}")
+            raise ConfigError(path, f"must be true or false, got {_show(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(path, f"must be an integer, got {value!r}")
+            raise ConfigError(path, f"must be an integer, got {_show(value)}")
+        if "allowed" in meta:
+            _check_allowed(path, value, meta)
         _check_range(path, value, meta)
-        return value
+        return int(value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(path, f"must be a number, got {value!r}")
-        _check_range(path, float(value), meta)
-        return float(value)
+            raise ConfigError(path, f"must be a number, got {_show(value)}")
+        _check_range(path, value, meta)
+        try:
+            number = float(value)
+        except OverflowError:  # an int beyond 1.8e308 in a field without bounds
+            raise ConfigError(path, f"must be a finite number, got {_show(value)}") from None
+        if not math.isfinite(number):
+            raise ConfigError(path, f"must be a finite number, got {_show(value)}")
+        return number
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(path, f"must be a string, got {value!r}")
+            raise ConfigError(path, f"must be a string, got {_show(value)}")
+        if len(value) > MAX_STRING_CHARS:
+            raise ConfigError(path, f"is {len(value)} characters long; at most {MAX_STRING_CHARS} are allowed")
+        if "\x00" in value:  # a path or device name with NUL fails deep inside os calls
+            raise ConfigError(path, "must not contain a NUL character")
         choices = meta.get("choices")
         if choices and value not in choices:
-            raise ConfigError(path, f"must be one of {', '.join(choices)}; got {value!r}")
+            raise ConfigError(path, f"must be one of {', '.join(choices)}; got {_show(value)}")
         return value
     raise TypeError(f"unsupported config type {tp!r} at {path}")  # pragma: no cover
 
@@ -344,7 +439,7 @@ def _coerce(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any]) -> A
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
         options = typing.get_args(tp)
-        if type(None) in options and (value is None or value == "auto"):
+        if type(None) in options and (value is None or (isinstance(value, str) and value == "auto")):
             return None
         if str in options and isinstance(value, str):
             return _coerce_scalar(path, str, value, meta)
@@ -358,15 +453,18 @@ def _coerce(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any]) -> A
             allowed.append("one of " + ", ".join(meta["choices"]))
         if type(None) in options:
             allowed.append("auto")
-        raise ConfigError(path, f"must be {' or '.join(allowed)}; got {value!r}")
+        raise ConfigError(path, f"must be {' or '.join(allowed)}; got {_show(value)}")
     if origin is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis:  # tuple[int, ...]: any length
             if not isinstance(value, (list, tuple)):
-                raise ConfigError(path, f"must be a list, got {value!r}")
+                raise ConfigError(path, f"must be a list, got {_show(value)}")
+            if len(value) < meta.get("min_items", 0):
+                of = ", ".join(f"{k} ({v})" for k, v in meta.get("allowed", {}).items()) or "the allowed values"
+                raise ConfigError(path, f"must list at least {meta['min_items']} of {of}; got {_show(value)}")
             return tuple(_coerce_scalar(f"{path}[{i}]", args[0], v, meta) for i, v in enumerate(value))
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(path, f"must be a list of {len(args)} numbers, got {value!r}")
+            raise ConfigError(path, f"must be a list of {len(args)} numbers, got {_show(value)}")
         return tuple(
             _coerce_scalar(f"{path}[{i}]", a, v, meta) for i, (a, v) in enumerate(zip(args, value, strict=True))
         )
@@ -383,8 +481,8 @@ def _build(cls: Any, data: Any, path: str) -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
-        if key not in fields:
-            where = f"{path}.{key}" if path else str(key)
+        if not isinstance(key, str) or key not in fields:
+            where = f"{path}.{_show_key(key)}" if path else _show_key(key)
             raise ConfigError(where, f"unknown key; allowed here: {', '.join(fields)}")
     values = {}
     for name, f in fields.items():
@@ -411,6 +509,16 @@ def _cross_checks(cfg: Config) -> None:
     states = cfg.planner.v_max_mps / cfg.planner.dv_mps
     if states > 2000:
         raise ConfigError("planner.dv_mps", f"gives {states:.0f} velocity states; at most 2000 are allowed")
+    pl = cfg.planner
+    if (pl.energy_norm_j is None) != (pl.time_norm_s is None):
+        # Eq. 7 needs the pair: their ratio is λ's exchange rate, one alone means nothing.
+        given, missing = ("energy_norm_j", "time_norm_s")
+        if pl.energy_norm_j is None:
+            given, missing = missing, given
+        raise ConfigError(
+            f"planner.{missing}",
+            f"set both energy_norm_j and time_norm_s, or neither (planner.{given} is set, {missing} is auto)",
+        )
 
 
 def config_from_dict(data: Any, source: str | None = None) -> Config:
@@ -419,28 +527,266 @@ def config_from_dict(data: Any, source: str | None = None) -> Config:
         cfg = _build(Config, data, "")
         _cross_checks(cfg)
     except ConfigError as exc:
-        if source is not None and exc.source is None:
-            raise ConfigError(exc.path, exc.problem, source) from None
-        raise
+        raise _with_source(exc, source) from None
     return cfg
 
 
+def _with_source(exc: ConfigError, source: str | None) -> ConfigError:
+    """The same error, naming the file it came from (if it does not already)."""
+    if source is not None and exc.source is None:
+        return ConfigError(exc.path, exc.problem, source)
+    return exc
+
+
+# --------------------------------------------------------------------------- the file
+
+
+def _not_regular(mode: int) -> str | None:
+    """What a non-regular file is, in words (None for a regular file)."""
+    kinds = (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    if stat.S_ISREG(mode):
+        return None
+    return next((name for test, name in kinds if test(mode)), "not a regular file")
+
+
+def _too_large(size: str) -> ConfigError:
+    return ConfigError(
+        "(file)", f"is {size}; a config file may be at most {MAX_FILE_BYTES} bytes ({MAX_FILE_BYTES // 1024} KiB)"
+    )
+
+
+def _read_bytes(path: Path) -> bytes:
+    """At most :data:`MAX_FILE_BYTES` of a regular file, without ever blocking.
+
+    ``stat`` first, so a FIFO (whose ``open`` waits for a writer), a device (``/dev/zero``
+    never ends) or a directory is refused by name; ``O_NONBLOCK`` and a second ``fstat``
+    on the descriptor cover a file swapped between the two calls.
+    """
+    try:
+        kind = _not_regular(os.stat(path).st_mode)
+        if kind is not None:
+            raise ConfigError("(file)", f"is {kind}, not a regular file")
+        flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+        fd = os.open(path, flags)
+        try:
+            info = os.fstat(fd)
+            kind = _not_regular(info.st_mode)
+            if kind is not None:
+                raise ConfigError("(file)", f"is {kind}, not a regular file")
+            if info.st_size > MAX_FILE_BYTES:
+                raise _too_large(f"{info.st_size} bytes")
+            chunks: list[bytes] = []
+            total = 0
+            while total <= MAX_FILE_BYTES:  # st_size may lie (/proc, a file still growing)
+                chunk = os.read(fd, MAX_FILE_BYTES + 1 - total)
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                total += len(chunk)
+            if total > MAX_FILE_BYTES:
+                raise _too_large(f"larger than {MAX_FILE_BYTES} bytes")
+            return b"".join(chunks)
+        finally:
+            os.close(fd)
+    except ConfigError:
+        raise
+    except OSError as exc:
+        raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}") from None
+    except ValueError as exc:  # a path with a NUL byte
+        raise ConfigError("(file)", f"cannot read: {exc}") from None
+
+
+def _decode(data: bytes) -> str:
+    """Strict UTF-8, or an error naming the byte (a UTF-16 file says so)."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError("(file)", "is UTF-16 (it starts with a UTF-16 byte-order mark); save it as UTF-8")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        problem = f"not UTF-8: byte 0x{data[exc.start]:02x} at byte offset {exc.start}; save it as UTF-8"
+        raise ConfigError(f"line {line}", problem) from None
+
+
+# --------------------------------------------------------------------------- the YAML loader
+
+_TAG = "tag:yaml.org,2002:"
+#: The only YAML types a config uses. Everything else (!!binary, !!timestamp, !!set, !!omap,
+#: !!python/..., local tags) is refused by name rather than turned into an object.
+_ALLOWED_TAGS = frozenset(_TAG + t for t in ("null", "bool", "int", "float", "str", "seq", "map"))
+
+
+def _tag_name(tag: str) -> str:
+    return "!!" + tag[len(_TAG) :] if tag.startswith(_TAG) else tag
+
+
+def _at(mark: Any, problem: str) -> ConfigError:
+    """A ConfigError located at a YAML mark (``line N``)."""
+    return ConfigError(f"line {mark.line + 1}" if mark is not None else "(file)", problem)
+
+
+class _BoundedResolver(BaseResolver):
+    """YAML 1.1's implicit types without timestamps, ``=`` and ``<<``: a plain ``2024-05-01``
+    stays a string (an airframe name may look like a date) and merge keys are just keys."""
+
+    yaml_implicit_resolvers: typing.ClassVar[dict[Any, list[tuple[str, Any]]]] = {
+        first: [(tag, rx) for tag, rx in resolvers if tag in _ALLOWED_TAGS]
+        for first, resolvers in Resolver.yaml_implicit_resolvers.items()
+    }
+
+
+class _BoundedComposer(Composer, SafeConstructor, _BoundedResolver):
+    """PyYAML's composer and safe constructor with limits on what a file may make us build.
+
+    Anchors and aliases are refused outright (a config has no use for them, and a few
+    hundred bytes of nested aliases expand to gigabytes); nesting, the number of values and
+    each scalar's length are bounded; numbers are refused before ``int()``/``float()`` when
+    written with too many digits; duplicate keys are errors rather than silently last-wins
+    (two ``link:`` sections would otherwise drop the first one's settings).
+    """
+
+    def __init__(self) -> None:
+        Composer.__init__(self)
+        SafeConstructor.__init__(self)
+        _BoundedResolver.__init__(self)
+        self._depth = 0
+        self._nodes = 0
+
+    def compose_node(self, parent: Node | None, index: Any) -> Node:
+        event = self.peek_event()
+        mark = event.start_mark
+        if isinstance(event, AliasEvent) or event.anchor is not None:
+            raise _at(mark, "YAML anchors and aliases (&name, *name) are not allowed in an rtdpd config")
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise _at(mark, f"more than {MAX_NODES} YAML values; a config has a few hundred")
+        if self._depth >= MAX_DEPTH:
+            raise _at(mark, f"nested deeper than {MAX_DEPTH} levels")
+        if isinstance(event, ScalarEvent) and len(event.value) > MAX_STRING_CHARS:
+            raise _at(mark, f"a value of {len(event.value)} characters; at most {MAX_STRING_CHARS} are allowed")
+        self._depth += 1
+        try:
+            node: Node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        if node.tag not in _ALLOWED_TAGS:
+            raise _at(mark, f"the YAML tag {_show(_tag_name(node.tag))} is not allowed in an rtdpd config")
+        return node
+
+    def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:
+        mapping: dict[Any, Any] = super().construct_mapping(node, deep=deep)
+        if len(mapping) != len(node.value):
+            first: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                if isinstance(key, Hashable) and key in first:
+                    raise _at(key_node.start_mark, f"duplicate key {_show_key(key)} (first on line {first[key]})")
+                first[key] = key_node.start_mark.line + 1
+        return mapping
+
+    def _number_text(self, node: ScalarNode) -> str:
+        text = str(self.construct_scalar(node))
+        if sum(c.isalnum() for c in text) > MAX_NUMBER_DIGITS:
+            raise _at(node.start_mark, f"a number written with more than {MAX_NUMBER_DIGITS} digits: {_show(text)}")
+        return text
+
+    def construct_bounded_int(self, node: ScalarNode) -> int:
+        text = self._number_text(node)
+        try:
+            return int(SafeConstructor.construct_yaml_int(self, node))
+        except ValueError:  # "0x_" matches YAML 1.1's int pattern; an explicit !!int may hold anything
+            raise _at(node.start_mark, f"{_show(text)} is not an integer") from None
+
+    def construct_bounded_float(self, node: ScalarNode) -> float:
+        text = self._number_text(node)
+        try:
+            return float(SafeConstructor.construct_yaml_float(self, node))
+        except ValueError:
+            raise _at(node.start_mark, f"{_show(text)} is not a number") from None
+
+    def construct_bounded_bool(self, node: ScalarNode) -> bool:
+        try:
+            return bool(SafeConstructor.construct_yaml_bool(self, node))
+        except KeyError:  # an explicit !!bool on something that is not yes/no/true/false/on/off
+            raise _at(node.start_mark, f"{_show(node.value)} is not true or false") from None
+
+
+_BoundedComposer.add_constructor(_TAG + "int", _BoundedComposer.construct_bounded_int)
+_BoundedComposer.add_constructor(_TAG + "float", _BoundedComposer.construct_bounded_float)
+_BoundedComposer.add_constructor(_TAG + "bool", _BoundedComposer.construct_bounded_bool)
+
+
+class _PythonLoader(_BoundedComposer, yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser):
+    """The bounded loader on PyYAML's pure-Python scanner and parser."""
+
+    def __init__(self, text: str) -> None:
+        yaml.reader.Reader.__init__(self, text)
+        yaml.scanner.Scanner.__init__(self)
+        yaml.parser.Parser.__init__(self)
+        _BoundedComposer.__init__(self)
+
+
+try:
+    from yaml._yaml import CParser
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    _Loader: type[Any] = _PythonLoader
+else:
+
+    class _CLoader(_BoundedComposer, CParser):  # type: ignore[misc]
+        """The bounded loader on libyaml's scanner and parser (events from C, nodes in Python)."""
+
+        def __init__(self, text: str) -> None:
+            CParser.__init__(self, text)
+            _BoundedComposer.__init__(self)
+
+    _Loader = _CLoader
+
+
+def parse_yaml(text: str, *, loader: type[Any] | None = None) -> Any:
+    """Parse config text with the bounded loader; any problem is a :class:`ConfigError` at a line.
+
+    Control characters are looked for first, so their error has a line like every other one.
+    """
+    bad = yaml.reader.Reader.NON_PRINTABLE.search(text)
+    if bad is not None:
+        line = text.count("\n", 0, bad.start()) + 1
+        raise ConfigError(f"line {line}", f"control character U+{ord(bad.group()):04X} is not allowed in YAML")
+    parser = (loader or _Loader)(text)
+    try:
+        return parser.get_single_data()
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        parts = [str(part) for part in (exc.context, exc.problem) if part]
+        problem = " ".join(", ".join(parts or ["syntax error"]).split())
+        if len(problem) > 2 * SHOW_CHARS:
+            problem = problem[: 2 * SHOW_CHARS - 3] + "..."
+        raise _at(mark, f"not valid YAML: {problem}") from None
+    except yaml.YAMLError as exc:  # ReaderError and friends: no mark, and a multi-line str()
+        raise ConfigError("(file)", f"not valid YAML: {_show(' '.join(str(exc).split()))}") from None
+    finally:
+        parser.dispose()
+
+
 def load_config(path: str | Path | None = None) -> Config:
-    """Read a YAML file (or return the embedded default when ``path`` is None)."""
+    """Read a YAML file (or return the embedded default when ``path`` is None).
+
+    Whatever the file holds, the outcome is a :class:`Config` or a :class:`ConfigError`
+    naming the file, in bounded time and memory (see the limits above).
+    """
     if path is None:
         return Config()
-    p = Path(path)
+    source = str(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}", str(p)) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f"line {mark.line + 1}" if mark is not None else "(file)"
-        raise ConfigError(line, f"not valid YAML: {getattr(exc, 'problem', exc)}", str(p)) from None
-    return config_from_dict(data, source=str(p))
+        data = parse_yaml(_decode(_read_bytes(Path(path))))
+    except ConfigError as exc:
+        raise _with_source(exc, source) from None
+    return config_from_dict(data, source=source)
 
 
 def replace_in(cfg: Config, section: str, **changes: Any) -> Config:

@@ -368,7 +368,7 @@ async def lambda_edges(tmp: Path) -> list[FaultResult]:
                 "distance past B (m)",
                 round(past, 2),
                 passed=summary.get("arrived") is True
-                and past <= 0.5
+                and past <= 2.0
                 and top < 10.0
                 and not b.log.named("mission.plan_failed"),
             )

@@ -4,6 +4,7 @@ from rtdpd.planner.journey import JourneyResult, fly_receding_horizon
 from rtdpd.planner.planner import Planner, environment_from_config, reduced_model, split_distance
 from rtdpd.planner.sweep import PlanResult, SweepMode, sweep
 from rtdpd.planner.tables import Environment, Limits, SpeedGrid, TransitionTables, build_tables, transitions
+from rtdpd.planner.validate import validate_config
 
 __all__ = [
     "Environment",
@@ -21,4 +22,5 @@ __all__ = [
     "split_distance",
     "sweep",
     "transitions",
+    "validate_config",
 ]
