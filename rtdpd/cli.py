@@ -349,7 +349,12 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument(
         "--listen", type=_loopback, default="127.0.0.1:14540", metavar="HOST:PORT", help="the client's udpin address"
     )
-    p.add_argument("--speed-factor", type=_number("--speed-factor", 0.1, 50.0), default=1.0, help="physics speed-up")
+    p.add_argument(
+        "--speed-factor",
+        type=_number("--speed-factor", 0.1, 50.0),
+        default=1.0,
+        help="physics speed-up (default 1; rtdpd serve needs 1: it judges telemetry on the real clock)",
+    )
     p.add_argument("--warmup", type=_number("--warmup", 0.0, 120.0), help="estimator warm-up in s (vehicle.warmup_s)")
     p.add_argument("--report-current", action="store_true", help="report the modelled battery current (SITL: -1)")
     p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
@@ -466,7 +471,6 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     d = sub.add_parser("demo", help="test vehicle + daemon + one mission, in one process")
     d.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), default=0.7)
     d.add_argument("--distance", type=_number("--distance", 1.0, 5000.0), default=250.0)
-    d.add_argument("--speed-factor", type=_number("--speed-factor", 0.5, 10.0), default=1.0)
     d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)")
     d.add_argument("--config", metavar="F")
     d.set_defaults(run=_run_demo)
@@ -527,7 +531,7 @@ def _run_mission(args: argparse.Namespace) -> int:
         print(f"λ now {args.lam:g}")
     else:
         reply = _client(args, {"cmd": "mission.abort"})
-        print(f"aborted: vehicle in Hold ({reply.get('state')})")
+        print(str(reply.get("result") or f"aborted ({reply.get('state')})"))
     return EXIT_OK
 
 
@@ -577,7 +581,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     log = event_logger(configure())
-    summary = asyncio.run(run_demo(cfg, args.lam, args.distance, args.speed_factor, Path(args.log_dir), log))
+    summary = asyncio.run(run_demo(cfg, args.lam, args.distance, Path(args.log_dir), log))
     log_path = summary.get("log")
     sp = summary.get("setpoints", {})
     print(

@@ -30,7 +30,7 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="rtdpd-bench-") as tmp:
         wall0, cpu0 = time.monotonic(), time.process_time()
-        summary = asyncio.run(run_demo(Config(), args.lam, args.distance, 1.0, Path(tmp), lambda *a, **k: None))
+        summary = asyncio.run(run_demo(Config(), args.lam, args.distance, Path(tmp), lambda *a, **k: None))
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
     sp = summary.get("setpoints", {})
     result = {

@@ -28,7 +28,7 @@ def _free_port() -> int:
 
 
 async def run_demo(
-    cfg: Config, lam: float, distance_m: float, speed_factor: float, log_dir: Path, log: Any
+    cfg: Config, lam: float, distance_m: float, log_dir: Path, log: Any
 ) -> dict[str, Any]:
     from rtdpd.sim.vehicle import TestVehicle
 
@@ -36,11 +36,12 @@ async def run_demo(
     with tempfile.TemporaryDirectory(prefix="rtdpd-demo-") as tmp:
         cfg = replace_in(cfg, "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=30.0)
         cfg = replace_in(cfg, "service", socket_path=str(Path(tmp) / "rtdpd.sock"), log_dir=str(log_dir))
-        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", speed_factor=speed_factor, warmup_s=1.0)
+        # Real time: the daemon judges telemetry (dead reckoning, staleness) on the real clock.
+        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=1.0)
         vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
         vehicle.start()
         daemon = Daemon(cfg, log=log)
-        server = ControlServer(daemon, cfg.service.socket_path)
+        server = ControlServer(daemon, cfg.service.socket_path, log=log)
         try:
             await daemon.start()
             await server.start()
@@ -53,7 +54,7 @@ async def run_demo(
             )
             if not reply["ok"]:
                 raise RtdpdError(f"the daemon refused the mission: {reply['error']}")
-            deadline = time.monotonic() + 120.0 + 3.0 * distance_m / speed_factor
+            deadline = time.monotonic() + 120.0 + 3.0 * distance_m
             while daemon.state not in READY and time.monotonic() < deadline:
                 await asyncio.sleep(0.2)
             if daemon.state is not State.IDLE:
