@@ -117,7 +117,7 @@ link:                             # the daemon's connection to PX4 (MAVSDK)
   connect_timeout_s: 30.0
   health_timeout_s: 90.0          # waiting for local/global/home position and armable
   max_offboard_loss_s: 2.0        # refuse to fly if PX4's COM_OF_LOSS_T is longer (or missing)
-  safe_offboard_loss_actions: [3, 4]   # COM_OBL_RC_ACT values that end the flight: 3 Return, 4 Land
+  safe_offboard_loss_actions: [3, 4]   # COM_OBL_RC_ACT values accepted; only ones that end the flight: 3 Return, 4 Land, 6 Terminate, 7 Disarm
   telemetry_rate_hz: 30.0         # position/velocity rate asked of PX4
   lost_after_s: 1.5               # no telemetry this long: the link is lost (judged by age, not MAVSDK's flag)
   call_timeout_s: 3.0             # every call that waits on the vehicle gives up after this long
@@ -130,7 +130,7 @@ service:                          # rtdpd serve
   log_dir: /var/lib/rtdpd/flights
   takeoff_altitude_m: 10.0        # transport altitude when a mission asks for a take-off
   log_rate_hz: 10.0               # flight-log rows per second
-  max_connections: 64             # control-socket connections at once (the oldest idle one makes room)
+  max_connections: 64             # control-socket connections at once, at most 900 (the oldest idle one makes room)
   idle_timeout_s: 5.0             # a control connection that sends no request this long is closed
 
 power:                            # battery / power sensor (rtdpd.io.power)

@@ -267,7 +267,7 @@ class ServiceConfig:
     log_dir: str = "/var/lib/rtdpd/flights"
     takeoff_altitude_m: float = _num(10.0, 1.0, 500.0, unit="m")
     log_rate_hz: float = _num(10.0, 1.0, 100.0, unit="Hz")
-    max_connections: int = _num(64, 1, 4096)
+    max_connections: int = _num(64, 1, 900)  # pyserial uses select(), which fails on fds >= 1024
     idle_timeout_s: float = _num(5.0, 0.1, 3600.0, unit="s")
 
 

@@ -274,7 +274,7 @@ from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
 
 async def main():
-    cfg = replace_in(Config(), "service", socket_path=sys.argv[1], max_connections=4096)
+    cfg = replace_in(Config(), "service", socket_path=sys.argv[1], max_connections=900)
     log = lambda event, **f: print(json.dumps({"event": event, **f}), flush=True)
     server = ControlServer(Daemon(cfg), cfg.service.socket_path, log=log)
     await server.start()
@@ -288,7 +288,7 @@ asyncio.run(main())
 
 
 async def test_cap_follows_the_fd_limit_so_accept_never_fails(tmp_path: Path) -> None:
-    """A daemon with only 100 fds and max_connections 4096: 1000 connections never make accept()
+    """A daemon with only 100 fds and max_connections 900: 1000 connections never make accept()
     fail (asyncio's "out of system resource" traceback) and the pilot is answered."""
     path = tmp_path / "low.sock"
     proc = await asyncio.create_subprocess_exec(

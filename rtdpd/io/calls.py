@@ -95,6 +95,9 @@ async def bounded(
     loop = asyncio.get_running_loop()
     future = loop.run_in_executor(executor, fn, *args)
     try:
-        return await asyncio.wait_for(future, timeout_s)
+        # asyncio.timeout rather than wait_for, which in Python 3.11 can swallow a cancellation
+        # that arrives as the call completes (the caller would then never stop).
+        async with asyncio.timeout(timeout_s):
+            return await future
     except TimeoutError:
         raise LinkTimeout(f"{what}: no answer from the vehicle within {timeout_s:g} s") from None

@@ -312,7 +312,10 @@ class MavsdkLink:
         if self.cache.samples != before:
             return self.sample
         try:
-            await asyncio.wait_for(self._sample_event.wait(), timeout_s)
+            # asyncio.timeout, not wait_for: Python 3.11's wait_for loses a cancellation that
+            # arrives as the event fires, which would leave a mission worker uncancellable.
+            async with asyncio.timeout(timeout_s):
+                await self._sample_event.wait()
         except TimeoutError:
             return None
         return self.sample
@@ -415,7 +418,8 @@ class MavsdkLink:
 
         handle = self._mavsdk.first_autopilot_async(timeout_s, on_result)
         try:
-            return await asyncio.wait_for(fut, timeout_s + 1.0)
+            async with asyncio.timeout(timeout_s + 1.0):
+                return await fut
         except TimeoutError:
             return None
         finally:

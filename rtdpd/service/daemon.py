@@ -166,7 +166,8 @@ class Daemon:
         if cfg.gripper.backend != "none":
             # "A serial gripper is opened and asked its status when the daemon starts."
             try:
-                await asyncio.wait_for(self.gripper.open(), self.gripper.open_timeout_s + 1.0)
+                async with asyncio.timeout(self.gripper.open_timeout_s + 1.0):
+                    await self.gripper.open()
             except (DeviceError, TimeoutError) as exc:
                 self.gripper_error = str(exc) or "no answer"
                 self.log("gripper.unavailable", level="error", error=self.gripper_error)
@@ -309,7 +310,8 @@ class Daemon:
         if action not in ("grab", "release", "status"):
             raise MissionRefused(f"unknown gripper action {action!r}")
         try:
-            result = await asyncio.wait_for(getattr(self.gripper, action)(), self.cfg.gripper.reply_timeout_s + 2.0)
+            async with asyncio.timeout(self.cfg.gripper.reply_timeout_s + 2.0):
+                result = await getattr(self.gripper, action)()
         except TimeoutError:
             raise GripperError(f"the gripper did not answer {action} in time") from None
         self.log("gripper.command", action=action, state=result.state.value, reply=result.reply)
@@ -380,7 +382,9 @@ class Daemon:
         task = self._fly_task
         if task is not None and not task.done() and task is not asyncio.current_task():
             task.cancel()
-            await asyncio.wait({task}, timeout=2.0)
+            done, _ = await asyncio.wait({task}, timeout=2.0)
+            if not done:  # a bug of ours: say where it hangs, and end the mission anyway
+                self.log("mission.task_stuck", level="error", stack=repr(task.get_stack(limit=3)))
         end_state = State.HANDED_OVER if kind == "handover" else State.ABORTED
         run.outcome = f"{end_state.value}: {reason}"
         self.sm.to(end_state, reason)
@@ -493,7 +497,8 @@ class Daemon:
             if req.release_at_goal:
                 self.sm.to(State.RELEASING, "release at goal")
                 try:
-                    result = await asyncio.wait_for(self.gripper.release(), cfg.gripper.reply_timeout_s + 2.0)
+                    async with asyncio.timeout(cfg.gripper.reply_timeout_s + 2.0):
+                        result = await self.gripper.release()
                 except (DeviceError, TimeoutError) as exc:
                     run.released = False
                     run.outcome = None
