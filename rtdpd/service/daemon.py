@@ -219,7 +219,7 @@ class Daemon:
                 "(mission.max_goal_distance_m)"
             )
         snap = self.link.snapshot()
-        if not snap.alive:
+        if snap.telemetry_age_s > cfg.mission.stale_after_s:
             raise MissionRefused(
                 f"no position telemetry from the vehicle for {snap.telemetry_age_s:.1f} s: the link is down"
             )
