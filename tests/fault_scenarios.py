@@ -28,6 +28,7 @@ from typing import Any
 import yaml
 
 from rtdpd.config import Config, config_from_dict
+from rtdpd.errors import ControlError
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service import control
 from rtdpd.service.control import ControlServer
@@ -547,6 +548,13 @@ async def _wait_idle(socket_path: str, proc: subprocess.Popen[bytes], timeout_s:
         await asyncio.sleep(0.1)
 
 
+async def _start_over(socket_path: str, north_m: float) -> None:
+    """A mission with take-off, started on a daemon of another process."""
+    start = {"cmd": "mission.start", "lambda": 0.5, "goal": [north_m, 0], "takeoff": True}
+    reply = await asyncio.to_thread(control.request, socket_path, start)
+    assert reply.get("ok"), reply
+
+
 @contextlib.asynccontextmanager
 async def _process(config_file: Path) -> AsyncIterator[subprocess.Popen[bytes]]:
     proc = _serve(config_file)
@@ -566,9 +574,7 @@ async def sigkill_restart(tmp: Path) -> FaultResult:
     with new_vehicle(cfg, port) as v:
         async with _process(config_file) as first:
             await _wait_idle(cfg.service.socket_path, first)
-            start = {"cmd": "mission.start", "lambda": 0.5, "goal": [80, 0], "takeoff": True}
-            reply = await asyncio.to_thread(control.request, cfg.service.socket_path, start)
-            assert reply.get("ok"), reply
+            await _start_over(cfg.service.socket_path, 80.0)
             await until(lambda: v.mode is Mode.OFFBOARD and v.position_ned[0] > 10.0, 40.0, "the transport")
             first.send_signal(signal.SIGKILL)
             killed_wall, killed_sim = time.monotonic(), v.sim_s
@@ -618,9 +624,7 @@ async def sigterm(tmp: Path) -> list[FaultResult]:
     with new_vehicle(cfg, port) as v:
         async with _process(config_file) as proc:
             await _wait_idle(cfg.service.socket_path, proc)
-            start = {"cmd": "mission.start", "lambda": 0.5, "goal": [50, 0], "takeoff": True}
-            reply = await asyncio.to_thread(control.request, cfg.service.socket_path, start)
-            assert reply.get("ok"), reply
+            await _start_over(cfg.service.socket_path, 50.0)
             await until(lambda: v.mode is Mode.TAKEOFF and v.position_ned[2] < -1.0, 20.0, "the take-off")
             t0 = time.monotonic()
             proc.send_signal(signal.SIGTERM)
@@ -769,19 +773,9 @@ async def control_flood(tmp: Path, connections: int = 1000) -> list[FaultResult]
 
 
 def _raw_request(path: str, raw: bytes) -> dict[str, Any] | None:
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-        s.settimeout(10.0)
-        s.connect(path)
-        s.sendall(raw + b"\n")
-        buf = b""
-        while not buf.endswith(b"\n"):
-            chunk = s.recv(65536)
-            if not chunk:
-                break
-            buf += chunk
     try:
-        return dict(json.loads(buf))
-    except (ValueError, TypeError):
+        return control.exchange(path, raw + b"\n")
+    except ControlError:
         return None
 
 

@@ -800,7 +800,13 @@ def _connection_cap(max_connections: int) -> int:
 
 
 def request(path: str | Path, payload: dict[str, Any], timeout_s: float = 10.0) -> dict[str, Any]:
-    """Blocking client for the CLI: one request, one reply.
+    """Blocking client for the CLI: one request, one reply."""
+    return exchange(path, (json.dumps(payload) + "\n").encode(), timeout_s)
+
+
+def exchange(path: str | Path, line: bytes, timeout_s: float = 10.0) -> dict[str, Any]:
+    """Send one request line as it is, return the reply (``request`` for JSON payloads; tests
+    send hostile bytes).
 
     It never half-closes (``shutdown(SHUT_WR)``) its socket: the daemon takes a closed write side
     for a client that has gone and would not carry out the command.
@@ -817,7 +823,7 @@ def request(path: str | Path, payload: dict[str, Any], timeout_s: float = 10.0) 
                     if time.monotonic() > deadline:
                         raise TimeoutError(errno.ETIMEDOUT, "timed out waiting for the daemon to accept") from None
                     time.sleep(0.005)
-            s.sendall((json.dumps(payload) + "\n").encode())
+            s.sendall(line)
             buf = b""
             while not buf.endswith(b"\n"):
                 chunk = s.recv(65536)
