@@ -176,6 +176,7 @@ class OffboardStream:
         self.errors = 0
         self.last_error: str | None = None
         self._first_sent = threading.Event()
+        self.destroyed = threading.Event()  # MAVSDK's plugin (and its re-send) is gone
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -225,15 +226,23 @@ class OffboardStream:
         return self._plugin.start
 
     def silence(self) -> None:
-        """Stop for good, from any thread: no more sends from us or from MAVSDK's re-send."""
+        """Stop for good, from any thread, without waiting: our sender stops at once, and MAVSDK's
+        re-send stops when the plugin is destroyed — by a thread of its own, after the sender's
+        last call has returned (destroying it under a call in flight would free what that call
+        uses), so a sender stuck on a serial port never holds up the caller."""
         with self._cond:
             if self._silenced:
                 return
             self._silenced = True
             self._cond.notify()
-        self._thread.join(1.0)
-        with contextlib.suppress(Exception):
-            self._plugin.destroy()
+
+        def destroy() -> None:
+            self._thread.join()
+            with contextlib.suppress(Exception):
+                self._plugin.destroy()
+            self.destroyed.set()
+
+        threading.Thread(target=destroy, name="rtdpd-setpoints-end", daemon=True).start()
 
 
 # --------------------------------------------------------------------------- the link
