@@ -872,7 +872,9 @@ async def disk_full_and_failed_release(tmp: Path) -> list[FaultResult]:
             status = (await b.request({"cmd": "status"}))["status"]
             await until(lambda: not b.daemon.sm.active, 60.0, "the mission to end")
             s = b.daemon.last_summary or {}
-            summary_file = json.loads(Path(b.daemon.last_log_path).with_suffix(".json").read_text())
+            path = Path(b.daemon.last_log_path).with_suffix(".json")
+            await until(path.exists, 10.0, "the summary file")
+            summary_file = json.loads(path.read_text())
             warned = b.log.named("flightlog.write_failed")
             results.append(
                 FaultResult(

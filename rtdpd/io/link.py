@@ -343,12 +343,14 @@ class MavsdkLink:
         done: Callable[[VehicleSnapshot], bool] | None = None,
         still_wanted: Callable[[VehicleSnapshot], bool] | None = None,
         budget_s: float | None = None,
+        retry_refusals: bool = False,
     ) -> None:
         """A command that needs PX4's acknowledgement, retried within ``link.command_retry_s``.
 
         Stops at once when ``done`` shows the effect (the ACK may be lost while the command
         was carried out) or when ``still_wanted`` says it no longer applies; a refusal by PX4
-        is final and raised as :class:`LinkError`.
+        is final and raised as :class:`LinkError`, unless ``retry_refusals`` (a refusal whose
+        cause passes, such as OFFBOARD before PX4 has seen a set-point).
         """
         budget = self.cfg.command_retry_s if budget_s is None else budget_s
         deadline = time.monotonic() + budget
@@ -368,7 +370,7 @@ class MavsdkLink:
                 last = str(exc)
             except Exception as exc:  # MAVSDK's ActionError / OffboardError carry a result name
                 name = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
-                if name in _FINAL_RESULTS:
+                if name in _FINAL_RESULTS and not (retry_refusals and name == "COMMAND_DENIED"):
                     raise LinkError(f"{what}: PX4 refused ({name})") from None
                 last = name
             if done is not None and done(self.snapshot()):

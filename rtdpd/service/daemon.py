@@ -472,7 +472,17 @@ class Daemon:
             # PX4 is switching to OFFBOARD.
             worker = asyncio.create_task(self._mission_worker(run), name="mission-worker")
             try:
-                await self.link.command("offboard start", stream.start_call(), done=lambda s: s.in_mode("OFFBOARD"))
+                # PX4 accepts OFFBOARD only with a recent set-point: stream half a second first (a
+                # lossy link loses some), and retry a refusal within the bound, since it is transient.
+                deadline = time.monotonic() + 3.0
+                while len(stream.send_times) < 10 and time.monotonic() < deadline:
+                    await asyncio.sleep(0.05)
+                await self.link.command(
+                    "offboard start",
+                    stream.start_call(),
+                    done=lambda s: s.in_mode("OFFBOARD"),
+                    retry_refusals=True,
+                )
                 deadline = time.monotonic() + 3.0
                 while not self.link.snapshot().in_mode("OFFBOARD"):
                     if time.monotonic() > deadline:
@@ -515,8 +525,8 @@ class Daemon:
             self.setpoint = None
             stream.silence()
             run.outcome = "arrived" if run.released is not False else "arrived, not released"
+            await self._finish(run)  # idle once the summary is written, not before
             self.sm.to(State.IDLE, "mission complete")
-            await self._finish(run)
         except asyncio.CancelledError:
             raise  # whoever cancelled ends the mission (end_mission)
         except Exception as exc:  # ours, MAVSDK's or the gripper's: end safe, say why

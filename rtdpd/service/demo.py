@@ -27,9 +27,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-async def run_demo(
-    cfg: Config, lam: float, distance_m: float, log_dir: Path, log: Any
-) -> dict[str, Any]:
+async def run_demo(cfg: Config, lam: float, distance_m: float, log_dir: Path, log: Any) -> dict[str, Any]:
     from rtdpd.sim.vehicle import TestVehicle
 
     port = _free_port()
