@@ -58,7 +58,8 @@ mission:                          # the transport logic (simulator and daemon al
   setpoint_lead_s: 1.0            # command the planned speed this far ahead (the velocity loop's lag)
   arrival_tolerance_m: 0.3        # at B when this close ...
   arrival_speed_mps: 0.2          # ... and this slow
-  stale_after_s: 0.5              # no trustworthy position this long: the daemon commands PX4 Hold
+  stale_after_s: 1.0              # no trustworthy position this long: the daemon commands PX4 Hold (30 samples at 30 Hz:
+                                  # at 50 % packet loss, 0.5 s gaps come in a few % of flights)
   position_tolerance_m: 2.0       # a position this far from the velocity-integrated one is a jump ...
   position_tolerance_growth_mps: 0.5   # ... plus this much per second since the last good sample
   frozen_after_m: 0.5             # position unchanged while the velocity says it moved this far: frozen

@@ -152,7 +152,7 @@ class MissionConfig:
     setpoint_lead_s: float = _num(1.0, 0.0, 5.0, unit="s")
     arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
     arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
-    stale_after_s: float = _num(0.5, 0.05, 10.0, unit="s")
+    stale_after_s: float = _num(1.0, 0.05, 10.0, unit="s")
     position_tolerance_m: float = _num(2.0, 0.1, 100.0, unit="m")
     position_tolerance_growth_mps: float = _num(0.5, 0.0, 10.0, unit="m/s")
     frozen_after_m: float = _num(0.5, 0.05, 50.0, unit="m")

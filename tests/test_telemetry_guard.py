@@ -35,7 +35,7 @@ def test_a_frozen_position_is_rejected_within_the_frozen_distance() -> None:
             first_rejected = t
             assert rej.field == "position" and "frozen" in rej.reason
     assert first_rejected is not None and 8.0 * (first_rejected - 1.0) <= 0.5 + 8.0 / 30 + 1e-9
-    fault = g.fault(first_rejected + 0.6)
+    fault = g.fault(first_rejected + g.settings.stale_after_s + 0.1)
     assert fault is not None and "frozen" in fault
 
 

@@ -501,10 +501,15 @@ class MavsdkLink:
         return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": action}
 
     async def _param(self, name: str, getter: Callable[[str], Any], why: str) -> Any:
-        deadline = time.monotonic() + self.cfg.command_retry_s
+        """A parameter read at start-up. MAVSDK retries the parameter protocol itself for several
+        seconds on a lossy link, so each call gets that long and the reads get the connection's
+        budget (``link.connect_timeout_s``): nothing flies before they have answered."""
+        deadline = time.monotonic() + max(self.cfg.command_retry_s, self.cfg.connect_timeout_s)
         while True:
             try:
-                return await self.call(getter, name, what=f"reading PX4 parameter {name}")
+                return await self.call(
+                    getter, name, what=f"reading PX4 parameter {name}", timeout_s=max(10.0, self.cfg.call_timeout_s)
+                )
             except Exception as exc:
                 if time.monotonic() >= deadline:
                     raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from None

@@ -26,7 +26,7 @@ _NAMES = ("time", "north", "east", "down", "v_north", "v_east", "v_down")
 class GuardSettings:
     """Tolerances of :class:`TelemetryGuard` (``mission.*`` in the configuration)."""
 
-    stale_after_s: float = 0.5  # no good sample this long: a fault
+    stale_after_s: float = 1.0  # no good sample this long: a fault
     position_tolerance_m: float = 2.0  # allowed distance from the dead-reckoned position ...
     position_tolerance_growth_mps: float = 0.5  # ... growing this much per second since the last good sample
     frozen_after_m: float = 0.5  # unchanged position while the velocity integrates to this: frozen

@@ -219,7 +219,7 @@ class Daemon:
                 "(mission.max_goal_distance_m)"
             )
         snap = self.link.snapshot()
-        if snap.telemetry_age_s > cfg.mission.stale_after_s:
+        if snap.telemetry_age_s > 0.5 * cfg.mission.stale_after_s:
             raise MissionRefused(
                 f"no position telemetry from the vehicle for {snap.telemetry_age_s:.1f} s: the link is down"
             )
@@ -456,7 +456,7 @@ class Daemon:
                           timeout_s=10.0, what="building the planner's tables")  # fmt: skip
             run.mission = mission
             sample = self.link.sample
-            if sample is None or time.monotonic() - sample.t_s > cfg.mission.stale_after_s:
+            if sample is None or time.monotonic() - sample.t_s > 0.5 * cfg.mission.stale_after_s:
                 sample = await self.link.next_sample(2.0)
             if sample is None:
                 raise LinkError("no position telemetry: cannot start the transport")
@@ -683,7 +683,8 @@ class Daemon:
         fault = guard.fault(now)
         if fault is None:
             return
-        down = snap.telemetry_age_s > self.cfg.mission.stale_after_s
+        # Samples that arrive are tens of ms apart; none for half the bound means none at all.
+        down = snap.telemetry_age_s > 0.5 * self.cfg.mission.stale_after_s
         rejection = guard.last_rejection
         good = guard.last_good
         rejected = rejection is not None and (good is None or rejection.t_s > good.t_s)
