@@ -64,6 +64,11 @@ Log = Callable[..., None]
 _START_MODES = frozenset({"HOLD", "POSCTL", "ALTCTL", "READY", "MANUAL", "STABILIZED"})
 
 
+#: After PX4 acknowledged OFFBOARD, heartbeats this old may still show the mode before it
+#: (MAVSDK's own offboard plugin waits as long before it believes one).
+_STALE_HEARTBEAT_S = 3.0
+
+
 def _quiet_log(event: str, **kw: Any) -> None:
     return None
 
@@ -483,15 +488,9 @@ class Daemon:
                     done=lambda s: s.in_mode("OFFBOARD"),
                     retry_refusals=True,
                 )
-                deadline = time.monotonic() + 3.0
-                while not self.link.snapshot().in_mode("OFFBOARD"):
-                    if time.monotonic() > deadline:
-                        raise LinkError("PX4 accepted offboard but did not report OFFBOARD within 3 s")
-                    if worker.done():
-                        break
-                    await asyncio.sleep(0.05)
-                run.offboard_confirmed = True
-                run.transport_s = time.monotonic()
+                # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
+                # seconds to say so. The mode watch judges from then on (see _watch_mode).
+                run.offboard_acked_s = run.transport_s = time.monotonic()
                 self.sm.to(State.TRANSPORT, "offboard started")
                 await worker
             finally:
@@ -712,8 +711,13 @@ class Daemon:
         if not snap.mode_trusted or run.outcome is not None:
             return
         mode, state = snap.flight_mode, self.sm.state
-        if run.offboard_confirmed:
+        acked = run.offboard_acked_s
+        if acked is not None and mode == "OFFBOARD":
+            run.offboard_seen = True
+        if acked is not None and (run.offboard_seen or snap.now_s - acked > _STALE_HEARTBEAT_S):
             expected: set[str] = {"OFFBOARD"}
+        elif acked is not None:
+            return  # a heartbeat sent before PX4 switched may still arrive
         elif state is State.TAKEOFF and run.takeoff_seen:
             expected = {"TAKEOFF", "HOLD"}
         else:

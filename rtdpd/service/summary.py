@@ -59,7 +59,8 @@ class MissionRun:
     executor: Any = None  # the mission's own one-thread executor
     start_mode: str = "HOLD"  # PX4's mode when the mission was accepted
     takeoff_seen: bool = False  # PX4 reported TAKEOFF after our command
-    offboard_confirmed: bool = False  # PX4 reported OFFBOARD after our start
+    offboard_acked_s: float | None = None  # PX4 acknowledged our offboard start
+    offboard_seen: bool = False  # a heartbeat has reported OFFBOARD since
     pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
     pending_lambda: float | None = None
     arrived: bool = False
