@@ -98,6 +98,12 @@ class VehicleSnapshot:
     def in_mode(self, *names: str) -> bool:
         return self.mode_trusted and self.flight_mode in names
 
+    def reports(self, name: str, since_s: float) -> bool:
+        """A heartbeat received after ``since_s`` (a command's start) says ``name``: the cached
+        mode from before the command proves nothing (at 50 % loss heartbeats go missing for
+        seconds)."""
+        return self.mode_trusted and self.mode_t_s > since_s and self.flight_mode == name
+
 
 class VehicleCache:
     """Newest telemetry, written by MAVSDK's callback threads, read by anyone."""
@@ -532,13 +538,20 @@ class MavsdkLink:
         return OffboardStream(self.system)
 
     async def hold_if_offboard(
-        self, reason: str, *, wait_mode_s: float | None = None, ours: tuple[str, ...] = ("OFFBOARD",)
+        self,
+        reason: str,
+        *,
+        wait_mode_s: float | None = None,
+        ours: tuple[str, ...] = ("OFFBOARD",),
+        switched_s: float | None = None,
     ) -> str:
         """Command Hold only while PX4 is (freshly known to be) in a mode we put it in —
         OFFBOARD, or TAKEOFF while our take-off climbs; say what was done.
 
         A vehicle in Land, Return or any mode PX4 or a pilot chose is left alone, and no
         command goes out on a belief older than the last outage: the autopilot has the last word.
+        ``switched_s``: when PX4 acknowledged our switch to OFFBOARD; a mode heard before then
+        is the one PX4 has left, so OFFBOARD is believed instead.
         """
         deadline = time.monotonic() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
         snap = self.snapshot()
@@ -549,22 +562,29 @@ class MavsdkLink:
             why = "no fresh flight mode from PX4 (link down): its offboard-loss action ends the flight"
             self.log("vehicle.hold_skipped", level="warning", reason=reason, why=why)
             return "not sent: link down"
-        if snap.flight_mode not in ours:
-            self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
-            return f"not sent: PX4 in {snap.flight_mode}"
+        mode = snap.flight_mode
+        if switched_s is not None and snap.mode_t_s <= switched_s:
+            mode = "OFFBOARD"
+        if mode not in ours:
+            self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=mode)
+            return f"not sent: PX4 in {mode}"
         self.log("vehicle.hold", level="warning", reason=reason)
+        t0 = time.monotonic()
         await self.command(
             "Hold",
             self.action.hold,
-            done=lambda s: s.in_mode("HOLD"),
-            still_wanted=lambda s: not s.mode_trusted or s.flight_mode in ours,
+            done=lambda s: s.reports("HOLD", t0),
+            still_wanted=lambda s: not s.mode_trusted or s.mode_t_s <= t0 or s.flight_mode in ours,
         )
         return "sent"
 
-    def hold_nowait(self, on_result: Callable[[str], None] | None = None) -> bool:
+    def hold_nowait(self, on_result: Callable[[str], None] | None = None, *, switched_s: float | None = None) -> bool:
         """Hold from any thread without waiting (the watchdog's call, which must not block),
-        only if PX4 is freshly known to be in OFFBOARD. True if the command went out."""
-        if self.action is None or not self.snapshot().in_mode("OFFBOARD"):
+        only if PX4 is freshly known to be in OFFBOARD (``switched_s`` as for
+        :meth:`hold_if_offboard`). True if the command went out."""
+        snap = self.snapshot()
+        believed = snap.mode_trusted and switched_s is not None and snap.mode_t_s <= switched_s
+        if self.action is None or not (snap.in_mode("OFFBOARD") or believed):
             return False
 
         def done(result: Any, _user_data: Any = None) -> None:

@@ -395,7 +395,7 @@ class Daemon:
         self.sm.to(end_state, reason)
         if kind == "abort" and not link_down:
             try:
-                await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"))
+                await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"), switched_s=run.offboard_acked_s)
             except LinkError as exc:
                 self.log("vehicle.hold_failed", level="error", reason=reason, error=str(exc))
         self.setpoint = None
@@ -482,10 +482,11 @@ class Daemon:
                 deadline = time.monotonic() + 3.0
                 while len(stream.send_times) < 10 and time.monotonic() < deadline:
                     await asyncio.sleep(0.05)
+                t0 = time.monotonic()
                 await self.link.command(
                     "offboard start",
                     stream.start_call(),
-                    done=lambda s: s.in_mode("OFFBOARD"),
+                    done=lambda s: s.reports("OFFBOARD", t0),
                     retry_refusals=True,
                 )
                 # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
@@ -517,10 +518,11 @@ class Daemon:
                 self.log("gripper.released", reply=result.reply, settle_s=result.settle_s)
                 await asyncio.sleep(result.settle_s)
             self.sm.to(State.HANDBACK, "land" if req.land else "hold")
+            t0 = time.monotonic()
             if req.land:
-                await self.link.command("land", self.link.action.land, done=lambda s: s.in_mode("LAND"))
+                await self.link.command("land", self.link.action.land, done=lambda s: s.reports("LAND", t0))
             else:
-                await self.link.command("Hold", self.link.action.hold, done=lambda s: s.in_mode("HOLD"))
+                await self.link.command("Hold", self.link.action.hold, done=lambda s: s.reports("HOLD", t0))
             self.setpoint = None
             stream.silence()
             run.outcome = "arrived" if run.released is not False else "arrived, not released"
@@ -540,17 +542,18 @@ class Daemon:
         self.sm.to(State.TAKEOFF, f"take-off to {altitude_m:g} m")
         await link.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
         await link.command("arm", act.arm, done=lambda s: s.armed)
+        t0 = time.monotonic()
         await link.command(
             "take-off",
             act.takeoff,
-            done=lambda s: s.in_mode("TAKEOFF") or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
+            done=lambda s: s.reports("TAKEOFF", t0) or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
         )
         deadline = time.monotonic() + 30.0 + 2.0 * altitude_m
         while True:
             snap = link.snapshot()
-            if snap.in_mode("TAKEOFF"):
+            if snap.reports("TAKEOFF", t0):
                 run.takeoff_seen = True
-            if snap.relative_altitude_m > altitude_m - 0.5 and snap.in_mode("HOLD"):
+            if snap.relative_altitude_m > altitude_m - 0.5 and snap.reports("HOLD", t0):
                 return
             if time.monotonic() > deadline:
                 raise LinkError(f"take-off to {altitude_m:g} m did not complete in {deadline - run.accepted_s:.0f} s")
@@ -712,12 +715,13 @@ class Daemon:
             return
         mode, state = snap.flight_mode, self.sm.state
         acked = run.offboard_acked_s
-        if acked is not None and mode == "OFFBOARD":
-            run.offboard_seen = True
-        if acked is not None and (run.offboard_seen or snap.now_s - acked > _STALE_HEARTBEAT_S):
+        if acked is not None:
+            if snap.mode_t_s <= acked:
+                return  # nothing heard since PX4 switched: the mode cached is the one before
+            run.offboard_seen = run.offboard_seen or mode == "OFFBOARD"
+            if not run.offboard_seen and snap.mode_t_s - acked < _STALE_HEARTBEAT_S:
+                return  # a heartbeat sent before PX4 switched may still arrive (a slow link)
             expected: set[str] = {"OFFBOARD"}
-        elif acked is not None:
-            return  # a heartbeat sent before PX4 switched may still arrive
         elif state is State.TAKEOFF and run.takeoff_seen:
             expected = {"TAKEOFF", "HOLD"}
         else:
@@ -768,7 +772,8 @@ class Daemon:
         )
 
     def _watchdog_hold(self) -> bool:
-        return self.link.hold_nowait()
+        run = self.run
+        return self.link.hold_nowait(switched_s=run.offboard_acked_s if run is not None else None)
 
     def _watchdog_fire(self, reason: str) -> None:
         loop = self._loop
