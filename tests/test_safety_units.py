@@ -154,3 +154,10 @@ async def test_hold_goes_out_only_over_a_fresh_offboard(monkeypatch: pytest.Monk
     assert await link.hold_if_offboard("test", wait_mode_s=0.0) == "sent"
     assert holds
     link._pool.shutdown(wait=False)
+
+
+def test_a_command_is_done_only_on_a_heartbeat_heard_after_it() -> None:
+    sample = types.SimpleNamespace(t_s=9.9)
+    snap = _snapshot(sample=sample, flight_mode="HOLD", mode_t_s=8.0)
+    assert snap.in_mode("HOLD") and not snap.reports("HOLD", since_s=8.5)  # cached from before
+    assert _snapshot(sample=sample, flight_mode="HOLD", mode_t_s=9.0).reports("HOLD", since_s=8.5)
