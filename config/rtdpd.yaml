@@ -50,12 +50,44 @@ sim:                              # the 6-DOF simulator (rtdpd simulate, the tes
   max_rotor_speed_rad_s: 1200.0   # motor limit (2312 on 4S)
   rotor_inertia_kgm2: 3.0e-5      # j of Eqs. 11-12 (a 9.4-inch propeller)
   timeout_s: 900.0                # a simulation that has not arrived by then fails
-  px4_setpoint_shaping: false     # shape velocity set-points as PX4 does (airframe.max_accel_mps2 and ...
-  px4_jerk_max_mps3: 8.0          # ... MPC_JERK_MAX): true predicts a PX4 flight (and the test vehicle);
-                                  # false is the paper's Simulink vehicle (docs/results.md)
+  controller: px4                 # px4: PX4 v1.15's position/velocity/attitude control with the px4 section below
+                                  # (what a PX4 flies); paper: Section 3.1's cascade with the controller section
+
+px4:                              # PX4 v1.15 parameters (PX4's names, defaults and ranges): the test vehicle serves
+  MPC_XY_P: 0.95                  # and flies them, `rtdpd simulate` flies them, the mission leads the velocity loop
+  MPC_XY_VEL_P_ACC: 1.8           # with the three MPC_XY_VEL_*_ACC (the daemon reads them from the autopilot)
+  MPC_XY_VEL_I_ACC: 0.4
+  MPC_XY_VEL_D_ACC: 0.2
+  MPC_Z_P: 1.0
+  MPC_Z_VEL_P_ACC: 4.0
+  MPC_Z_VEL_I_ACC: 2.0
+  MPC_Z_VEL_D_ACC: 0.0
+  MPC_XY_VEL_MAX: 12.0
+  MPC_Z_VEL_MAX_UP: 3.0
+  MPC_Z_VEL_MAX_DN: 1.5
+  MPC_TILTMAX_AIR: 45.0
+  MPC_THR_HOVER: 0.5
+  MPC_USE_HTE: 1                  # 1: the hover thrust estimator's converged value replaces MPC_THR_HOVER
+  MPC_THR_MIN: 0.12
+  MPC_THR_MAX: 1.0
+  MPC_THR_XY_MARG: 0.3
+  MPC_VEL_LP: 0.0
+  MPC_VELD_LP: 5.0
+  MPC_ACC_HOR: 3.0
+  MPC_XY_CRUISE: 5.0
+  MPC_TKO_SPEED: 1.5
+  MPC_LAND_SPEED: 0.7
+  MC_ROLL_P: 6.5
+  MC_PITCH_P: 6.5
+  MC_YAW_P: 2.8
+  MC_ROLLRATE_MAX: 220.0
+  MC_PITCHRATE_MAX: 220.0
+  MC_YAWRATE_MAX: 200.0
 
 mission:                          # the transport logic (simulator and daemon alike)
-  setpoint_lead_s: 1.0            # command the planned speed this far ahead (the velocity loop's lag)
+  setpoint_lead_s: 1.0            # paper controller: command the planned speed this far ahead (its loop's lag)
+  px4_lag_s: 0.2                  # PX4: read the plan this far ahead (attitude and motor lag; see README)
+  approach_kp: 1.0                # PX4: speed per metre left where that is below the planned stop (1/s)
   arrival_tolerance_m: 0.3        # at B when this close ...
   arrival_speed_mps: 0.2          # ... and this slow
   stale_after_s: 1.0              # no trustworthy position this long: the daemon commands PX4 Hold (30 samples at 30 Hz:

@@ -141,8 +141,47 @@ class SimConfig:
     max_rotor_speed_rad_s: float = _num(1200.0, 100.0, 10000.0, unit="rad/s")
     rotor_inertia_kgm2: float = _num(3e-5, 0.0, 1.0, unit="kg m^2")
     timeout_s: float = _num(900.0, 1.0, 86400.0, unit="s")
-    px4_setpoint_shaping: bool = False
-    px4_jerk_max_mps3: float = _num(8.0, 0.1, 100.0, unit="m/s^3")
+    controller: str = _choice("px4", ("px4", "paper"))
+
+
+@dataclass(frozen=True)
+class Px4Config:
+    """PX4 v1.15 multicopter control parameters, by PX4's names, with PX4's defaults and ranges.
+
+    The test vehicle serves them over the parameter protocol and flies with them; ``rtdpd
+    simulate`` with ``sim.controller: px4`` uses the same values; the mission reads the
+    velocity-loop gains to lead PX4's response (the daemon takes them from the autopilot).
+    """
+
+    MPC_XY_P: float = _num(0.95, 0.0, 2.0, unit="1/s")
+    MPC_XY_VEL_P_ACC: float = _num(1.8, 1.2, 5.0, unit="1/s")
+    MPC_XY_VEL_I_ACC: float = _num(0.4, 0.0, 60.0, unit="1/s^2")
+    MPC_XY_VEL_D_ACC: float = _num(0.2, 0.1, 2.0)
+    MPC_Z_P: float = _num(1.0, 0.1, 1.5, unit="1/s")
+    MPC_Z_VEL_P_ACC: float = _num(4.0, 2.0, 15.0, unit="1/s")
+    MPC_Z_VEL_I_ACC: float = _num(2.0, 0.2, 3.0, unit="1/s^2")
+    MPC_Z_VEL_D_ACC: float = _num(0.0, 0.0, 2.0)
+    MPC_XY_VEL_MAX: float = _num(12.0, 0.0, 20.0, unit="m/s")
+    MPC_Z_VEL_MAX_UP: float = _num(3.0, 0.5, 8.0, unit="m/s")
+    MPC_Z_VEL_MAX_DN: float = _num(1.5, 0.5, 4.0, unit="m/s")
+    MPC_TILTMAX_AIR: float = _num(45.0, 20.0, 89.0, unit="deg")
+    MPC_THR_HOVER: float = _num(0.5, 0.1, 0.8)
+    MPC_USE_HTE: int = _num(1, 0, 1)
+    MPC_THR_MIN: float = _num(0.12, 0.05, 1.0)
+    MPC_THR_MAX: float = _num(1.0, 0.0, 1.0)
+    MPC_THR_XY_MARG: float = _num(0.3, 0.0, 0.5)
+    MPC_VEL_LP: float = _num(0.0, 0.0, 50.0, unit="Hz")
+    MPC_VELD_LP: float = _num(5.0, 0.0, 50.0, unit="Hz")
+    MPC_ACC_HOR: float = _num(3.0, 2.0, 15.0, unit="m/s^2")
+    MPC_XY_CRUISE: float = _num(5.0, 3.0, 20.0, unit="m/s")
+    MPC_TKO_SPEED: float = _num(1.5, 1.0, 5.0, unit="m/s")
+    MPC_LAND_SPEED: float = _num(0.7, 0.6, 5.0, unit="m/s")
+    MC_ROLL_P: float = _num(6.5, 0.0, 12.0, unit="1/s")
+    MC_PITCH_P: float = _num(6.5, 0.0, 12.0, unit="1/s")
+    MC_YAW_P: float = _num(2.8, 0.0, 5.0, unit="1/s")
+    MC_ROLLRATE_MAX: float = _num(220.0, 0.0, 1800.0, unit="deg/s")
+    MC_PITCHRATE_MAX: float = _num(220.0, 0.0, 1800.0, unit="deg/s")
+    MC_YAWRATE_MAX: float = _num(200.0, 0.0, 1800.0, unit="deg/s")
 
 
 @dataclass(frozen=True)
@@ -150,6 +189,8 @@ class MissionConfig:
     """The mission logic shared by the simulator and the daemon."""
 
     setpoint_lead_s: float = _num(1.0, 0.0, 5.0, unit="s")
+    px4_lag_s: float = _num(0.2, 0.0, 2.0, unit="s")
+    approach_kp: float = _num(1.0, 0.05, 5.0, unit="1/s")
     arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
     arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
     stale_after_s: float = _num(1.0, 0.05, 10.0, unit="s")
@@ -305,6 +346,7 @@ class Config:
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    px4: Px4Config = field(default_factory=Px4Config)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     link: LinkConfig = field(default_factory=LinkConfig)

@@ -122,6 +122,7 @@ def write_config(tmp: Path, cfg: Config) -> Path:
 
 
 def new_vehicle(cfg: Config, port: int, **kw: Any) -> TestVehicle:
+    kw.setdefault("record_track", True)  # arrival figures come from the vehicle's own track
     vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.5, report_current=True, **kw)
     vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
     vehicle.params["MPC_TKO_SPEED"].value = 3.0  # shorter tests; PX4 allows it

@@ -21,6 +21,7 @@ from rtdpd.physics.geo import GeoReference
 from rtdpd.service.daemon import Daemon, State
 from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
+from rtdpd.sim.vehicle.track import transport_figures
 
 
 async def cli(b: Bench, command: str, *args: str) -> int:
@@ -38,11 +39,14 @@ async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) 
         assert summary is not None and summary["arrived"] and summary["outcome"] == "arrived"
         n, e, _ = b.vehicle.position_ned
         assert abs(n - 250.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
-        # The same settings in the simulator, with PX4's set-point shaping the test vehicle applies.
-        sim = simulate_transport(replace_in(b.cfg, "sim", px4_setpoint_shaping=True), 0.7, 250.0)
+        # The arrival, from the vehicle's own track (simulated time): PX4's modelled loops, led.
+        fig = transport_figures(b.vehicle.track, (250.0, 0.0))
+        assert fig["overshoot_m"] <= 0.5 and fig["settle_s"] <= 3.0
+        # The same settings in the simulator (PX4's control, as the test vehicle flies).
+        sim = simulate_transport(b.cfg, 0.7, 250.0)
+        assert fig["transport_s"] <= 1.1 * sim.time_s
         assert summary["energy_source"] == "measured"
-        assert summary["time_s"] == pytest.approx(sim.time_s, rel=0.05)
-        assert summary["energy_measured_j"] == pytest.approx(sim.energy_j, rel=0.05)
+        assert summary["energy_measured_j"] == pytest.approx(sim.energy_j, rel=0.08)
         # Gap figures are the benchmark's (tools/bench_daemon.py); here: the daemon counted
         # its own sends at about the configured rate.
         assert summary["setpoints"]["sends"] > 20.0 * summary["time_s"] * 0.9

@@ -25,7 +25,12 @@ from rtdpd.planner import Planner, environment_from_config
 def _mission(lam: float = 0.5, goal: tuple[float, float] = (60.0, 0.0), **kw: object) -> TransportMission:
     cfg = Config()
     return TransportMission(
-        Planner.from_config(cfg), environment_from_config(cfg), MissionSettings.from_config(cfg), lam, goal, **kw
+        Planner.from_config(cfg),
+        environment_from_config(cfg),
+        MissionSettings.from_config(cfg, "paper"),
+        lam,
+        goal,
+        **kw,
     )
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import struct
 
 import pytest
@@ -53,24 +52,42 @@ def test_geo_round_trip() -> None:
     assert (n, e, d) == pytest.approx((250.0, -30.0, -10.0), abs=1e-6)
 
 
-def test_offboard_velocity_steps_are_acceleration_and_jerk_limited() -> None:
-    from rtdpd.config import Config
-    from rtdpd.sim.vehicle import ReceivedSetpoint, TestVehicle
+def _step_answer(veh: object, speed: float, seconds: float) -> list[float]:
+    """North speed every 0.1 s of an offline vehicle hovering in OFFBOARD, after a velocity step."""
+    veh.hover((0.0, 0.0, -10.0))  # type: ignore[attr-defined]
+    veh.offboard((speed, 0.0, 0.0))  # type: ignore[attr-defined]
+    out = []
+    for _ in range(round(seconds / 0.1)):
+        veh.advance(0.1)  # type: ignore[attr-defined]
+        veh.offboard((speed, 0.0, 0.0))  # type: ignore[attr-defined]
+        out.append(veh.velocity_ned[0])  # type: ignore[attr-defined]
+    return out
 
-    veh = TestVehicle(Config(), "127.0.0.1:9", warmup_s=0.0)  # never started: no traffic
-    try:
-        veh._offboard.setpoint = ReceivedSetpoint(0.0, 0.0, 0x09C7, (0.0, 0.0, 0.0), (5.0, 0.0, 0.0), 0.0)
-        dt, v, a = 0.01, [0.0], [0.0]
-        for _ in range(400):
-            v.append(veh._offboard_velocity(dt)[0])
-            a.append((v[-1] - v[-2]) / dt)
-        acc = veh.params["MPC_ACC_HOR"].value
-        jerk = veh.params["MPC_JERK_MAX"].value
-        assert max(a) <= acc + 1e-9  # never faster than MPC_ACC_HOR
-        assert max(abs(a2 - a1) / dt for a1, a2 in itertools.pairwise(a)) <= jerk + 1e-6
-        assert v[30] < 1.5 and abs(v[-1] - 5.0) < 0.01  # not followed instantly, but followed
-    finally:
-        veh.stop()
+
+def test_offboard_velocity_is_flown_by_pxs_loop_late_and_short() -> None:
+    from rtdpd.config import Config
+    from rtdpd.sim.vehicle import TestVehicle
+
+    veh = TestVehicle(Config(), None, warmup_s=0.0)  # offline: no link, simulated time only
+    v = _step_answer(veh, 8.0, 10.0)
+    assert v[4] < 0.63 * 8.0  # PX4's loop lags: not at 63 % after 0.5 s
+    assert 7.0 < v[-1] < 8.0  # and no drag feed-forward: still short after 10 s
+    assert v[-1] > v[60]  # the integrator keeps taking up the drag
+    assert abs(veh._ctrl.vel_int[0]) > 0.5  # which is where the drag compensation sits
+
+
+def test_px4_velocity_gains_are_parameters() -> None:
+    from rtdpd.config import Config
+    from rtdpd.sim.vehicle import TestVehicle
+
+    veh = TestVehicle(Config(), None, warmup_s=0.0)
+    slow = _step_answer(veh, 5.0, 3.0)
+    p = veh.params["MPC_XY_VEL_P_ACC"]
+    assert p.value == pytest.approx(1.8) and p.type == PARAM_REAL32  # PX4's default, by PX4's name
+    msg = veh.link.mav.param_set_encode(1, 1, b"MPC_XY_VEL_P_ACC", 4.0, PARAM_REAL32)
+    veh._on_param_set(msg, 0.0)
+    fast = _step_answer(veh, 5.0, 3.0)
+    assert fast[5] > slow[5] + 0.3  # a stiffer loop, taken at once
 
 
 @pytest.mark.parametrize(

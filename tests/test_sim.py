@@ -38,10 +38,10 @@ def test_lambda_orders_time_and_energy_in_closed_loop() -> None:
 
 def test_goal_change_is_followed() -> None:
     cfg = replace_in(Config(), "planner", interval_m=0.1)
-    r = simulate_transport(cfg, 0.7, 2.5, goal_change=GoalChange(3.5, (5.0, 0.0)))
+    r = simulate_transport(cfg, 0.7, 2.5, goal_change=GoalChange(2.0, (5.0, 0.0)))
     assert r.column("north_m")[-1] == pytest.approx(5.0, abs=cfg.mission.arrival_tolerance_m)
     t, north = r.column("t_s"), r.column("north_m")
-    assert north[t < 3.5].max() < 2.6  # was heading for 2.5 m until the change
+    assert north[t < 2.0].max() < 2.6  # was heading for 2.5 m until the change
 
 
 def test_head_wind_costs_energy() -> None:

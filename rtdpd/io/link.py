@@ -506,6 +506,24 @@ class MavsdkLink:
             )
         return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": action}
 
+    async def read_floats(self, names: tuple[str, ...]) -> dict[str, float]:
+        """Parameters that tune the flight but do not gate it: each read once within the call
+        timeout; those that do not answer (or are not finite) are left out for the caller's defaults."""
+        out: dict[str, float] = {}
+        for name in names:
+            try:
+                value = await self.call(
+                    self.param.get_param_float,
+                    name,
+                    what=f"reading PX4 parameter {name}",
+                    timeout_s=self.cfg.call_timeout_s,
+                )
+            except Exception:
+                continue
+            if isinstance(value, (int, float)) and math.isfinite(value):
+                out[name] = float(value)
+        return out
+
     async def _param(self, name: str, getter: Callable[[str], Any], why: str) -> Any:
         """A parameter read at start-up. MAVSDK retries the parameter protocol itself for several
         seconds on a lossy link, so each call gets that long and the reads get the connection's

@@ -3,7 +3,8 @@
 Same track, holds and arrival logic as :class:`TransportMission`, but no planner: speed
 ramps up at the acceleration limit, cruises, and brakes on the ``v = √(2 a d)`` curve (led
 by the same set-point lead, so the vehicle brakes on it rather than a second late). It is
-the baseline the RTDP is measured against.
+the baseline the RTDP is measured against, flown as a hand-written offboard script flies
+it: plain velocity set-points, PX4's velocity loop left to lag and fall short on its own.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class CruiseMission(TransportMission):
         if not (math.isfinite(cruise_mps) and cruise_mps > 0 and math.isfinite(accel_mps2) and accel_mps2 > 0):
             raise InvalidArgument(f"cruise speed and acceleration must be > 0, got {cruise_mps!r}, {accel_mps2!r}")
         super().__init__(planner, env, settings, 0.5, goal_ne_m)
+        self.lead = None
         self.cruise_mps = min(cruise_mps, settings.max_speed_mps)
         self.accel_mps2 = accel_mps2
         self._ramp = 0.0

@@ -23,6 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
@@ -92,10 +93,22 @@ class MissionSettings:
     arrival_speed_mps: float = 0.2
     setpoint_lead_s: float = 0.0  # command the planned speed this far ahead in time
     guard: GuardSettings = field(default_factory=GuardSettings)  # what telemetry is trusted
+    px4: Px4VelocityGains | None = None  # lead PX4's velocity loop (None: a vehicle that tracks its set-points)
+    approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
 
     @classmethod
-    def from_config(cls, cfg: Config) -> MissionSettings:
+    def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
+        """Settings for flying ``controller`` (``cfg.sim.controller`` by default; the daemon flies PX4)."""
         c = cfg.controller
+        kind = cfg.sim.controller if controller is None else controller
+        px4 = None
+        if kind == "px4":
+            px4 = Px4VelocityGains(
+                p=cfg.px4.MPC_XY_VEL_P_ACC,
+                i=cfg.px4.MPC_XY_VEL_I_ACC,
+                d=cfg.px4.MPC_XY_VEL_D_ACC,
+                lag_s=cfg.mission.px4_lag_s,
+            )
         return cls(
             interval_m=cfg.planner.interval_m,
             position_kp=c.position_kp,
@@ -112,6 +125,8 @@ class MissionSettings:
                 position_tolerance_growth_mps=cfg.mission.position_tolerance_growth_mps,
                 frozen_after_m=cfg.mission.frozen_after_m,
             ),
+            px4=px4,
+            approach_kp=cfg.mission.approach_kp,
         )
 
 
@@ -169,6 +184,9 @@ class TransportMission:
         self._brake: _Brake | None = None
         self._now = 0.0
         self._hold_ne: tuple[float, float] | None = None  # where a failed mission holds
+        self.lead: Px4VelocityLead | None = None
+        if settings.px4 is not None:
+            self.lead = Px4VelocityLead(settings.px4, _drag_table(planner, env, settings.max_speed_mps))
 
     # ------------------------------------------------------------------ commands
 
@@ -218,6 +236,9 @@ class TransportMission:
             return StepResult(self._fallback(sample.t_s), events)
         self._last = sample
         self._now = sample.t_s
+        lead = self.lead
+        if lead is not None:
+            lead.observe(sample.t_s, sample.velocity_ned_mps[:2])
         if self.start_ned is None:
             self.start_ned = sample.position_ned_m
         if self._rebase_pending:
@@ -225,6 +246,8 @@ class TransportMission:
         if self.phase in (Phase.TRANSPORT, Phase.FINAL, Phase.BRAKING):
             self._check_crossings(sample, events)
         sp = self._setpoint(sample, events)
+        if lead is not None:
+            lead.sent(sp.velocity_ned_mps[:2])
         self._last_setpoint = sp
         return StepResult(sp, events)
 
@@ -262,6 +285,14 @@ class TransportMission:
             return
         self.unit = (dn / dist, de / dist)
         self.distance_m = dist
+        if self.lead is not None:
+            # The planner's head wind along this track is the air the drag model flies in;
+            # hovering before the first plan, PX4's integrator holds its drag.
+            hw = self.env.headwind_mps
+            self.lead.headwind_ne = (hw * self.unit[0], hw * self.unit[1])
+            if self.replans == 0:
+                d = self.lead.drag(hw)
+                self.lead.integral_ne = [d * self.unit[0], d * self.unit[1]]
         v0 = max(0.0, self._along_speed(sample))
         lengths = self.planner.final_lengths(dist, self.settings.interval_m, v0)
         self.boundaries = list(np.cumsum(lengths))
@@ -379,7 +410,9 @@ class TransportMission:
             vn, ve = st.position_kp * (self._hold_ne[0] - n), st.position_kp * (self._hold_ne[1] - e)
             vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
             return Setpoint((vn, ve, vd), self.yaw_deg, "hold: no feasible plan")
-        if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
+        if self.lead is not None:
+            along, vn, ve, reason = self._led_setpoint(sample)
+        elif self.phase in (Phase.ARRIVING, Phase.ARRIVED):
             goal = self.goal_ned
             assert goal is not None
             n, e, _ = sample.position_ned_m
@@ -405,6 +438,67 @@ class TransportMission:
         vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
         return Setpoint((vn, ve, vd), self.yaw_deg, reason)
 
+    def _along_reference(self, s: float, v_along: float) -> tuple[float, float, str]:
+        """(speed, acceleration, why) the vehicle should fly along the track now, for the PX4 lead.
+
+        The plan is read ``lag_s`` ahead (PX4's attitude and motors lag its acceleration
+        demand); its acceleration is constant within an interval (v² linear in distance). Where
+        ``approach_kp`` times the distance left is below it — the last metres before B and
+        anything past B — the approach is linear in the distance, so the vehicle settles
+        on B instead of stopping at a point the plan reached at full deceleration.
+        """
+        st = self.settings
+        assert st.px4 is not None
+        rem = self.distance_m - s
+        v_lin, a_lin = st.approach_kp * rem, -st.approach_kp * v_along
+        plan = self.plan
+        if plan is None:
+            v = self._braking_speed(s)
+            if v_lin < v:
+                return v_lin, a_lin, "braking: no plan"
+            return v, (-st.max_accel_mps2 if v > 0.0 else 0.0), "braking: no plan"
+        q = s + max(0.0, v_along) * st.px4.lag_s - self._plan_origin_s
+        edges = self._plan_edges
+        if plan.mode is SweepMode.HORIZON:
+            q = min(q, edges[max(1, plan.stages // 2)])
+        i = bisect.bisect_right(edges, q) - 1
+        if i >= plan.stages:
+            return v_lin, a_lin, "approaching B"
+        i = max(i, 0)
+        length = edges[i + 1] - edges[i]
+        frac = min(1.0, max(0.0, (q - edges[i]) / length))
+        v0, v1 = float(plan.policy_mps[i]), float(plan.policy_mps[i + 1])
+        dv2 = v1 * v1 - v0 * v0
+        v = math.sqrt(max(0.0, v0 * v0 + dv2 * frac))
+        if v_lin < v:
+            return v_lin, a_lin, "approaching B"
+        return v, dv2 / (2.0 * length), ("final profile" if plan.mode is SweepMode.FINAL else "planned speed")
+
+    def _led_setpoint(self, sample: Sample) -> tuple[float, float, float, str]:
+        """(reference speed along the track, north, east, why): the set-point that makes PX4 fly the
+        reference (see :mod:`rtdpd.mission.response`); holding B is the linear approach at zero."""
+        st = self.settings
+        lead = self.lead
+        assert lead is not None
+        s, cross = self._along(sample)
+        v_along = self._along_speed(sample)
+        u = self.unit
+        if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
+            rem = self.distance_m - s
+            along, a_ref, reason = st.approach_kp * rem, -st.approach_kp * v_along, "hold at B"
+        else:
+            along, a_ref, reason = self._along_reference(s, v_along)
+        vn_, ve_, _ = sample.velocity_ned_mps
+        v_cross = -vn_ * u[1] + ve_ * u[0]
+        kc = st.approach_kp if self.phase in (Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
+        c_ref = -kc * cross
+        a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
+        c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
+        vmax = st.max_speed_mps
+        a_cmd = max(-vmax, min(vmax, a_cmd))
+        c_cmd = max(-vmax, min(vmax, c_cmd))
+        return along, a_cmd * u[0] - c_cmd * u[1], a_cmd * u[1] + c_cmd * u[0], reason
+
     def _stopped_after_failure(self, sample: Sample, events: list[Event]) -> None:
         """At rest after a failed sweep: plan once more from here and from rest; if that
         fails too, hold here (the daemon ends the mission with PX4 Hold)."""
@@ -420,6 +514,18 @@ class TransportMission:
             n, e, _ = sample.position_ned_m
             self._hold_ne = (n, e)
             self._set_phase(Phase.FAILED, sample.t_s, f"stopped; no feasible plan: {brake.reason}", events)
+
+
+def _drag_table(planner: Planner, env: Environment, v_max_mps: float) -> DragTable:
+    """The planner model's drag deceleration at the transport air density, level flight."""
+    model = planner.model
+    rho = env.air_density_kgm3
+
+    def accel(v: float) -> float:
+        pitch = model.pitch(0.0, v, rho)
+        return float(model.drag(v, pitch, rho)) / model.mass_kg
+
+    return DragTable(accel, v_max_mps + 15.0)
 
 
 def _check_lambda(lam: float) -> None:

@@ -16,8 +16,11 @@ class Sample:
 
 @dataclass(frozen=True)
 class Setpoint:
-    """A velocity set-point in local NED (m/s) with yaw (deg) and why it was chosen."""
+    """A velocity set-point in local NED (m/s) with yaw (deg) and why it was chosen; with
+    ``position_ned_m`` a position set-point whose velocity is the feed-forward (PX4's
+    position + velocity OFFBOARD control)."""
 
     velocity_ned_mps: tuple[float, float, float]
     yaw_deg: float
     reason: str
+    position_ned_m: tuple[float, float, float] | None = None

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 import sys
 import time
@@ -93,7 +94,7 @@ class Daemon:
         self._plan_fn = plan_fn
         self._planner: Planner | None = None
         self._env: Any = None
-        self._settings = MissionSettings.from_config(cfg)
+        self._settings = MissionSettings.from_config(cfg, "px4")  # PX4 flies; its own gains replace these
         self._fly_task: asyncio.Task[None] | None = None
         self._end_task: asyncio.Task[None] | None = None
         self._aux_task: asyncio.Task[Any] | None = None
@@ -150,6 +151,7 @@ class Daemon:
         await self.link.wait_healthy(cfg.link.health_timeout_s, on_wait=self._waiting_for)
         params = await self.link.check_offboard_safety()
         self.log("link.params_ok", **params)
+        await self._read_velocity_gains()
         await self.link.set_rates(cfg.link.telemetry_rate_hz)
         await self._open_devices()
         deadline = time.monotonic() + 3.0
@@ -272,6 +274,27 @@ class Daemon:
             north += s.position_ned_m[0] - m.start_ned[0]
             east += s.position_ned_m[1] - m.start_ned[1]
         return north, east
+
+    async def _read_velocity_gains(self) -> None:
+        """The mission leads PX4's velocity loop (mission/response.py): with the gains this PX4 has."""
+        names = ("MPC_XY_VEL_P_ACC", "MPC_XY_VEL_I_ACC", "MPC_XY_VEL_D_ACC")
+        got = await self.link.read_floats(names)
+        base = self._settings.px4
+        assert base is not None
+        gains = dataclasses.replace(
+            base,
+            p=got.get(names[0], base.p),
+            i=got.get(names[1], base.i),
+            d=got.get(names[2], base.d),
+        )
+        if gains.p <= 0.0:
+            gains = dataclasses.replace(gains, p=base.p)
+        self._settings = dataclasses.replace(self._settings, px4=gains)
+        missing = [n for n in names if n not in got]
+        if missing:
+            self.log("link.px4_gains", level="warning", missing=missing, using="px4 section of the config")
+        else:
+            self.log("link.px4_gains", **got)
 
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
         run = self.run

@@ -11,6 +11,7 @@ import itertools
 import socket
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,16 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-async def run_demo(cfg: Config, lam: float, distance_m: float, log_dir: Path, log: Any) -> dict[str, Any]:
+async def run_demo(
+    cfg: Config,
+    lam: float,
+    distance_m: float,
+    log_dir: Path,
+    log: Any,
+    *,
+    vehicle_done: Callable[[Any], None] | None = None,
+) -> dict[str, Any]:
+    """Fly one mission; ``vehicle_done`` is handed the test vehicle (recording its track) once it has landed."""
     from rtdpd.sim.vehicle import TestVehicle
 
     port = _free_port()
@@ -35,7 +45,7 @@ async def run_demo(cfg: Config, lam: float, distance_m: float, log_dir: Path, lo
         cfg = replace_in(cfg, "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=30.0)
         cfg = replace_in(cfg, "service", socket_path=str(Path(tmp) / "rtdpd.sock"), log_dir=str(log_dir))
         # Real time: the daemon judges telemetry (dead reckoning, staleness) on the real clock.
-        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=1.0)
+        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=1.0, record_track=vehicle_done is not None)
         vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
         vehicle.start()
         daemon = Daemon(cfg, log=log)
@@ -60,6 +70,8 @@ async def run_demo(cfg: Config, lam: float, distance_m: float, log_dir: Path, lo
             deadline = time.monotonic() + 60.0
             while vehicle.armed and time.monotonic() < deadline:  # landing
                 await asyncio.sleep(0.2)
+            if vehicle_done is not None:
+                vehicle_done(vehicle)
             summary = dict(daemon.last_summary or {})
             summary["vehicle_setpoint_gap_ms_max"] = _max_gap_ms(vehicle)
             summary["log"] = str(daemon.last_log_path) if daemon.last_log_path else None

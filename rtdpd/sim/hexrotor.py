@@ -61,6 +61,10 @@ class HexParams:
     max_climb_mps: float
     drag_feedforward: bool
 
+    @property
+    def max_total_thrust_n(self) -> float:
+        return 6 * self.k_b * self.omega_max * self.omega_max
+
     @classmethod
     def from_config(cls, cfg: Config, payload_mass_kg: float | None = None) -> HexParams:
         a, p, c, s = cfg.airframe, cfg.payload, cfg.controller, cfg.sim
@@ -324,6 +328,16 @@ class Hexrotor:
         p = self.p
         n, e, d = self.ned_position()
         return (p.kpp * (pos_sp_ned[0] - n), p.kpp * (pos_sp_ned[1] - e), p.kpz * (pos_sp_ned[2] - d))
+
+    def apply_wrench(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> None:
+        """Rotor speeds for a total thrust and body torques (x north, y west, z up frame)."""
+        p = self.p
+        u1, u2 = roll_nm / p.arm_m, pitch_nm / p.arm_m
+        hi = p.omega_max * p.omega_max
+        self.omega2 = [
+            min(hi, max(0.0, r0 * thrust_n + r1 * u1 + r2 * u2 + r3 * yaw_nm)) for r0, r1, r2, r3 in self._minv
+        ]
+        self._constants = None
 
     def attitude_control(self) -> None:
         """Attitude PD (Table 1) → (u₁, u₂, u₃) → rotor speeds through the mixer."""

@@ -19,8 +19,8 @@ from rtdpd.errors import SimulationError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
+from rtdpd.sim.control import make_control
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
-from rtdpd.sim.shaping import SetpointShaper
 
 LOG_COLUMNS = (
     "t_s",
@@ -113,8 +113,11 @@ def simulate_transport(
     dt_ctrl = ctrl_every * dt
     max_steps = int(sim.timeout_s / dt)
 
+    ctrl = make_control(cfg, veh)
+    nan3 = (math.nan, math.nan, math.nan)
     setpoint = (0.0, 0.0, 0.0)
-    shaper = SetpointShaper(cfg.airframe.max_accel_mps2, sim.px4_jerk_max_mps3) if sim.px4_setpoint_shaping else None
+    pos_sp = nan3
+    yaw_sp = 0.0
     energy = 0.0
     power = veh.electrical_power_w()
     rows: list[list[float]] = []
@@ -134,6 +137,8 @@ def simulate_transport(
                 pending_goal = None
             out = mission.step(Sample(t, veh.ned_position(), veh.ned_velocity()))
             setpoint = out.setpoint.velocity_ned_mps
+            pos_sp = out.setpoint.position_ned_m or nan3
+            yaw_sp = math.radians(out.setpoint.yaw_deg)
             for ev in out.events:
                 if isinstance(ev, Replanned):
                     sweep_max = max(sweep_max, ev.result.sweep_s)
@@ -152,11 +157,7 @@ def simulate_transport(
                 progress(1.0 - mission.remaining_m / max(distance_m, 1e-9))
                 next_progress = t + 0.5
         if k % ctrl_every == 0:
-            if shaper is not None:
-                sn, se = shaper.step(setpoint[0], setpoint[1], dt_ctrl)
-                veh.velocity_control((sn, se, setpoint[2]), dt_ctrl)
-            else:
-                veh.velocity_control(setpoint, dt_ctrl)
+            ctrl.update(veh, pos_sp, setpoint, yaw_sp, dt_ctrl)
             power = veh.electrical_power_w()
             energy += power * dt_ctrl
             speed = math.hypot(veh.s[3], veh.s[4])
@@ -183,7 +184,7 @@ def simulate_transport(
                 ]
             )
         if k % att_every == 0:
-            veh.attitude_control()
+            ctrl.attitude(veh, att_every * dt)
         veh.step()
 
     if arrived_t is None:

@@ -112,3 +112,21 @@ class VehicleLink:
 
     def close(self) -> None:
         self._conn.close()
+
+
+class OfflineLink:
+    """No link at all: a vehicle stepped in simulated time by a program (a replay) encodes
+    its messages as usual and sends them nowhere."""
+
+    def __init__(self, system_id: int = 1, component_id: int = 1) -> None:
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.faults = LinkFaults()
+
+    def send(self, msg: Any) -> None:
+        return None
+
+    def receive(self) -> list[Any]:
+        return []
+
+    def close(self) -> None:
+        return None

@@ -7,9 +7,12 @@ recorded in ``shared/notes/px4_and_mavsdk_facts.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import struct
 from dataclasses import dataclass
+
+from rtdpd.config import Px4Config
 
 # HEARTBEAT identity
 MAV_AUTOPILOT_PX4 = 12
@@ -156,24 +159,17 @@ class Param:
         return True
 
 
-def default_params() -> dict[str, Param]:
-    """PX4 v1.15 defaults of every parameter the test vehicle uses or a client reads."""
+def default_params(control: Px4Config | None = None) -> dict[str, Param]:
+    """PX4 v1.15 defaults of every parameter the test vehicle uses or a client reads; the
+    multicopter control ones (MPC_*, MC_*) as ``control`` sets them (PX4's defaults if None)."""
     floats = {
         "COM_OF_LOSS_T": 1.0,
         "COM_DISARM_LAND": 2.0,
         "COM_DISARM_PRFLT": 10.0,
         "COM_FAIL_ACT_T": 5.0,
-        "MPC_XY_VEL_MAX": 12.0,
-        "MPC_XY_CRUISE": 5.0,
-        "MPC_TILTMAX_AIR": 45.0,
-        "MPC_ACC_HOR": 3.0,
         "MPC_ACC_HOR_MAX": 5.0,
         "MPC_JERK_AUTO": 4.0,
         "MPC_JERK_MAX": 8.0,
-        "MPC_Z_VEL_MAX_UP": 3.0,
-        "MPC_Z_VEL_MAX_DN": 1.5,
-        "MPC_TKO_SPEED": 1.5,
-        "MPC_LAND_SPEED": 0.7,
         "MPC_LAND_ALT1": 10.0,
         "MPC_LAND_ALT2": 5.0,
         "MIS_TAKEOFF_ALT": 2.5,
@@ -198,6 +194,9 @@ def default_params() -> dict[str, Param]:
         "CAL_ACC0_ID": 1310988,
         "CAL_MAG0_ID": 197388,
     }
-    params = {k: Param(k, PARAM_REAL32, v) for k, v in floats.items()}
-    params.update({k: Param(k, PARAM_INT32, v) for k, v in ints.items()})
+    for f in dataclasses.fields(Px4Config):
+        value = getattr(control or Px4Config(), f.name)
+        (ints if f.type in (int, "int") else floats)[f.name] = value
+    params = {k: Param(k, PARAM_REAL32, float(v)) for k, v in floats.items()}
+    params.update({k: Param(k, PARAM_INT32, int(v)) for k, v in ints.items()})
     return dict(sorted(params.items()))

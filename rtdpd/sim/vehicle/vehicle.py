@@ -52,7 +52,7 @@ import random
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from rtdpd.config import Config
@@ -60,9 +60,9 @@ from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.physics.atmosphere import G0
 from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
-from rtdpd.sim.shaping import SetpointShaper
+from rtdpd.sim.px4_control import Px4Control, Px4Gains
 from rtdpd.sim.vehicle import px4
-from rtdpd.sim.vehicle.link import VehicleLink, mavlink
+from rtdpd.sim.vehicle.link import OfflineLink, VehicleLink, mavlink
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 
 #: Default telemetry rates of PX4's onboard link (Hz), by message id.
@@ -85,6 +85,7 @@ _POSITION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_ALTITUDE,
 )
 _TYPE_MASK_VELOCITY = 0x09C7  # MAVSDK set_velocity_ned
+_TYPE_MASK_POSITION_VELOCITY = 0x09C0  # MAVSDK set_position_velocity_ned
 _IGNORE_POSITION = 0x0007
 _IGNORE_VELOCITY = 0x0038
 #: Most simulated time one loop iteration may advance: a thread starved on a loaded machine slows the
@@ -168,7 +169,6 @@ class _OffboardState:
     last_setpoint_sim: float = -math.inf
     setpoint: ReceivedSetpoint | None = None
     lost: bool = False  # in the offboard-loss fallback, intending to return to OFFBOARD
-    shaper: SetpointShaper = field(default_factory=lambda: SetpointShaper(3.0, 8.0))
 
 
 @dataclass
@@ -198,12 +198,13 @@ class TestVehicle:
     def __init__(
         self,
         cfg: Config,
-        address: str = "127.0.0.1:14540",
+        address: str | None = "127.0.0.1:14540",
         *,
         speed_factor: float = 1.0,
         warmup_s: float | None = None,
         report_current: bool | None = None,
         seed: int = 0,
+        record_track: bool = False,
     ) -> None:
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
@@ -212,14 +213,14 @@ class TestVehicle:
         self.speed_factor = speed_factor
         self.warmup_s = vc.warmup_s if warmup_s is None else warmup_s
         self.report_current = vc.report_current if report_current is None else report_current
-        self.link = VehicleLink(address, seed=seed)
+        self.link: VehicleLink | OfflineLink = OfflineLink() if address is None else VehicleLink(address, seed=seed)
         self.faults = VehicleFaults()
-        self.params = px4.default_params()
-        self.params["MPC_XY_VEL_MAX"].value = cfg.controller.max_speed_mps
-        self.params["MPC_TILTMAX_AIR"].value = cfg.controller.max_tilt_deg
+        self.params = px4.default_params(cfg.px4)
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
         self._hex = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
         self._hex.omega2 = [0.0] * 6
+        hp = self._hex.p
+        self._ctrl = Px4Control(self._gains(), hp.mass_kg, hp.max_total_thrust_n, (hp.ix, hp.iy, hp.iz))
         self._battery = _Battery(vc.battery_cells, vc.battery_capacity_mah)
         self._rng = random.Random(seed)
         self._lock = threading.RLock()
@@ -248,6 +249,11 @@ class TestVehicle:
         self._last_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._energy_j = 0.0
         self._boot_wall = time.monotonic()
+        self._steps = 0
+        #: (sim s, north, east, down, v north, v east, v down, mode) every control period, when recording.
+        self.track: list[tuple[float, float, float, float, float, float, float, str]] | None = (
+            [] if record_track else None
+        )
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -331,10 +337,7 @@ class TestVehicle:
     # ------------------------------------------------------------------ the loop
 
     def _run(self) -> None:
-        dt = self.cfg.sim.dt_s
-        ctrl_every = max(1, round(1.0 / (self.cfg.sim.control_rate_hz * dt)))
         wall0 = time.monotonic()
-        steps = 0
         while self._running.is_set():
             now = time.monotonic()
             for msg in self.link.receive():
@@ -345,14 +348,56 @@ class TestVehicle:
                 wall0 += (target - self.sim_s - _MAX_CATCH_UP_S) / self.speed_factor
                 target = self.sim_s + _MAX_CATCH_UP_S
             with self._lock:
-                while self.sim_s + dt <= target:
-                    if steps % ctrl_every == 0:
-                        self._control(ctrl_every * dt)
-                    self._physics_step(dt, steps)
-                    steps += 1
-                    self.sim_s = steps * dt
+                self._step_to(target)
                 self._send_due(now)
             time.sleep(0.002)
+
+    def _step_to(self, target_sim_s: float) -> None:
+        """Control and physics, step by step, up to ``target_sim_s`` of simulated time."""
+        dt = self.cfg.sim.dt_s
+        ctrl_every = max(1, round(1.0 / (self.cfg.sim.control_rate_hz * dt)))
+        while self.sim_s + dt <= target_sim_s:
+            if self._steps % ctrl_every == 0:
+                self._control(ctrl_every * dt)
+                if self.track is not None:
+                    n, e, d = self._hex.ned_position()
+                    vn, ve, vd = self._hex.ned_velocity()
+                    self.track.append((self.sim_s, n, e, d, vn, ve, vd, self.mode.name))
+            self._physics_step(dt, self._steps)
+            self._steps += 1
+            self.sim_s = self._steps * dt
+
+    # ------------------------------------------------------------------ offline (replays)
+
+    def hover(self, position_ned_m: tuple[float, float, float], mode: Mode = Mode.OFFBOARD) -> None:
+        """Put an offline vehicle armed and hovering at a point, in ``mode`` (PX4 after take-off)."""
+        h = self._hex
+        n, e, d = position_ned_m
+        h.s = [n, -e, -d] + [0.0] * 9
+        h.omega2 = [h.p.mass_kg * G0 / (len(h.omega2) * h.p.k_b)] * len(h.omega2)
+        h._constants = None
+        self._ctrl.reset()
+        self.armed, self.landed, self.home_set = True, False, True
+        self._target_ned = (n, e, d)
+        self.mode = mode
+
+    def offboard(
+        self,
+        velocity_ned_mps: tuple[float, float, float],
+        position_ned_m: tuple[float, float, float] | None = None,
+        yaw_rad: float = 0.0,
+    ) -> None:
+        """A set-point as MAVSDK's set_velocity_ned (or set_position_velocity_ned with a position) sends it."""
+        mask = _TYPE_MASK_VELOCITY if position_ned_m is None else _TYPE_MASK_POSITION_VELOCITY
+        pos = position_ned_m or (0.0, 0.0, 0.0)
+        sp = ReceivedSetpoint(time.monotonic(), self.sim_s, mask, pos, velocity_ned_mps, yaw_rad)
+        self._offboard.setpoint = sp
+        self._offboard.last_setpoint_sim = self.sim_s
+
+    def advance(self, seconds: float) -> None:
+        """Run ``seconds`` of simulated time now, with no clock: for an offline vehicle (a replay)."""
+        with self._lock:
+            self._step_to(self.sim_s + seconds)
 
     def _physics_step(self, dt: float, steps: int) -> None:
         h = self._hex
@@ -360,7 +405,7 @@ class TestVehicle:
             h.omega2 = [0.0] * 6
             h._constants = None
         elif steps % 2 == 0:
-            h.attitude_control()
+            self._ctrl.attitude(h, 2 * dt)
         if self.landed and (not self.armed or self._thrust_below_weight()):
             self._rest_on_ground()
             return
@@ -372,7 +417,7 @@ class TestVehicle:
             self._landed_since = None
 
     def _thrust_below_weight(self) -> bool:
-        return self._hex.thrust_sp < 1.02 * self._hex.p.mass_kg * G0
+        return self._ctrl.collective_n < 1.02 * self._hex.p.mass_kg * G0
 
     def _rest_on_ground(self) -> None:
         s = self._hex.s
@@ -396,9 +441,6 @@ class TestVehicle:
         n, e, d = self._hex.ned_position()
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.LAND):
             self._target_ned = (n, e, d)
-        if mode is Mode.OFFBOARD:
-            v = self._hex.ned_velocity()
-            self._offboard.shaper.reset(v[0], v[1])
         self.mode = mode
         self.mode_log.append(ModeChange(time.monotonic(), self.sim_s, mode, reason))
         self._status(f"mode {mode.name}: {reason}")
@@ -421,36 +463,47 @@ class TestVehicle:
         if self.mode is Mode.OFFBOARD and since_setpoint > float(p["COM_OF_LOSS_T"].value):
             self._offboard_lost()
         n, e, d = h.ned_position()
+        nan = math.nan
+        if self.landed:
+            self._ctrl.reset()  # PX4 clears the velocity integrator on the ground
         if self.mode is Mode.OFFBOARD and self._offboard.setpoint is not None:
-            h.velocity_control(self._offboard_velocity(dt), dt)
+            pos_sp, vel_sp = self._offboard_setpoint()
+            self._fly(pos_sp, vel_sp, dt)
         elif self.mode is Mode.TAKEOFF:
             tn, te, _ = self._target_ned
-            vd = -float(p["MPC_TKO_SPEED"].value) if d > self._takeoff_alt_down + 0.05 else 0.0
-            v = h.position_velocity((tn, te, d))
-            h.velocity_control((v[0], v[1], vd), dt)
+            if d > self._takeoff_alt_down + 0.05:
+                self._fly((tn, te, nan), (nan, nan, -float(p["MPC_TKO_SPEED"].value)), dt)
+            else:
+                self._fly((tn, te, self._takeoff_alt_down), (nan, nan, nan), dt)
             if d <= self._takeoff_alt_down + 0.1:
                 self._set_mode(Mode.HOLD, "takeoff altitude reached")
         elif self.mode is Mode.LAND:
             tn, te, _ = self._target_ned
-            v = h.position_velocity((tn, te, d))
-            h.velocity_control((v[0], v[1], self._land_speed(-d)), dt)
+            self._fly((tn, te, nan), (nan, nan, self._land_speed(-d)), dt)
             since = self._landed_since
             if self.landed and since is not None and self.sim_s - since >= float(p["COM_DISARM_LAND"].value):
                 self._disarm("landed")
                 self._set_mode(Mode.HOLD, "landed and disarmed")
         elif self.mode is Mode.RTL:
-            v = h.position_velocity((0.0, 0.0, d))
-            speed = math.hypot(v[0], v[1])
-            cruise = float(p["MPC_XY_CRUISE"].value)
-            if speed > cruise:
-                v = (v[0] * cruise / speed, v[1] * cruise / speed, v[2])
-            h.velocity_control((v[0], v[1], 0.0), dt)
-            if math.hypot(n, e) < 0.5:
+            # Home at MPC_XY_CRUISE, level (Return's climb is not modelled).
+            dist = math.hypot(n, e)
+            speed = min(float(p["MPC_XY_CRUISE"].value), float(p["MPC_XY_P"].value) * dist)
+            vn, ve = (-n / dist * speed, -e / dist * speed) if dist > 1e-6 else (0.0, 0.0)
+            self._fly((nan, nan, self._target_ned[2]), (vn, ve, nan), dt)
+            if dist < 0.5:
                 self._set_mode(Mode.LAND, "home reached")
         elif self.mode is Mode.TERMINATION:
             self._disarm("flight termination")
         else:  # HOLD, POSCTL and the other position-holding states
-            h.velocity_control(h.position_velocity(self._target_ned), dt)
+            self._fly(self._target_ned, (nan, nan, nan), dt)
+
+    def _fly(self, pos_sp: tuple[float, float, float], vel_sp: tuple[float, float, float], dt: float) -> None:
+        sp = self._offboard.setpoint
+        yaw = sp.yaw_rad if self.mode is Mode.OFFBOARD and sp is not None else 0.0
+        self._ctrl.update(self._hex, pos_sp, vel_sp, yaw if math.isfinite(yaw) else 0.0, dt)
+
+    def _gains(self) -> Px4Gains:
+        return Px4Gains.from_params(_ParamView(self.params))
 
     def _land_speed(self, height_m: float) -> float:
         """PX4's descent: MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2."""
@@ -463,29 +516,17 @@ class TestVehicle:
             return slow
         return slow + (fast - slow) * (height_m - lo) / (hi - lo)
 
-    def _offboard_velocity(self, dt: float) -> tuple[float, float, float]:
-        """The set-point's velocity (plus position feedback), with PX4's horizontal acceleration
-        and jerk limits and vertical speed limits."""
-        h, p, sp = self._hex, self.params, self._offboard.setpoint
+    def _offboard_setpoint(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(position, velocity) of the newest SET_POSITION_TARGET_LOCAL_NED as PX4's trajectory set-point:
+        NaN where the type mask ignores a field (PX4's position control then leaves it to the other)."""
+        sp = self._offboard.setpoint
         assert sp is not None
-        n, e, d = h.ned_position()
-        vn, ve, vd = (0.0, 0.0, 0.0)
-        if not sp.type_mask & _IGNORE_VELOCITY:
-            vn, ve, vd = sp.velocity_ned_mps
-        if not sp.type_mask & _IGNORE_POSITION:
-            kp, kz = h.p.kpp, h.p.kpz
-            vn += kp * (sp.position_ned_m[0] - n)
-            ve += kp * (sp.position_ned_m[1] - e)
-            vd += kz * (sp.position_ned_m[2] - d)
-        vmax = float(p["MPC_XY_VEL_MAX"].value)
-        speed = math.hypot(vn, ve)
-        if speed > vmax:
-            vn, ve = vn * vmax / speed, ve * vmax / speed
-        shaper = self._offboard.shaper
-        shaper.accel_max, shaper.jerk_max = float(p["MPC_ACC_HOR"].value), float(p["MPC_JERK_MAX"].value)
-        vn, ve = shaper.step(vn, ve, dt)
-        vd = max(-float(p["MPC_Z_VEL_MAX_UP"].value), min(float(p["MPC_Z_VEL_MAX_DN"].value), vd))
-        return vn, ve, vd
+        nan3 = (math.nan, math.nan, math.nan)
+        pos = nan3 if sp.type_mask & _IGNORE_POSITION else sp.position_ned_m
+        vel = nan3 if sp.type_mask & _IGNORE_VELOCITY else sp.velocity_ned_mps
+        if all(not math.isfinite(x) for x in pos + vel):
+            vel = (0.0, 0.0, 0.0)
+        return pos, vel
 
     def _offboard_lost(self) -> None:
         action = int(self.params["COM_OBL_RC_ACT"].value)
@@ -750,6 +791,8 @@ class TestVehicle:
         name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
         param = self.params.get(name)
         if param is not None and param.set_from_wire(msg.param_value, msg.param_type):
+            if name.startswith(("MPC_", "MC_")):
+                self._ctrl.set_gains(self._gains())
             self._send_param(param)
 
     # ------------------------------------------------------------------ telemetry
@@ -875,3 +918,13 @@ class TestVehicle:
         return mav.altitude_encode(
             int(self.sim_s * 1e6), alt, alt, -pos[2], -pos[2], -pos[2], math.nan
         )  # ALTITUDE: monotonic, amsl, local, relative, terrain, bottom clearance
+
+
+class _ParamView:
+    """PX4 parameters by attribute name, for :meth:`Px4Gains.from_params`."""
+
+    def __init__(self, params: dict[str, px4.Param]) -> None:
+        self._params = params
+
+    def __getattr__(self, name: str) -> float | int:
+        return self._params[name].value

@@ -1,0 +1,55 @@
+"""How an arrival at B went, from a flown track: the figures issue 9 holds a transport to.
+
+Pure: fed times and positions (and B), returns the overshoot past B along the track and the
+time from first coming within the tolerance of B to being settled there (within the
+tolerance and slower than the arrival speed), the same definitions for the simulator, the
+test vehicle and a real PX4's flight log.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Arrival:
+    overshoot_m: float  # largest distance flown past B along A→B (0 if never past)
+    first_within_s: float  # first time within the tolerance of B (NaN if never)
+    settled_s: float  # first time within the tolerance and below the speed, staying within it (NaN if never)
+
+    @property
+    def settle_s(self) -> float:
+        """Seconds from first within the tolerance to settled."""
+        return self.settled_s - self.first_within_s
+
+
+def arrival(
+    t_s: Sequence[float],
+    north_east_m: Sequence[tuple[float, float]],
+    velocity_ne_mps: Sequence[tuple[float, float]],
+    start_ne_m: tuple[float, float],
+    goal_ne_m: tuple[float, float],
+    *,
+    tolerance_m: float = 0.3,
+    speed_mps: float = 0.2,
+) -> Arrival:
+    """Arrival figures of one track (any consistent NE frame; samples in time order)."""
+    dn, de = goal_ne_m[0] - start_ne_m[0], goal_ne_m[1] - start_ne_m[1]
+    length = math.hypot(dn, de)
+    ux, uy = (dn / length, de / length) if length > 0 else (1.0, 0.0)
+    over = 0.0
+    first = settled = math.nan
+    for t, (n, e), (vn, ve) in zip(t_s, north_east_m, velocity_ne_mps, strict=True):
+        past = (n - goal_ne_m[0]) * ux + (e - goal_ne_m[1]) * uy
+        over = max(over, past)
+        dist = math.hypot(n - goal_ne_m[0], e - goal_ne_m[1])
+        if dist <= tolerance_m:
+            if math.isnan(first):
+                first = t
+            if math.isnan(settled) and math.hypot(vn, ve) <= speed_mps:
+                settled = t
+        elif not math.isnan(settled):
+            settled = math.nan  # left the tolerance again: not settled yet
+    return Arrival(over, first, settled)

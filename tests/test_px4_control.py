@@ -1,0 +1,99 @@
+"""PX4's modelled control, the mission's lead of it, and arrivals in the simulator."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtdpd.config import Config, replace_in
+from rtdpd.mission.arrival import arrival
+from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
+from rtdpd.sim import simulate_transport
+from rtdpd.sim.px4_control import constrain_xy, limit_tilt
+
+
+def test_constrain_xy_gives_the_position_correction_priority() -> None:
+    assert constrain_xy((1.0, 0.0), (2.0, 0.0), 12.0) == pytest.approx((3.0, 0.0))  # fits: the sum
+    assert constrain_xy((15.0, 0.0), (0.0, 5.0), 12.0) == pytest.approx((12.0, 0.0))  # correction alone is too much
+    vx, vy = constrain_xy((6.0, 0.0), (0.0, 20.0), 10.0)
+    assert math.hypot(vx, vy) == pytest.approx(10.0) and vx == pytest.approx(6.0)  # all of v0, v1 fills up
+
+
+def test_limit_tilt_keeps_the_direction_and_caps_the_angle() -> None:
+    bx, by, bz = limit_tilt(-0.8, 0.0, 0.6, math.radians(45.0))
+    assert math.degrees(math.acos(bz)) == pytest.approx(45.0)
+    assert bx < 0 and by == pytest.approx(0.0) and math.hypot(bx, by, bz) == pytest.approx(1.0)
+    assert limit_tilt(0.0, 0.0, 1.0, 0.5) == pytest.approx((0.0, 0.0, 1.0))
+
+
+def _px4_1d(
+    lead: Px4VelocityLead | None, v_ref: list[float], drag_k: float, i0: float, dt: float = 0.02
+) -> list[float]:
+    """PX4's horizontal PID on a point mass with linear drag ``drag_k``, set-points from ``lead`` (or v_ref)."""
+    g, dt = Px4VelocityGains(), 0.02
+    v = integ = a_f = 0.0
+    integ = i0
+    sp = 0.0
+    out = []
+    for k, vr in enumerate(v_ref):
+        ar = (v_ref[min(k + 1, len(v_ref) - 1)] - vr) / dt
+        if lead is not None:
+            lead.observe(k * dt, (v, 0.0))
+            sp = lead.command(vr, ar, lead.along((1.0, 0.0)))
+            lead.sent((sp, 0.0))
+        else:
+            sp = vr
+        for _ in range(4):  # PX4 at 4x the sample rate
+            h = dt / 4
+            a_cmd = g.p * (sp - v) + integ - g.d * a_f
+            integ += g.i * (sp - v) * h
+            acc = a_cmd - drag_k * v
+            a_f += (acc - a_f) * 0.15
+            v += acc * h
+        out.append(v)
+    return out
+
+
+def test_the_lead_makes_pxs_loop_fly_the_reference() -> None:
+    ramp = [min(8.0, 2.0 * 0.02 * k) for k in range(600)]  # 2 m/s² to 8 m/s, then cruise
+    plain = _px4_1d(None, ramp, drag_k=1.0, i0=0.0)
+    lead = Px4VelocityLead(Px4VelocityGains(), DragTable(lambda v: 1.0 * v, 20.0))
+    led = _px4_1d(lead, ramp, drag_k=1.0, i0=0.0)
+    assert abs(plain[-1] - 8.0) > 0.3  # PX4 alone (SIH's drag): short of the set-point after 12 s
+    assert max(abs(a - b) for a, b in zip(led[150:], ramp[150:], strict=True)) < 0.15  # led: on the reference
+
+
+def test_the_bias_absorbs_a_wrong_drag_model_and_a_wrong_start() -> None:
+    hold = [5.0] * 1500
+    lead = Px4VelocityLead(Px4VelocityGains(), DragTable(lambda v: 0.2 * v, 20.0), initial_ne=(1.5, 0.0))
+    led = _px4_1d(lead, hold, drag_k=0.35, i0=0.0)  # 75 % more drag than modelled, integrator 1.5 off
+    assert abs(led[-1] - 5.0) < 0.05
+
+
+def test_arrival_figures() -> None:
+    t = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    pos = [(0.0, 0.0), (9.0, 0.0), (10.4, 0.0), (10.2, 0.0), (10.1, 0.0), (10.05, 0.0)]
+    vel = [(5.0, 0.0), (3.0, 0.0), (0.5, 0.0), (-0.3, 0.0), (-0.1, 0.0), (0.0, 0.0)]
+    a = arrival(t, pos, vel, (0.0, 0.0), (10.0, 0.0))
+    assert a.overshoot_m == pytest.approx(0.4)
+    assert a.first_within_s == 3.0 and a.settled_s == 4.0 and a.settle_s == 1.0
+
+
+@pytest.mark.parametrize("lam", [0.2, 0.7])
+def test_px4_controlled_transport_arrives_without_overshoot(lam: float) -> None:
+    cfg = Config()
+    assert cfg.sim.controller == "px4"
+    r = simulate_transport(cfg, lam, 150.0)
+    t, n, vn = r.column("t_s"), r.column("north_m"), r.column("v_north_mps")
+    a = arrival(t, [(x, 0.0) for x in n], [(v, 0.0) for v in vn], (0.0, 0.0), (150.0, 0.0))
+    assert a.overshoot_m <= 0.5 and r.time_s - a.first_within_s <= 3.0  # the log ends at the arrival
+    paper = simulate_transport(replace_in(cfg, "sim", controller="paper"), lam, 150.0)
+    assert r.time_s <= 1.1 * paper.time_s  # led, PX4's slower loop costs no time
+
+
+def test_head_wind_transport_arrives() -> None:
+    cfg = replace_in(Config(), "environment", wind_speed_mps=5.0)
+    r = simulate_transport(cfg, 0.5, 60.0)
+    assert r.final_error_m <= cfg.mission.arrival_tolerance_m
+    assert r.column("north_m").max() <= 60.5
