@@ -301,7 +301,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     wall = time.perf_counter()
-    cfg = Config()
+    cfg = replace_in(Config(), "sim", controller="paper")  # the paper's Table 1 cascade: its Simulink vehicle
     a = cfg.airframe
     lines = [
         "# rtdpd against Mohiuddin et al. (Energies 2019)",
