@@ -10,12 +10,12 @@ from rtdpd.cli import main
 from rtdpd.config import Config, replace_in
 from rtdpd.physics import air_density
 from rtdpd.planner import reduced_model
-from rtdpd.sim import Environment6Dof, GoalChange, HexParams, Hexrotor, simulate_transport
+from rtdpd.sim import Environment6Dof, GoalChange, Multirotor, MultirotorParams, simulate_transport
 
 
 def test_simulator_hover_power_equals_the_physics_module() -> None:
     cfg = Config()
-    veh = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s)
+    veh = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s)
     for _ in range(2000):  # 4 s of hover under control
         veh.velocity_control((0.0, 0.0, 0.0), cfg.sim.dt_s)
         veh.attitude_control()

@@ -19,7 +19,7 @@ from rtdpd.errors import SimulationError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
-from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.shaping import SetpointShaper
 
 LOG_COLUMNS = (
@@ -106,7 +106,7 @@ def simulate_transport(
     sim = cfg.sim
     dt = sim.dt_s
     att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
-    veh = Hexrotor(HexParams.from_config(cfg, payload_mass_kg), Environment6Dof(cfg), dt, att_every * dt)
+    veh = Multirotor(MultirotorParams.from_config(cfg, payload_mass_kg), Environment6Dof(cfg), dt, att_every * dt)
     ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
     mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
     log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))

@@ -59,7 +59,7 @@ from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.physics.atmosphere import G0
 from rtdpd.physics.geo import GeoReference
-from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.shaping import SetpointShaper
 from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.link import VehicleLink, mavlink
@@ -218,7 +218,7 @@ class TestVehicle:
         self.params["MPC_XY_VEL_MAX"].value = cfg.controller.max_speed_mps
         self.params["MPC_TILTMAX_AIR"].value = cfg.controller.max_tilt_deg
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
-        self._hex = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+        self._hex = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
         self._hex.omega2 = [0.0] * 6
         self._battery = _Battery(vc.battery_cells, vc.battery_capacity_mah)
         self._rng = random.Random(seed)

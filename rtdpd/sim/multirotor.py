@@ -25,7 +25,7 @@ _COS30 = math.sqrt(3.0) / 2.0
 
 
 @dataclass(frozen=True)
-class HexParams:
+class MultirotorParams:
     """Everything the dynamics and controllers need, as plain floats."""
 
     mass_kg: float
@@ -62,7 +62,7 @@ class HexParams:
     drag_feedforward: bool
 
     @classmethod
-    def from_config(cls, cfg: Config, payload_mass_kg: float | None = None) -> HexParams:
+    def from_config(cls, cfg: Config, payload_mass_kg: float | None = None) -> MultirotorParams:
         a, p, c, s = cfg.airframe, cfg.payload, cfg.controller, cfg.sim
         mass = a.mass_kg + (p.carried_mass_kg if payload_mass_kg is None else payload_mass_kg)
         return cls(
@@ -140,11 +140,11 @@ class Environment6Dof:
         return rho, speed * self._dir[0], speed * self._dir[1]
 
 
-class Hexrotor:
+class Multirotor:
     """State, dynamics and cascaded control of one hex-rotor."""
 
     def __init__(
-        self, params: HexParams, env: Environment6Dof, dt_s: float, attitude_dt_s: float | None = None
+        self, params: MultirotorParams, env: Environment6Dof, dt_s: float, attitude_dt_s: float | None = None
     ) -> None:
         self.p = params
         self.env = env
