@@ -7,7 +7,8 @@ airframe:
   name: DJI F550
   mass_kg: 3.4                    # Table 1: UAV mass (battery included)
   arm_length_m: 0.27              # Table 1
-  rotor_count: 6
+  rotor_count: 6                  # 4, 6 or 8 (the layouts the simulator has)
+  geometry: paper_hex             # rotor layout: paper_hex (Section 2.2's six rotors), or PX4's x / plus
   thrust_coefficient: 9.85e-6     # k_b in T = k_b ω²  (N s²/rad²), Section 2.2.2
   torque_coefficient: 1.6e-7      # k_t (N m s²/rad²); not given in the paper, typical of 9-10" props
   power_coefficient: 2.0e-8       # Eq. 20: P = 2e-8 ω^3.3659 per rotor (W)

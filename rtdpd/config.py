@@ -62,6 +62,8 @@ def _vec(default: tuple[float, ...], lo: float | None = None, hi: float | None =
 OFFBOARD_LOSS_ENDS_FLIGHT: dict[int, str] = {3: "Return", 4: "Land", 6: "Terminate", 7: "Disarm"}
 #: COM_OBL_RC_ACT values that leave an unattended vehicle in the air (0 is PX4's default).
 OFFBOARD_LOSS_KEEPS_FLYING: dict[int, str] = {0: "Position", 1: "Altitude", 2: "Manual", 5: "Hold"}
+#: The rotor counts the simulator has layouts for (``airframe.rotor_count``).
+ROTOR_COUNTS: dict[int, str] = {4: "quadrotor", 6: "hexarotor", 8: "octorotor"}
 
 # --------------------------------------------------------------------------- schema
 
@@ -82,7 +84,10 @@ class AirframeConfig:
     name: str = "DJI F550"
     mass_kg: float = _num(3.4, 0.0, 100.0, lo_open=True, unit="kg")
     arm_length_m: float = _num(0.27, 0.0, 5.0, lo_open=True, unit="m")
-    rotor_count: int = _num(6, 3, 16)
+    rotor_count: int = field(default=6, metadata={"allowed": ROTOR_COUNTS})
+    #: Rotor layout (rtdpd.sim.multirotor.LAYOUTS): PX4's generic "x" or "plus" frame for the
+    #: rotor count, or "paper_hex", the paper's six rotors (a hexa + in its numbering).
+    geometry: str = _choice("paper_hex", ("paper_hex", "x", "plus"))
     thrust_coefficient: float = _num(9.85e-6, 0.0, 1.0, lo_open=True, unit="N s^2/rad^2")
     torque_coefficient: float = _num(1.6e-7, 0.0, 1.0, lo_open=True, unit="N m s^2/rad^2")
     power_coefficient: float = _num(2e-8, 0.0, 1.0, lo_open=True, unit="W/(rad/s)^exponent")
@@ -493,6 +498,12 @@ def _build(cls: Any, data: Any, path: str) -> Any:
 
 
 def _cross_checks(cfg: Config) -> None:
+    a = cfg.airframe
+    if a.geometry == "paper_hex" and a.rotor_count != 6:
+        raise ConfigError(
+            "airframe.geometry",
+            f"paper_hex is the paper's six-rotor frame; for {a.rotor_count} rotors use x or plus",
+        )
     if cfg.planner.v_max_mps > cfg.airframe.max_velocity_mps:
         raise ConfigError(
             "planner.v_max_mps",

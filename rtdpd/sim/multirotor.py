@@ -1,8 +1,15 @@
-"""The 6-DOF hex-rotor of Eqs. 8-13 and the cascaded controllers of Section 3.1.
+"""The 6-DOF multirotor of Eqs. 8-13 and the cascaded controllers of Section 3.1.
 
 Frame of the equations: x north, y west, z up (so that positive pitch θ accelerates +x and
 positive roll φ accelerates −y, as Eqs. 8-9 are written); Euler rates are the rotational
-state, as in Eqs. 11-13. Everything that leaves this module is NED (north, east, down).
+state, as in Eqs. 11-13. Body axes at zero attitude are x forward (north), y left (west),
+z up. Everything that leaves this module is NED (north, east, down).
+
+The paper writes T, u₁…u₄ for its six rotors. Here they are sums over a rotor layout
+(:func:`rotor_layout`): PX4's standard X and + frames for 4, 6 and 8 rotors, and the
+paper's own six-rotor numbering, so that other airframes fly the same equations. The
+mixer is the pseudo-inverse of the allocation matrix built from the layout, as PX4's
+control allocation does it (:meth:`Multirotor.apply_wrench`).
 
 The integrator is classic RK4 at a fixed step (≤ 2 ms) with the rotor speeds held over the
 step. It is written with plain floats: for a 12-element state that is several times
@@ -12,16 +19,95 @@ faster than numpy, and the simulator has to run a 250 m transport well over 50×
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
 
 from rtdpd.config import Config
+from rtdpd.errors import InvalidArgument
 from rtdpd.physics.atmosphere import G0, air_density
 from rtdpd.physics.wind import wind_speed_at
 
-_SIN30 = 0.5
-_COS30 = math.sqrt(3.0) / 2.0
+#: Spin seen from above. A rotor turning clockwise drags the body counter-clockwise, i.e.
+#: about +z (up): the +k_t terms of the paper's u₃, and the + terms of its u₄.
+CW, CCW = 1, -1
+
+#: Rotor layouts by (geometry, rotor count), in PX4's motor order: the angle of each arm from
+#: the nose in degrees, positive towards the right (PX4's body frame is forward-right-down),
+#: and the spin seen from above. "x" and "plus" are PX4's generic frames (the quad_x, hex_x,
+#: octa_x, quad_plus, hex_plus, octa_plus tables of its multirotor mixer, which its control
+#: allocation's CA_ROTORn_PX/PY/KM defaults for those airframes repeat). "paper_hex" is the
+#: paper's own six-rotor frame in its numbering (Section 2.2: rotor 3 at the nose, 6 at the
+#: tail, 1, 3, 5 turning clockwise): PX4's hexa + with other motor numbers.
+LAYOUTS: dict[tuple[str, int], tuple[tuple[float, int], ...]] = {
+    ("x", 4): ((45.0, CCW), (-135.0, CCW), (-45.0, CW), (135.0, CW)),
+    ("x", 6): ((90.0, CW), (-90.0, CCW), (-30.0, CW), (150.0, CCW), (30.0, CCW), (-150.0, CW)),
+    ("x", 8): (
+        (22.5, CW),
+        (-157.5, CW),
+        (67.5, CCW),
+        (157.5, CCW),
+        (-22.5, CCW),
+        (-112.5, CCW),
+        (-67.5, CW),
+        (112.5, CW),
+    ),
+    ("plus", 4): ((90.0, CCW), (-90.0, CCW), (0.0, CW), (180.0, CW)),
+    ("plus", 6): ((0.0, CW), (180.0, CCW), (-120.0, CW), (60.0, CCW), (-60.0, CCW), (120.0, CW)),
+    ("plus", 8): (
+        (0.0, CW),
+        (180.0, CW),
+        (45.0, CCW),
+        (135.0, CCW),
+        (-45.0, CCW),
+        (-135.0, CCW),
+        (-90.0, CW),
+        (90.0, CW),
+    ),
+    ("paper_hex", 6): ((-120.0, CW), (-60.0, CCW), (0.0, CW), (60.0, CCW), (120.0, CW), (180.0, CCW)),
+}
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One rotor in the body frame of Eqs. 8-13 (x forward, y left, z up)."""
+
+    x_m: float
+    y_m: float
+    spin: int  # CW or CCW seen from above
+
+
+def rotor_layout(geometry: str, rotor_count: int, arm_m: float) -> tuple[Rotor, ...]:
+    """The rotors of a layout of :data:`LAYOUTS` on an arm circle of radius ``arm_m``."""
+    table = LAYOUTS.get((geometry, rotor_count))
+    if table is None:
+        known = ", ".join(f"{g} ({n})" for g, n in LAYOUTS)
+        raise InvalidArgument(f"no {geometry!r} layout for {rotor_count} rotors; known: {known}")
+    out = []
+    for angle_deg, spin in table:
+        a = math.radians(angle_deg)
+        out.append(Rotor(arm_m * math.cos(a), -arm_m * math.sin(a), spin))  # right of the nose is −y
+    return tuple(out)
+
+
+def allocation_matrix(rotors: tuple[Rotor, ...], k_b: float, k_t: float) -> list[list[float]]:
+    """Rows (T, roll, pitch, yaw torque) per unit ω² of each rotor (N, N·m about x, y, z).
+
+    A rotor at (x, y) pushing k_b ω² up rolls the body by y·k_b ω² about x and pitches it by
+    −x·k_b ω² about y; its drag torque ±k_t ω² turns it about z.
+    """
+    return [
+        [k_b for _ in rotors],
+        [k_b * r.y_m for r in rotors],
+        [-k_b * r.x_m for r in rotors],
+        [k_t * r.spin for r in rotors],
+    ]
+
+
+def mixer_inverse(rotors: tuple[Rotor, ...], k_b: float, k_t: float) -> np.ndarray:
+    """Minimum-norm inverse of :func:`allocation_matrix`: (T, τ_x, τ_y, τ_z) → ω² per rotor."""
+    return np.linalg.pinv(np.array(allocation_matrix(rotors, k_b, k_t)))
 
 
 @dataclass(frozen=True)
@@ -29,6 +115,8 @@ class MultirotorParams:
     """Everything the dynamics and controllers need, as plain floats."""
 
     mass_kg: float
+    rotor_count: int
+    geometry: str
     ix: float
     iy: float
     iz: float
@@ -67,6 +155,8 @@ class MultirotorParams:
         mass = a.mass_kg + (p.carried_mass_kg if payload_mass_kg is None else payload_mass_kg)
         return cls(
             mass_kg=mass,
+            rotor_count=a.rotor_count,
+            geometry=a.geometry,
             ix=a.inertia_kgm2[0],
             iy=a.inertia_kgm2[1],
             iz=a.inertia_kgm2[2],
@@ -99,18 +189,14 @@ class MultirotorParams:
             drag_feedforward=c.drag_feedforward,
         )
 
+    @property
+    def rotors(self) -> tuple[Rotor, ...]:
+        return rotor_layout(self.geometry, self.rotor_count, self.arm_m)
 
-def mixer_inverse(k_b: float, k_t: float) -> np.ndarray:
-    """Minimum-norm inverse of the hexa mixing of Section 2.2: (T, u₁, u₂, u₃) → ω²."""
-    m = np.array(
-        [
-            [k_b] * 6,
-            [k_b * _COS30, k_b * _COS30, 0.0, -k_b * _COS30, -k_b * _COS30, 0.0],
-            [k_b * _SIN30, -k_b * _SIN30, -k_b, -k_b * _SIN30, k_b * _SIN30, k_b],
-            [k_t, -k_t, k_t, -k_t, k_t, -k_t],
-        ]
-    )
-    return np.linalg.pinv(m)
+    @property
+    def max_total_thrust_n(self) -> float:
+        """Thrust with every rotor at ω_max (N): what a controller may ask for at most."""
+        return self.rotor_count * self.k_b * self.omega_max * self.omega_max
 
 
 class Environment6Dof:
@@ -141,7 +227,7 @@ class Environment6Dof:
 
 
 class Multirotor:
-    """State, dynamics and cascaded control of one hex-rotor."""
+    """State, dynamics and cascaded control of one multirotor."""
 
     def __init__(
         self, params: MultirotorParams, env: Environment6Dof, dt_s: float, attitude_dt_s: float | None = None
@@ -152,9 +238,15 @@ class Multirotor:
         self._att_dt = dt_s if attitude_dt_s is None else attitude_dt_s
         # x, y, z, vx, vy, vz, φ, θ, ψ, φ̇, θ̇, ψ̇  (x north, y west, z up)
         self.s = [0.0] * 12
-        self.omega2 = [params.mass_kg * G0 / (6 * params.k_b)] * 6  # hover
-        self._minv = mixer_inverse(params.k_b, params.k_t).tolist()
+        rotors = params.rotors
+        self.rotor_count = len(rotors)
+        alloc = allocation_matrix(rotors, params.k_b, params.k_t)
+        self._roll_c, self._pitch_c, self._yaw_c = (tuple(row) for row in alloc[1:])
+        self._spin = tuple(float(r.spin) for r in rotors)
+        self._minv = mixer_inverse(rotors, params.k_b, params.k_t).tolist()
+        self._w2_max = params.omega_max * params.omega_max
         self._constants: tuple[float, ...] | None = None
+        self.omega2 = [params.mass_kg * G0 / (self.rotor_count * params.k_b)] * self.rotor_count  # hover
         self.rho, self.wx, self.wy = env.at(0.0)
         self._refresh_air_every = max(1, round(0.1 / dt_s))
         self._steps = 0
@@ -165,24 +257,60 @@ class Multirotor:
         self._int_att = [0.0, 0.0]
         self._prev_v = (0.0, 0.0)
 
+    # ------------------------------------------------------------------ rotors
+
+    @property
+    def omega2(self) -> list[float]:
+        """ω² of each rotor (rad²/s²) as they turn now, in the layout's order."""
+        return list(self._w2)
+
+    @omega2.setter
+    def omega2(self, values: list[float]) -> None:
+        """Set the rotor speeds at once, command and actual alike (a motor cut has no lag)."""
+        if len(values) != self.rotor_count:
+            raise InvalidArgument(f"{len(values)} rotor speeds for a {self.rotor_count}-rotor airframe")
+        self._w2 = [float(v) for v in values]
+        self._w2_cmd = list(self._w2)
+        self._constants = None
+
+    def apply_wrench(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> None:
+        """Command the rotor speeds that produce this total thrust and these body torques.
+
+        Body axes of Eqs. 11-13: roll about x (forward, north at zero yaw), pitch about y
+        (left, west), yaw about z (up); so φ̈ = roll_nm / I_x plus Eq. 11's coupling terms.
+        The minimum-norm ω² of the layout's allocation matrix, each clipped to [0, ω_max²]
+        (past saturation the wrench is not met: PX4's "pseudo-inverse with output clipping").
+        """
+        hi = self._w2_max
+        cmd = [
+            min(hi, max(0.0, r0 * thrust_n + r1 * roll_nm + r2 * pitch_nm + r3 * yaw_nm))
+            for r0, r1, r2, r3 in self._minv
+        ]
+        self._w2_cmd = cmd
+        self._w2 = list(cmd)
+        self._constants = None
+
+    def rotor_wrench(self) -> tuple[float, float, float, float]:
+        """(T, τ_x, τ_y, τ_z) of the rotors as they turn now (N, N·m), the inverse of the mixer."""
+        thrust, tx, ty, tz, _ = self._rotor_inputs()
+        return thrust, tx, ty, tz
+
     # ------------------------------------------------------------------ dynamics
 
     def _rotor_inputs(self) -> tuple[float, float, float, float, float]:
-        """T, u₁, u₂, u₃, u₄ of Section 2.2 for the rotor speeds held over this step."""
-        p = self.p
-        o1, o2, o3, o4, o5, o6 = self.omega2
-        kb = p.k_b
-        thrust = kb * (o1 + o2 + o3 + o4 + o5 + o6)
-        u1 = kb * _COS30 * (o1 + o2 - o4 - o5)
-        u2 = kb * (_SIN30 * (o1 + o5 - o2 - o4) + o6 - o3)
-        u3 = p.k_t * (o1 + o3 + o5 - o2 - o4 - o6)
-        u4 = math.sqrt(o1) - math.sqrt(o2) + math.sqrt(o3) - math.sqrt(o4) + math.sqrt(o5) - math.sqrt(o6)
-        return thrust, u1, u2, u3, u4
+        """T, l·u₁, l·u₂, u₃ and u₄ of Section 2.2, summed over the layout's rotors."""
+        w2 = self._w2
+        thrust = self.p.k_b * sum(w2)
+        tx = sum(map(operator.mul, self._roll_c, w2))
+        ty = sum(map(operator.mul, self._pitch_c, w2))
+        tz = sum(map(operator.mul, self._yaw_c, w2))
+        u4 = sum(s * math.sqrt(w) for s, w in zip(self._spin, w2, strict=True))
+        return thrust, tx, ty, tz, u4
 
     def _step_constants(self) -> tuple[float, ...]:
         """Everything Eqs. 8-13 need that is constant over one step (rotor speeds held)."""
         p = self.p
-        thrust, u1, u2, u3, u4 = self._rotor_inputs()
+        thrust, tx, ty, tz, u4 = self._rotor_inputs()
         return (
             thrust / p.mass_kg,
             0.5 * self.rho / p.mass_kg,
@@ -192,13 +320,13 @@ class Multirotor:
             p.frame_cd_top,
             p.payload_cd_area,
             (p.iy - p.iz) / p.ix,
-            (p.arm_m * u1) / p.ix,
+            tx / p.ix,
             p.j_rotor * u4 / p.ix,
             (p.iz - p.ix) / p.iy,
-            (p.arm_m * u2) / p.iy,
+            ty / p.iy,
             p.j_rotor * u4 / p.iy,
             (p.ix - p.iy) / p.iz,
-            u3 / p.iz,
+            tz / p.iz,
         )
 
     @staticmethod
@@ -214,7 +342,10 @@ class Multirotor:
         psd: float,
         c: tuple[float, ...],
     ) -> tuple[float, float, float, float, float, float]:
-        """Eqs. 8-13: (ẍ, ÿ, z̈, φ̈, θ̈, ψ̈). Positions do not enter, so they are not passed."""
+        """Eqs. 8-13: (ẍ, ÿ, z̈, φ̈, θ̈, ψ̈). Positions do not enter, so they are not passed.
+
+        The gyroscopic terms keep the paper's signs (−j θ̇ u₄ in Eq. 11 and −j φ̇ u₄ in Eq. 12).
+        """
         tm, k, wx, wy, cf, ct, cp, rx_, ux, jx, ry_, uy, jy, rz_, uz = c
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(th), math.sin(th)
@@ -326,7 +457,10 @@ class Multirotor:
         return (p.kpp * (pos_sp_ned[0] - n), p.kpp * (pos_sp_ned[1] - e), p.kpz * (pos_sp_ned[2] - d))
 
     def attitude_control(self) -> None:
-        """Attitude PD (Table 1) → (u₁, u₂, u₃) → rotor speeds through the mixer."""
+        """Attitude PD (Table 1) → (u₁, u₂, u₃) → :meth:`apply_wrench`.
+
+        u₁, u₂ are newtons of differential thrust on the arm (Eqs. 11-12's l·u), u₃ newton-metres.
+        """
         p = self.p
         phi, th, psi, phd, thd, psd = self.s[6:12]
         ph_sp, th_sp, psi_sp = self.att_sp
@@ -338,10 +472,7 @@ class Multirotor:
         u2 = p.kpa * e_th + p.kia * self._int_att[1] - p.kda * thd
         e_psi = (psi_sp - psi + math.pi) % (2 * math.pi) - math.pi
         u3 = p.kpy * e_psi - p.kdy * psd
-        t = self.thrust_sp
-        hi = p.omega_max * p.omega_max
-        self.omega2 = [min(hi, max(0.0, r0 * t + r1 * u1 + r2 * u2 + r3 * u3)) for r0, r1, r2, r3 in self._minv]
-        self._constants = None
+        self.apply_wrench(self.thrust_sp, p.arm_m * u1, p.arm_m * u2, u3)
 
     # ------------------------------------------------------------------ outputs
 
@@ -383,10 +514,11 @@ class Multirotor:
         """Eq. 20 on every rotor, corrected by the thrust ratio of Eqs. 28-30 (Figure 7)."""
         p = self.p
         total = 0.0
-        for w2 in self.omega2:
+        w2s = self._w2
+        for w2 in w2s:
             total += w2 ** (0.5 * p.power_exponent)
         total *= p.power_coefficient
-        mean_thrust = p.k_b * sum(self.omega2) / 6.0
+        mean_thrust = p.k_b * sum(w2s) / self.rotor_count
         if mean_thrust <= 0.0:
             return total
         _, x, z = self.airspeed_and_inflow()

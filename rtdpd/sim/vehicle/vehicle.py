@@ -219,7 +219,7 @@ class TestVehicle:
         self.params["MPC_TILTMAX_AIR"].value = cfg.controller.max_tilt_deg
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
         self._hex = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
-        self._hex.omega2 = [0.0] * 6
+        self._hex.omega2 = [0.0] * self._hex.rotor_count
         self._battery = _Battery(vc.battery_cells, vc.battery_capacity_mah)
         self._rng = random.Random(seed)
         self._lock = threading.RLock()
@@ -357,7 +357,7 @@ class TestVehicle:
     def _physics_step(self, dt: float, steps: int) -> None:
         h = self._hex
         if not self.armed:
-            h.omega2 = [0.0] * 6
+            h.omega2 = [0.0] * h.rotor_count
             h._constants = None
         elif steps % 2 == 0:
             h.attitude_control()
