@@ -20,6 +20,7 @@ airframe:
   velocity_rise_time_s: 0.5       # rise time of the velocity loop, Section 2.3.1
   max_thrust_ratio: 2.0           # cap on T/T_h of Eq. 29 where momentum theory breaks down
   inertia_kgm2: [0.037, 0.037, 0.05]   # Table 1: I_x, I_y, I_z (kg m²)
+  motor_time_constant_s: 0.0      # first-order lag of each rotor's thrust (0: the paper's instant rotors)
   frame_drag:                     # frame, gear, battery and rotors' edgewise drag lumped; not in the paper
     coefficient: 1.1              # (see docs/results.md for the parameter study behind the areas)
     frontal_area_m2: 0.075        # seen from ahead when level

@@ -99,6 +99,9 @@ class AirframeConfig:
     velocity_rise_time_s: float = _num(0.5, 0.0, 10.0, unit="s")
     max_thrust_ratio: float = _num(2.0, 1.0, 10.0)
     inertia_kgm2: tuple[float, float, float] = _vec((0.037, 0.037, 0.05), 0.0, 100.0)
+    #: First-order lag of each rotor's thrust behind its command (PX4 SIH's SIH_T_TAU); 0 is
+    #: the paper's model, rotor speeds that follow the mixer at once.
+    motor_time_constant_s: float = _num(0.0, 0.0, 1.0, unit="s")
     frame_drag: FrameDragConfig = field(default_factory=FrameDragConfig)
 
     @property

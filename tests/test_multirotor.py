@@ -159,3 +159,33 @@ def test_unsupported_layouts_are_config_errors(airframe: dict[str, object], path
     with pytest.raises(ConfigError) as err:
         config_from_dict({"airframe": airframe})
     assert err.value.path == path and fragment in str(err.value)
+
+
+def test_motor_time_constant_is_a_first_order_lag_on_each_rotors_thrust() -> None:
+    cfg = replace_in(Config(), "airframe", motor_time_constant_s=0.05)
+    veh = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s)
+    hover = veh.rotor_wrench()[0]
+    target = 1.5 * hover
+    veh.apply_wrench(target, 0.0, 0.0, 0.0)
+    assert veh.rotor_wrench()[0] == pytest.approx(hover)  # nothing moves at once
+    for _ in range(25):  # 0.05 s: one time constant
+        veh.step()
+    reached = (veh.rotor_wrench()[0] - hover) / (target - hover)
+    assert reached == pytest.approx(1.0 - math.exp(-1.0), rel=1e-9)
+    veh.omega2 = [0.0] * 6  # a motor cut is instant
+    assert veh.rotor_wrench()[0] == 0.0
+    veh.step()
+    assert veh.rotor_wrench()[0] == 0.0
+
+
+def test_paper_controller_hovers_with_lagging_motors() -> None:
+    cfg = replace_in(Config(), "airframe", motor_time_constant_s=0.05)
+    veh = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+    veh.s[6] = 0.1
+    for k in range(3000):
+        if k % 5 == 0:
+            veh.velocity_control(veh.position_velocity((0.0, 0.0, 0.0)), 5 * cfg.sim.dt_s)
+        if k % 2 == 0:
+            veh.attitude_control()
+        veh.step()
+    assert abs(veh.ned_position()[2]) < 0.02 and abs(veh.s[6]) < 0.01

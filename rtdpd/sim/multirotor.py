@@ -132,6 +132,7 @@ class MultirotorParams:
     frame_cd_front: float  # C_D·A of the frame seen level (m²)
     frame_cd_top: float  # C_D·A of the frame seen from above (m²)
     payload_cd_area: float  # C_D·A of the payload (m², no torque on the frame)
+    motor_time_constant_s: float  # first-order lag of each rotor's thrust (0: instant)
     # Controllers (Table 1 and the PX4-like limits).
     kpp: float
     kpz: float
@@ -172,6 +173,7 @@ class MultirotorParams:
             frame_cd_front=a.frame_drag.coefficient * a.frame_drag.frontal_area_m2,
             frame_cd_top=a.frame_drag.coefficient * a.frame_drag.top_area_m2,
             payload_cd_area=p.cd_area_m2,
+            motor_time_constant_s=a.motor_time_constant_s,
             kpp=c.position_kp,
             kpz=c.altitude_kp,
             kvz=c.vertical_velocity_kp,
@@ -245,6 +247,9 @@ class Multirotor:
         self._spin = tuple(float(r.spin) for r in rotors)
         self._minv = mixer_inverse(rotors, params.k_b, params.k_t).tolist()
         self._w2_max = params.omega_max * params.omega_max
+        tau = params.motor_time_constant_s
+        # Exact first-order response over one step of a held command (1: no lag).
+        self._lag = 1.0 - math.exp(-dt_s / tau) if tau > 0.0 else 1.0
         self._constants: tuple[float, ...] | None = None
         self.omega2 = [params.mass_kg * G0 / (self.rotor_count * params.k_b)] * self.rotor_count  # hover
         self.rho, self.wx, self.wy = env.at(0.0)
@@ -280,6 +285,7 @@ class Multirotor:
         (left, west), yaw about z (up); so φ̈ = roll_nm / I_x plus Eq. 11's coupling terms.
         The minimum-norm ω² of the layout's allocation matrix, each clipped to [0, ω_max²]
         (past saturation the wrench is not met: PX4's "pseudo-inverse with output clipping").
+        With a motor time constant the rotors follow the command with that lag.
         """
         hi = self._w2_max
         cmd = [
@@ -287,7 +293,8 @@ class Multirotor:
             for r0, r1, r2, r3 in self._minv
         ]
         self._w2_cmd = cmd
-        self._w2 = list(cmd)
+        if self._lag >= 1.0:
+            self._w2 = list(cmd)
         self._constants = None
 
     def rotor_wrench(self) -> tuple[float, float, float, float]:
@@ -402,6 +409,10 @@ class Multirotor:
             q + h6 * (qd1 + 2.0 * (qd2 + qd3) + qd4),
             r + h6 * (rd1 + 2.0 * (rd2 + rd3) + rd4),
         ]
+        if self._lag < 1.0:  # the rotors close a fraction of the gap to their command
+            a = self._lag
+            self._w2 = [w + a * (wc - w) for w, wc in zip(self._w2, self._w2_cmd, strict=True)]
+            self._constants = None
 
     # ------------------------------------------------------------------ control
 
