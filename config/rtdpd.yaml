@@ -25,6 +25,7 @@ airframe:
     coefficient: 1.1              # (see docs/results.md for the parameter study behind the areas)
     frontal_area_m2: 0.075        # seen from ahead when level
     top_area_m2: 0.15             # seen from above; pitching forward turns it into the wind
+    linear_n_per_mps: 0.0         # extra drag F = -k V (N per m/s of air speed), as PX4's SIH models it
 
 controller:                       # Section 3.1 with Table 1 gains (simulator; position hold of the mission)
   position_kp: 0.4                # K_pp (1/s): cross-track and along-track position hold

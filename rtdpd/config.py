@@ -75,6 +75,9 @@ class FrameDragConfig:
     coefficient: float = _num(1.1, 0.0, 3.0)
     frontal_area_m2: float = _num(0.075, 0.0, 2.0, unit="m^2")
     top_area_m2: float = _num(0.15, 0.0, 2.0, unit="m^2")
+    #: F = −k·V on the air-relative velocity, on top of the quadratic term: how PX4's SIH
+    #: simulator models the whole airframe (SIH_KDV). 0 for the F550.
+    linear_n_per_mps: float = _num(0.0, 0.0, 100.0, unit="N/(m/s)")
 
 
 @dataclass(frozen=True)

@@ -189,3 +189,43 @@ def test_paper_controller_hovers_with_lagging_motors() -> None:
             veh.attitude_control()
         veh.step()
     assert abs(veh.ned_position()[2]) < 0.02 and abs(veh.s[6]) < 0.01
+
+
+def _linear_drag_only(k: float) -> Config:
+    """The F550 with its quadratic drag off and a linear k V in its place (as PX4's SIH models drag)."""
+    cfg = replace_in(Config(), "airframe", frame_drag={"coefficient": 0.0, "linear_n_per_mps": k})
+    return replace_in(cfg, "payload", attached=False)
+
+
+def test_linear_drag_terminal_velocity() -> None:
+    """Rotors off, a free fall ends at v = m g / k (SIH_KDV's documented terminal speed)."""
+    k = 5.0
+    cfg = _linear_drag_only(k)
+    veh = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s)
+    veh.omega2 = [0.0] * veh.rotor_count
+    veh.s[3] = 4.0  # and some speed north, which the same drag takes away
+    for _ in range(5000):  # 10 s, 15 time constants m / k
+        veh.step()
+    terminal = veh.p.mass_kg * G0 / k
+    assert veh.ned_velocity() == pytest.approx((0.0, 0.0, terminal), rel=1e-6, abs=1e-5)
+
+
+def test_linear_drag_cruise_tilt_matches_the_planner() -> None:
+    """Cruising at 6 m/s the 6-DOF vehicle leans as far as Algorithm 1 says, with linear drag."""
+    from rtdpd.planner import reduced_model
+
+    cfg = _linear_drag_only(3.0)
+    veh = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+    dt = cfg.sim.dt_s
+    for k in range(10000):  # 20 s
+        if k % 5 == 0:
+            veh.velocity_control((6.0, 0.0, 0.0), 5 * dt)
+        if k % 2 == 0:
+            veh.attitude_control()
+        veh.step()
+    speed = veh.ned_velocity()[0]
+    assert speed == pytest.approx(6.0, abs=0.01)
+    expected = float(reduced_model(cfg).pitch(0.0, speed, veh.rho))
+    assert expected == pytest.approx(math.atan(3.0 * speed / (veh.p.mass_kg * G0)), rel=1e-9)
+    assert veh.s[7] == pytest.approx(expected, abs=1e-5)
+    assert veh.drag_force_n() == pytest.approx(3.0 * speed, rel=1e-6)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rtdpd.config import Config
+from rtdpd.config import Config, replace_in
 from rtdpd.errors import PhysicsError
 from rtdpd.physics import (
     G0,
@@ -130,3 +130,30 @@ def test_thrust_deficit_is_what_makes_speed_expensive(cfg: Config) -> None:
     assert fast_without < 1.6 * hover  # only 1/cos θ more thrust
     # Translational lift: moderate speed costs less than hover once the deficit model is on.
     assert float(with_deficit.power(0.0, 6.0, rho)[0]) < hover
+
+
+def test_linear_drag_in_the_reduced_model(cfg: Config) -> None:
+    """airframe.frame_drag.linear_n_per_mps adds k V to D in Algorithm 1; 0 changes nothing."""
+    rho = 1.2238
+    assert float(drag_force(4.0, rho, 0.0, 2.5)) == pytest.approx(10.0)
+    assert float(drag_force(-4.0, rho, 0.1, 2.5)) == pytest.approx(-10.0 - 0.5 * rho * 0.1 * 16)
+    a = np.linspace(-2.0, 2.0, 9)[:, None]
+    v = np.linspace(-3.0, 12.0, 16)[None, :]
+    base = reduced_model(cfg)
+    zero = reduced_model(replace_in(cfg, "airframe", frame_drag={"linear_n_per_mps": 0.0}))
+    assert zero == base
+    np.testing.assert_array_equal(zero.pitch(a, v, rho), base.pitch(a, v, rho))
+    k = 1.5
+    model = reduced_model(replace_in(cfg, "airframe", frame_drag={"linear_n_per_mps": k}))
+    theta = model.pitch(a, v, rho)
+    np.testing.assert_allclose(theta, model.pitch_fixed_point(a, v, rho, tol_rad=1e-13), atol=1e-9)
+    # m a = m g tan θ − D(V, θ), D the quadratic drag plus k V.
+    drag = model.drag(v, theta, rho)
+    np.testing.assert_allclose(model.mass_kg * (G0 * np.tan(theta) - a), drag, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(drag - base.drag(v, theta, rho), k * v + 0 * a, rtol=1e-12)
+    assert np.all((theta > base.pitch(a, v, rho)) == (v > 0))  # more tilt into the air, none at rest
+    # Pure linear drag (no areas, no payload): tan θ = (a + k V / m) / g exactly.
+    bare = replace_in(cfg, "airframe", frame_drag={"coefficient": 0.0, "linear_n_per_mps": k})
+    bare = replace_in(bare, "payload", attached=False)
+    lin = reduced_model(bare)
+    np.testing.assert_allclose(lin.pitch(a, v, rho), np.arctan((a + k * v / lin.mass_kg) / G0), rtol=1e-12)

@@ -1,7 +1,9 @@
 """Aerodynamic drag of the airframe and of the carried payload (Eq. 27).
 
 Forces are signed along the relative air velocity: a positive airspeed (air coming at the
-nose) gives a positive drag, which *opposes* the motion.
+nose) gives a positive drag, which *opposes* the motion. Besides the paper's quadratic
+bluff-body drag an optional linear term ``k V`` is there because PX4's SIH simulator models
+its whole airframe that way (SIH_KDV): an airframe taken from it keeps its drag.
 """
 
 from __future__ import annotations
@@ -10,10 +12,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
-def drag_force(airspeed_mps: ArrayLike, rho_kgm3: ArrayLike, cd_area_m2: ArrayLike) -> NDArray[np.float64]:
-    """F = ½ ρ C_D A v|v| (N); keeps the sign of the airspeed."""
+def drag_force(
+    airspeed_mps: ArrayLike, rho_kgm3: ArrayLike, cd_area_m2: ArrayLike, linear_n_per_mps: float = 0.0
+) -> NDArray[np.float64]:
+    """F = ½ ρ C_D A v|v| + k v (N); keeps the sign of the airspeed."""
     v = np.asarray(airspeed_mps, dtype=float)
-    return 0.5 * np.asarray(rho_kgm3) * np.asarray(cd_area_m2) * v * np.abs(v)
+    quadratic = 0.5 * np.asarray(rho_kgm3) * np.asarray(cd_area_m2) * v * np.abs(v)
+    return quadratic + linear_n_per_mps * v if linear_n_per_mps else quadratic
 
 
 def frame_cd_area(

@@ -4,6 +4,8 @@ electrical power that flight condition costs.
 The reduced model of Eq. 14 with ``z̈ = 0`` and ``φ = 0``: ``m a = m g tan θ − D(V_air, θ)``,
 ``T = m g / cos θ``. The frame's drag depends on θ, so θ is a fixed point; the paper's
 loop condition is inverted (it must iterate *while* the change exceeds the tolerance).
+``D`` is the quadratic drag of frame and payload plus an optional linear ``k V``
+(``airframe.frame_drag.linear_n_per_mps``), which does not depend on θ.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ class ReducedModel:
     frame_frontal_area_m2: float
     frame_top_area_m2: float
     payload_cd_area_m2: float
+    frame_linear_drag_n_per_mps: float = 0.0
     thrust_deficit: bool = True
     gravity_mps2: float = G0
 
@@ -74,9 +77,10 @@ class ReducedModel:
         """θ (rad, nose down positive) of Algorithm 1's fixed point, by Newton's method on tan θ.
 
         With t = tan θ the fixed point is F(t) = g t − a − h (k_p + (k_f + k_t |t|) / √(1+t²)) = 0,
-        h = ½ρV|V|/m. F is increasing (its derivative is ≥ g − h k_t > 0 in the envelope),
-        so the root is unique and equals the fixed point's; Newton needs 3–4 steps where the
-        fixed point needs 10–15, which matters for the planner's replan row.
+        h = ½ρV|V|/m, and ``a`` carries the linear drag's k V/m. F is increasing (its derivative
+        is ≥ g − h k_t > 0 in the envelope), so the root is unique and equals the fixed point's;
+        Newton needs 3–4 steps where the fixed point needs 10–15, which matters for the
+        planner's replan row.
         """
         a, h = self._drag_accel_terms(accel_mps2, airspeed_mps, rho_kgm3)
         g = self.gravity_mps2
@@ -103,14 +107,17 @@ class ReducedModel:
     def _drag_accel_terms(
         self, accel_mps2: ArrayLike, airspeed_mps: ArrayLike, rho_kgm3: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(a, h) with h = ½ρV|V|/m, so that the drag deceleration is h·C_D A."""
+        """(a, h) with h = ½ρV|V|/m, so that the drag deceleration is h·C_D A (+ the linear
+        drag's k V/m, which needs no fixed point and is folded into ``a``)."""
         a = np.asarray(accel_mps2, dtype=float)
         v = np.asarray(airspeed_mps, dtype=float)
+        if self.frame_linear_drag_n_per_mps:
+            a = a + self.frame_linear_drag_n_per_mps * v / self.mass_kg
         return a, 0.5 * np.asarray(rho_kgm3, dtype=float) * v * np.abs(v) / self.mass_kg
 
     def drag(self, airspeed_mps: ArrayLike, pitch_rad: ArrayLike, rho_kgm3: ArrayLike) -> NDArray[np.float64]:
         """Total drag (N) opposing the airspeed."""
-        return drag_force(airspeed_mps, rho_kgm3, self.cd_area(pitch_rad))
+        return drag_force(airspeed_mps, rho_kgm3, self.cd_area(pitch_rad), self.frame_linear_drag_n_per_mps)
 
     def thrust(self, pitch_rad: ArrayLike) -> NDArray[np.float64]:
         """Total thrust (N) that holds altitude at a pitch: T = m g / cos θ."""

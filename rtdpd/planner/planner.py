@@ -39,6 +39,7 @@ def reduced_model(cfg: Config, *, payload_mass_kg: float | None = None, thrust_d
         frame_frontal_area_m2=a.frame_drag.frontal_area_m2,
         frame_top_area_m2=a.frame_drag.top_area_m2,
         payload_cd_area_m2=p.cd_area_m2,
+        frame_linear_drag_n_per_mps=a.frame_drag.linear_n_per_mps,
         thrust_deficit=thrust_deficit,
     )
 

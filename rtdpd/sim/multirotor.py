@@ -132,6 +132,7 @@ class MultirotorParams:
     frame_cd_front: float  # C_D·A of the frame seen level (m²)
     frame_cd_top: float  # C_D·A of the frame seen from above (m²)
     payload_cd_area: float  # C_D·A of the payload (m², no torque on the frame)
+    frame_drag_linear: float  # N per m/s of air speed, on every axis (PX4 SIH's SIH_KDV)
     motor_time_constant_s: float  # first-order lag of each rotor's thrust (0: instant)
     # Controllers (Table 1 and the PX4-like limits).
     kpp: float
@@ -173,6 +174,7 @@ class MultirotorParams:
             frame_cd_front=a.frame_drag.coefficient * a.frame_drag.frontal_area_m2,
             frame_cd_top=a.frame_drag.coefficient * a.frame_drag.top_area_m2,
             payload_cd_area=p.cd_area_m2,
+            frame_drag_linear=a.frame_drag.linear_n_per_mps,
             motor_time_constant_s=a.motor_time_constant_s,
             kpp=c.position_kp,
             kpz=c.altitude_kp,
@@ -326,6 +328,7 @@ class Multirotor:
             p.frame_cd_front,
             p.frame_cd_top,
             p.payload_cd_area,
+            p.frame_drag_linear / p.mass_kg,
             (p.iy - p.iz) / p.ix,
             tx / p.ix,
             p.j_rotor * u4 / p.ix,
@@ -353,18 +356,19 @@ class Multirotor:
 
         The gyroscopic terms keep the paper's signs (−j θ̇ u₄ in Eq. 11 and −j φ̇ u₄ in Eq. 12).
         """
-        tm, k, wx, wy, cf, ct, cp, rx_, ux, jx, ry_, uy, jy, rz_, uz = c
+        tm, k, wx, wy, cf, ct, cp, kl, rx_, ux, jx, ry_, uy, jy, rz_, uz = c
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(th), math.sin(th)
         cpsi, spsi = math.cos(psi), math.sin(psi)
         # Drag on the relative air velocity (Eqs. 8-10, 27); frame area follows the attitude.
+        # kl: a linear term on every axis as well (PX4 SIH's airframe drag, 0 for the F550).
         rx, ry = vx - wx, vy - wy
         cdx = cf * abs(cth) + ct * abs(sth) + cp
         cdy = cf * abs(cphi) + ct * abs(sphi) + cp
         cdz = ct * abs(cth * cphi) + cp
-        ax = (sphi * spsi + cphi * cpsi * sth) * tm - k * cdx * rx * abs(rx)
-        ay = (cphi * sth * spsi - cpsi * sphi) * tm - k * cdy * ry * abs(ry)
-        az = cth * cphi * tm - k * cdz * vz * abs(vz) - G0
+        ax = (sphi * spsi + cphi * cpsi * sth) * tm - k * cdx * rx * abs(rx) - kl * rx
+        ay = (cphi * sth * spsi - cpsi * sphi) * tm - k * cdy * ry * abs(ry) - kl * ry
+        az = cth * cphi * tm - k * cdz * vz * abs(vz) - kl * vz - G0
         return ax, ay, az, rx_ * thd * psd + ux - jx * thd, ry_ * phd * psd + uy - jy * phd, rz_ * phd * thd + uz
 
     def step(self) -> None:
@@ -443,7 +447,8 @@ class Multirotor:
             k = 0.5 * self.rho / p.mass_kg
             cdx = p.frame_cd_front * abs(math.cos(th)) + p.frame_cd_top * abs(math.sin(th)) + p.payload_cd_area
             cdy = p.frame_cd_front * abs(math.cos(phi)) + p.frame_cd_top * abs(math.sin(phi)) + p.payload_cd_area
-            dx, dy = k * cdx * rx * abs(rx), k * cdy * ry * abs(ry)
+            kl = p.frame_drag_linear / p.mass_kg
+            dx, dy = k * cdx * rx * abs(rx) + kl * rx, k * cdy * ry * abs(ry) + kl * ry
             th_ff = math.atan((c * dx + s_ * dy) / G0)
             ph_ff = -math.atan((-s_ * dx + c * dy) / G0)
         th_sp = th_ff + p.kpv * ex + p.kiv * self._int_vx - p.kdv * ax_b
@@ -519,7 +524,7 @@ class Multirotor:
         th = self.s[7]
         rx, ry = vx - self.wx, vy - self.wy
         cdx = p.frame_cd_front * abs(math.cos(th)) + p.frame_cd_top * abs(math.sin(th)) + p.payload_cd_area
-        return 0.5 * self.rho * cdx * (rx * rx + ry * ry)
+        return 0.5 * self.rho * cdx * (rx * rx + ry * ry) + p.frame_drag_linear * math.hypot(rx, ry)
 
     def electrical_power_w(self) -> float:
         """Eq. 20 on every rotor, corrected by the thrust ratio of Eqs. 28-30 (Figure 7)."""
