@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import NoReturn
 
 from rtdpd import __version__
-from rtdpd.config import Config, load_config, replace_in
+from rtdpd.config import Config, bundled_airframes, config_source, load_config, replace_in
 from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError, UsageError
 
 EXIT_OK = 0
@@ -70,6 +70,30 @@ def _integer(flag: str, lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
+# --------------------------------------------------------------------------- configuration
+
+_DEFAULT_CONFIG_HELP = "YAML configuration (default: the embedded DJI F550)"
+
+
+def _add_config_options(p: argparse.ArgumentParser, config_help: str = _DEFAULT_CONFIG_HELP) -> None:
+    """--config and --airframe, the same on every command that flies or plans."""
+    p.add_argument("--config", metavar="F", help=config_help)
+    p.add_argument(
+        "--airframe",
+        metavar="NAME|PATH",
+        help=f"airframe laid over the configuration: a bundled one ({', '.join(bundled_airframes())}) "
+        "or an airframe YAML file (config/airframes/)",
+    )
+
+
+def _load(args: argparse.Namespace) -> Config:
+    return load_config(args.config, airframe=args.airframe)
+
+
+def _source(args: argparse.Namespace) -> str | None:
+    return config_source(args.config, args.airframe)
+
+
 # --------------------------------------------------------------------------- plan
 
 
@@ -95,7 +119,7 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
     p.add_argument("--horizon", type=_integer("--horizon", 1, 200), help="stages per horizon")
     p.add_argument("--dv", type=_number("--dv", 0.01, 5.0), help="velocity interval Δv in m/s")
     p.add_argument("--vmax", type=_number("--vmax", 0.0, 40.0, lo_open=True), help="largest planned speed in m/s")
-    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    _add_config_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", help="draw the velocity profile")
     p.add_argument("--sweep-plot", metavar="PNG", help="draw one sweep's search space (Figure 4)")
@@ -126,7 +150,7 @@ def _validated(cfg: Config, source: str | None) -> Config:
 
 
 def _planner_config(args: argparse.Namespace) -> Config:
-    cfg = load_config(args.config)
+    cfg = _load(args)
     changes = {
         "interval_m": args.interval,
         "horizon_stages": args.horizon,
@@ -135,7 +159,7 @@ def _planner_config(args: argparse.Namespace) -> Config:
         "default_lambda": args.lam,
     }
     changes = {k: v for k, v in changes.items() if v is not None}
-    return _validated(replace_in(cfg, "planner", **changes) if changes else cfg, args.config)
+    return _validated(replace_in(cfg, "planner", **changes) if changes else cfg, _source(args))
 
 
 def _run_plan(args: argparse.Namespace) -> int:
@@ -259,7 +283,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     )
     p.add_argument("--hellman", type=_hellman, help="Hellman exponent or Table 2 name, e.g. neutral-coast")
     p.add_argument("--goal-change", type=_goal_change, metavar="T:X", help="at T s move the goal to X m")
-    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    _add_config_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object per λ")
     p.add_argument("--csv", metavar="CSV", help="write the flight log")
     p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8")
@@ -267,7 +291,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
 
 
 def _simulate_config(args: argparse.Namespace) -> Config:
-    cfg = load_config(args.config)
+    cfg = _load(args)
     planner = {"interval_m": args.interval, "horizon_stages": args.horizon, "dv_mps": args.dv}
     planner = {k: v for k, v in planner.items() if v is not None}
     if planner:
@@ -280,7 +304,7 @@ def _simulate_config(args: argparse.Namespace) -> Config:
         env["wind_from_deg"] = 0.0  # the track runs north: a head wind
     if env:
         cfg = replace_in(cfg, "environment", **env)
-    return _validated(cfg, args.config)
+    return _validated(cfg, _source(args))
 
 
 def _progress_printer(label: str) -> Callable[[float], None] | None:
@@ -357,7 +381,7 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     )
     p.add_argument("--warmup", type=_number("--warmup", 0.0, 120.0), help="estimator warm-up in s (vehicle.warmup_s)")
     p.add_argument("--report-current", action="store_true", help="report the modelled battery current (SITL: -1)")
-    p.add_argument("--config", metavar="F", help="YAML configuration (default: the embedded DJI F550)")
+    _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
 
 
@@ -377,7 +401,7 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
 
     from rtdpd.sim.vehicle import TestVehicle
 
-    cfg = load_config(args.config)
+    cfg = _load(args)
     vehicle = TestVehicle(
         cfg,
         args.listen,
@@ -423,9 +447,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p = sub.add_parser(
         "serve", help="run the onboard daemon", description="Connect to PX4 and serve the control socket."
     )
-    p.add_argument(
-        "--config", metavar="F", default=None, help="YAML configuration (on the drone: /etc/rtdpd/rtdpd.yaml)"
-    )
+    _add_config_options(p, "YAML configuration (on the drone: /etc/rtdpd/rtdpd.yaml)")
     p.add_argument("--json-logs", action="store_true", help="JSON lines even on a terminal")
     p.set_defaults(run=_run_serve)
 
@@ -472,7 +494,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     d.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), default=0.7)
     d.add_argument("--distance", type=_number("--distance", 1.0, 5000.0), default=250.0)
     d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)")
-    d.add_argument("--config", metavar="F")
+    _add_config_options(d)
     d.set_defaults(run=_run_demo)
 
 
@@ -493,7 +515,7 @@ def _client(args: argparse.Namespace, payload: dict[str, object]) -> dict[str, o
 
 def _run_serve(args: argparse.Namespace) -> int:
     # Everything plan would refuse is refused first: before logging, the socket or the link.
-    cfg = _validated(load_config(args.config), args.config)
+    cfg = _validated(_load(args), _source(args))
 
     import asyncio
 
@@ -579,7 +601,7 @@ def _run_demo(args: argparse.Namespace) -> int:
     from rtdpd.service.demo import run_demo
     from rtdpd.service.logs import configure, event_logger
 
-    cfg = load_config(args.config)
+    cfg = _load(args)
     log = event_logger(configure())
     summary = asyncio.run(run_demo(cfg, args.lam, args.distance, Path(args.log_dir), log))
     log_path = summary.get("log")

@@ -27,6 +27,7 @@ from yaml.events import AliasEvent, ScalarEvent
 from yaml.nodes import MappingNode, Node, ScalarNode
 from yaml.resolver import BaseResolver, Resolver
 
+from rtdpd import airframes
 from rtdpd.errors import ConfigError
 from rtdpd.physics.wind import HELLMAN_EXPONENTS
 
@@ -790,20 +791,122 @@ def parse_yaml(text: str, *, loader: type[Any] | None = None) -> Any:
         parser.dispose()
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Read a YAML file (or return the embedded default when ``path`` is None).
+def _read_config_file(path: str | Path) -> Any:
+    """Parsed YAML of a file, through the bounded reader; errors name the file."""
+    try:
+        return parse_yaml(_decode(_read_bytes(Path(path))))
+    except ConfigError as exc:
+        raise _with_source(exc, str(path)) from None
 
-    Whatever the file holds, the outcome is a :class:`Config` or a :class:`ConfigError`
+
+def load_config(path: str | Path | None = None, airframe: str | Path | None = None) -> Config:
+    """Read a YAML file (or return the embedded default when ``path`` is None), with an
+    airframe file laid over it.
+
+    ``airframe`` is a bundled airframe's name (:func:`bundled_airframes`: ``f550``,
+    ``sih_quadx``) or the path of an airframe file (see :func:`airframe_overlay`); its keys
+    win over the main file's, which keeps everything it does not set.
+
+    Whatever the files hold, the outcome is a :class:`Config` or a :class:`ConfigError`
     naming the file, in bounded time and memory (see the limits above).
     """
-    if path is None:
-        return Config()
-    source = str(path)
+    source = None if path is None else str(path)
+    cfg = Config() if path is None else config_from_dict(_read_config_file(path), source=source)
+    if airframe is None:
+        return cfg
+    overlay = airframe_overlay(airframe)
+    return config_from_dict(_merged(dataclasses.asdict(cfg), overlay), source=config_source(path, airframe))
+
+
+def config_source(path: str | Path | None, airframe: str | Path | None) -> str | None:
+    """How an error names a configuration: the file, and the airframe laid over it."""
+    if airframe is None:
+        return None if path is None else str(path)
+    return f"{'the embedded default' if path is None else path} with airframe {airframe}"
+
+
+# --------------------------------------------------------------------------- airframe files
+
+#: Sections an airframe file may hold; of ``sim`` only the keys that describe the motors.
+AIRFRAME_SECTIONS = ("airframe", "controller", "payload", "sim")
+AIRFRAME_SIM_KEYS = ("max_rotor_speed_rad_s", "rotor_inertia_kgm2")
+
+
+def _plain(value: Any) -> Any:
+    """Dataclass-dict values as YAML would give them (tuples as lists)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def bundled_airframes() -> dict[str, dict[str, Any]]:
+    """The airframes rtdpd ships, name → airframe-file data (fresh copies).
+
+    ``f550`` is the embedded default's airframe and motors, so ``--airframe f550`` puts a
+    main file's airframe back to the paper's; the others are in :mod:`rtdpd.airframes`.
+    """
+    sim = SimConfig()
+    f550 = {
+        "airframe": _plain(dataclasses.asdict(AirframeConfig())),
+        "sim": {key: getattr(sim, key) for key in AIRFRAME_SIM_KEYS},
+    }
+    return {"f550": f550, **{name: _plain(data) for name, data in airframes.BUNDLED.items()}}
+
+
+def airframe_overlay(airframe: str | Path) -> dict[str, Any]:
+    """The data of an airframe file, by bundled name or path, checked key by key.
+
+    A name that is not bundled is read as a file (through the same bounded reader as a
+    config) when it looks like one: it has a directory part or a ``.yaml``/``.yml`` suffix,
+    or exists. The file must hold an ``airframe:`` section and nothing but
+    :data:`AIRFRAME_SECTIONS`; errors name the file.
+    """
+    bundled = bundled_airframes()
+    text = str(airframe)
+    if text in bundled:
+        return bundled[text]
+    names = ", ".join(bundled)
+    if not text or "\x00" in text:
+        raise ConfigError("(airframe)", f"{_show(text)} is not an airframe name or file; bundled: {names}")
+    path = Path(text)
+    if path.parent == Path(".") and path.suffix not in (".yaml", ".yml") and not os.path.lexists(path):
+        raise ConfigError("(airframe)", f"unknown airframe {_show(text)}; bundled: {names}, or give an airframe file")
+    data = _read_config_file(path)
     try:
-        data = parse_yaml(_decode(_read_bytes(Path(path))))
+        _check_airframe_file(data)
     except ConfigError as exc:
-        raise _with_source(exc, source) from None
-    return config_from_dict(data, source=source)
+        raise _with_source(exc, text) from None
+    return data
+
+
+def _check_airframe_file(data: Any) -> None:
+    if not isinstance(data, dict):
+        raise ConfigError("(top level)", f"must be a mapping of keys, got {type(data).__name__}")
+    allowed = f"an airframe file holds {', '.join(AIRFRAME_SECTIONS[:-1])} and sim ({', '.join(AIRFRAME_SIM_KEYS)})"
+    for key in data:
+        if key not in AIRFRAME_SECTIONS:
+            raise ConfigError(_show_key(key), f"not an airframe setting; {allowed}")
+    if "airframe" not in data:
+        raise ConfigError("airframe", f"missing: {allowed}")
+    sim = data.get("sim")
+    if isinstance(sim, dict):
+        for key in sim:
+            if key not in AIRFRAME_SIM_KEYS:
+                raise ConfigError(f"sim.{_show_key(key)}", f"not an airframe setting; {allowed}")
+    _build(Config, data, "")  # every key and value as a config file would be checked
+
+
+def _merged(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``overlay``'s values; mappings merge key by key, anything else replaces."""
+    out = dict(base)
+    for key, value in overlay.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def replace_in(cfg: Config, section: str, **changes: Any) -> Config:
