@@ -133,3 +133,28 @@ def test_px4_timers_run_on_the_simulated_clock() -> None:
         assert at(16.0) is Mode.HOLD  # a user's mode change is final too
     finally:
         veh.stop()
+
+
+@pytest.mark.parametrize(
+    ("airframe", "rotors", "mav_type"),
+    [("f550", None, 13), ("sih_quadx", None, 2), ("sih_quadx", 8, 14), ("sih_quadx", 6, 13)],
+)
+def test_mav_type_follows_the_rotor_count_as_px4s(airframe: str, rotors: int | None, mav_type: int) -> None:
+    """PX4's quad, hexa and octo airframes set MAV_TYPE 2, 13, 14; HEARTBEAT carries it."""
+    from rtdpd.config import load_config, replace_in
+    from rtdpd.sim.vehicle import TestVehicle
+
+    cfg = load_config(airframe=airframe)
+    if rotors is not None:
+        cfg = replace_in(cfg, "airframe", rotor_count=rotors)
+    veh = TestVehicle(cfg, "127.0.0.1:9", warmup_s=0.0)  # never started: no traffic
+    try:
+        sent: list[object] = []
+        veh.link.send = sent.append  # type: ignore[method-assign]
+        veh._send_heartbeat()
+        assert veh.params["MAV_TYPE"].value == mav_type
+        assert [m.get_type() for m in sent] == ["HEARTBEAT"]  # type: ignore[attr-defined]
+        assert sent[0].type == mav_type and sent[0].autopilot == 12  # type: ignore[attr-defined]
+        assert veh._hex.rotor_count == cfg.airframe.rotor_count
+    finally:
+        veh.stop()

@@ -6,7 +6,8 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   within COM_OF_LOSS_T, the COM_FAIL_ACT_T Hold, COM_DISARM_LAND, PD_GRIPPER_TO, the estimator
   warm-up. The link (faults, telemetry rates, HEARTBEAT) is real and runs on wall time. A starved
   loop slows the simulation down rather than jump ahead, so load cannot fake a set-point gap;
-- identity: HEARTBEAT as PX4 (autopilot 12) on a hex-rotor (type 13), PX4 custom main/sub
+- identity: HEARTBEAT as PX4 (autopilot 12) with the MAV_TYPE parameter's type (by rotor count:
+  quad 2, hexa 13, octo 14), PX4 custom main/sub
   modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL (CRITICAL in a failsafe);
   AUTOPILOT_VERSION (v1.15.4, capabilities 0xE8FF) on request;
 - telemetry on the onboard link at PX4's rates, each settable with SET_MESSAGE_INTERVAL:
@@ -217,6 +218,7 @@ class TestVehicle:
         self.params = px4.default_params()
         self.params["MPC_XY_VEL_MAX"].value = cfg.controller.max_speed_mps
         self.params["MPC_TILTMAX_AIR"].value = cfg.controller.max_tilt_deg
+        self.params["MAV_TYPE"].value = px4.MAV_TYPE_BY_ROTORS[cfg.airframe.rotor_count]
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
         self._hex = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
         self._hex.omega2 = [0.0] * self._hex.rotor_count
@@ -773,7 +775,7 @@ class TestVehicle:
             status = px4.STATE_STANDBY if self.healthy else px4.STATE_UNINIT
         self.link.send(
             self.link.mav.heartbeat_encode(
-                px4.MAV_TYPE_HEXAROTOR, px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
+                int(self.params["MAV_TYPE"].value), px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
             )
         )
 
