@@ -12,7 +12,7 @@ from rtdpd.config import Config, config_from_dict, replace_in
 from rtdpd.errors import ConfigError, InvalidArgument
 from rtdpd.physics.atmosphere import G0
 from rtdpd.sim import Environment6Dof, Multirotor, MultirotorParams
-from rtdpd.sim.multirotor import CCW, CW, LAYOUTS, rotor_layout
+from rtdpd.sim.multirotor import CCW, CW, LAYOUTS, allocation_matrix, rotor_layout, rotor_sums
 
 LAYOUT_KEYS = sorted(LAYOUTS)
 
@@ -62,6 +62,19 @@ def test_paper_hex_is_the_papers_u1_to_u4() -> None:
     assert tx == pytest.approx(arm * kb * c30 * (o1 + o2 - o4 - o5))
     assert ty == pytest.approx(arm * kb * (s30 * o1 + o6 + s30 * o5 - s30 * o2 - o3 - s30 * o4))
     assert tz == pytest.approx(kt * (o3 + o1 + o5 - o2 - o4 - o6))
+    u4 = rotor_sums(params.rotors, kb, kt)(w2)[4]
+    assert u4 == pytest.approx(sum(math.sqrt(w) * (-1) ** i for i, w in enumerate(w2)))  # ω₁ − ω₂ + ω₃ …
+
+
+@pytest.mark.parametrize(("geometry", "count"), LAYOUT_KEYS)
+def test_compiled_rotor_sums_are_the_allocation_matrix(geometry: str, count: int) -> None:
+    rotors = rotor_layout(geometry, count, 0.27)
+    rng = random.Random(count)
+    w2 = [rng.uniform(0.0, 1.4e6) for _ in range(count)]
+    matrix = allocation_matrix(rotors, 9.85e-6, 1.6e-7)
+    expected = [sum(c * w for c, w in zip(row, w2, strict=True)) for row in matrix]
+    expected.append(sum(r.spin * math.sqrt(w) for r, w in zip(rotors, w2, strict=True)))
+    assert rotor_sums(rotors, 9.85e-6, 1.6e-7)(w2) == pytest.approx(expected, rel=1e-12, abs=1e-12)
 
 
 @pytest.mark.parametrize(("geometry", "count"), LAYOUT_KEYS)

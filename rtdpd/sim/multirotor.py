@@ -19,7 +19,8 @@ faster than numpy, and the simulator has to run a 250 m transport well over 50×
 from __future__ import annotations
 
 import math
-import operator
+import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,6 +104,28 @@ def allocation_matrix(rotors: tuple[Rotor, ...], k_b: float, k_t: float) -> list
         [-k_b * r.x_m for r in rotors],
         [k_t * r.spin for r in rotors],
     ]
+
+
+def rotor_sums(
+    rotors: tuple[Rotor, ...], k_b: float, k_t: float
+) -> Callable[[list[float]], tuple[float, float, float, float, float]]:
+    """ω² → (T, τ_x, τ_y, τ_z, u₄) for one layout, as a single expression over its rotors.
+
+    The sums of Section 2.2 with this layout's coefficients (their exact reprs), compiled once
+    per vehicle. They run at the attitude rate inside the simulator's hot loop, and written
+    out like the paper's six-rotor formulas they take a quarter of the time of sum() and
+    map() over the rotors (the whole step would be 8 % slower).
+    """
+    n = range(len(rotors))
+    thrust = f"{k_b!r} * ({' + '.join(f'w[{i}]' for i in n)})"
+    rows = [
+        " + ".join(f"{c!r} * w[{i}]" for i, c in zip(n, row, strict=True))
+        for row in allocation_matrix(rotors, k_b, k_t)[1:]
+    ]
+    u4 = " ".join(f"{'+' if r.spin == CW else '-'} sqrt(w[{i}])" for i, r in zip(n, rotors, strict=True))
+    source = f"lambda w: ({thrust}, {rows[0]}, {rows[1]}, {rows[2]}, {u4})"
+    sums = eval(source, {"__builtins__": {}, "sqrt": math.sqrt})  # finite float literals and w only
+    return typing.cast(Callable[[list[float]], tuple[float, float, float, float, float]], sums)
 
 
 def mixer_inverse(rotors: tuple[Rotor, ...], k_b: float, k_t: float) -> np.ndarray:
@@ -244,9 +267,7 @@ class Multirotor:
         self.s = [0.0] * 12
         rotors = params.rotors
         self.rotor_count = len(rotors)
-        alloc = allocation_matrix(rotors, params.k_b, params.k_t)
-        self._roll_c, self._pitch_c, self._yaw_c = (tuple(row) for row in alloc[1:])
-        self._spin = tuple(float(r.spin) for r in rotors)
+        self._sums = rotor_sums(rotors, params.k_b, params.k_t)
         self._minv = mixer_inverse(rotors, params.k_b, params.k_t).tolist()
         self._w2_max = params.omega_max * params.omega_max
         tau = params.motor_time_constant_s
@@ -296,38 +317,28 @@ class Multirotor:
         ]
         self._w2_cmd = cmd
         if self._lag >= 1.0:
-            self._w2 = list(cmd)
+            self._w2 = cmd  # shared: neither list is ever changed in place
         self._constants = None
 
     def rotor_wrench(self) -> tuple[float, float, float, float]:
         """(T, τ_x, τ_y, τ_z) of the rotors as they turn now (N, N·m), the inverse of the mixer."""
-        thrust, tx, ty, tz, _ = self._rotor_inputs()
+        thrust, tx, ty, tz, _ = self._sums(self._w2)
         return thrust, tx, ty, tz
 
     # ------------------------------------------------------------------ dynamics
 
-    def _rotor_inputs(self) -> tuple[float, float, float, float, float]:
-        """T, l·u₁, l·u₂, u₃ and u₄ of Section 2.2, summed over the layout's rotors."""
-        w2 = self._w2
-        thrust = self.p.k_b * sum(w2)
-        tx = sum(map(operator.mul, self._roll_c, w2))
-        ty = sum(map(operator.mul, self._pitch_c, w2))
-        tz = sum(map(operator.mul, self._yaw_c, w2))
-        u4 = sum(s * math.sqrt(w) for s, w in zip(self._spin, w2, strict=True))
-        return thrust, tx, ty, tz, u4
-
     def _step_constants(self) -> tuple[float, ...]:
         """Everything Eqs. 8-13 need that is constant over one step (rotor speeds held)."""
         p = self.p
-        thrust, tx, ty, tz, u4 = self._rotor_inputs()
+        thrust, tx, ty, tz, u4 = self._sums(self._w2)  # T, l·u₁, l·u₂, u₃, u₄ of Section 2.2
+        k = 0.5 * self.rho / p.mass_kg
         return (
             thrust / p.mass_kg,
-            0.5 * self.rho / p.mass_kg,
             self.wx,
             self.wy,
-            p.frame_cd_front,
-            p.frame_cd_top,
-            p.payload_cd_area,
+            k * p.frame_cd_front,
+            k * p.frame_cd_top,
+            k * p.payload_cd_area,
             p.frame_drag_linear / p.mass_kg,
             (p.iy - p.iz) / p.ix,
             tx / p.ix,
@@ -356,19 +367,20 @@ class Multirotor:
 
         The gyroscopic terms keep the paper's signs (−j θ̇ u₄ in Eq. 11 and −j φ̇ u₄ in Eq. 12).
         """
-        tm, k, wx, wy, cf, ct, cp, kl, rx_, ux, jx, ry_, uy, jy, rz_, uz = c
+        tm, wx, wy, kf, kt, kp, kl, rx_, ux, jx, ry_, uy, jy, rz_, uz = c
         cphi, sphi = math.cos(phi), math.sin(phi)
         cth, sth = math.cos(th), math.sin(th)
         cpsi, spsi = math.cos(psi), math.sin(psi)
         # Drag on the relative air velocity (Eqs. 8-10, 27); frame area follows the attitude.
-        # kl: a linear term on every axis as well (PX4 SIH's airframe drag, 0 for the F550).
+        # k· = ½ρ C_D A / m of frame (front, top) and payload; kl a linear term on every axis
+        # (PX4 SIH's airframe drag, 0 for the F550).
         rx, ry = vx - wx, vy - wy
-        cdx = cf * abs(cth) + ct * abs(sth) + cp
-        cdy = cf * abs(cphi) + ct * abs(sphi) + cp
-        cdz = ct * abs(cth * cphi) + cp
-        ax = (sphi * spsi + cphi * cpsi * sth) * tm - k * cdx * rx * abs(rx) - kl * rx
-        ay = (cphi * sth * spsi - cpsi * sphi) * tm - k * cdy * ry * abs(ry) - kl * ry
-        az = cth * cphi * tm - k * cdz * vz * abs(vz) - kl * vz - G0
+        dx = kf * abs(cth) + kt * abs(sth) + kp
+        dy = kf * abs(cphi) + kt * abs(sphi) + kp
+        dz = kt * abs(cth * cphi) + kp
+        ax = (sphi * spsi + cphi * cpsi * sth) * tm - (dx * abs(rx) + kl) * rx
+        ay = (cphi * sth * spsi - cpsi * sphi) * tm - (dy * abs(ry) + kl) * ry
+        az = cth * cphi * tm - (dz * abs(vz) + kl) * vz - G0
         return ax, ay, az, rx_ * thd * psd + ux - jx * thd, ry_ * phd * psd + uy - jy * phd, rz_ * phd * thd + uz
 
     def step(self) -> None:
