@@ -258,7 +258,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
         "simulate",
         help="fly a transport in the 6-DOF simulator with the mission logic",
         description="Closed-loop simulation of the transport (paper Section 3): planner, mission logic, "
-        "cascaded controllers and the 6-DOF hex-rotor.",
+        "cascaded controllers and the 6-DOF multirotor (the configured airframe).",
     )
     p.add_argument(
         "--lambda", dest="lams", type=_lambdas, action="append", help="λ in [0, 1]; repeat or comma-separate to overlay"
@@ -367,8 +367,9 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p = sub.add_parser(
         "sim-vehicle",
         help="run the PX4-like MAVLink test vehicle",
-        description="A simulated PX4 hex-rotor on UDP. Like PX4 SITL's onboard link it streams to the client's "
-        "address (connect with udpin://HOST:PORT) and answers whoever replies. Stop with Ctrl-C.",
+        description="A simulated PX4 multirotor (the configured airframe) on UDP. Like PX4 SITL's onboard link it "
+        "streams to the client's address (connect with udpin://HOST:PORT) and answers whoever replies. "
+        "Stop with Ctrl-C.",
     )
     p.add_argument(
         "--listen", type=_loopback, default="127.0.0.1:14540", metavar="HOST:PORT", help="the client's udpin address"

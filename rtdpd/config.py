@@ -889,7 +889,7 @@ def _check_airframe_file(data: Any) -> None:
         if key not in AIRFRAME_SECTIONS:
             raise ConfigError(_show_key(key), f"not an airframe setting; {allowed}")
     if "airframe" not in data:
-        raise ConfigError("airframe", f"missing: {allowed}")
+        raise ConfigError("airframe", f"missing: an airframe file needs this section ({allowed})")
     sim = data.get("sim")
     if isinstance(sim, dict):
         for key in sim:

@@ -1,4 +1,4 @@
-"""The 6-DOF hex-rotor simulator (Eqs. 8-13, Section 3.1) and closed-loop transports."""
+"""The 6-DOF multirotor simulator (Eqs. 8-13, Section 3.1) and closed-loop transports."""
 
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.run import LOG_COLUMNS, GoalChange, SimResult, SimulationError, simulate_transport

@@ -36,9 +36,10 @@ CW, CCW = 1, -1
 
 #: Rotor layouts by (geometry, rotor count), in PX4's motor order: the angle of each arm from
 #: the nose in degrees, positive towards the right (PX4's body frame is forward-right-down),
-#: and the spin seen from above. "x" and "plus" are PX4's generic frames (the quad_x, hex_x,
-#: octa_x, quad_plus, hex_plus, octa_plus tables of its multirotor mixer, which its control
-#: allocation's CA_ROTORn_PX/PY/KM defaults for those airframes repeat). "paper_hex" is the
+#: and the spin seen from above. "x" and "plus" are PX4's generic frames: the quad_x, hex_x,
+#: octa_x, quad_plus, hex_plus, octa_plus tables of its multirotor mixer, in the order and
+#: directions its control allocation's CA_ROTORn_PX/PY/KM keep (e.g. SIH's 10040 quad X,
+#: rotor n at CA_ROTORn, KM > 0 counter-clockwise). "paper_hex" is the
 #: paper's own six-rotor frame in its numbering (Section 2.2: rotor 3 at the nose, 6 at the
 #: tail, 1, 3, 5 turning clockwise): PX4's hexa + with other motor numbers.
 LAYOUTS: dict[tuple[str, int], tuple[tuple[float, int], ...]] = {
