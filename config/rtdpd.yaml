@@ -7,7 +7,8 @@ airframe:
   name: DJI F550
   mass_kg: 3.4                    # Table 1: UAV mass (battery included)
   arm_length_m: 0.27              # Table 1
-  rotor_count: 6
+  rotor_count: 6                  # 4, 6 or 8 (the layouts the simulator has)
+  geometry: paper_hex             # rotor layout: paper_hex (Section 2.2's six rotors), or PX4's x / plus
   thrust_coefficient: 9.85e-6     # k_b in T = k_b ω²  (N s²/rad²), Section 2.2.2
   torque_coefficient: 1.6e-7      # k_t (N m s²/rad²); not given in the paper, typical of 9-10" props
   power_coefficient: 2.0e-8       # Eq. 20: P = 2e-8 ω^3.3659 per rotor (W)
@@ -19,10 +20,12 @@ airframe:
   velocity_rise_time_s: 0.5       # rise time of the velocity loop, Section 2.3.1
   max_thrust_ratio: 2.0           # cap on T/T_h of Eq. 29 where momentum theory breaks down
   inertia_kgm2: [0.037, 0.037, 0.05]   # Table 1: I_x, I_y, I_z (kg m²)
+  motor_time_constant_s: 0.0      # first-order lag of each rotor's thrust (0: the paper's instant rotors)
   frame_drag:                     # frame, gear, battery and rotors' edgewise drag lumped; not in the paper
     coefficient: 1.1              # (see docs/results.md for the parameter study behind the areas)
     frontal_area_m2: 0.075        # seen from ahead when level
     top_area_m2: 0.15             # seen from above; pitching forward turns it into the wind
+    linear_n_per_mps: 0.0         # extra drag F = -k V (N per m/s of air speed), as PX4's SIH models it
 
 controller:                       # Section 3.1 with Table 1 gains (simulator; position hold of the mission)
   position_kp: 0.4                # K_pp (1/s): cross-track and along-track position hold

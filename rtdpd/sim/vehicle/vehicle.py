@@ -6,7 +6,8 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   within COM_OF_LOSS_T, the COM_FAIL_ACT_T Hold, COM_DISARM_LAND, PD_GRIPPER_TO, the estimator
   warm-up. The link (faults, telemetry rates, HEARTBEAT) is real and runs on wall time. A starved
   loop slows the simulation down rather than jump ahead, so load cannot fake a set-point gap;
-- identity: HEARTBEAT as PX4 (autopilot 12) on a hex-rotor (type 13), PX4 custom main/sub
+- identity: HEARTBEAT as PX4 (autopilot 12) with the MAV_TYPE parameter's type (by rotor count:
+  quad 2, hexa 13, octo 14), PX4 custom main/sub
   modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL (CRITICAL in a failsafe);
   AUTOPILOT_VERSION (v1.15.4, capabilities 0xE8FF) on request;
 - telemetry on the onboard link at PX4's rates, each settable with SET_MESSAGE_INTERVAL:
@@ -59,7 +60,7 @@ from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.physics.atmosphere import G0
 from rtdpd.physics.geo import GeoReference
-from rtdpd.sim.hexrotor import Environment6Dof, HexParams, Hexrotor
+from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.px4_control import Px4Control, Px4Gains
 from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.link import OfflineLink, VehicleLink, mavlink
@@ -216,9 +217,10 @@ class TestVehicle:
         self.link: VehicleLink | OfflineLink = OfflineLink() if address is None else VehicleLink(address, seed=seed)
         self.faults = VehicleFaults()
         self.params = px4.default_params(cfg.px4)
+        self.params["MAV_TYPE"].value = px4.MAV_TYPE_BY_ROTORS[cfg.airframe.rotor_count]
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
-        self._hex = Hexrotor(HexParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
-        self._hex.omega2 = [0.0] * 6
+        self._hex = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+        self._hex.omega2 = [0.0] * self._hex.rotor_count
         hp = self._hex.p
         self._ctrl = Px4Control(self._gains(), hp.mass_kg, hp.max_total_thrust_n, (hp.ix, hp.iy, hp.iz))
         self._battery = _Battery(vc.battery_cells, vc.battery_capacity_mah)
@@ -402,7 +404,7 @@ class TestVehicle:
     def _physics_step(self, dt: float, steps: int) -> None:
         h = self._hex
         if not self.armed:
-            h.omega2 = [0.0] * 6
+            h.omega2 = [0.0] * h.rotor_count
             h._constants = None
         elif steps % 2 == 0:
             self._ctrl.attitude(h, 2 * dt)
@@ -816,7 +818,7 @@ class TestVehicle:
             status = px4.STATE_STANDBY if self.healthy else px4.STATE_UNINIT
         self.link.send(
             self.link.mav.heartbeat_encode(
-                px4.MAV_TYPE_HEXAROTOR, px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
+                int(self.params["MAV_TYPE"].value), px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
             )
         )
 
