@@ -49,6 +49,8 @@ SIH_QUADX: dict[str, Any] = {
         # SIH's only airframe drag is linear: F = -SIH_KDV · v on the air-relative velocity.
         "frame_drag": {"coefficient": 0.0, "frontal_area_m2": 0.0, "top_area_m2": 0.0, "linear_n_per_mps": 1.0},
     },
+    # SIH flies no payload: its recorded flights replay only on the bare airframe.
+    "payload": {"attached": False},
     "sim": {
         "max_rotor_speed_rad_s": 1000.0,
         "rotor_inertia_kgm2": 0.0,  # SIH has no rotor gyroscopic term

@@ -32,6 +32,9 @@ airframe:
     top_area_m2: 0.0
     linear_n_per_mps: 1.0         # SIH_KDV
 
+payload:                          # SIH flies no payload: its recorded flights replay only on the bare airframe
+  attached: false
+
 sim:
   max_rotor_speed_rad_s: 1000.0   # ω_max, with thrust_coefficient: SIH_T_MAX
   rotor_inertia_kgm2: 0.0         # SIH has no rotor gyroscopic term
