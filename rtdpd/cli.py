@@ -284,6 +284,12 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     p.add_argument("--hellman", type=_hellman, help="Hellman exponent or Table 2 name, e.g. neutral-coast")
     p.add_argument("--goal-change", type=_goal_change, metavar="T:X", help="at T s move the goal to X m")
     _add_config_options(p)
+    p.add_argument(
+        "--controller",
+        choices=("px4", "paper"),
+        help="flight controller: px4 = PX4 v1.15's loops with the px4 section (what a PX4 flies), "
+        "paper = Section 3.1's Table 1 cascade (default: sim.controller, px4)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object per λ")
     p.add_argument("--csv", metavar="CSV", help="write the flight log")
     p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8")
@@ -292,6 +298,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
 
 def _simulate_config(args: argparse.Namespace) -> Config:
     cfg = _load(args)
+    if args.controller is not None:
+        cfg = replace_in(cfg, "sim", controller=args.controller)
     planner = {"interval_m": args.interval, "horizon_stages": args.horizon, "dv_mps": args.dv}
     planner = {k: v for k, v in planner.items() if v is not None}
     if planner:

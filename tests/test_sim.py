@@ -77,3 +77,12 @@ def test_simulate_cli_writes_log_and_figure(tmp_path, capsys: pytest.CaptureFixt
     rows = csv_path.read_text().splitlines()
     assert rows[0].startswith("lambda,t_s,north_m") and {r.split(",")[0] for r in rows[1:]} == {"0.2", "0.7"}
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_simulate_cli_chooses_the_controller(capsys: pytest.CaptureFixture[str]) -> None:
+    out = {}
+    for ctrl in ("px4", "paper"):
+        assert main(["simulate", "--lambda", "0.5", "--distance", "20", "--controller", ctrl, "--json"]) == 0
+        out[ctrl] = json.loads(capsys.readouterr().out)
+        assert out[ctrl]["final_error_m"] < 0.3
+    assert out["px4"]["time_s"] != out["paper"]["time_s"]  # two different vehicles answered

@@ -29,10 +29,12 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   here, as PX4 without RC ends up doing; Return, Land, Hold, Terminate, Disarm); set-points
   that resume after such a loss put the vehicle back in OFFBOARD by itself, never after a
   user's mode change (a command, or :meth:`TestVehicle.mode_change_from_gcs` as a ground
-  station's DO_SET_MODE) nor during a battery failsafe; horizontal acceleration and jerk of
-  offboard velocity set-points limited by MPC_ACC_HOR and MPC_JERK_MAX, as observed on SITL
-  (PX4's source applies no smoothing in OFFBOARD; the recorded behaviour is what the issue asks
-  to model);
+  station's DO_SET_MODE) nor during a battery failsafe;
+- flight control: PX4 v1.15's position, velocity and attitude loops (:mod:`rtdpd.sim.px4_control`)
+  with the MPC_* / MC_* parameters, which a PARAM_SET changes at once; OFFBOARD set-points go
+  to them unsmoothed, as in PX4's source (no drag feed-forward: the vehicle answers late and
+  short, and its integrator unwinds slowly after a stop, as recorded on SIH); the velocity
+  integrator is cleared on the ground;
 - battery failsafe (commander/failsafe/failsafe.cpp, framework.cpp): warnings below BAT_LOW_THR,
   BAT_CRIT_THR, BAT_EMERGEN_THR as STATUSTEXT (PX4 sends them as events); while armed and in the
   air, COM_LOW_BAT_ACT's action at critical/emergency (2 Land; 3 Return then Land; 1 Return),
@@ -40,7 +42,9 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   arming; the action stays (set-points do not bring OFFBOARD back) until a user's mode change
   takes over, which a worse level overrides again.
 
-Not modelled: RC and manual modes (they only hold position), missions, geofence, RTL's
+Not modelled: the auto modes' trajectory generator (MPC_ACC_HOR, MPC_JERK_AUTO: Hold, Land,
+take-off and Return are position control on plain set-points, so Hold entered at speed brakes
+harder than PX4's), RC and manual modes (they only hold position), missions, geofence, RTL's
 climb (Return flies home level, then Land, reported as LAND), the 12° ground tilt limit and
 spool-up, COM_DISARM_PRFLT auto-disarm, the battery's remaining-flight-time failsafe, sensors
 and EKF innovations, MAVLink FTP and the events protocol, signing, and more than one client.
