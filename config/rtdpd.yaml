@@ -91,6 +91,8 @@ mission:                          # the transport logic (simulator and daemon al
   setpoint_lead_s: 1.0            # paper controller: command the planned speed this far ahead (its loop's lag)
   px4_lag_s: 0.2                  # PX4: read the plan this far ahead (attitude and motor lag; see README)
   approach_kp: 1.0                # PX4: speed per metre left where that is below the planned stop (1/s)
+  handback_drift_m: 0.1           # PX4: hold B until PX4's own hold would drift less than this (its integrator bleeds) ...
+  handback_settle_max_s: 15.0     # ... but at most this long, then hand back anyway
   arrival_tolerance_m: 0.3        # at B when this close ...
   arrival_speed_mps: 0.2          # ... and this slow
   stale_after_s: 1.0              # no trustworthy position this long: the daemon commands PX4 Hold (30 samples at 30 Hz:

@@ -203,6 +203,8 @@ class MissionConfig:
     setpoint_lead_s: float = _num(1.0, 0.0, 5.0, unit="s")
     px4_lag_s: float = _num(0.2, 0.0, 2.0, unit="s")
     approach_kp: float = _num(1.0, 0.05, 5.0, unit="1/s")
+    handback_drift_m: float = _num(0.1, 0.01, 10.0, unit="m")
+    handback_settle_max_s: float = _num(15.0, 0.0, 120.0, unit="s")
     arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
     arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
     stale_after_s: float = _num(1.0, 0.05, 10.0, unit="s")

@@ -148,8 +148,10 @@ async def arm_and_takeoff(drone: Drone, altitude_m: float, timeout_s: float = 60
     await call(drone.action.takeoff(), "take-off")
 
     async def up() -> bool:
-        pv = await drone.pv()
-        return -pv.position.down_m > altitude_m - 0.5 and await drone.mode() is FlightMode.HOLD
+        # Height above home, not -down: PX4's local origin is not on the ground (SIH: down is
+        # about +2 m before take-off).
+        pos = await call(drone.telemetry.position(), "position")
+        return pos.relative_altitude_m > altitude_m - 0.5 and await drone.mode() is FlightMode.HOLD
 
     await poll(up, timeout_s, f"take-off to {altitude_m:g} m and Hold")
 

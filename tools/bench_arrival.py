@@ -67,13 +67,14 @@ def main(argv: list[str] | None = None) -> int:
                         f"{row['time_vs_simulate']:.3f} × simulate ({row['simulate_s']:.1f} s)",
                         flush=True,
                     )
+    # A flight that never settled (NaN) is the worst there is, and stays NaN.
     worst = {
-        "overshoot_m": max(f["overshoot_m"] for f in flights),
-        "settle_s": max((f["settle_s"] for f in flights), key=lambda x: math.inf if math.isnan(x) else x),
-        "time_vs_simulate": max(f["time_vs_simulate"] for f in flights),
+        k: max((f[k] for f in flights), key=lambda x: math.inf if math.isnan(x) else x)
+        for k in ("overshoot_m", "settle_s", "time_vs_simulate")
     }
     if args.json:
-        print(json.dumps({"flights": flights, "worst": worst}))
+        clean = json.loads(json.dumps({"flights": flights, "worst": worst}).replace("NaN", "null"))
+        print(json.dumps(clean))
     else:
         print("worst: " + ", ".join(f"{k} {v:.3f}" for k, v in worst.items()))
     return 0

@@ -47,13 +47,15 @@ ACCEL_TAU_S = 0.3
 
 @dataclass(frozen=True)
 class Px4VelocityGains:
-    """PX4's horizontal velocity PID (MPC_XY_VEL_P_ACC, _I_ACC, _D_ACC) and the extra lag of
-    its attitude and motors (s), which the mission leads by looking ahead on the plan."""
+    """PX4's horizontal velocity PID (MPC_XY_VEL_P_ACC, _I_ACC, _D_ACC), its position gain
+    (MPC_XY_P) and the extra lag of its attitude and motors (s), which the mission leads by
+    looking ahead on the plan."""
 
     p: float = 1.8
     i: float = 0.4
     d: float = 0.2
     lag_s: float = 0.2
+    xy_p: float = 0.95
 
 
 class DragTable:
@@ -129,6 +131,12 @@ class Px4VelocityLead:
         """The same, to the right of a track (m/s²)."""
         i0, i1 = self.integral_ne[0] + self.bias_ne[0], self.integral_ne[1] + self.bias_ne[1]
         return -i0 * unit_ne[1] + i1 * unit_ne[0]
+
+    def handback_drift_m(self) -> float:
+        """How far PX4's own position hold would drift if handed the vehicle now (m): the wound-up
+        integrator balanced by MPC_XY_P × MPC_XY_VEL_P_ACC of position error."""
+        i = math.hypot(self.integral_ne[0] + self.bias_ne[0], self.integral_ne[1] + self.bias_ne[1])
+        return i / (self.gains.xy_p * self.gains.p)
 
     def command(self, v_ref: float, a_ref: float, integral: float, headwind_mps: float = 0.0) -> float:
         """The set-point along one axis that makes PX4 demand ``a_ref`` plus the drag at ``v_ref``."""

@@ -95,6 +95,7 @@ class MissionSettings:
     guard: GuardSettings = field(default_factory=GuardSettings)  # what telemetry is trusted
     px4: Px4VelocityGains | None = None  # lead PX4's velocity loop (None: a vehicle that tracks its set-points)
     approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
+    handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -108,6 +109,7 @@ class MissionSettings:
                 i=cfg.px4.MPC_XY_VEL_I_ACC,
                 d=cfg.px4.MPC_XY_VEL_D_ACC,
                 lag_s=cfg.mission.px4_lag_s,
+                xy_p=cfg.px4.MPC_XY_P,
             )
         return cls(
             interval_m=cfg.planner.interval_m,
@@ -127,6 +129,7 @@ class MissionSettings:
             ),
             px4=px4,
             approach_kp=cfg.mission.approach_kp,
+            handback_drift_m=cfg.mission.handback_drift_m,
         )
 
 
@@ -217,6 +220,15 @@ class TransportMission:
         g = self.goal_ned
         p = self._last.position_ned_m
         return math.hypot(g[0] - p[0], g[1] - p[1])
+
+    @property
+    def handback_ready(self) -> bool:
+        """Whether PX4 may have the vehicle back at B: its velocity integrator, wound up against
+        the drag of the journey, has bled down far enough that PX4's own hold (Hold, Land) will
+        not drift more than ``handback_drift_m``. Holding B keeps bleeding it (τ = K_p / K_i)."""
+        if self.lead is None:
+            return True
+        return self.lead.handback_drift_m() <= self.settings.handback_drift_m
 
     @property
     def predicted_power_w(self) -> float:

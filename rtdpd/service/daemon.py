@@ -527,19 +527,12 @@ class Daemon:
                 run.arrived = False
                 self.sm.to(State.TRANSPORT, "goal changed at B")
                 await self._mission_worker(run)
-            if req.release_at_goal:
-                self.sm.to(State.RELEASING, "release at goal")
-                try:
-                    async with asyncio.timeout(cfg.gripper.reply_timeout_s + 2.0):
-                        result = await self.gripper.release()
-                except (DeviceError, TimeoutError) as exc:
-                    run.released = False
-                    run.outcome = None
-                    self._request_end("abort", f"arrived, not released: {exc or 'no answer'}")
+            holding = asyncio.create_task(self._hold_at_goal(run), name="hold-at-goal")
+            try:
+                if not await self._release_and_settle(run, req):
                     return
-                run.released = True
-                self.log("gripper.released", reply=result.reply, settle_s=result.settle_s)
-                await asyncio.sleep(result.settle_s)
+            finally:
+                holding.cancel()
             self.sm.to(State.HANDBACK, "land" if req.land else "hold")
             t0 = time.monotonic()
             if req.land:
@@ -589,6 +582,54 @@ class Daemon:
             return await loop.run_in_executor(run.executor, run.mission.step, sample)
         finally:
             self._busy_since = None
+
+    async def _hold_at_goal(self, run: MissionRun) -> None:
+        """From the arrival to the hand-back: keep flying the mission's hold at B. Its set-point
+        cancels PX4's wound-up velocity integrator while that bleeds; a frozen set-point would
+        let the vehicle drift off as the integrator runs down."""
+        mission: TransportMission = run.mission
+        stale = self.cfg.mission.stale_after_s
+        try:
+            while mission.phase is not Phase.FAILED:
+                sample = await self.link.next_sample(stale)
+                if sample is None:
+                    continue
+                result = await self._step(run, sample)
+                self._handle_events(run, sample, result)
+                if not any(isinstance(ev, TelemetryRejected) for ev in result.events):
+                    self.setpoint = result.setpoint
+        except Exception as exc:  # the last set-point stays; the settle wait is bounded
+            self.log("mission.hold_failed", level="warning", error=str(exc))
+
+    async def _release_and_settle(self, run: MissionRun, req: MissionRequest) -> bool:
+        """At B: release the payload if asked, then wait (bounded) until PX4 can hold B itself.
+        False when the mission was ended instead (a failed release)."""
+        cfg = self.cfg
+        if req.release_at_goal:
+            self.sm.to(State.RELEASING, "release at goal")
+            try:
+                async with asyncio.timeout(cfg.gripper.reply_timeout_s + 2.0):
+                    result = await self.gripper.release()
+            except (DeviceError, TimeoutError) as exc:
+                run.released = False
+                run.outcome = None
+                self._request_end("abort", f"arrived, not released: {exc or 'no answer'}")
+                return False
+            run.released = True
+            self.log("gripper.released", reply=result.reply, settle_s=result.settle_s)
+            await asyncio.sleep(result.settle_s)
+        mission: TransportMission = run.mission
+        t0 = time.monotonic()
+        while not mission.handback_ready and time.monotonic() - t0 < cfg.mission.handback_settle_max_s:
+            await asyncio.sleep(0.1)
+        drift = mission.lead.handback_drift_m() if mission.lead is not None else 0.0
+        self.log(
+            "mission.settled",
+            level="info" if mission.handback_ready else "warning",
+            waited_s=round(time.monotonic() - t0, 2),
+            px4_hold_drift_m=round(drift, 3),
+        )
+        return True
 
     async def _mission_worker(self, run: MissionRun) -> None:
         mission: TransportMission = run.mission

@@ -8,13 +8,21 @@ from typing import Any
 from rtdpd.errors import InvalidArgument
 from rtdpd.mission.arrival import arrival
 
+#: How long after the mission hands back (OFFBOARD ends at the arrival) the track still counts (s):
+#: the vehicle is judged where it settles, and any drift after the handback counts as overshoot.
+AFTER_HANDBACK_S = 5.0
+
 
 def transport_figures(track: Sequence[tuple[Any, ...]] | None, goal_ne_m: tuple[float, float]) -> dict[str, float]:
-    """``overshoot_m``, ``settle_s`` and ``transport_s`` (OFFBOARD start → settled at B) of the
-    OFFBOARD part of a track (:attr:`TestVehicle.track`); B is ``goal_ne_m`` from where OFFBOARD began."""
-    offboard = [row for row in track or () if row[7] == "OFFBOARD"]
-    if not offboard:
+    """``overshoot_m``, ``settle_s`` and ``transport_s`` (OFFBOARD start → settled at B) of one
+    mission in a track (:attr:`TestVehicle.track`): its OFFBOARD part and the
+    :data:`AFTER_HANDBACK_S` after it; B is ``goal_ne_m`` from where OFFBOARD began."""
+    rows = list(track or ())
+    idx = [i for i, row in enumerate(rows) if row[7] == "OFFBOARD"]
+    if not idx:
         raise InvalidArgument("the track has no OFFBOARD part (was record_track on, and did the mission fly?)")
+    end_t = rows[idx[-1]][0] + AFTER_HANDBACK_S
+    offboard = [row for row in rows[idx[0] :] if row[0] <= end_t]
     t0, n0, e0 = offboard[0][0], offboard[0][1], offboard[0][2]
     a = arrival(
         [r[0] for r in offboard],
