@@ -97,3 +97,11 @@ def test_head_wind_transport_arrives() -> None:
     r = simulate_transport(cfg, 0.5, 60.0)
     assert r.final_error_m <= cfg.mission.arrival_tolerance_m
     assert r.column("north_m").max() <= 60.5
+
+
+def test_holding_b_bleeds_pxs_integrator_without_moving() -> None:
+    lead = Px4VelocityLead(Px4VelocityGains(), DragTable(lambda v: 1.0 * v, 20.0), initial_ne=(4.0, 0.0))
+    assert lead.handback_drift_m() > 2.0  # PX4's own hold would drift over 2 m now
+    v = _px4_1d(lead, [0.0] * 750, drag_k=1.0, i0=4.0)  # 15 s of holding, the copy right
+    assert max(abs(x) for x in v) < 0.05  # it stays put while the integrator bleeds
+    assert lead.handback_drift_m() < 0.1  # and then PX4 can hold it itself (τ = K_p/K_i = 4.5 s)

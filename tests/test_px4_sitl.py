@@ -72,6 +72,13 @@ async def ready(drone: Drone) -> None:
     """PX4, healthy, on the ground and disarmed, with the offboard-loss action of the recording."""
     assert (await call(drone.system.autopilot_type(), "autopilot type")).name == "PX4"
     await land_if_airborne(drone)  # a previous run that could not finish its landing
+    if await drone.mode() is FlightMode.OFFBOARD:
+        # A flight that left OFFBOARD for Land leaves PX4 v1.15 back in OFFBOARD once it disarms
+        # (UserModeIntention::onDisarm: the last mode that does not prevent arming), and there it
+        # refuses to arm without a set-point stream (not armable, "offboard control signal lost").
+        # Hold, as a pilot would select on the ground.
+        await call(drone.action.hold(), "Hold on the ground")
+        await poll(lambda: mode_is(drone, FlightMode.HOLD), 5.0, "Hold on the ground")
     await wait_healthy(drone, HEALTH_S)
     await ensure_param_int(drone, "COM_OBL_RC_ACT", OBL_LAND)
 
