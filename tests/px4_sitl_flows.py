@@ -23,7 +23,9 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+
+from rtdpd.mission.arrival import arrival
 
 T = TypeVar("T")
 
@@ -88,7 +90,16 @@ async def connect(url: str, timeout_s: float = 30.0) -> AsyncIterator[Drone]:
         await call(mavsdk.add_any_connection(url), f"opening {url}")
         system = await call(mavsdk.first_autopilot(timeout_s=timeout_s), f"an autopilot on {url}", timeout_s + 5.0)
         assert system is not None, f"no autopilot on {url} within {timeout_s:g} s"
-        yield Drone(system, TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), ParamAsync(system))
+        drone = Drone(system, TelemetryAsync(system), ActionAsync(system), OffboardAsync(system), ParamAsync(system))
+        # Until PX4's first HEARTBEAT and EXTENDED_SYS_STATE reach the plugin, MAVSDK answers
+        # defaults (disarmed, not in the air): a vehicle that is landing would look landed.
+        await poll(lambda: _state_known(drone), 10.0, "PX4's landed state and flight mode")
+        yield drone
+
+
+async def _state_known(drone: Drone) -> bool:
+    landed = await call(drone.telemetry.landed_state(), "landed state")
+    return landed is not LandedState.UNKNOWN and await drone.mode() is not FlightMode.UNKNOWN
 
 
 async def wait_healthy(drone: Drone, timeout_s: float) -> float:
@@ -258,73 +269,103 @@ async def watch(drone: Drone, seconds: float, rate_hz: float = 20.0) -> list[Row
 
 
 @dataclass(frozen=True)
-class Arrival:
-    """How a mission's flight log approached B (item 4 of issue 9)."""
+class Approach:
+    """How a mission's flight log approached B: item 4 of issue 9's figures
+    (rtdpd.mission.arrival, the definitions the simulator and the test vehicle are held to),
+    plus what PX4 did beside them."""
 
     goal_ned: tuple[float, float]
-    overshoot_m: float  # largest distance past B along the track (0 if never past)
-    first_near_s: float | None  # first time within the tolerance of B along the track
-    first_near_2d_s: float | None  # first time within the tolerance of B, horizontally
-    arrival_s: float | None  # first time within the tolerance horizontally and slower than the speed bound
-    transport_start_s: float | None  # offboard started (the transport's t = 0)
+    overshoot_m: float  # largest distance past B along A→B (0 if never past)
+    first_within_s: float  # first time within the tolerance of B, horizontally (NaN if never)
+    settled_s: float  # first time within the tolerance and below the speed, staying within it (NaN if never)
+    first_along_s: float  # first time within the tolerance of B along the track, however far beside it
+    transport_start_s: float  # offboard started (NaN if the log never says so)
     max_speed_mps: float
     max_cross_track_m: float
+    #: Along the track only (the axis the approach flies): first time within the tolerance of B and
+    #: slower than the speed along it, staying so; NaN if never.
+    settled_along_only_s: float = math.nan
+    #: Largest distance from B beside the track after first within the tolerance along it.
+    cross_after_arrival_m: float = math.nan
 
     @property
-    def settle_s(self) -> float | None:
-        if self.first_near_s is None or self.arrival_s is None:
-            return None
-        return self.arrival_s - self.first_near_s
+    def along_settle_s(self) -> float:
+        """Item 4 on the track's axis: from first within the tolerance along it to settled along it."""
+        return self.settled_along_only_s - self.first_along_s
 
     @property
-    def transport_s(self) -> float | None:
-        if self.transport_start_s is None or self.arrival_s is None:
-            return None
-        return self.arrival_s - self.transport_start_s
+    def settle_s(self) -> float:
+        return self.settled_s - self.first_within_s
+
+    @property
+    def settle_along_s(self) -> float:
+        """From first within the tolerance along the track: longer than ``settle_s`` when the
+        vehicle crosses the line through B beside it and needs time to come back."""
+        return self.settled_s - self.first_along_s
+
+    @property
+    def transport_s(self) -> float:
+        return self.settled_s - self.transport_start_s
 
 
-def arrival_from_log(
+def approach_from_log(
     log: dict[str, list[Any]], goal_ne_m: tuple[float, float], tolerance_m: float = 0.3, speed_mps: float = 0.2
-) -> Arrival:
-    """Measure the approach to B from a flight log (rtdpd.io.flightlog.read_flight_log).
+) -> Approach:
+    """The approach to B in a flight log (rtdpd.io.flightlog.read_flight_log), from the start of
+    the transport to the log's end (the hand-back included).
 
     B is the mission's start plus ``goal_ne_m``; the start is the position the daemon logged
     with its first set-point (phase ``starting offboard``: the sample the mission took as its
-    start). "Within the tolerance" is first judged along the track (crossing the line
-    ``tolerance_m`` before B), which is never later than the horizontal distance: a vehicle that
-    crosses beside B and needs long to come back is not counted as arriving quickly."""
+    start). Rows without a position (rejected telemetry) are skipped."""
     n = len(log["t_s"])
     phases = log["phase"]
-    has_pos = [log["north_m"][i] is not None and log["east_m"][i] is not None for i in range(n)]
-    starts = [i for i in range(n) if phases[i] == "starting offboard" and has_pos[i]]
-    if not starts:
-        starts = [i for i in range(n) if phases[i] == "transport" and has_pos[i]]
+    rows = [
+        i
+        for i in range(n)
+        if None not in (log["north_m"][i], log["east_m"][i], log["v_north_mps"][i], log["v_east_mps"][i])
+    ]
+    starts = [i for i in rows if phases[i] == "starting offboard"] or [i for i in rows if phases[i] == "transport"]
     assert starts, "the flight log has no row with a position at the start of the transport"
-    i0 = starts[0]
-    n0, e0 = log["north_m"][i0], log["east_m"][i0]
-    goal = (n0 + goal_ne_m[0], e0 + goal_ne_m[1])
+    rows = [i for i in rows if i >= starts[0]]
+    start = (log["north_m"][starts[0]], log["east_m"][starts[0]])
+    goal = (start[0] + goal_ne_m[0], start[1] + goal_ne_m[1])
+    a = arrival(
+        [log["t_s"][i] for i in rows],
+        [(log["north_m"][i], log["east_m"][i]) for i in rows],
+        [(log["v_north_mps"][i], log["v_east_mps"][i]) for i in rows],
+        start,
+        goal,
+        tolerance_m=tolerance_m,
+        speed_mps=speed_mps,
+    )
     length = math.hypot(*goal_ne_m)
     u = (goal_ne_m[0] / length, goal_ne_m[1] / length)
-    transport_start = next((log["t_s"][i] for i in range(n) if phases[i] == "transport"), None)
-    overshoot = 0.0
-    first_near = first_near_2d = arrival = None
-    max_speed = max_cross = 0.0
-    for i in range(i0, n):
-        if not has_pos[i] or log["v_north_mps"][i] is None:
-            continue
-        t = log["t_s"][i]
+    first_along = settled_along = math.nan
+    max_speed = max_cross = cross_after = 0.0
+    for i in rows:
         dn, de = log["north_m"][i] - goal[0], log["east_m"][i] - goal[1]
-        along = dn * u[0] + de * u[1]  # > 0: past B
-        cross = -dn * u[1] + de * u[0]
-        dist = math.hypot(dn, de)
-        speed = math.hypot(log["v_north_mps"][i], log["v_east_mps"][i])
-        overshoot = max(overshoot, along)
-        max_speed = max(max_speed, speed)
+        along, cross = dn * u[0] + de * u[1], -dn * u[1] + de * u[0]
+        v_along = log["v_north_mps"][i] * u[0] + log["v_east_mps"][i] * u[1]
+        if math.isnan(first_along) and along >= -tolerance_m:
+            first_along = log["t_s"][i]
+        if not math.isnan(first_along):
+            cross_after = max(cross_after, abs(cross))
+            if abs(along) > tolerance_m:
+                settled_along = math.nan
+            elif math.isnan(settled_along) and abs(v_along) <= speed_mps:
+                settled_along = log["t_s"][i]
         max_cross = max(max_cross, abs(cross))
-        if first_near is None and along >= -tolerance_m:
-            first_near = t
-        if first_near_2d is None and dist <= tolerance_m:
-            first_near_2d = t
-        if arrival is None and dist <= tolerance_m and speed <= speed_mps:
-            arrival = t
-    return Arrival(goal, overshoot, first_near, first_near_2d, arrival, transport_start, max_speed, max_cross)
+        max_speed = max(max_speed, math.hypot(log["v_north_mps"][i], log["v_east_mps"][i]))
+    transport_start = next((log["t_s"][i] for i in range(n) if phases[i] == "transport"), math.nan)
+    return Approach(
+        goal,
+        a.overshoot_m,
+        a.first_within_s,
+        a.settled_s,
+        first_along,
+        transport_start,
+        max_speed,
+        max_cross,
+        settled_along,
+        cross_after,
+    )
