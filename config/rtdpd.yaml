@@ -160,6 +160,7 @@ link:                             # the daemon's connection to PX4 (MAVSDK)
   lost_after_s: 1.5               # no telemetry this long: the link is lost (judged by age, not MAVSDK's flag)
   call_timeout_s: 3.0             # every call that waits on the vehicle gives up after this long
   command_retry_s: 6.0            # arm, take-off, offboard start and Hold are retried within this bound
+  mavsdk_log_level: warning       # MAVSDK's own log, routed into ours from this level up (debug, info, warning, error)
 
 service:                          # rtdpd serve
   setpoint_rate_hz: 20.0          # offboard set-point rate (10-50 Hz), on a deadline clock

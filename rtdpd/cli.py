@@ -528,11 +528,12 @@ def _run_serve(args: argparse.Namespace) -> int:
 
     import asyncio
 
-    from rtdpd.service.logs import configure, event_logger
+    from rtdpd.service.logs import configure, event_logger, route_mavsdk_log
     from rtdpd.service.serve import serve
 
-    logger = configure(True if args.json_logs else None)
-    asyncio.run(serve(cfg, event_logger(logger)))
+    log = event_logger(configure(True if args.json_logs else None))
+    route_mavsdk_log(log, cfg.link.mavsdk_log_level)
+    asyncio.run(serve(cfg, log))
     return EXIT_OK
 
 
@@ -608,10 +609,11 @@ def _run_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rtdpd.service.demo import run_demo
-    from rtdpd.service.logs import configure, event_logger
+    from rtdpd.service.logs import configure, event_logger, route_mavsdk_log
 
     cfg = _load(args)
     log = event_logger(configure())
+    route_mavsdk_log(log, cfg.link.mavsdk_log_level)
     summary = asyncio.run(run_demo(cfg, args.lam, args.distance, Path(args.log_dir), log))
     log_path = summary.get("log")
     sp = summary.get("setpoints", {})

@@ -310,6 +310,7 @@ class LinkConfig:
     lost_after_s: float = _num(1.5, 0.2, 30.0, unit="s")
     call_timeout_s: float = _num(3.0, 0.5, 60.0, unit="s")
     command_retry_s: float = _num(6.0, 0.5, 60.0, unit="s")
+    mavsdk_log_level: str = _choice("warning", ("debug", "info", "warning", "error"))
 
 
 @dataclass(frozen=True)

@@ -4,13 +4,16 @@ control socket. Faults live in test_faults.py; these are the flights that should
 from __future__ import annotations
 
 import asyncio
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from fault_scenarios import Bench, bench_config, free_udp_port, until, write_config
 
 from rtdpd.cli import main
@@ -114,9 +117,20 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
         vehicle.params["COM_OBL_RC_ACT"].value = 4
         sd.bind(str(notify_path))
         sd.settimeout(20.0)
-        env = {**os.environ, "NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "1000000"}
+        data = yaml.safe_load(config_file.read_text())
+        data["link"]["mavsdk_log_level"] = "info"  # MAVSDK's own lines too: they must come through as ours
+        config_file.write_text(yaml.safe_dump(data))
+        err_path = tmp_path / "stderr"
+        err = open(err_path, "wb")  # noqa: SIM115  (the child writes it; closed in finally)
+        st = os.fstat(err.fileno())
+        env = {
+            **os.environ,
+            "NOTIFY_SOCKET": str(notify_path),
+            "WATCHDOG_USEC": "1000000",
+            "JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}",  # stderr is "the journal", as under systemd
+        }
         proc = subprocess.Popen(
-            [sys.executable, "-m", "rtdpd", "serve", "--config", str(config_file)], env=env, stderr=subprocess.DEVNULL
+            [sys.executable, "-m", "rtdpd", "serve", "--config", str(config_file)], env=env, stderr=err
         )
         try:
             seen = ""
@@ -131,3 +145,13 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
+            err.close()
+    # Every line on stderr is journald's priority prefix and one JSON object, MAVSDK's included.
+    lines = err_path.read_text().splitlines()
+    events = []
+    for line in lines:
+        m = re.match(r"^<([0-7])>(\{.*\})$", line)
+        assert m is not None, f"not a journal JSON line: {line!r}"
+        events.append(json.loads(m.group(2)))
+    assert any(e["event"] == "mavsdk" and e["message"] for e in events)
+    assert any(e["event"] == "service.ready" for e in events)

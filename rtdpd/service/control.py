@@ -305,15 +305,22 @@ async def handle_request(
         await ready(changes=action != "status")
         return {"ok": True, **(await daemon.gripper_command(action))}
     except _ClientGone:
-        log("control.dropped", cmd=cmd, reason="the client closed its connection before it was carried out")
+        log(
+            "control.dropped",
+            level="warning",
+            cmd=cmd,
+            reason="the client closed its connection before it was carried out",
+        )
         return {"ok": False, "error": f"{cmd} not carried out: the client closed its connection first"}
     except (RtdpdError, ValueError) as exc:  # RequestError, MissionRefused, GripperError, InvalidArgument
+        log("control.refused", level="warning", cmd=cmd, error=str(exc)[:300])
         return {"ok": False, "error": str(exc)}
     except Exception as exc:  # any bug anywhere below: one reply, one log line, the socket keeps serving
         frame = traceback.extract_tb(exc.__traceback__)[-1]
         where = f"{Path(frame.filename).name}:{frame.lineno} in {frame.name}"
         log(
             "control.internal_error",
+            level="error",
             cmd=cmd,
             error=f"{type(exc).__name__}: {exc}"[:300],
             where=where,
@@ -527,7 +534,9 @@ class _Connection(asyncio.Protocol):
                 try:
                     data = _line(reply)
                 except (TypeError, ValueError) as exc:  # a status the encoder cannot write
-                    self._server._log("control.internal_error", cmd="reply", error=str(exc)[:300], where="encode")
+                    self._server._log(
+                        "control.internal_error", level="error", cmd="reply", error=str(exc)[:300], where="encode"
+                    )
                     data = _line({"ok": False, "error": "internal error: the reply cannot be encoded; logged"})
                 assert self._transport is not None
                 self._transport.write(data)
@@ -535,7 +544,7 @@ class _Connection(asyncio.Protocol):
                     try:
                         await asyncio.wait_for(self._writable.wait(), self._server.idle_timeout_s)
                     except TimeoutError:  # not reading its replies: free the slot
-                        self._server._log("control.slow_reader", timeout_s=self._server.idle_timeout_s)
+                        self._server._log("control.slow_reader", level="warning", timeout_s=self._server.idle_timeout_s)
                         self.close()
                         return
         finally:
@@ -711,7 +720,7 @@ class ControlServer:
                 return
             except OSError as exc:
                 if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
-                    self._log("control.accept_failed", errno=exc.errno, error=exc.strerror or str(exc))
+                    self._log("control.accept_failed", level="warning", errno=exc.errno, error=exc.strerror or str(exc))
                     self._pause_accepting()
                     self._retry = self._loop.call_later(ACCEPT_RETRY_S, self._resume_accepting)
                 return  # anything else (ECONNABORTED): that client has gone already
@@ -747,11 +756,11 @@ class ControlServer:
             victim = self._victim()
             if victim is None:  # every slot is carrying out a request (or about to)
                 self.stats["refused"] += 1
-                self._log("control.refused", connections=len(self._conns), cap=self.connection_cap)
+                self._log("control.full", level="warning", connections=len(self._conns), cap=self.connection_cap)
                 conn.close(f"too many requests in progress ({self.connection_cap} connections); try again")
                 return
             self.stats["evicted"] += 1
-            self._log("control.evicted", cap=self.connection_cap)
+            self._log("control.evicted", level="warning", cap=self.connection_cap)
             victim.close(f"closed to make room for a newer connection ({self.connection_cap} at most)")
         self._conns[conn] = None
         self._idle_order[conn] = None

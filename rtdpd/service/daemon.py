@@ -304,6 +304,7 @@ class Daemon:
             raise MissionRefused(f"goal must be finite metres north, east; got {goal_ne_m!r}")
         m = run.mission
         s = run.mission.guard.last_good
+        dist = math.nan
         if m.start_ned is not None and s is not None:
             here = (s.position_ned_m[0] - m.start_ned[0], s.position_ned_m[1] - m.start_ned[1])
             dist = math.hypot(goal_ne_m[0] - here[0], goal_ne_m[1] - here[1])
@@ -313,7 +314,12 @@ class Daemon:
                     f"{self.cfg.mission.max_goal_distance_m:g} m (mission.max_goal_distance_m)"
                 )
         run.pending_goal = goal_ne_m
-        self.log("mission.goal", goal_ne_m=list(goal_ne_m))
+        self.log(
+            "mission.goal",
+            goal_ne_m=list(goal_ne_m),
+            old_goal_ne_m=list(m.goal_rel),
+            distance_m=round(dist, 1) if math.isfinite(dist) else None,
+        )
 
     def set_lambda(self, lam: float) -> None:
         run = self.run
@@ -322,7 +328,13 @@ class Daemon:
         if not (math.isfinite(lam) and 0.0 <= lam <= 1.0):
             raise MissionRefused(f"lambda must be within [0, 1], got {lam!r}")
         run.pending_lambda = lam
-        self.log("mission.lambda", lam=lam)
+        rem = run.mission.remaining_m
+        self.log(
+            "mission.lambda",
+            lam=lam,
+            old_lam=run.mission.lam,
+            remaining_m=round(rem, 1) if math.isfinite(rem) else None,
+        )
 
     async def abort(self, reason: str = "abort requested") -> str:
         """End the mission with Hold where PX4 is in OFFBOARD; say what was done."""
