@@ -103,6 +103,7 @@ class Daemon:
         self._beat_s = time.monotonic()
         self._busy_since: float | None = None
         self._link_up = False
+        self._link_lost_s: float | None = None
         self._warned: set[str] = set()
         self.log_error: str | None = None
         self._tick_errors = 0
@@ -776,10 +777,24 @@ class Daemon:
         if up == self._link_up:
             return
         self._link_up = up
+        now = time.monotonic()
         if not up:
-            self.log("link.lost", level="warning", telemetry_age_s=round(snap.telemetry_age_s, 2))
+            self._link_lost_s = now
+            self.log(
+                "link.lost",
+                level="warning",
+                telemetry_age_s=round(snap.telemetry_age_s, 2),
+                state=self.sm.state.value,
+                flight_mode=snap.flight_mode,
+            )
             return
-        self.log("link.regained")
+        lost = self._link_lost_s
+        self.log(
+            "link.regained",
+            down_s=round(now - lost, 2) if lost is not None else None,
+            flight_mode=snap.flight_mode,
+            in_air=snap.in_air,
+        )
         if not self.sm.active and snap.in_air and (self._aux_task is None or self._aux_task.done()):
             self._aux_task = asyncio.create_task(
                 self.link.hold_if_offboard("reconnected with the vehicle in the air", wait_mode_s=3.0)
