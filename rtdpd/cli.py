@@ -452,6 +452,14 @@ def _pair(flag: str) -> Callable[[str], tuple[float, float]]:
     return parse
 
 
+def _add_client_options(p: argparse.ArgumentParser, *, after_action: bool = False) -> None:
+    """--config and --socket of the commands that talk to the daemon, defined once. After an
+    action (``mission start ... --socket X``) they do not reset what was given before it."""
+    extra: dict[str, object] = {"default": argparse.SUPPRESS} if after_action else {}
+    p.add_argument("--config", metavar="F", help="YAML configuration (for service.socket_path)", **extra)  # type: ignore[arg-type]
+    p.add_argument("--socket", help="control socket path (default: service.socket_path)", **extra)  # type: ignore[arg-type]
+
+
 def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "serve", help="run the onboard daemon", description="Connect to PX4 and serve the control socket."
@@ -461,8 +469,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p.set_defaults(run=_run_serve)
 
     m = sub.add_parser("mission", help="start, change or abort a transport on the running daemon")
-    m.add_argument("--config", metavar="F", help="YAML configuration (for service.socket_path)")
-    m.add_argument("--socket", help="control socket path (default: service.socket_path)")
+    _add_client_options(m)
     msub = m.add_subparsers(dest="mission_cmd", metavar="ACTION", parser_class=_Parser, required=True)
     start = msub.add_parser("start", help="start a transport")
     start.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), required=True)
@@ -478,20 +485,20 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     goal.add_argument("--gps", action="store_true", help="the goal is LAT,LON in WGS-84 degrees")
     lam = msub.add_parser("lambda", help="change λ mid-flight")
     lam.add_argument("lam", type=_number("lambda", 0.0, 1.0), metavar="L")
-    msub.add_parser("abort", help="stop the transport: the vehicle holds where it is")
+    abort = msub.add_parser("abort", help="stop the transport: the vehicle holds where it is")
+    for action in (start, goal, lam, abort):
+        _add_client_options(action, after_action=True)
     m.set_defaults(run=_run_mission)
 
     s = sub.add_parser("status", help="the daemon's phase, position, speed, set-point, energy, ETA")
-    s.add_argument("--config", metavar="F")
-    s.add_argument("--socket")
+    _add_client_options(s)
     s.add_argument("--json", action="store_true")
     s.add_argument("--follow", action="store_true", help="print again every 0.5 s until Ctrl-C")
     s.set_defaults(run=_run_status)
 
     g = sub.add_parser("gripper", help="grab or release the payload through the daemon")
     g.add_argument("action", choices=("grab", "release", "status"))
-    g.add_argument("--config", metavar="F")
-    g.add_argument("--socket")
+    _add_client_options(g)
     g.set_defaults(run=_run_gripper)
 
     pl = sub.add_parser("plot", help="draw a flight log (the panels of the paper's Figure 15)")

@@ -99,3 +99,20 @@ def test_module_entry_point_runs() -> None:
 def test_sim_vehicle_refuses_other_addresses(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sim-vehicle", "--listen", "192.168.1.20:14540"]) == 2
     assert "only talks on loopback" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["mission", "--socket", "{s}", "start", "--lambda", "0.5", "--goal", "1,0"],
+        ["mission", "start", "--lambda", "0.5", "--goal", "1,0", "--socket", "{s}"],
+        ["mission", "abort", "--socket", "{s}"],
+        ["mission", "lambda", "0.4", "--socket", "{s}"],
+    ],
+)
+def test_client_options_before_or_after_the_action(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sock = str(tmp_path / "elsewhere.sock")
+    assert main([a.format(s=sock) for a in argv]) == 1  # no daemon there: the socket given was the one tried
+    assert f"no daemon socket at {sock}" in capsys.readouterr().err
