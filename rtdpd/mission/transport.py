@@ -377,6 +377,16 @@ class TransportMission:
         rem = self.distance_m - s
         return min(v, math.sqrt(2.0 * a * max(0.0, rem)))
 
+    def _plan_point(self, plan: PlanResult, s: float, v_along: float, lead_s: float) -> tuple[float, int]:
+        """(distance into the plan, interval index) of the point the vehicle reaches ``lead_s``
+        from now; never in the second half of a horizon, whose tail is shaped by the terminal
+        cost, not by where the vehicle is going."""
+        q = s + max(0.0, v_along) * lead_s - self._plan_origin_s
+        edges = self._plan_edges
+        if plan.mode is SweepMode.HORIZON:
+            q = min(q, edges[max(1, plan.stages // 2)])
+        return q, bisect.bisect_right(edges, q) - 1
+
     def _along_setpoint(self, s: float, v_along: float) -> tuple[float, str]:
         """Along-track speed to command (m/s) and why.
 
@@ -394,13 +404,8 @@ class TransportMission:
         plan = self.plan
         if plan is None:
             return self._braking_speed(s), "braking: no plan"
-        q = s + max(0.0, v_along) * st.setpoint_lead_s - self._plan_origin_s
+        q, i = self._plan_point(plan, s, v_along, st.setpoint_lead_s)
         edges = self._plan_edges
-        if plan.mode is SweepMode.HORIZON:
-            # Never look into the second half of a horizon: its tail is shaped by the
-            # terminal cost, not by where the vehicle is going.
-            q = min(q, edges[max(1, plan.stages // 2)])
-        i = bisect.bisect_right(edges, q) - 1
         pol = plan.policy_mps
         if i >= plan.stages:
             return max(0.0, st.position_kp * rem), "approaching B"
@@ -469,11 +474,8 @@ class TransportMission:
             if v_lin < v:
                 return v_lin, a_lin, "braking: no plan"
             return v, (-st.max_accel_mps2 if v > 0.0 else 0.0), "braking: no plan"
-        q = s + max(0.0, v_along) * st.px4.lag_s - self._plan_origin_s
+        q, i = self._plan_point(plan, s, v_along, st.px4.lag_s)
         edges = self._plan_edges
-        if plan.mode is SweepMode.HORIZON:
-            q = min(q, edges[max(1, plan.stages // 2)])
-        i = bisect.bisect_right(edges, q) - 1
         if i >= plan.stages:
             return v_lin, a_lin, "approaching B"
         i = max(i, 0)
