@@ -102,3 +102,15 @@ def test_open_file_limit_is_set() -> None:
     assert len(limits) == 1, "LimitNOFILE= is missing (or given twice)"
     soft, _, hard = limits[0].partition(":")
     assert 1024 <= int(soft) <= int(hard or soft), limits[0]
+
+
+def test_start_waits_for_px4_not_for_the_network() -> None:
+    # A serial autopilot (or SITL on loopback) needs no network; waiting for PX4 is done by
+    # extending a short start timeout (EXTEND_TIMEOUT_USEC from rtdpd serve), not a long one.
+    ordering = " ".join(settings("After") + settings("Wants") + settings("Requires")).split()
+    assert "network-online.target" not in ordering
+    timeout = settings("TimeoutStartSec")
+    assert len(timeout) == 1 and int(timeout[0]) <= 60, timeout
+    from rtdpd.service import serve
+
+    assert serve.EXTEND_BY_S <= int(timeout[0]) and serve.EXTEND_EVERY_S < serve.EXTEND_BY_S / 2

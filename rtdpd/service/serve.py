@@ -5,6 +5,11 @@ before it touches the autopilot link, and ``rtdpd status`` answers while the dae
 connecting. SIGTERM or SIGINT is honoured at every moment — connecting, waiting for health,
 during a take-off or a transport — and ends the process within about two seconds, with Hold
 commanded where PX4 is still in OFFBOARD and the mission's summary written.
+
+Under systemd the start-up timeout is short (the unit's ``TimeoutStartSec``): while the daemon
+waits for PX4 it extends it by ``EXTEND_TIMEOUT_USEC`` every few seconds, so a start that still
+makes progress (the loop alive, waiting for the link or the estimator) is never killed and one
+that hangs is.
 """
 
 from __future__ import annotations
@@ -20,6 +25,10 @@ from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
 
+#: How often, and by how much, a start that is still waiting extends systemd's start timeout.
+EXTEND_EVERY_S = 5.0
+EXTEND_BY_S = 30.0
+
 
 async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> None:
     stop = stop or asyncio.Event()
@@ -32,10 +41,9 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
     server = ControlServer(daemon, cfg.service.socket_path, log=log)
     try:
         await server.start()
-        notifier.notify(STATUS=f"connecting to {cfg.link.url}")
         starting = asyncio.create_task(daemon.start(), name="daemon-start")
         stopping = asyncio.create_task(stop.wait(), name="stop-signal")
-        await asyncio.wait({starting, stopping}, return_when=asyncio.FIRST_COMPLETED)
+        await _wait_started(notifier, daemon, starting, stopping, f"connecting to {cfg.link.url}")
         if not starting.done():
             log("service.stopping", level="warning", during=daemon.reason)
             starting.cancel()
@@ -59,3 +67,16 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
         await daemon.close()
         await server.close()
         notifier.close()
+
+
+async def _wait_started(
+    notifier: SystemdNotifier, daemon: Daemon, starting: asyncio.Task[None], stopping: asyncio.Task[bool], first: str
+) -> None:
+    """Wait for the start or a stop signal, telling systemd what the daemon waits for meanwhile."""
+    status = first
+    while True:
+        notifier.notify(STATUS=status, EXTEND_TIMEOUT_USEC=int(EXTEND_BY_S * 1e6))
+        done, _ = await asyncio.wait({starting, stopping}, timeout=EXTEND_EVERY_S, return_when=asyncio.FIRST_COMPLETED)
+        if done:
+            return
+        status = daemon.reason or first
