@@ -903,6 +903,7 @@ async def disk_full_and_failed_release(tmp: Path) -> list[FaultResult]:
         await until(lambda: b.daemon.last_summary is not None, 5.0, "the summary")
         s = b.daemon.last_summary or {}
         n, e, _ = b.vehicle.position_ned
+        failed = [f for e_, f in b.log.at_least("error") if e_ == "gripper.release_failed"]
         results.append(
             FaultResult(
                 "a release that fails at B",
@@ -912,6 +913,9 @@ async def disk_full_and_failed_release(tmp: Path) -> list[FaultResult]:
                 str(s.get("released")),
                 passed="arrived, not released" in str(s.get("outcome"))
                 and s.get("released") is False
+                and len(failed) == 1
+                and "magnet stuck" in str(failed[0].get("error"))
+                and failed[0].get("backend") == "virtual"
                 and b.vehicle.mode is Mode.HOLD
                 and math.hypot(n - 25.0, e) < 1.0,
             )

@@ -70,6 +70,10 @@ _START_MODES = frozenset({"HOLD", "POSCTL", "ALTCTL", "READY", "MANUAL", "STABIL
 _STALE_HEARTBEAT_S = 3.0
 
 
+def _rounded(x: float, digits: int = 2) -> float | None:
+    return round(x, digits) if math.isfinite(x) else None
+
+
 def _quiet_log(event: str, **kw: Any) -> None:
     return None
 
@@ -350,12 +354,20 @@ class Daemon:
             raise MissionRefused("the daemon is not connected yet: no gripper")
         if action not in ("grab", "release", "status"):
             raise MissionRefused(f"unknown gripper action {action!r}")
+        backend = self.cfg.gripper.backend
         try:
             async with asyncio.timeout(self.cfg.gripper.reply_timeout_s + 2.0):
                 result = await getattr(self.gripper, action)()
         except TimeoutError:
+            self.log("gripper.failed", level="warning", action=action, backend=backend, error="no answer in time")
             raise GripperError(f"the gripper did not answer {action} in time") from None
-        self.log("gripper.command", action=action, state=result.state.value, reply=result.reply)
+        except DeviceError as exc:
+            self.log("gripper.failed", level="warning", action=action, backend=backend, error=str(exc))
+            raise
+        self.log(
+            "gripper.command", action=action, backend=backend, state=result.state.value, reply=result.reply,
+            settle_s=result.settle_s, in_air=self.link.snapshot().in_air,
+        )  # fmt: skip
         return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
@@ -626,10 +638,13 @@ class Daemon:
             except (DeviceError, TimeoutError) as exc:
                 run.released = False
                 run.outcome = None
+                self.log("gripper.release_failed", level="error", backend=cfg.gripper.backend,
+                         error=str(exc) or "no answer", remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
                 self._request_end("abort", f"arrived, not released: {exc or 'no answer'}")
                 return False
             run.released = True
-            self.log("gripper.released", reply=result.reply, settle_s=result.settle_s)
+            self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
+                     remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
             await asyncio.sleep(result.settle_s)
         mission: TransportMission = run.mission
         t0 = time.monotonic()
