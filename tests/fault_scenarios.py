@@ -967,7 +967,10 @@ async def planner_hang(tmp: Path) -> FaultResult:
         f"planner still hung then: {hung_planner}",
         "watchdog firings",
         len(b.log.named("watchdog.fired")),
-        passed=v.mode is Mode.HOLD and "planner stalled" in b.daemon.reason and len(b.log.named("watchdog.fired")) == 1,
+        passed=v.mode is Mode.HOLD
+        and "planner stalled" in b.daemon.reason
+        and len(b.log.named("watchdog.fired")) == 1
+        and "watchdog.fired" in [e for e, _ in b.log.at_least("warning")],  # journalctl -p warning shows it
     )
 
 

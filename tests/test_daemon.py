@@ -26,6 +26,8 @@ from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.vehicle.track import transport_figures
 
+PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
+
 
 async def cli(b: Bench, command: str, *args: str) -> int:
     """``rtdpd COMMAND --socket S ARGS...`` in a thread, as a pilot's terminal would run it."""
@@ -139,6 +141,11 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
             assert "STATUS=connecting to" in seen
             # The short TimeoutStartSec is extended while PX4 is awaited, before READY.
             assert "EXTEND_TIMEOUT_USEC=30000000" in seen.split("READY=1")[0]
+            from rtdpd.service.control import request
+
+            sock = str(yaml.safe_load(config_file.read_text())["service"]["socket_path"])
+            refused = await asyncio.to_thread(request, sock, {"cmd": "mission.start", "lambda": 0.5, "goal": [9e9, 0]})
+            assert refused["ok"] is False
             proc.send_signal(signal.SIGTERM)
             while "STOPPING=1" not in seen:
                 seen += (await asyncio.to_thread(sd.recv, 4096)).decode() + "\n"
@@ -157,3 +164,6 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
         events.append(json.loads(m.group(2)))
     assert any(e["event"] == "mavsdk" and e["message"] for e in events)
     assert any(e["event"] == "service.ready" for e in events)
+    # The refused mission reaches `journalctl -p warning` (priority 4).
+    refusals = [(int(m.group(1)), json.loads(m.group(2))) for m in map(PREFIX.match, lines) if m]
+    assert any(p <= 4 and e["event"] == "control.refused" and e["cmd"] == "mission.start" for p, e in refusals)

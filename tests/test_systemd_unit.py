@@ -113,4 +113,4 @@ def test_start_waits_for_px4_not_for_the_network() -> None:
     assert len(timeout) == 1 and int(timeout[0]) <= 60, timeout
     from rtdpd.service import serve
 
-    assert serve.EXTEND_BY_S <= int(timeout[0]) and serve.EXTEND_EVERY_S < serve.EXTEND_BY_S / 2
+    assert int(timeout[0]) >= serve.EXTEND_BY_S and serve.EXTEND_EVERY_S < serve.EXTEND_BY_S / 2
