@@ -53,7 +53,7 @@ from rtdpd.mission import (
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
-from rtdpd.service.summary import MissionRequest, MissionRun, build_summary
+from rtdpd.service.summary import ENERGY_KEYS, MissionRequest, MissionRun, build_summary, energy_figures
 from rtdpd.service.watchdog import Beats, Watchdog
 
 __all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
@@ -139,6 +139,7 @@ class Daemon:
         # must be daemon threads, or a call that never returns would hang shutdown.
         loop.set_default_executor(DaemonThreadPool(4, "rtdpd-default"))
         cfg = self.cfg
+        self.sm.to(State.CONNECTING, "building the planner's tables")  # status says so meanwhile
         self._planner = Planner.from_config(cfg)
         self._env = environment_from_config(cfg)
         await asyncio.to_thread(self._planner.tables, self._env)  # built once, before any flight
@@ -359,18 +360,23 @@ class Daemon:
         return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
+        """What the daemon knows, JSON-ready; ``None`` wherever it does not know (rtdpd status
+        prints it: rtdpd/service/status_text.py)."""
         snap = self.link.snapshot()
         s = snap.sample
         run = self.run
         m = self.mission
+        heard = s is not None or math.isfinite(snap.mode_t_s)  # armed/in-air are only defaults before
         out: dict[str, Any] = {
             "state": self.sm.state.value,
             "reason": self.sm.reason,
+            "link_url": self.cfg.link.url,
+            "autopilot_found": self.link.system is not None,
             "connected": snap.alive,
             "telemetry_age_s": round(snap.telemetry_age_s, 2) if math.isfinite(snap.telemetry_age_s) else None,
             "flight_mode": snap.flight_mode if snap.mode_trusted else f"{snap.flight_mode} (stale)",
-            "armed": snap.armed,
-            "in_air": snap.in_air,
+            "armed": snap.armed if heard else None,
+            "in_air": snap.in_air if heard else None,
             "battery_pct": snap.battery_pct,
             "battery_v": round(snap.battery_v, 2) if snap.battery_v is not None else None,
             "log_error": self.log_error,
@@ -386,10 +392,16 @@ class Daemon:
             out["lambda"] = m.lam
             out["remaining_m"] = round(m.remaining_m, 2) if math.isfinite(m.remaining_m) else None
             speed = out.get("speed_mps", 0.0)
-            out["eta_s"] = round(m.remaining_m / speed, 1) if speed and speed > 0.3 else None
+            moving = speed and speed > 0.3 and math.isfinite(m.remaining_m)
+            out["eta_s"] = round(m.remaining_m / speed, 1) if moving else None
             out["replans"] = m.replans
+            out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
         if run is not None:
-            out["energy_j"] = round(run.energy.energy_j, 1) if run.energy.covered_s > 0 else None
+            # An ended mission's figures are its summary's: the clock must not keep running on them.
+            energy = energy_figures(run) if run.summary is None else {k: run.summary.get(k) for k in ENERGY_KEYS}
+            if energy["energy_j"] is None:
+                energy["energy_source"] = None  # nothing flown yet: neither figure exists
+            out.update(energy)
         if self.last_summary is not None:
             out["last_flight"] = self.last_summary
         return out

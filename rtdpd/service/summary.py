@@ -69,12 +69,32 @@ class MissionRun:
     summary: dict[str, Any] | None = None
 
 
+#: The energy fields of a summary and of the live status (see energy_figures).
+ENERGY_KEYS = ("energy_measured_j", "energy_predicted_j", "energy_source", "energy_j")
+
+
+def energy_figures(run: MissionRun, now: float | None = None) -> dict[str, Any]:
+    """Energy since the transport began: measured where the power sensor covered (nearly) all
+    of it, else the model's prediction. One rule for the summary and the live status, so the
+    two never disagree about which figure they show."""
+    m = run.mission
+    t = (time.monotonic() if now is None else now) - run.transport_s if run.transport_s is not None else 0.0
+    measured_ok = t > 0 and run.energy.covered_s >= 0.9 * t
+    predicted = round(m.predicted_energy_j, 1) if m is not None else None
+    measured = round(run.energy.energy_j, 1) if measured_ok else None
+    return {
+        "energy_measured_j": measured,
+        "energy_predicted_j": predicted,
+        "energy_source": "measured" if measured_ok else "predicted: the power sensor gave no current",
+        "energy_j": measured if measured_ok else predicted,
+    }
+
+
 def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, log_error: str | None) -> dict[str, Any]:
     m = run.mission
     now = time.monotonic()
     t = now - run.transport_s if run.transport_s is not None else 0.0
-    measured_ok = t > 0 and run.energy.covered_s >= 0.9 * t
-    predicted = round(m.predicted_energy_j, 1) if m is not None else None
+    energy = energy_figures(run, now)
     req = run.request
     sends = run.stream.send_times if run.stream is not None else []
     summary: dict[str, Any] = {
@@ -87,9 +107,9 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "goal_ne_m": list(m.goal_rel if m is not None else req.goal_ne_m),
         "remaining_m": round(m.remaining_m, 3) if m is not None and math.isfinite(m.remaining_m) else None,
         "replans": m.replans if m is not None else 0,
-        "energy_measured_j": round(run.energy.energy_j, 1) if measured_ok else None,
-        "energy_predicted_j": predicted,
-        "energy_source": "measured" if measured_ok else "predicted: the power sensor gave no current",
+        "energy_measured_j": energy["energy_measured_j"],
+        "energy_predicted_j": energy["energy_predicted_j"],
+        "energy_source": energy["energy_source"],
         "battery_start_pct": run.battery_start_pct,
         "battery_end_pct": battery_pct,
         "telemetry_rejected": run.rejected_samples,
@@ -106,5 +126,5 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
             "release_at_goal": req.release_at_goal,
         },
     }
-    summary["energy_j"] = summary["energy_measured_j"] if measured_ok else predicted
+    summary["energy_j"] = energy["energy_j"]
     return summary
