@@ -13,6 +13,7 @@
     ├── MissionRefused       a control request the daemon cannot carry out now
     ├── RequestError         a malformed control-socket request; the message names the field
     ├── ControlError         the CLI cannot reach the daemon
+    ├── DaemonRefused        the daemon answered a CLI request with a refusal (its reason)
     ├── DaemonConflict       another live daemon owns the control socket or the autopilot link
     ├── LinkError            the autopilot cannot be reached, is not ready, or did not answer
     │   ├── LinkTimeout      a call that waits on the vehicle ran out of time
@@ -85,6 +86,10 @@ class RequestError(RtdpdError):
 
 class ControlError(RtdpdError):
     """The CLI cannot reach the daemon; the message says where it looked."""
+
+
+class DaemonRefused(RtdpdError):
+    """The daemon refused a request of the CLI; the message is the daemon's reason (what to fix)."""
 
 
 class DaemonConflict(RtdpdError):

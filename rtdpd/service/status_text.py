@@ -1,0 +1,136 @@
+"""The daemon's status (:meth:`rtdpd.service.daemon.Daemon.status`) as a pilot reads it.
+
+A pure function of the status dict, so every state it can be in is unit-tested without a
+vehicle. Unknown values are "—", never ``None``, ``nan``, ``-0.0`` or a bare list; every
+number carries its unit. ``rtdpd status --json`` prints the dict itself, every field.
+
+::
+
+    transport: offboard started
+    link connected   armed yes   in air yes   mode OFFBOARD   battery 87 % (15.9 V)
+    λ 0.7   to B 123.4 m (goal 250 N 0 E)   speed 7.9 m/s   ETA 16 s   energy 12.3 kJ measured
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+UNKNOWN = "—"
+_SEP = "   "
+
+
+def number(value: Any, unit: str = "", digits: int = 1) -> str:
+    """``value`` rounded to ``digits`` with its unit, or "—" when it is not a finite number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return UNKNOWN
+    rounded = round(float(value), digits) + 0.0  # + 0.0 turns -0.0 into 0.0
+    text = f"{rounded:.{digits}f}"
+    return f"{text} {unit}" if unit else text
+
+
+def _lambda(value: Any) -> str:
+    return UNKNOWN if number(value) == UNKNOWN else f"{value:g}"
+
+
+def _yes_no(value: Any) -> str:
+    return UNKNOWN if not isinstance(value, bool) else ("yes" if value else "no")
+
+
+def _text(value: Any) -> str:
+    return value if isinstance(value, str) and value else UNKNOWN
+
+
+def _mode(value: Any) -> str:
+    """PX4's flight mode; "(stale)" when no heartbeat said it since the link came back."""
+    if not isinstance(value, str) or not value or value.startswith("UNKNOWN"):
+        return UNKNOWN
+    return value
+
+
+def link_text(status: Mapping[str, Any]) -> str:
+    """Connected, lost for how long, or which URL the daemon is still connecting to."""
+    url = _text(status.get("link_url"))
+    if status.get("connected") is True:
+        return "connected"
+    if status.get("autopilot_found") is not True:
+        if str(status.get("reason", "")).startswith("connecting to"):
+            return f"connecting to {url}"
+        return f"not connected ({url})"
+    age = status.get("telemetry_age_s")
+    if age is None:
+        return "autopilot found, no position telemetry yet"
+    return f"lost for {number(age, 's')}"
+
+
+def energy_text(energy_j: Any, source: Any) -> str:
+    """Energy in kJ and whether it was measured or is the model's prediction (no current)."""
+    if number(energy_j) == UNKNOWN:
+        return UNKNOWN
+    kind = str(source).split(":", 1)[0] if isinstance(source, str) and source else "source unknown"
+    return f"{number(energy_j / 1000.0, 'kJ')} {kind}"
+
+
+def _goal(value: Any) -> str:
+    if isinstance(value, (list, tuple)) and len(value) == 2:
+        north, east = number(value[0], digits=0), number(value[1], digits=0)
+        if UNKNOWN not in (north, east):
+            return f" (goal {north} N {east} E)"
+    return ""
+
+
+def _battery(status: Mapping[str, Any]) -> str:
+    pct = number(status.get("battery_pct"), "%", 0)
+    volts = number(status.get("battery_v"), "V", 1)
+    if volts == UNKNOWN:
+        return pct
+    return f"{volts}" if pct == UNKNOWN else f"{pct} ({volts})"
+
+
+def last_flight_text(summary: Mapping[str, Any]) -> str:
+    parts = [
+        _text(summary.get("outcome")),
+        number(summary.get("time_s"), "s"),
+        energy_text(summary.get("energy_j"), summary.get("energy_source")),
+        f"λ {_lambda(summary.get('lambda'))}",
+        f"{number(summary.get('remaining_m'), 'm', 2)} from B",
+    ]
+    return "last flight: " + _SEP.join(parts)
+
+
+def format_status(status: Mapping[str, Any]) -> str:
+    """A few lines: the phase and why, the link and vehicle, the transport (while one flies) or
+    the last flight's summary (when none does), and any device trouble."""
+    lines = [f"{_text(status.get('state'))}: {_text(status.get('reason'))}"]
+    lines.append(
+        _SEP.join(
+            (
+                f"link {link_text(status)}",
+                f"armed {_yes_no(status.get('armed'))}",
+                f"in air {_yes_no(status.get('in_air'))}",
+                f"mode {_mode(status.get('flight_mode'))}",
+                f"battery {_battery(status)}",
+            )
+        )
+    )
+    if "lambda" in status:  # a mission is running
+        lines.append(
+            _SEP.join(
+                (
+                    f"λ {_lambda(status.get('lambda'))}",
+                    f"to B {number(status.get('remaining_m'), 'm')}{_goal(status.get('goal_ne_m'))}",
+                    f"speed {number(status.get('speed_mps'), 'm/s')}",
+                    f"ETA {number(status.get('eta_s'), 's', 0)}",
+                    f"energy {energy_text(status.get('energy_j'), status.get('energy_source'))}",
+                )
+            )
+        )
+    else:
+        last = status.get("last_flight")
+        if isinstance(last, Mapping):
+            lines.append(last_flight_text(last))
+    for key, what in (("log_error", "flight log"), ("gripper_error", "gripper")):
+        if status.get(key):
+            lines.append(f"{what}: {status[key]}")
+    return "\n".join(lines)
