@@ -1,7 +1,15 @@
 """The ``rtdpd`` command line.
 
 Every bad flag or config value ends the command with exit status 2 and one line on
-standard error that names the flag or key; a plan the airframe cannot fly ends with 1.
+standard error that names the flag or key; a plan the airframe cannot fly, a daemon that
+cannot be reached or that refuses a request, ends with 1.
+
+Options several commands share are defined once: ``_add_config_options`` (--config,
+--airframe), ``_add_planner_options`` (--distance, --interval, --horizon, --dv, ...) and
+``_add_client_options`` (--config, --socket, --json of the daemon's clients). Every option's
+help gives its unit and default (or the config key that supplies it) and every command's
+epilog an example; a test holds both, and ``rtdpd completion`` turns the parser into a shell
+completion script.
 """
 
 from __future__ import annotations
@@ -12,19 +20,33 @@ import math
 import re
 import sys
 from collections.abc import Callable, Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from rtdpd import __version__
 from rtdpd.config import Config, bundled_airframes, config_source, load_config, replace_in
-from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError, UsageError
+from rtdpd.errors import ConfigError, DaemonRefused, PlanInfeasible, RtdpdError, UsageError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 
 
+class _Help(argparse.HelpFormatter):
+    """Descriptions wrapped to the terminal; text of several lines (the epilog's examples) as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text:
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, but its errors are one line (no usage dump) and exit 2."""
+    """argparse, but its errors are one line (no usage dump) and exit 2, and its examples are
+    printed as written."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Help)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         # "argument --lambda: --lambda must be ..." -> "--lambda must be ..."
@@ -70,20 +92,91 @@ def _integer(flag: str, lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
-# --------------------------------------------------------------------------- configuration
+# --------------------------------------------------------------------------- shared options
 
-_DEFAULT_CONFIG_HELP = "YAML configuration (default: the embedded DJI F550)"
+_DEFAULT_CONFIG_HELP = "YAML configuration (default: the embedded DJI F550, config/rtdpd.yaml)"
+_FILE = {"bash": "_shtab_compgen_files", "zsh": "_files", "tcsh": "f"}  # shtab.FILE, without importing shtab
+_DIRECTORY = {"bash": "_shtab_compgen_dirs", "zsh": "_files -/", "tcsh": "d"}  # shtab.DIRECTORY
+
+
+def _file_arg(action: argparse.Action, directory: bool = False) -> argparse.Action:
+    """Mark an option that names a file (or directory) for shell completion."""
+    action.complete = _DIRECTORY if directory else _FILE  # type: ignore[attr-defined]
+    return action
 
 
 def _add_config_options(p: argparse.ArgumentParser, config_help: str = _DEFAULT_CONFIG_HELP) -> None:
     """--config and --airframe, the same on every command that flies or plans."""
-    p.add_argument("--config", metavar="F", help=config_help)
-    p.add_argument(
-        "--airframe",
-        metavar="NAME|PATH",
-        help=f"airframe laid over the configuration: a bundled one ({', '.join(bundled_airframes())}) "
-        "or an airframe YAML file (config/airframes/)",
+    _file_arg(p.add_argument("--config", metavar="F", help=config_help))
+    _file_arg(
+        p.add_argument(
+            "--airframe",
+            metavar="NAME|PATH",
+            help=f"airframe laid over the configuration: a bundled one ({', '.join(bundled_airframes())}) "
+            "or an airframe YAML file (config/airframes/); default: none, the configuration's own airframe",
+        )
     )
+
+
+def _add_planner_options(p: argparse.ArgumentParser, *, vmax: bool = False, payload: bool = False) -> None:
+    """The journey and the planner's grid, shared by ``plan`` and ``simulate``: each flag
+    replaces its ``planner.*`` (or ``payload.*``) key, so the defaults are the configuration's."""
+    d = Config()
+    p.add_argument(
+        "--distance",
+        type=_number("--distance", 0.0, 100_000.0, lo_open=True),
+        default=250.0,
+        metavar="M",
+        help="journey length A→B in m (default: %(default)g)",
+    )
+    p.add_argument(
+        "--interval",
+        type=_number("--interval", 0.01, 100.0),
+        metavar="M",
+        help=f"distance interval Δx in m (default: planner.interval_m, {d.planner.interval_m:g} embedded)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=_integer("--horizon", 1, 200),
+        metavar="N",
+        help=f"stages per planning horizon (default: planner.horizon_stages, {d.planner.horizon_stages} embedded)",
+    )
+    p.add_argument(
+        "--dv",
+        type=_number("--dv", 0.01, 5.0),
+        metavar="M/S",
+        help=f"velocity interval Δv in m/s (default: planner.dv_mps, {d.planner.dv_mps:g} embedded)",
+    )
+    if vmax:
+        p.add_argument(
+            "--vmax",
+            type=_number("--vmax", 0.0, 40.0, lo_open=True),
+            metavar="M/S",
+            help=f"largest planned speed in m/s (default: planner.v_max_mps, {d.planner.v_max_mps:g} embedded)",
+        )
+    if payload:
+        p.add_argument(
+            "--payload-mass",
+            type=_number("--payload-mass", 0.0, 50.0),
+            metavar="KG",
+            help=f"payload mass in kg; Table 1: 0.586 (default: payload.mass_kg, {d.payload.mass_kg:g} embedded)",
+        )
+
+
+def _planner_changes(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``planner`` keys the shared planner flags replace (only those given)."""
+    changes = {
+        "interval_m": args.interval,
+        "horizon_stages": args.horizon,
+        "dv_mps": args.dv,
+        "v_max_mps": getattr(args, "vmax", None),
+    }
+    return {k: v for k, v in changes.items() if v is not None}
+
+
+def _add_json_option(p: argparse.ArgumentParser, what: str, **extra: Any) -> None:
+    """--json: one JSON object for machines instead of the text for people (``what`` it prints)."""
+    p.add_argument("--json", action="store_true", help=f"print {what} (default: text)", **extra)
 
 
 def _load(args: argparse.Namespace) -> Config:
@@ -102,32 +195,34 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
         "plan",
         help="fly the receding-horizon planner over a journey on its reduced model",
         description="Replan at every interval on the planner's own model and print the velocity profile.",
+        epilog="examples:\n"
+        "  rtdpd plan --lambda 0.7 --distance 250\n"
+        "  rtdpd plan --lambda 0.2 --interval 2 --dv 0.5 --json\n"
+        "  rtdpd plan --dv 1 --sweep-plot space.png --initial-speed 2",
     )
     p.add_argument(
         "--lambda",
         dest="lam",
         type=_number("--lambda", 0.0, 1.0),
-        help="energy/time weight λ in [0, 1] (default: planner.default_lambda)",
+        metavar="L",
+        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (default: planner.default_lambda, "
+        f"{Config().planner.default_lambda:g} embedded)",
     )
-    p.add_argument(
-        "--distance",
-        type=_number("--distance", 0.0, 100_000.0, lo_open=True),
-        default=250.0,
-        help="journey length in m (default 250)",
-    )
-    p.add_argument("--interval", type=_number("--interval", 0.01, 100.0), help="distance interval Δx in m")
-    p.add_argument("--horizon", type=_integer("--horizon", 1, 200), help="stages per horizon")
-    p.add_argument("--dv", type=_number("--dv", 0.01, 5.0), help="velocity interval Δv in m/s")
-    p.add_argument("--vmax", type=_number("--vmax", 0.0, 40.0, lo_open=True), help="largest planned speed in m/s")
+    _add_planner_options(p, vmax=True)
     _add_config_options(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", metavar="PNG", help="draw the velocity profile")
-    p.add_argument("--sweep-plot", metavar="PNG", help="draw one sweep's search space (Figure 4)")
+    _add_json_option(p, "one JSON object: λ, time, energy, replans and the profile")
+    _file_arg(p.add_argument("--plot", metavar="PNG", help="draw the velocity profile to PNG (default: no plot)"))
+    _file_arg(
+        p.add_argument(
+            "--sweep-plot", metavar="PNG", help="draw one sweep's search space (Figure 4) to PNG (default: no plot)"
+        )
+    )
     p.add_argument(
         "--initial-speed",
         type=_number("--initial-speed", 0.0, 40.0),
+        metavar="M/S",
         default=0.0,
-        help="start speed of --sweep-plot in m/s (default 0)",
+        help="start speed of --sweep-plot in m/s (default: %(default)g)",
     )
     p.set_defaults(run=_run_plan)
 
@@ -151,14 +246,9 @@ def _validated(cfg: Config, source: str | None) -> Config:
 
 def _planner_config(args: argparse.Namespace) -> Config:
     cfg = _load(args)
-    changes = {
-        "interval_m": args.interval,
-        "horizon_stages": args.horizon,
-        "dv_mps": args.dv,
-        "v_max_mps": args.vmax,
-        "default_lambda": args.lam,
-    }
-    changes = {k: v for k, v in changes.items() if v is not None}
+    changes = _planner_changes(args)
+    if args.lam is not None:
+        changes["default_lambda"] = args.lam
     return _validated(replace_in(cfg, "planner", **changes) if changes else cfg, _source(args))
 
 
@@ -254,45 +344,64 @@ def _hellman(text: str) -> float | str:
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    d = Config()
     p = sub.add_parser(
         "simulate",
         help="fly a transport in the 6-DOF simulator with the mission logic",
         description="Closed-loop simulation of the transport (paper Section 3): planner, mission logic, "
         "cascaded controllers and the 6-DOF multirotor (the configured airframe).",
+        epilog="examples:\n"
+        "  rtdpd simulate --lambda 0.7 --distance 250\n"
+        "  rtdpd simulate --lambda 0.2,0.5,0.7 --plot figure8.png --csv flights.csv\n"
+        "  rtdpd simulate --wind 3 --hellman neutral-coast --goal-change 3.5:5 --controller paper --json",
     )
     p.add_argument(
-        "--lambda", dest="lams", type=_lambdas, action="append", help="λ in [0, 1]; repeat or comma-separate to overlay"
+        "--lambda",
+        dest="lams",
+        type=_lambdas,
+        action="append",
+        metavar="L[,L...]",
+        help="λ in [0, 1]; repeat or comma-separate to overlay several flights "
+        f"(default: planner.default_lambda, {d.planner.default_lambda:g} embedded)",
     )
+    _add_planner_options(p, payload=True)
     p.add_argument(
-        "--distance",
-        type=_number("--distance", 0.0, 100_000.0, lo_open=True),
-        default=250.0,
-        help="A→B in m (default 250)",
+        "--wind",
+        type=_number("--wind", 0.0, 40.0),
+        metavar="M/S",
+        help="head wind near the ground in m/s "
+        f"(default: environment.wind_speed_mps, {d.environment.wind_speed_mps:g} embedded)",
     )
-    p.add_argument("--interval", type=_number("--interval", 0.01, 100.0), help="distance interval Δx in m")
-    p.add_argument("--horizon", type=_integer("--horizon", 1, 200), help="stages per horizon")
-    p.add_argument("--dv", type=_number("--dv", 0.01, 5.0), help="velocity interval Δv in m/s")
-    p.add_argument(
-        "--payload-mass", type=_number("--payload-mass", 0.0, 50.0), help="payload mass in kg (Table 1: 0.586)"
-    )
-    p.add_argument("--wind", type=_number("--wind", 0.0, 40.0), help="head wind near the ground in m/s")
     p.add_argument(
         "--wind-height",
         type=_number("--wind-height", 0.0, 1000.0, lo_open=True),
-        help="height of that measurement in m",
+        metavar="M",
+        help="height of that wind measurement in m "
+        f"(default: environment.wind_height_m, {d.environment.wind_height_m:g} embedded)",
     )
-    p.add_argument("--hellman", type=_hellman, help="Hellman exponent or Table 2 name, e.g. neutral-coast")
-    p.add_argument("--goal-change", type=_goal_change, metavar="T:X", help="at T s move the goal to X m")
+    p.add_argument(
+        "--hellman",
+        type=_hellman,
+        metavar="A|NAME",
+        help="Hellman exponent in [0, 1] or a Table 2 name, e.g. neutral-coast "
+        f"(default: environment.hellman, {d.environment.hellman} embedded)",
+    )
+    p.add_argument(
+        "--goal-change",
+        type=_goal_change,
+        metavar="T:X",
+        help="at T s move the goal to X m along the track (default: no change)",
+    )
     _add_config_options(p)
     p.add_argument(
         "--controller",
         choices=("px4", "paper"),
         help="flight controller: px4 = PX4 v1.15's loops with the px4 section (what a PX4 flies), "
-        "paper = Section 3.1's Table 1 cascade (default: sim.controller, px4)",
+        f"paper = Section 3.1's Table 1 cascade (default: sim.controller, {d.sim.controller} embedded)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object per λ")
-    p.add_argument("--csv", metavar="CSV", help="write the flight log")
-    p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8")
+    _add_json_option(p, "one JSON object per λ")
+    _file_arg(p.add_argument("--csv", metavar="CSV", help="write the flight log to CSV (default: none)"))
+    _file_arg(p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8 to PNG (default: none)"))
     p.set_defaults(run=_run_simulate)
 
 
@@ -300,8 +409,7 @@ def _simulate_config(args: argparse.Namespace) -> Config:
     cfg = _load(args)
     if args.controller is not None:
         cfg = replace_in(cfg, "sim", controller=args.controller)
-    planner = {"interval_m": args.interval, "horizon_stages": args.horizon, "dv_mps": args.dv}
-    planner = {k: v for k, v in planner.items() if v is not None}
+    planner = _planner_changes(args)
     if planner:
         cfg = replace_in(cfg, "planner", **planner)
     if args.payload_mass is not None:
@@ -378,18 +486,36 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         description="A simulated PX4 multirotor (the configured airframe) on UDP. Like PX4 SITL's onboard link it "
         "streams to the client's address (connect with udpin://HOST:PORT) and answers whoever replies. "
         "Stop with Ctrl-C.",
+        epilog="examples:\n"
+        "  rtdpd sim-vehicle                                  # then: rtdpd serve with link.url udpin://127.0.0.1:14540\n"
+        "  rtdpd sim-vehicle --listen 127.0.0.1:14550 --warmup 2 --report-current --airframe sih_quadx",
     )
     p.add_argument(
-        "--listen", type=_loopback, default="127.0.0.1:14540", metavar="HOST:PORT", help="the client's udpin address"
+        "--listen",
+        type=_loopback,
+        default="127.0.0.1:14540",
+        metavar="HOST:PORT",
+        help="the client's udpin address, loopback only (default: %(default)s)",
     )
     p.add_argument(
         "--speed-factor",
         type=_number("--speed-factor", 0.1, 50.0),
+        metavar="X",
         default=1.0,
-        help="physics speed-up (default 1; rtdpd serve needs 1: it judges telemetry on the real clock)",
+        help="physics speed-up (default: %(default)g; rtdpd serve needs 1: it judges telemetry on the real clock)",
     )
-    p.add_argument("--warmup", type=_number("--warmup", 0.0, 120.0), help="estimator warm-up in s (vehicle.warmup_s)")
-    p.add_argument("--report-current", action="store_true", help="report the modelled battery current (SITL: -1)")
+    p.add_argument(
+        "--warmup",
+        type=_number("--warmup", 0.0, 120.0),
+        metavar="S",
+        help=f"estimator warm-up in s before position, home and arming are OK "
+        f"(default: vehicle.warmup_s, {Config().vehicle.warmup_s:g} embedded)",
+    )
+    p.add_argument(
+        "--report-current",
+        action="store_true",
+        help="report the modelled battery current (default: vehicle.report_current; PX4 SITL reports -1, unknown)",
+    )
     _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
 
@@ -452,66 +578,204 @@ def _pair(flag: str) -> Callable[[str], tuple[float, float]]:
     return parse
 
 
-def _add_client_options(p: argparse.ArgumentParser, *, after_action: bool = False) -> None:
-    """--config and --socket of the commands that talk to the daemon, defined once. After an
-    action (``mission start ... --socket X``) they do not reset what was given before it."""
-    extra: dict[str, object] = {"default": argparse.SUPPRESS} if after_action else {}
-    p.add_argument("--config", metavar="F", help="YAML configuration (for service.socket_path)", **extra)  # type: ignore[arg-type]
-    p.add_argument("--socket", help="control socket path (default: service.socket_path)", **extra)  # type: ignore[arg-type]
+_REPLY_JSON = "the daemon's reply as one JSON object, a refusal's too (ok false, exit status 1)"
+
+
+def _add_client_options(
+    p: argparse.ArgumentParser, *, after_action: bool = False, json_what: str = _REPLY_JSON
+) -> None:
+    """--config, --socket and --json of the commands that talk to the daemon, defined once. After
+    an action (``mission start ... --socket X``) they do not reset what was given before it."""
+    extra: dict[str, Any] = {"default": argparse.SUPPRESS} if after_action else {}
+    _file_arg(
+        p.add_argument(
+            "--config",
+            metavar="F",
+            help="YAML configuration whose service.socket_path names the socket "
+            f"(default: the embedded one, {Config().service.socket_path})",
+            **extra,
+        )
+    )
+    _file_arg(
+        p.add_argument(
+            "--socket", metavar="PATH", help="control socket path (default: service.socket_path of --config)", **extra
+        )
+    )
+    _add_json_option(p, json_what, **extra)
 
 
 def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    d = Config()
     p = sub.add_parser(
-        "serve", help="run the onboard daemon", description="Connect to PX4 and serve the control socket."
+        "serve",
+        help="run the onboard daemon",
+        description="Open the control socket, connect to PX4 (link.url), wait for its health, then serve "
+        "missions. `rtdpd status` answers from the first moment, saying what the daemon is waiting for.",
+        epilog="examples:\n"
+        "  rtdpd serve --config /etc/rtdpd/rtdpd.yaml\n"
+        "  rtdpd serve --config sitl.yaml --airframe sih_quadx --json-logs",
     )
-    _add_config_options(p, "YAML configuration (on the drone: /etc/rtdpd/rtdpd.yaml)")
-    p.add_argument("--json-logs", action="store_true", help="JSON lines even on a terminal")
+    _add_config_options(p, "YAML configuration (on the drone: /etc/rtdpd/rtdpd.yaml; default: the embedded one)")
+    p.add_argument(
+        "--json-logs",
+        action="store_true",
+        help="JSON lines even on a terminal (default: JSON under systemd or when stderr is not a terminal)",
+    )
     p.set_defaults(run=_run_serve)
 
-    m = sub.add_parser("mission", help="start, change or abort a transport on the running daemon")
+    m = sub.add_parser(
+        "mission",
+        help="start, change or abort a transport on the running daemon",
+        description="Start, change or abort a transport on the running daemon (rtdpd serve).",
+        epilog="examples:\n"
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --land\n"
+        "  rtdpd mission goal 300,20 --socket /run/rtdpd/rtdpd.sock\n"
+        "  rtdpd mission lambda 0.5 --json\n"
+        "  rtdpd mission abort",
+    )
     _add_client_options(m)
     msub = m.add_subparsers(dest="mission_cmd", metavar="ACTION", parser_class=_Parser, required=True)
-    start = msub.add_parser("start", help="start a transport")
-    start.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), required=True)
+    start = msub.add_parser(
+        "start",
+        help="start a transport",
+        description="Start a transport from here to B at the given λ.",
+        epilog="examples:\n"
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --alt 10\n"
+        "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock",
+    )
+    start.add_argument(
+        "--lambda",
+        dest="lam",
+        type=_number("--lambda", 0.0, 1.0),
+        metavar="L",
+        required=True,
+        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (required)",
+    )
     where = start.add_mutually_exclusive_group(required=True)
-    where.add_argument("--goal", type=_pair("--goal"), metavar="N,E", help="metres north,east of here")
-    where.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="the goal in WGS-84 degrees")
-    start.add_argument("--alt", type=_number("--alt", 1.0, 500.0), help="take-off altitude (m)")
-    start.add_argument("--takeoff", action="store_true", help="arm and take off first (SITL)")
-    start.add_argument("--release-at-goal", action="store_true", help="release the payload at B")
-    start.add_argument("--land", action="store_true", help="land at B instead of handing back in Hold")
-    goal = msub.add_parser("goal", help="move the goal mid-flight (metres north,east of the mission start)")
-    goal.add_argument("goal", type=_pair("goal"), metavar="N,E")
-    goal.add_argument("--gps", action="store_true", help="the goal is LAT,LON in WGS-84 degrees")
-    lam = msub.add_parser("lambda", help="change λ mid-flight")
-    lam.add_argument("lam", type=_number("lambda", 0.0, 1.0), metavar="L")
-    abort = msub.add_parser("abort", help="stop the transport: the vehicle holds where it is")
+    where.add_argument("--goal", type=_pair("--goal"), metavar="N,E", help="B in metres north,east of here")
+    where.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="B in WGS-84 degrees")
+    start.add_argument(
+        "--alt",
+        type=_number("--alt", 1.0, 500.0),
+        metavar="M",
+        help=f"take-off altitude in m (default: service.takeoff_altitude_m, {d.service.takeoff_altitude_m:g} embedded)",
+    )
+    start.add_argument(
+        "--takeoff", action="store_true", help="arm and take off first (default: the vehicle is already in the air)"
+    )
+    start.add_argument(
+        "--release-at-goal",
+        action="store_true",
+        help="release the payload at B (default: keep it; needs gripper.backend)",
+    )
+    start.add_argument("--land", action="store_true", help="land at B (default: hand back to PX4 in Hold)")
+    goal = msub.add_parser(
+        "goal",
+        help="move the goal mid-flight (metres north,east of the mission start)",
+        description="Move B while a transport flies; the mission replans from where the vehicle is.",
+        epilog="examples:\n  rtdpd mission goal 300,20\n  rtdpd mission goal --gps 47.3999,8.5460 --json",
+    )
+    goal.add_argument(
+        "goal",
+        type=_pair("goal"),
+        metavar="N,E",
+        help="the new B: metres north,east of the mission start (LAT,LON degrees with --gps)",
+    )
+    goal.add_argument("--gps", action="store_true", help="the goal is LAT,LON in WGS-84 degrees (default: metres)")
+    lam = msub.add_parser(
+        "lambda",
+        help="change λ mid-flight",
+        description="Change the energy/time weight of the transport in flight.",
+        epilog="examples:\n  rtdpd mission lambda 0.5\n  rtdpd mission lambda 1 --json",
+    )
+    lam.add_argument("lam", type=_number("lambda", 0.0, 1.0), metavar="L", help="the new λ in [0, 1]")
+    abort = msub.add_parser(
+        "abort",
+        help="stop the transport: the vehicle holds where it is",
+        description="End the transport: PX4 is commanded to Hold (if it is still in OFFBOARD). "
+        "With no mission running it says so and commands nothing.",
+        epilog="examples:\n  rtdpd mission abort\n  rtdpd mission abort --socket /run/rtdpd/rtdpd.sock --json",
+    )
     for action in (start, goal, lam, abort):
         _add_client_options(action, after_action=True)
     m.set_defaults(run=_run_mission)
 
-    s = sub.add_parser("status", help="the daemon's phase, position, speed, set-point, energy, ETA")
-    _add_client_options(s)
-    s.add_argument("--json", action="store_true")
-    s.add_argument("--follow", action="store_true", help="print again every 0.5 s until Ctrl-C")
+    s = sub.add_parser(
+        "status",
+        help="the daemon's phase, link, vehicle, λ, distance to B, speed, ETA, energy",
+        description="What the daemon is doing and why, from the moment `rtdpd serve` starts (connecting, "
+        "waiting for health, flying, idle with the last flight's summary).",
+        epilog="examples:\n"
+        "  rtdpd status\n"
+        "  rtdpd status --json | jq .reason\n"
+        "  rtdpd status --follow --socket /run/rtdpd/rtdpd.sock\n"
+        "\n"
+        "output while flying:\n"
+        "  transport: offboard started\n"
+        "  link connected   armed yes   in air yes   mode OFFBOARD   battery 87 % (15.9 V)\n"
+        "  λ 0.7   to B 123.4 m (goal 250 N 0 E)   speed 7.9 m/s   ETA 16 s   energy 12.3 kJ measured",
+    )
+    _add_client_options(s, json_what="the status as one JSON object, every field")
+    s.add_argument("--follow", action="store_true", help="print again every 0.5 s until Ctrl-C (default: once)")
     s.set_defaults(run=_run_status)
 
-    g = sub.add_parser("gripper", help="grab or release the payload through the daemon")
-    g.add_argument("action", choices=("grab", "release", "status"))
+    g = sub.add_parser(
+        "gripper",
+        help="grab or release the payload through the daemon",
+        description="Command the gripper (gripper.backend) through the running daemon.",
+        epilog="examples:\n  rtdpd gripper status\n  rtdpd gripper release --json",
+    )
+    g.add_argument("action", choices=("grab", "release", "status"), help="what the gripper is to do (or report)")
     _add_client_options(g)
     g.set_defaults(run=_run_gripper)
 
-    pl = sub.add_parser("plot", help="draw a flight log (the panels of the paper's Figure 15)")
-    pl.add_argument("flight", metavar="FLIGHT.csv")
-    pl.add_argument("-o", "--output", required=True, metavar="PNG")
+    pl = sub.add_parser(
+        "plot",
+        help="draw a flight log (the panels of the paper's Figure 15)",
+        epilog="example:\n  rtdpd plot flights/flight-20260101-120000.csv -o flight.png",
+    )
+    _file_arg(pl.add_argument("flight", metavar="FLIGHT.csv", help="a flight log written by serve or demo"))
+    _file_arg(pl.add_argument("-o", "--output", required=True, metavar="PNG", help="the figure to write (required)"))
     pl.set_defaults(run=_run_plot)
 
-    d = sub.add_parser("demo", help="test vehicle + daemon + one mission, in one process")
-    d.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), default=0.7)
-    d.add_argument("--distance", type=_number("--distance", 1.0, 5000.0), default=250.0)
-    d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)")
+    d = sub.add_parser(
+        "demo",
+        help="test vehicle + daemon + one mission, in one process",
+        epilog="examples:\n"
+        "  rtdpd demo --lambda 0.7 --distance 250\n"
+        "  rtdpd demo --airframe sih_quadx --log-dir /tmp/flights",
+    )
+    d.add_argument(
+        "--lambda",
+        dest="lam",
+        type=_number("--lambda", 0.0, 1.0),
+        default=0.7,
+        help="energy/time weight λ in [0, 1] (default: %(default)g)",
+    )
+    d.add_argument(
+        "--distance",
+        type=_number("--distance", 1.0, 5000.0),
+        default=250.0,
+        help="journey length A→B in m (default: %(default)g)",
+    )
+    _file_arg(
+        d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)"),
+        directory=True,
+    )
     _add_config_options(d)
     d.set_defaults(run=_run_demo)
+
+    c = sub.add_parser(
+        "completion",
+        help="print a shell completion script",
+        description="Print a completion script for the shell, generated from this command line (shtab).",
+        epilog="examples:\n"
+        "  rtdpd completion bash > ~/.local/share/bash-completion/completions/rtdpd\n"
+        "  rtdpd completion zsh > ~/.zfunc/_rtdpd      # with fpath+=(~/.zfunc) before compinit in ~/.zshrc\n"
+        "  rtdpd completion tcsh > ~/.rtdpd.tcsh       # and: source ~/.rtdpd.tcsh in ~/.tcshrc",
+    )
+    c.add_argument("shell", choices=("bash", "zsh", "tcsh"), help="the shell to complete for")
+    c.set_defaults(run=_run_completion)
 
 
 def _socket_path(args: argparse.Namespace) -> str:
@@ -520,12 +784,18 @@ def _socket_path(args: argparse.Namespace) -> str:
     return load_config(args.config).service.socket_path
 
 
-def _client(args: argparse.Namespace, payload: dict[str, object]) -> dict[str, object]:
+def _ask(args: argparse.Namespace, payload: dict[str, Any], *, pick: str | None = None) -> dict[str, Any]:
+    """One request, the daemon's reply returned. With --json the reply (or its ``pick`` field)
+    is printed as one JSON object, a refusal as it came (ok: false); a refusal then raises
+    DaemonRefused, so it still exits 1 with the daemon's reason on stderr."""
     from rtdpd.service.control import request
 
     reply = request(_socket_path(args), payload)
-    if not reply.get("ok"):
-        raise RtdpdError(f"the daemon refused: {reply.get('error')}")
+    ok = bool(reply.get("ok"))
+    if args.json:
+        print(json.dumps(reply[pick] if ok and pick is not None else reply), flush=True)
+    if not ok:
+        raise DaemonRefused(f"the daemon refused: {reply.get('error')}")
     return reply
 
 
@@ -546,7 +816,7 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _run_mission(args: argparse.Namespace) -> int:
     if args.mission_cmd == "start":
-        payload: dict[str, object] = {"cmd": "mission.start", "lambda": args.lam}
+        payload: dict[str, Any] = {"cmd": "mission.start", "lambda": args.lam}
         if args.goal_gps is not None:
             payload["goal_gps"] = list(args.goal_gps)
         else:
@@ -555,50 +825,56 @@ def _run_mission(args: argparse.Namespace) -> int:
             payload["alt"] = args.alt
         for flag in ("takeoff", "release_at_goal", "land"):
             payload[flag] = bool(getattr(args, flag))
-        reply = _client(args, payload)
-        print(f"mission started ({reply.get('state')})")
+        reply = _ask(args, payload)
+        said = f"mission started ({reply.get('state')})"
     elif args.mission_cmd == "goal":
-        _client(args, {"cmd": "mission.goal", ("goal_gps" if args.gps else "goal"): list(args.goal)})
+        _ask(args, {"cmd": "mission.goal", ("goal_gps" if args.gps else "goal"): list(args.goal)})
         where = (
             f"{args.goal[0]:.7f}, {args.goal[1]:.7f}"
             if args.gps
             else f"{args.goal[0]:g} m north, {args.goal[1]:g} m east of the start"
         )
-        print(f"goal now {where}")
+        said = f"goal now {where}"
     elif args.mission_cmd == "lambda":
-        _client(args, {"cmd": "mission.lambda", "lambda": args.lam})
-        print(f"λ now {args.lam:g}")
+        _ask(args, {"cmd": "mission.lambda", "lambda": args.lam})
+        said = f"λ now {args.lam:g}"
     else:
-        reply = _client(args, {"cmd": "mission.abort"})
-        print(str(reply.get("result") or f"aborted ({reply.get('state')})"))
+        reply = _ask(args, {"cmd": "mission.abort"})
+        said = str(reply.get("result") or f"aborted ({reply.get('state')})")
+    if not args.json:
+        print(said)
     return EXIT_OK
 
 
 def _run_status(args: argparse.Namespace) -> int:
     import time as _time
 
+    from rtdpd.service.status_text import format_status
+
     while True:
-        status = _client(args, {"cmd": "status"})["status"]
-        if args.json:
-            print(json.dumps(status), flush=True)
-        else:
-            assert isinstance(status, dict)
-            pos = status.get("position_ned_m")
-            print(
-                f"{status['state']} ({status['reason']})  mode {status['flight_mode']}  "
-                f"pos {pos}  speed {status.get('speed_mps')}  setpoint {status.get('setpoint_ned_mps')}  "
-                f"energy {status.get('energy_j')} J  remaining {status.get('remaining_m')} m  "
-                f"ETA {status.get('eta_s')} s",
-                flush=True,
-            )
+        status = _ask(args, {"cmd": "status"}, pick="status")["status"]
+        if not args.json:
+            print(format_status(status) + ("\n" if args.follow else ""), flush=True)
         if not args.follow:
             return EXIT_OK
         _time.sleep(0.5)
 
 
 def _run_gripper(args: argparse.Namespace) -> int:
-    reply = _client(args, {"cmd": "gripper", "action": args.action})
-    print(f"gripper {reply.get('gripper')}: {reply.get('reply')} (settle {reply.get('settle_s')} s)")
+    from rtdpd.service.status_text import number
+
+    reply = _ask(args, {"cmd": "gripper", "action": args.action})
+    if not args.json:
+        print(f"gripper {reply.get('gripper')}: {reply.get('reply')} (settle {number(reply.get('settle_s'), 's')})")
+    return EXIT_OK
+
+
+def _run_completion(args: argparse.Namespace) -> int:
+    try:
+        import shtab
+    except ImportError:
+        raise RtdpdError("shell completion needs shtab: pip install shtab") from None
+    print(shtab.complete(build_parser(), shell=args.shell), end="")
     return EXIT_OK
 
 
@@ -645,7 +921,14 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rtdpd", description="RTDP velocity-profile transport for multi-rotors.")
+    parser = _Parser(
+        prog="rtdpd",
+        description="RTDP velocity-profile transport for multi-rotors. `rtdpd COMMAND --help` for each command.",
+        epilog="examples:\n"
+        "  rtdpd demo --lambda 0.7 --distance 250\n"
+        "  rtdpd simulate --lambda 0.2,0.5,0.7 --plot figure8.png\n"
+        "  rtdpd status --socket /run/rtdpd/rtdpd.sock",
+    )
     parser.add_argument("--version", action="version", version=f"rtdpd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _add_plan(sub)
