@@ -652,8 +652,18 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (required)",
     )
     where = start.add_mutually_exclusive_group(required=True)
-    where.add_argument("--goal", type=_pair("--goal"), metavar="N,E", help="B in metres north,east of here")
-    where.add_argument("--goal-gps", type=_pair("--goal-gps"), metavar="LAT,LON", help="B in WGS-84 degrees")
+    where.add_argument(
+        "--goal",
+        type=_pair("--goal"),
+        metavar="N,E",
+        help="B in metres north,east of here (this or --goal-gps is required)",
+    )
+    where.add_argument(
+        "--goal-gps",
+        type=_pair("--goal-gps"),
+        metavar="LAT,LON",
+        help="B in WGS-84 degrees (this or --goal is required)",
+    )
     start.add_argument(
         "--alt",
         type=_number("--alt", 1.0, 500.0),

@@ -1,15 +1,18 @@
-"""``rtdpd plan``: its JSON, its plots, and one-line errors with exit status 2."""
+"""``rtdpd plan``: its JSON, its plots, and one-line errors with exit status 2; the help and
+shell completion of every command."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from rtdpd.cli import main
+from rtdpd.cli import build_parser, main
 
 
 def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:
@@ -116,3 +119,64 @@ def test_client_options_before_or_after_the_action(
     sock = str(tmp_path / "elsewhere.sock")
     assert main([a.format(s=sock) for a in argv]) == 1  # no daemon there: the socket given was the one tried
     assert f"no daemon socket at {sock}" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- help and completion
+
+
+def all_parsers() -> dict[str, argparse.ArgumentParser]:
+    """Every parser of the command line by its command path ("rtdpd mission start")."""
+    found: dict[str, argparse.ArgumentParser] = {}
+
+    def walk(name: str, parser: argparse.ArgumentParser) -> None:
+        found[name] = parser
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    walk(f"{name} {sub_name}", sub)
+
+    walk("rtdpd", build_parser())
+    return found
+
+
+def test_every_option_says_what_it_is_and_its_default() -> None:
+    parsers = all_parsers()
+    assert {"rtdpd mission start", "rtdpd status", "rtdpd completion", "rtdpd demo"} <= set(parsers)
+    for name, parser in parsers.items():
+        assert parser.epilog and "rtdpd " in parser.epilog, f"{name}: no example in its epilog"
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction, argparse._VersionAction)):
+                continue
+            what = f"{name} {'/'.join(action.option_strings) or action.dest}"
+            assert action.help, f"{what}: no help"
+            if action.option_strings:
+                assert "default" in action.help or "required" in action.help, f"{what}: help gives no default"
+
+
+def test_planner_flags_are_defined_once() -> None:
+    parsers = all_parsers()
+
+    def options(name: str) -> dict[str, str | None]:
+        return {s: a.help for a in parsers[name]._actions for s in a.option_strings}
+
+    plan, simulate = options("rtdpd plan"), options("rtdpd simulate")
+    for flag in ("--distance", "--interval", "--horizon", "--dv", "--config", "--airframe"):
+        assert plan[flag] == simulate[flag], flag
+
+
+def test_bash_completion_names_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["completion", "bash"]) == 0
+    script = capsys.readouterr().out
+    commands = {name.split()[-1] for name in all_parsers() if name != "rtdpd"}
+    assert commands >= {"plan", "simulate", "serve", "mission", "start", "abort", "status", "gripper", "completion"}
+    for command in commands:
+        assert re.search(rf"[( ]{re.escape(command)}[ )]", script), f"{command} not completed"
+    assert "complete -o bashdefault -F _shtab_rtdpd rtdpd" in script
+    for shell in ("zsh", "tcsh"):
+        assert main(["completion", shell]) == 0
+        assert "rtdpd" in capsys.readouterr().out
+
+
+def test_completion_of_an_unknown_shell_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["completion", "fish-and-chips"]) == 2
+    assert "invalid choice: 'fish-and-chips'" in capsys.readouterr().err
