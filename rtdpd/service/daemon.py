@@ -388,6 +388,9 @@ class Daemon:
             out["speed_mps"] = round(math.hypot(*good.velocity_ned_mps[:2]), 3)
         if self.setpoint is not None:
             out["setpoint_ned_mps"] = [round(v, 3) for v in self.setpoint.velocity_ned_mps]
+        if run is not None and m is None and self.sm.active:  # taking off: the mission is not built yet
+            out["lambda"] = run.request.lam
+            out["goal_ne_m"] = [round(v, 2) for v in run.request.goal_ne_m]
         if m is not None and self.sm.active:
             out["lambda"] = m.lam
             out["remaining_m"] = round(m.remaining_m, 2) if math.isfinite(m.remaining_m) else None
