@@ -1,6 +1,13 @@
 """The PX4-like MAVLink test vehicle: the 6-DOF simulator behind PX4's wire behaviour."""
 
-from rtdpd.sim.vehicle.link import LinkFaults, VehicleLinkError, parse_udp_address
+from rtdpd.sim.vehicle.link import (
+    LinkFaults,
+    SerialEndpoint,
+    SerialLink,
+    VehicleLinkError,
+    parse_serial_address,
+    parse_udp_address,
+)
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 from rtdpd.sim.vehicle.vehicle import GripperCommand, ModeChange, ReceivedSetpoint, TestVehicle, VehicleFaults
 
@@ -11,8 +18,11 @@ __all__ = [
     "Mode",
     "ModeChange",
     "ReceivedSetpoint",
+    "SerialEndpoint",
+    "SerialLink",
     "TestVehicle",
     "VehicleFaults",
     "VehicleLinkError",
+    "parse_serial_address",
     "parse_udp_address",
 ]

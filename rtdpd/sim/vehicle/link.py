@@ -1,4 +1,5 @@
-"""The test vehicle's MAVLink endpoint (pymavlink over UDP) with switchable link faults."""
+"""The test vehicle's MAVLink endpoints with switchable link faults: UDP (PX4 SITL's offboard and GCS
+links) or a pseudo-terminal that behaves like a USB/UART link at a given baud rate."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import itertools
 import os
 import random
 import socket
+import termios
 import threading
 import time
+import tty
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # PX4 and MAVSDK speak MAVLink 2
@@ -38,6 +42,32 @@ def parse_udp_address(text: str) -> tuple[str, int]:
     if not ip.is_loopback:
         raise VehicleLinkError(f"the test vehicle only talks on loopback (127.0.0.0/8); {host} is not")
     return str(ip), port
+
+
+@dataclass(frozen=True)
+class SerialEndpoint:
+    """A serial link served on a pseudo-terminal whose slave is reachable at ``path`` (a symlink the
+    caller chooses, like ``/dev/ttyACM0`` or a udev name), throttled to ``baud``."""
+
+    path: str
+    baud: int = 921600
+
+    def __post_init__(self) -> None:
+        if not self.path or "\x00" in self.path:
+            raise VehicleLinkError(f"serial path must be a file name, got {self.path!r}")
+        if not 1200 <= self.baud <= 4_000_000:
+            raise VehicleLinkError(f"baud rate must be within 1200..4000000, got {self.baud}")
+
+
+def parse_serial_address(text: str) -> SerialEndpoint:
+    """``serial:PATH:BAUD`` (``serial:/tmp/x/ttyACM0:921600``); the baud rate defaults to 921600."""
+    if not text.startswith("serial:"):
+        raise VehicleLinkError(f"serial address must be serial:PATH[:BAUD], got {text!r}")
+    rest = text[len("serial:") :].removeprefix("//")
+    path, sep, baud_text = rest.rpartition(":")
+    if not sep or not baud_text.isdigit():
+        return SerialEndpoint(rest)
+    return SerialEndpoint(path, int(baud_text))
 
 
 @dataclass
@@ -73,8 +103,9 @@ class VehicleLink:
         f = self.faults
         return now < f.down_until or (f.drop_fraction > 0 and self._rng.random() < f.drop_fraction)
 
-    def send(self, msg: Any) -> None:
-        """Queue one message (encoded now) subject to the current faults."""
+    def send(self, msg: Any, *, stream: bool = False) -> None:
+        """Queue one message (encoded now) subject to the current faults; ``stream`` marks telemetry
+        a full link may shed (UDP is never full here)."""
         now = time.monotonic()
         with self._lock:
             if self._blocked(now):
@@ -82,6 +113,15 @@ class VehicleLink:
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             heapq.heappush(self._outgoing, (now + self.faults.delay_s, next(self._seq), buf))
+        self._flush(now)
+
+    def send_raw(self, buf: bytes) -> None:
+        """A message another link received, forwarded as it came (its sender's ids and sequence)."""
+        now = time.monotonic()
+        with self._lock:
+            if self._blocked(now):
+                return
+            heapq.heappush(self._outgoing, (now + self.faults.delay_s, next(self._seq), bytes(buf)))
         self._flush(now)
 
     def _flush(self, now: float) -> None:
@@ -114,6 +154,137 @@ class VehicleLink:
         self._conn.close()
 
 
+class SerialLink:
+    """A serial port on a pseudo-terminal: the vehicle owns the master, the client opens the slave
+    through ``endpoint.path`` (a symlink, as udev gives a flight controller a stable name).
+
+    Bytes leave at most at ``baud / 10`` bytes per second (8N1), so a slow link really limits the
+    stream. Like PX4's MAVLink instances on a full UART, telemetry is shed when more than
+    :data:`SHED_AFTER_S` of bytes wait, and nothing queues beyond :data:`MAX_QUEUE_S`
+    (:attr:`shed` counts what was dropped). :meth:`unplug` makes the port vanish, as a USB cable
+    pulled mid-flight. Faults: ``down_until`` and ``drop_fraction`` as for UDP; ``delay_s`` is ignored.
+    """
+
+    SHED_AFTER_S = 0.05
+    MAX_QUEUE_S = 0.5
+
+    def __init__(self, endpoint: SerialEndpoint, system_id: int = 1, component_id: int = 1, seed: int = 0) -> None:
+        self.endpoint = endpoint
+        self.path = Path(endpoint.path)
+        self.bytes_per_s = endpoint.baud / 10.0
+        if self.path.exists() and not self.path.is_symlink():
+            raise VehicleLinkError(f"{self.path} exists and is not a symlink: choose a free name for the serial port")
+        try:
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._slave)
+            os.set_blocking(self._master, False)
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+            os.symlink(os.ttyname(self._slave), self.path)
+        except OSError as exc:
+            raise VehicleLinkError(f"cannot open a pseudo-terminal at {self.path}: {exc}") from None
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.faults = LinkFaults()
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._out = bytearray()
+        self._credit = 0.0
+        self._last_s = time.monotonic()
+        self.shed = 0
+        self.sent_bytes = 0
+        self.unplugged = False
+
+    def _blocked(self, now: float) -> bool:
+        f = self.faults
+        return now < f.down_until or (f.drop_fraction > 0 and self._rng.random() < f.drop_fraction)
+
+    def send(self, msg: Any, *, stream: bool = False) -> None:
+        """Queue one message unless the link is down, lossy, or (telemetry) full."""
+        now = time.monotonic()
+        with self._lock:
+            if self.unplugged or self._blocked(now):
+                return
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self._queue(buf, stream)
+            self._flush(now)
+
+    def send_raw(self, buf: bytes) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if self.unplugged or self._blocked(now):
+                return
+            self._queue(bytes(buf), True)
+            self._flush(now)
+
+    def _queue(self, buf: bytes, stream: bool) -> None:
+        waiting = len(self._out)
+        limit = self.SHED_AFTER_S if stream else self.MAX_QUEUE_S
+        if waiting + len(buf) > limit * self.bytes_per_s:
+            self.shed += 1
+            return
+        self._out += buf
+
+    def _flush(self, now: float) -> None:
+        """Write what the baud rate allows since the last call (a burst of at most 10 ms)."""
+        self._credit = min(self._credit + (now - self._last_s) * self.bytes_per_s, 0.01 * self.bytes_per_s + 280)
+        self._last_s = now
+        n = min(int(self._credit), len(self._out))
+        if n <= 0:
+            return
+        try:
+            written = os.write(self._master, self._out[:n])
+        except BlockingIOError:
+            # Nobody reads the port: a UART's bytes would be gone, so are these (no stale backlog).
+            with contextlib.suppress(OSError):
+                termios.tcflush(self._slave, termios.TCIFLUSH)
+            written = n
+        except OSError:
+            written = n
+        del self._out[:written]
+        self._credit -= written
+        self.sent_bytes += written
+
+    def receive(self) -> list[Any]:
+        """Every message that has arrived (and survived the faults) since the last call."""
+        now = time.monotonic()
+        with self._lock:
+            if self.unplugged:
+                return []
+            self._flush(now)
+            data = bytearray()
+            while True:
+                try:
+                    chunk = os.read(self._master, 4096)
+                except (BlockingIOError, OSError):
+                    break
+                if not chunk:
+                    break
+                data += chunk
+            if not data:
+                return []
+            msgs = self._parser.parse_buffer(data) or []
+            return [m for m in msgs if m.get_type() != "BAD_DATA" and not self._blocked(now)]
+
+    def unplug(self) -> None:
+        """The port vanishes (USB unplugged): the pty is closed and its name removed."""
+        with self._lock:
+            if self.unplugged:
+                return
+            self.unplugged = True
+            for fd in (self._master, self._slave):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            with contextlib.suppress(OSError):
+                if self.path.is_symlink():
+                    self.path.unlink()
+
+    def close(self) -> None:
+        self.unplug()
+
+
 class OfflineLink:
     """No link at all: a vehicle stepped in simulated time by a program (a replay) encodes
     its messages as usual and sends them nowhere."""
@@ -122,7 +293,10 @@ class OfflineLink:
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.faults = LinkFaults()
 
-    def send(self, msg: Any) -> None:
+    def send(self, msg: Any, *, stream: bool = False) -> None:
+        return None
+
+    def send_raw(self, buf: bytes) -> None:
         return None
 
     def receive(self) -> list[Any]:

@@ -10,7 +10,12 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   quad 2, hexa 13, octo 14), PX4 custom main/sub
   modes and base-mode flags, system status STANDBY/ACTIVE/CRITICAL (CRITICAL in a failsafe);
   AUTOPILOT_VERSION (v1.15.4, capabilities 0xE8FF) on request;
-- telemetry on the onboard link at PX4's rates, each settable with SET_MESSAGE_INTERVAL:
+- links as PX4 SITL runs them: the offboard link (UDP to the client's udpin port, or a serial port on a
+  pseudo-terminal at a baud rate, see :class:`SerialLink`) and optionally a GCS link (UDP, as PX4's
+  14550), each with its own stream rates, SET_MESSAGE_INTERVAL and replies; HEARTBEAT and STATUSTEXT on
+  all; commands from any link are honoured; with MAVLink forwarding (PX4's ``-f``, MAV_HB_FORW_EN 1) a
+  message one link receives that is not addressed to the autopilot (1/1) goes out on the others;
+- telemetry on the offboard link at PX4's rates (the GCS link at lower ones), each settable with SET_MESSAGE_INTERVAL:
   SYS_STATUS (present 0x0220002D, healthy incl. accel, PREARM_CHECK once armable),
   GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
   EXTENDED_SYS_STATE, HOME_POSITION (only once home is set), BATTERY_STATUS (current -1,
@@ -47,7 +52,8 @@ take-off and Return are position control on plain set-points, so Hold entered at
 harder than PX4's), RC and manual modes (they only hold position), missions, geofence, RTL's
 climb (Return flies home level, then Land, reported as LAND), the 12° ground tilt limit and
 spool-up, COM_DISARM_PRFLT auto-disarm, the battery's remaining-flight-time failsafe, sensors
-and EKF innovations, MAVLink FTP and the events protocol, signing, and more than one client.
+and EKF innovations, MAVLink FTP and the events protocol, signing, and PX4's adaptive stream rates
+(a full serial link sheds telemetry instead, see :class:`SerialLink`).
 """
 
 from __future__ import annotations
@@ -57,7 +63,7 @@ import random
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from rtdpd.config import Config
@@ -67,7 +73,7 @@ from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.px4_control import Px4Control, Px4Gains
 from rtdpd.sim.vehicle import px4
-from rtdpd.sim.vehicle.link import OfflineLink, VehicleLink, mavlink
+from rtdpd.sim.vehicle.link import OfflineLink, SerialEndpoint, SerialLink, VehicleLink, mavlink, parse_serial_address
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 
 #: Default telemetry rates of PX4's onboard link (Hz), by message id.
@@ -79,6 +85,18 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 10.0,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+}
+#: The GCS link's rates (Hz): about PX4's "normal" MAVLink mode, which QGroundControl gets on 14550.
+GCS_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 15.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
 }
@@ -169,6 +187,24 @@ class _Battery:
         self.soc = max(0.0, self.soc - used / self.capacity_mah - extra_soc_per_s * dt)
 
 
+Link = VehicleLink | SerialLink | OfflineLink
+
+
+@dataclass
+class _Port:
+    """One MAVLink instance of the vehicle (PX4 runs one per link): its link, rates and send times."""
+
+    name: str
+    link: Link
+    defaults_hz: dict[int, float]
+    intervals: dict[int, float] = field(default_factory=dict)
+    next_send: dict[int, float] = field(default_factory=dict)
+    next_heartbeat: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.intervals = {k: 1.0 / v for k, v in self.defaults_hz.items()}
+
+
 @dataclass
 class _OffboardState:
     last_setpoint_sim: float = -math.inf
@@ -196,7 +232,12 @@ class _BatteryFailsafe:
 
 
 class TestVehicle:
-    """A simulated PX4 on a UDP link; :meth:`start` runs it in a background thread."""
+    """A simulated PX4 on its links; :meth:`start` runs it in a background thread.
+
+    ``address``: the offboard link, UDP ``HOST:PORT`` of the client's udpin (or ``serial:PATH:BAUD``);
+    ``serial``: the offboard link on a pseudo-terminal instead; ``gcs_address``: a GCS link beside it
+    (UDP, as PX4's 14550). :attr:`link` is the offboard link, :attr:`gcs_link` the GCS one.
+    """
 
     __test__ = False  # not a pytest test class
 
@@ -205,6 +246,8 @@ class TestVehicle:
         cfg: Config,
         address: str | None = "127.0.0.1:14540",
         *,
+        gcs_address: str | None = None,
+        serial: SerialEndpoint | None = None,
         speed_factor: float = 1.0,
         warmup_s: float | None = None,
         report_current: bool | None = None,
@@ -218,7 +261,23 @@ class TestVehicle:
         self.speed_factor = speed_factor
         self.warmup_s = vc.warmup_s if warmup_s is None else warmup_s
         self.report_current = vc.report_current if report_current is None else report_current
-        self.link: VehicleLink | OfflineLink = OfflineLink() if address is None else VehicleLink(address, seed=seed)
+        if serial is None and address is not None and address.startswith("serial:"):
+            serial = parse_serial_address(address)
+        self.link: Link
+        if serial is not None:
+            self.link = SerialLink(serial, seed=seed)
+        else:
+            self.link = OfflineLink() if address is None else VehicleLink(address, seed=seed)
+        self.gcs_link: VehicleLink | None = None
+        self._ports = [_Port("offboard", self.link, DEFAULT_RATES_HZ)]
+        if gcs_address is not None:
+            try:
+                self.gcs_link = VehicleLink(gcs_address, seed=seed + 1)
+            except VehicleLinkError:
+                self.link.close()
+                raise
+            self._ports.append(_Port("gcs", self.gcs_link, GCS_RATES_HZ))
+        self._reply = self._ports[0]  # the port the message being handled came from
         self.faults = VehicleFaults()
         self.params = px4.default_params(cfg.px4)
         self.params["MAV_TYPE"].value = px4.MAV_TYPE_BY_ROTORS[cfg.airframe.rotor_count]
@@ -248,9 +307,6 @@ class TestVehicle:
         self._landed_since: float | None = None
         self._offboard = _OffboardState()
         self._battery_fs = _BatteryFailsafe()
-        self._intervals = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
-        self._next_send: dict[int, float] = {}
-        self._next_heartbeat = 0.0
         self._gripper_done_sim = -math.inf
         self._last_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._energy_j = 0.0
@@ -277,7 +333,8 @@ class TestVehicle:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self.link.close()
+        for port in self._ports:
+            port.link.close()
 
     def __enter__(self) -> TestVehicle:
         return self.start()
@@ -322,8 +379,14 @@ class TestVehicle:
             return [s for s in self.setpoints if s.wall_s >= wall_s]
 
     def drop_link(self, seconds: float) -> None:
-        """Nothing passes either way for ``seconds`` of wall time (the link is real, not simulated)."""
+        """Nothing passes either way on the offboard link for ``seconds`` of wall time (the link is real)."""
         self.link.faults.down_until = time.monotonic() + seconds
+
+    def unplug(self) -> None:
+        """The serial port vanishes, as a USB cable pulled mid-flight: the vehicle flies on, alone."""
+        if not isinstance(self.link, SerialLink):
+            raise VehicleLinkError("only a serial link can be unplugged; use drop_link for UDP")
+        self.link.unplug()
 
     def mode_change_from_gcs(self, mode: Mode) -> int:
         """A ground station's (or pilot's) MAV_CMD_DO_SET_MODE to ``mode``, taken through the same handler as
@@ -346,9 +409,13 @@ class TestVehicle:
         wall0 = time.monotonic()
         while self._running.is_set():
             now = time.monotonic()
-            for msg in self.link.receive():
-                with self._lock:
-                    self._handle(msg, now)
+            for port in self._ports:
+                for msg in port.link.receive():
+                    with self._lock:
+                        self._forward(port, msg)
+                        self._reply = port
+                        self._handle(msg, now)
+                        self._reply = self._ports[0]
             target = (now - wall0) * self.speed_factor
             if target - self.sim_s > _MAX_CATCH_UP_S:
                 wall0 += (target - self.sim_s - _MAX_CATCH_UP_S) / self.speed_factor
@@ -453,7 +520,22 @@ class TestVehicle:
 
     def _status(self, text: str, severity: int = 6) -> None:
         self.status_texts.append(text)
-        self.link.send(self.link.mav.statustext_encode(severity, text[:50].encode()))
+        self._broadcast(self.link.mav.statustext_encode(severity, text[:50].encode()))
+
+    def _broadcast(self, msg: Any) -> None:
+        for port in self._ports:
+            port.link.send(msg)
+
+    def _forward(self, source: _Port, msg: Any) -> None:
+        """PX4's MAVLink forwarding: what is not addressed to this autopilot (1/1) goes to the other links."""
+        if len(self._ports) < 2:
+            return
+        if getattr(msg, "target_system", 0) == 1 and getattr(msg, "target_component", 0) == 1:
+            return
+        buf = msg.get_msgbuf()
+        for port in self._ports:
+            if port is not source:
+                port.link.send_raw(buf)
 
     def _control(self, dt: float) -> None:
         """One control period; PX4's timers (offboard loss, Hold delay, auto-disarm) all run on ``sim_s``."""
@@ -635,9 +717,9 @@ class TestVehicle:
             off.lost = False
 
     def _ack(self, msg: Any, command: int, result: int, progress: int = 0) -> None:
-        self.link.send(
-            self.link.mav.command_ack_encode(command, result, progress, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        )
+        mav = self.link.mav
+        ack = mav.command_ack_encode(command, result, progress, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self._reply.link.send(ack)
 
     def _on_command(self, msg: Any, now: float) -> None:
         if msg.target_system not in (0, 1) or msg.target_component not in (0, 1):
@@ -726,15 +808,16 @@ class TestVehicle:
 
     def _cmd_interval(self, msg: Any) -> int:
         msg_id, interval_us = int(msg.param1), msg.param2
-        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or msg_id not in DEFAULT_RATES_HZ:
+        port = self._reply  # PX4 sets the rate of the link the command came on
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or msg_id not in port.defaults_hz:
             return px4.FAILED
         if interval_us == 0:
-            self._intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
+            port.intervals[msg_id] = 1.0 / port.defaults_hz[msg_id]
         elif interval_us < 0:
-            self._intervals[msg_id] = math.inf
+            port.intervals[msg_id] = math.inf
         else:
-            self._intervals[msg_id] = max(interval_us * 1e-6, 0.002)
-        self._next_send[msg_id] = 0.0
+            port.intervals[msg_id] = max(interval_us * 1e-6, 0.002)
+        port.next_send[msg_id] = 0.0
         return px4.ACCEPTED
 
     def _cmd_request_message(self, msg: Any) -> int:
@@ -745,7 +828,9 @@ class TestVehicle:
             return px4.DENIED
         if msg_id != mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION and msg_id not in DEFAULT_RATES_HZ:
             return px4.UNSUPPORTED
-        self._send_message(msg_id)
+        msg = self._message(msg_id)
+        if msg is not None:
+            self._reply.link.send(msg)
         return px4.ACCEPTED
 
     def _cmd_gripper(self, msg: Any, now: float) -> int | None:
@@ -773,7 +858,7 @@ class TestVehicle:
 
     def _send_param(self, param: px4.Param) -> None:
         names = list(self.params)
-        self.link.send(
+        self._reply.link.send(
             self.link.mav.param_value_encode(
                 param.name.encode(), param.wire_value(), param.type, len(names), names.index(param.name)
             )
@@ -804,26 +889,30 @@ class TestVehicle:
     # ------------------------------------------------------------------ telemetry
 
     def _send_due(self, now: float) -> None:
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + 1.0 / HEARTBEAT_HZ
-            self._send_heartbeat()
-        for msg_id, interval in self._intervals.items():
-            if math.isinf(interval) or now < self._next_send.get(msg_id, 0.0):
-                continue
-            self._next_send[msg_id] = now + interval
-            self._send_message(msg_id)
+        for port in self._ports:
+            if now >= port.next_heartbeat:
+                port.next_heartbeat = now + 1.0 / HEARTBEAT_HZ
+                port.link.send(self._heartbeat())
+            for msg_id, interval in port.intervals.items():
+                if math.isinf(interval) or now < port.next_send.get(msg_id, 0.0):
+                    continue
+                port.next_send[msg_id] = now + interval
+                msg = self._message(msg_id)
+                if msg is not None:
+                    port.link.send(msg, stream=True)
 
     def _send_heartbeat(self) -> None:
+        self._broadcast(self._heartbeat())
+
+    def _heartbeat(self) -> Any:
         base = self.mode.base_flags | (px4.MODE_FLAG_ARMED if self.armed else 0)
         if self.armed:
             failsafe = self._offboard.lost or self._battery_fs.in_charge
             status = px4.STATE_CRITICAL if failsafe else px4.STATE_ACTIVE
         else:
             status = px4.STATE_STANDBY if self.healthy else px4.STATE_UNINIT
-        self.link.send(
-            self.link.mav.heartbeat_encode(
-                int(self.params["MAV_TYPE"].value), px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
-            )
+        return self.link.mav.heartbeat_encode(
+            int(self.params["MAV_TYPE"].value), px4.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status
         )
 
     def _telemetry_position(self) -> tuple[float, float, float] | None:
@@ -840,7 +929,8 @@ class TestVehicle:
         self._last_position = pos
         return pos
 
-    def _send_message(self, msg_id: int) -> None:
+    def _message(self, msg_id: int) -> Any:
+        """Message ``msg_id`` as of now (None when there is nothing to report yet)."""
         if not self.home_set and self.healthy:
             self.home_set = True
             self._status("home set")
@@ -889,7 +979,7 @@ class TestVehicle:
             mav_msg = mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
         elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             if not self.home_set:
-                return
+                return None
             r = self.home_ref
             mav_msg = mav.home_position_encode(
                 int(r.lat_deg * 1e7), int(r.lon_deg * 1e7), int(r.alt_m * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
@@ -898,11 +988,11 @@ class TestVehicle:
         elif msg_id in _POSITION_MESSAGES:
             pos = self._telemetry_position()
             if pos is None:
-                return
+                return None
             mav_msg = self._position_message(msg_id, pos, t_ms)
         else:
-            return
-        self.link.send(mav_msg)
+            return None
+        return mav_msg
 
     def _position_message(self, msg_id: int, pos: tuple[float, float, float], t_ms: int) -> Any:
         mav = self.link.mav
