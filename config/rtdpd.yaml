@@ -151,7 +151,7 @@ gripper:                          # the payload gripper (rtdpd.io.gripper)
   mavlink_instance: 1             # gripper instance for the mavlink backend
 
 link:                             # the daemon's connection to PX4 (MAVSDK)
-  url: udpin://0.0.0.0:14540      # SITL; on the drone e.g. serial:///dev/ttyACM0:921600
+  url: udpin://0.0.0.0:14540      # SITL; on the drone e.g. serial:///dev/ttyACM0:921600 (udpin, udpout, tcpin, tcpout, serial, serial_flowcontrol)
   connect_timeout_s: 30.0
   health_timeout_s: 90.0          # waiting for local/global/home position and armable
   max_offboard_loss_s: 2.0        # refuse to fly if PX4's COM_OF_LOSS_T is longer (or missing)
@@ -161,6 +161,8 @@ link:                             # the daemon's connection to PX4 (MAVSDK)
   call_timeout_s: 3.0             # every call that waits on the vehicle gives up after this long
   command_retry_s: 6.0            # arm, take-off, offboard start and Hold are retried within this bound
   mavsdk_log_level: warning       # MAVSDK's own log, routed into ours from this level up (debug, info, warning, error)
+  forward_url: ""                 # share the autopilot link (MAVSDK forwarding both ways), e.g. udpout://127.0.0.1:14550 for QGroundControl or a log recorder; loopback or serial:// only; "" = none
+  system_id: auto                 # fly only the autopilot with this MAVLink system id (1-255); auto: the first that answers
 
 service:                          # rtdpd serve
   setpoint_rate_hz: 20.0          # offboard set-point rate (10-50 Hz), on a deadline clock

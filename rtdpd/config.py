@@ -9,6 +9,7 @@ reading it is standing next to a drone with a laptop.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import math
 import os
 import reprlib
@@ -65,6 +66,66 @@ OFFBOARD_LOSS_ENDS_FLIGHT: dict[int, str] = {3: "Return", 4: "Land", 6: "Termina
 OFFBOARD_LOSS_KEEPS_FLYING: dict[int, str] = {0: "Position", 1: "Altitude", 2: "Manual", 5: "Hold"}
 #: The rotor counts the simulator has layouts for (``airframe.rotor_count``).
 ROTOR_COUNTS: dict[int, str] = {4: "quadrotor", 6: "hexarotor", 8: "octorotor"}
+
+#: MAVSDK 4's connection schemes (its cli_arg.cpp; udp:// and tcp:// are deprecated there).
+LINK_SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "serial", "serial_flowcontrol")
+#: The baud rates MAVSDK 4's serial connection accepts (others fail with BAUDRATE_UNKNOWN).
+SERIAL_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600, 1000000, 1152000,
+                1500000, 2000000, 2500000, 3000000, 3500000, 4000000)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LinkUrl:
+    """A MAVSDK connection URL taken apart: ``host``/``port`` for UDP and TCP, ``path``/``baud`` for serial."""
+
+    scheme: str
+    host: str = ""
+    port: int = 0
+    path: str = ""
+    baud: int = 0
+
+    @property
+    def serial(self) -> bool:
+        return self.scheme in ("serial", "serial_flowcontrol")
+
+    @property
+    def loopback(self) -> bool:
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
+
+
+def parse_link_url(key: str, url: str) -> LinkUrl:
+    """Check ``url`` as MAVSDK 4 would parse it (``udpin://HOST:PORT``, ``serial:///dev/ttyACM0:921600``)
+    and say what is wrong naming ``key``: MAVSDK itself only answers CONNECTION_URL_INVALID."""
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme not in LINK_SCHEMES:
+        hint = (
+            " (deprecated in MAVSDK: use udpin:// to listen or udpout:// to send)" if scheme in ("udp", "tcp") else ""
+        )
+        raise ConfigError(
+            key, f"must start with one of {', '.join(s + '://' for s in LINK_SCHEMES)}; got {_show(url)}{hint}"
+        )
+    where, colon, number = rest.rpartition(":")
+    if scheme in ("serial", "serial_flowcontrol"):
+        if not colon or not where.startswith("/"):
+            raise ConfigError(
+                key, f"must be {scheme}:///path/to/device:BAUD (e.g. serial:///dev/ttyACM0:921600); got {_show(url)}"
+            )
+        if not number.isdigit() or int(number) not in SERIAL_BAUDS:
+            raise ConfigError(key, f"baud rate must be one of {', '.join(map(str, SERIAL_BAUDS))}; got {_show(number)}")
+        return LinkUrl(scheme, path=where, baud=int(number))
+    if not colon or not where:
+        raise ConfigError(key, f"must be {scheme}://HOST:PORT; got {_show(url)}")
+    if not number.isdigit() or not 1 <= int(number) <= 65535:
+        raise ConfigError(key, f"port must be a number within 1..65535; got {_show(number)}")
+    if scheme.endswith("out") and where == "0.0.0.0":
+        raise ConfigError(key, f"{scheme}:// needs the address to send to; 0.0.0.0 only works with {scheme[:-3]}in://")
+    return LinkUrl(scheme, host=where, port=int(number))
+
 
 # --------------------------------------------------------------------------- schema
 
@@ -311,6 +372,8 @@ class LinkConfig:
     call_timeout_s: float = _num(3.0, 0.5, 60.0, unit="s")
     command_retry_s: float = _num(6.0, 0.5, 60.0, unit="s")
     mavsdk_log_level: str = _choice("warning", ("debug", "info", "warning", "error"))
+    forward_url: str = ""
+    system_id: int | None = _num(None, 1, 255)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -549,7 +612,24 @@ def _build(cls: Any, data: Any, path: str) -> Any:
     return cls(**values)
 
 
+def _check_link(link: LinkConfig) -> None:
+    """The autopilot link and the forwarded one: MAVSDK URLs; a forward only to this machine or a cable."""
+    main = parse_link_url("link.url", link.url)
+    if not link.forward_url:
+        return
+    fwd = parse_link_url("link.forward_url", link.forward_url)
+    if not fwd.serial and not fwd.loopback:
+        raise ConfigError(
+            "link.forward_url",
+            f"{fwd.host} is not loopback: the autopilot link is shared only with programs on this computer "
+            "(127.0.0.1, e.g. mavlink-router or QGroundControl over SSH) or over a serial port",
+        )
+    if fwd == main or (fwd.serial and main.serial and fwd.path == main.path):
+        raise ConfigError("link.forward_url", "must differ from link.url")
+
+
 def _cross_checks(cfg: Config) -> None:
+    _check_link(cfg.link)
     a = cfg.airframe
     if a.geometry == "paper_hex" and a.rotor_count != 6:
         raise ConfigError(

@@ -14,6 +14,10 @@ What this module guarantees the daemon:
 * **The flight mode is trusted only when fresh**: reported by a heartbeat received since
   telemetry last resumed after an outage. A Hold commanded on a stale belief would cancel
   the Land or Return that PX4 began while the link was down.
+* **A serial port that vanishes is named** (:meth:`MavsdkLink.vanished_port`): a USB cable pulled
+  mid-flight leaves MAVSDK writing into nothing; the daemon says which device went away.
+* **The ground station hears the mission** (:class:`StatusTexts`): short STATUSTEXT messages,
+  queued without blocking, rate-limited, dropped while the link is down.
 * **One mission, one set-point stream** (:class:`OffboardStream`): its own MAVSDK Offboard
   plugin and its own sender thread. Destroying the plugin ends MAVSDK's automatic 20 Hz
   re-send without any mode command — the only way to go silent without overriding PX4 —
@@ -26,15 +30,17 @@ import asyncio
 import contextlib
 import errno
 import math
+import os
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from rtdpd.config import LinkConfig
-from rtdpd.errors import DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
+from rtdpd.config import LinkConfig, parse_link_url
+from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.mission import Sample
 
@@ -258,15 +264,16 @@ def check_link_free(url: str) -> None:
     """Refuse a ``udpin://HOST:PORT`` link another process already listens on.
 
     MAVSDK would share the port and two daemons would both command the vehicle; a second
-    ``serve`` must stop here and say so. Serial ports are left to the control-socket lock.
+    ``serve`` must stop here and say so. Serial ports (and TCP, udpout) are left to the
+    control-socket lock.
     """
-    if not url.startswith("udpin://") and not url.startswith("udp://"):
-        return
-    host, _, port_text = url.split("://", 1)[1].rpartition(":")
     try:
-        port = int(port_text)
-    except ValueError:
+        parsed = parse_link_url("link.url", url)
+    except ConfigError:
         return
+    if parsed.scheme != "udpin":
+        return
+    host, port = parsed.host, parsed.port
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
             s.bind((host or "0.0.0.0", port))
@@ -276,6 +283,76 @@ def check_link_free(url: str) -> None:
                     f"UDP port {port} of the autopilot link {url} is already in use: another rtdpd serve "
                     "(or another MAVLink program) owns the link; stop it first"
                 ) from None
+
+
+#: Our log levels as MAVSDK's StatusTextType names (MAVSDK sends MAV_SEVERITY_ERROR 3, WARNING 4, INFO 6).
+_TEXT_TYPES = {"critical": "CRITICAL", "error": "ERROR", "warning": "WARNING", "info": "INFO", "debug": "DEBUG"}
+
+
+class StatusTexts:
+    """STATUSTEXT to the ground station without ever blocking the caller.
+
+    :meth:`post` (any thread) queues at most :attr:`QUEUE` texts and at most :attr:`BURST` at once,
+    then one per second (a token bucket: a failing mission must not flood a 57600-baud radio); a
+    text posted while ``alive()`` is false is dropped, since a text queued in an outage would
+    arrive stale. One thread of its own hands them to MAVSDK's ServerUtility plugin.
+    """
+
+    QUEUE = 8
+    BURST = 5.0
+    PER_S = 1.0
+
+    def __init__(self, system: Any, alive: Callable[[], bool]) -> None:
+        from mavsdk.plugins.server_utility import ServerUtility
+
+        self._plugin: Any = ServerUtility(system)
+        self._alive = alive
+        self._cond = threading.Condition()
+        self._queue: deque[tuple[str, str]] = deque(maxlen=self.QUEUE)
+        self._tokens = self.BURST
+        self._t_s = time.monotonic()
+        self._closed = False
+        self.sent: list[tuple[str, str]] = []  # (level, text), appended by the sender thread
+        self.dropped = 0
+        self.errors = 0
+        self._thread = threading.Thread(target=self._run, name="rtdpd-statustext", daemon=True)
+        self._thread.start()
+
+    def post(self, text: str, level: str = "info") -> bool:
+        """Queue ``text`` (cut to MAVLink's 50 bytes); False if it was dropped."""
+        now = time.monotonic()
+        with self._cond:
+            self._tokens = min(self.BURST, self._tokens + (now - self._t_s) * self.PER_S)
+            self._t_s = now
+            if self._closed or self._tokens < 1.0 or not self._alive():
+                self.dropped += 1
+                return False
+            self._tokens -= 1.0
+            self._queue.append((level, text.encode("utf-8")[:50].decode("utf-8", "ignore")))
+            self._cond.notify()
+        return True
+
+    def _run(self) -> None:
+        from mavsdk.plugins.server_utility import StatusTextType
+
+        while True:
+            with self._cond:
+                while not self._queue and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                level, text = self._queue.popleft()
+            try:
+                self._plugin.send_status_text(StatusTextType[_TEXT_TYPES.get(level, "INFO")], text)
+                self.sent.append((level, text))
+            except Exception:  # a link error: the text is lost, the flight is not affected
+                self.errors += 1
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(1.0)
 
 
 class MavsdkLink:
@@ -296,6 +373,19 @@ class MavsdkLink:
         self.param: Any = None
         self._subscriptions: list[tuple[Any, Any]] = []
         self._hold_results: list[str] = []
+        self.texts: StatusTexts | None = None
+        url = parse_link_url("link.url", cfg.url)
+        self._serial_path = url.path if url.serial else None
+
+    def vanished_port(self) -> str | None:
+        """The serial device of ``link.url`` if its node is gone (USB unplugged), else None."""
+        path = self._serial_path
+        return path if path is not None and not os.path.exists(path) else None
+
+    def status_text(self, text: str, level: str = "info") -> None:
+        """A STATUSTEXT for the ground station, from any thread, never blocking (dropped when not connected)."""
+        if self.texts is not None:
+            self.texts.post(text, level)
 
     # ------------------------------------------------------------------ reading
 
@@ -390,6 +480,7 @@ class MavsdkLink:
 
     async def connect(self) -> None:
         from mavsdk.component_type import ComponentType
+        from mavsdk.enums import ForwardingOption
         from mavsdk.mavsdk import Configuration, Mavsdk
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.param import Param
@@ -399,17 +490,29 @@ class MavsdkLink:
         self._sample_event = asyncio.Event()
         cfg = self.cfg
         self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
-        try:
-            await self.call(self._mavsdk.add_any_connection_with_handle, cfg.url, what=f"opening {cfg.url}")
-        except ConnectionError as exc:
-            raise LinkError(f"cannot open the autopilot link {cfg.url} (link.url): {exc}") from None
-        system = await self._first_autopilot(cfg.connect_timeout_s)
+        # With link.forward_url both connections forward (MAVSDK passes what one receives to the
+        # other), so QGroundControl or a log recorder shares the autopilot link through us.
+        forwarding = ForwardingOption.ON if cfg.forward_url else ForwardingOption.OFF
+        for key, url in (("link.url", cfg.url), ("link.forward_url", cfg.forward_url)):
+            if not url:
+                continue
+            try:
+                await self.call(
+                    self._mavsdk.add_any_connection_with_handle_and_forwarding, url, forwarding, what=f"opening {url}"
+                )
+            except ConnectionError as exc:
+                raise LinkError(f"cannot open {url} ({key}): {exc}") from None
+        if cfg.system_id is None:
+            system = await self._first_autopilot(cfg.connect_timeout_s)
+        else:
+            system = await self._autopilot_with_id(cfg.system_id, cfg.connect_timeout_s)
         if system is None:
             raise LinkError(
                 f"no autopilot answered on {cfg.url} within {cfg.connect_timeout_s:g} s "
                 "(link.url, link.connect_timeout_s): check the cable or that PX4 is running"
             )
         self.system = system
+        self.texts = StatusTexts(system, lambda: self.cache.snapshot().alive)
         self.telemetry = Telemetry(system)
         self.action = Action(system)
         self.param = Param(system)
@@ -443,12 +546,34 @@ class MavsdkLink:
             with contextlib.suppress(Exception):
                 self._mavsdk.cancel_first_autopilot(handle)
 
+    async def _autopilot_with_id(self, system_id: int, timeout_s: float) -> Any:
+        """Only the autopilot of ``link.system_id``: others on the link (a second vehicle, a
+        ground station forwarded to us) are named in the error if it never answers."""
+        deadline = time.monotonic() + timeout_s
+        seen: dict[int, bool] = {}
+        while time.monotonic() < deadline:
+            systems = await self.call(self._mavsdk.get_systems, what="listing the systems on the link")
+            for system in systems:
+                sid, autopilot = system.get_system_id(), system.has_autopilot()
+                seen[sid] = seen.get(sid, False) or autopilot
+                if sid == system_id and autopilot:
+                    return system
+            await asyncio.sleep(0.1)
+        ids = ", ".join(f"{sid}{' (autopilot)' if ap else ''}" for sid, ap in sorted(seen.items())) or "none"
+        raise LinkError(
+            f"no autopilot with system id {system_id} (link.system_id) answered on {self.cfg.url} within "
+            f"{timeout_s:g} s; system ids seen: {ids}"
+        )
+
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK, never waiting more than about 2 s in all."""
         subs, self._subscriptions = self._subscriptions, []
         mavsdk, self._mavsdk = self._mavsdk, None
+        texts, self.texts = self.texts, None
 
         def teardown() -> None:
+            if texts is not None:
+                texts.close()
             for unsub, handle in subs:
                 with contextlib.suppress(Exception):
                     unsub(handle)

@@ -52,6 +52,7 @@ from rtdpd.mission import (
 )
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
+from rtdpd.service.ground import tee
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import MissionRequest, MissionRun, build_summary
 from rtdpd.service.watchdog import Beats, Watchdog
@@ -85,7 +86,8 @@ class MissionFailed(RtdpdError):
 class Daemon:
     def __init__(self, cfg: Config, *, log: Log | None = None, plan_fn: Any = None) -> None:
         self.cfg = cfg
-        self.log: Log = log or _quiet_log
+        # Every event is logged; mission milestones also go to the ground station (STATUSTEXT).
+        self.log: Log = tee(log or _quiet_log, self._status_text)
         self.link = MavsdkLink(cfg.link, log=self.log)
         self.sm = StateMachine(self.log, self._on_transition)
         self.run: MissionRun | None = None
@@ -168,6 +170,11 @@ class Daemon:
             # cancel a Land or Return that PX4 began when the last daemon died.
             await self.link.hold_if_offboard("started with the vehicle in the air", wait_mode_s=3.0)
         self.sm.to(State.IDLE, "ready")
+
+    def _status_text(self, text: str, level: str) -> None:
+        link = getattr(self, "link", None)
+        if link is not None:
+            link.status_text(text, level)
 
     def _waiting_for(self, why: str) -> None:
         self.sm.to(State.CONNECTING, f"waiting for health: {why}")
@@ -581,6 +588,7 @@ class Daemon:
         link = self.link
         act = link.action
         self.sm.to(State.TAKEOFF, f"take-off to {altitude_m:g} m")
+        self.log("mission.takeoff", altitude_m=altitude_m)
         await link.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
         await link.command("arm", act.arm, done=lambda s: s.armed)
         t0 = time.monotonic()
@@ -788,20 +796,28 @@ class Daemon:
         self._request_end("abort", f"telemetry: {fault}", link_down=down)
 
     def _watch_link(self, snap: VehicleSnapshot) -> None:
-        up = snap.alive
+        vanished = self.link.vanished_port()
+        up = snap.alive and vanished is None
         if up == self._link_up:
             return
         self._link_up = up
         now = time.monotonic()
         if not up:
             self._link_lost_s = now
+            named: dict[str, Any] = {}
+            if vanished is not None:  # the device node is gone: say which, not just "no telemetry"
+                named = {"port": vanished, "message": f"serial port {vanished} vanished (unplugged?)"}
             self.log(
                 "link.lost",
                 level="warning",
                 telemetry_age_s=round(snap.telemetry_age_s, 2),
                 state=self.sm.state.value,
                 flight_mode=snap.flight_mode,
+                **named,
             )
+            if vanished is not None:
+                # Nothing we send can arrive: go silent at once; PX4's offboard-loss action ends the flight.
+                self._request_end("abort", f"serial port {vanished} vanished (unplugged?)", link_down=True)
             return
         lost = self._link_lost_s
         self.log(

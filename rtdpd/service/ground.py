@@ -1,0 +1,90 @@
+"""Mission events for the ground station: the daemon's log, teed into short STATUSTEXT lines.
+
+QGroundControl shows STATUSTEXT in its message list and speaks warnings, so a pilot beside the
+field hears "rtdpd: aborted ..." without a terminal. Only milestones go out (a 57600-baud radio
+has no room for the flight log): :func:`mission_text` picks them from the events the daemon
+already logs, so no call site sends texts of its own, and the severity follows the event's
+level (error → MAV_SEVERITY_ERROR, warning → WARNING, info → INFO).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+Log = Callable[..., None]
+
+#: A STATUSTEXT carries 50 bytes; ours are ASCII (QGroundControl and radios vary with UTF-8).
+MAX_TEXT = 50
+
+
+def _short(text: str) -> str:
+    text = "rtdpd: " + " ".join(str(text).split())
+    text = text.encode("ascii", "replace").decode("ascii")
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 3] + "..."
+
+
+def _num(value: Any) -> str:
+    try:
+        return f"{float(value):g}"
+    except (TypeError, ValueError):
+        return "?"
+
+
+def _goal(goal: Any) -> str:
+    try:
+        north, east = goal
+    except (TypeError, ValueError):
+        return "?"
+    return f"{_num(north)} N {_num(east)} E"
+
+
+def mission_text(event: str, fields: dict[str, Any]) -> str | None:
+    """The STATUSTEXT for a logged event, or None for events the ground station need not hear."""
+    if event == "mission.state":
+        new, old, reason = fields.get("new"), fields.get("old"), str(fields.get("reason", ""))
+        if old in ("idle", "aborted", "handed over") and new in ("takeoff", "starting offboard"):
+            return _short(reason.replace("mission accepted: ", "mission ").replace("λ", "lambda"))
+        if new == "transport" and old in ("starting offboard", "hover at B"):
+            return _short("transport" if old == "starting offboard" else "transport: goal changed at B")
+        texts = {
+            "hover at B": f"arrived at B ({reason})",
+            "handing back": f"handing back: {reason}",
+            "aborted": f"aborted: {reason}",
+            "handed over": f"handed over: {reason}",
+        }
+        if new == "idle" and old == "handing back":
+            return _short("mission complete")
+        return _short(texts[new]) if new in texts else None
+    if event == "mission.takeoff":
+        return _short(f"take-off to {_num(fields.get('altitude_m'))} m")
+    if event == "mission.goal":
+        return _short(f"goal {_goal(fields.get('goal_ne_m'))}")
+    if event == "mission.lambda":
+        return _short(f"lambda {_num(fields.get('lam'))}")
+    if event == "gripper.released":
+        return _short("payload released")
+    if event == "mission.failed":
+        return _short(f"mission failed: {fields.get('error', '')}")
+    if event == "watchdog.fired":
+        return _short(f"watchdog hold: {fields.get('reason', '')}")
+    if event == "link.regained":
+        return _short(f"link regained after {_num(fields.get('down_s'))} s")
+    return None
+
+
+def tee(log: Log, send: Callable[[str, str], None]) -> Log:
+    """``log`` as before, and each mission milestone also to ``send(text, level)``, which must
+    not block (the daemon's is :meth:`MavsdkLink.status_text`). A failure to send never reaches
+    the caller: the log line is what counts."""
+
+    def both(event: str, level: str = "info", **fields: Any) -> None:
+        log(event, level=level, **fields)
+        try:
+            text = mission_text(event, fields)
+            if text is not None:
+                send(text, level)
+        except Exception:  # the ground station's copy is a courtesy
+            pass
+
+    return both
