@@ -149,12 +149,13 @@ class Bench:
         plan_fn: Any = None,
         vehicle_setup: Callable[[TestVehicle], None] | None = None,
         echo: bool = True,
+        vehicle_kw: dict[str, Any] | None = None,
     ) -> None:
         self.tmp = tmp
         self.port = free_udp_port()
         self.cfg = bench_config(tmp, self.port, overrides)
         self.log = EventLog(echo)
-        self.vehicle = new_vehicle(self.cfg, self.port)
+        self.vehicle = new_vehicle(self.cfg, self.port, **(vehicle_kw or {}))  # e.g. serial=, gcs_address=
         if vehicle_setup is not None:
             vehicle_setup(self.vehicle)
         self.daemon = Daemon(self.cfg, log=self.log, plan_fn=plan_fn)

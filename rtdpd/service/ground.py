@@ -68,7 +68,7 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         return _short(f"mission failed: {fields.get('error', '')}")
     if event == "watchdog.fired":
         return _short(f"watchdog hold: {fields.get('reason', '')}")
-    if event == "link.regained":
+    if event == "link.regained" and fields.get("down_s") is not None:  # not the first connection
         return _short(f"link regained after {_num(fields.get('down_s'))} s")
     return None
 
