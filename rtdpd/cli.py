@@ -388,6 +388,19 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         default=1.0,
         help="physics speed-up (default 1; rtdpd serve needs 1: it judges telemetry on the real clock)",
     )
+    p.add_argument(
+        "--gcs-port",
+        type=_integer("--gcs-port", 1, 65535),
+        metavar="N",
+        help="also stream to a ground station's udpin port on the --listen host, as PX4's 14550",
+    )
+    p.add_argument("--serial", metavar="PATH", help="serve the offboard link on a pty linked at PATH instead of UDP")
+    p.add_argument(
+        "--baud",
+        type=_integer("--baud", 1200, 4_000_000),
+        default=921600,
+        help="the --serial link's baud rate: bytes leave at baud/10 per second (default 921600)",
+    )
     p.add_argument("--warmup", type=_number("--warmup", 0.0, 120.0), help="estimator warm-up in s (vehicle.warmup_s)")
     p.add_argument("--report-current", action="store_true", help="report the modelled battery current (SITL: -1)")
     _add_config_options(p)
@@ -405,15 +418,20 @@ def _loopback(text: str) -> str:
 
 
 def _run_sim_vehicle(args: argparse.Namespace) -> int:
+    import os
     import signal
     import threading
 
-    from rtdpd.sim.vehicle import TestVehicle
+    from rtdpd.sim.vehicle import SerialEndpoint, TestVehicle
 
     cfg = _load(args)
+    host = args.listen.rpartition(":")[0]
+    serial = SerialEndpoint(os.path.abspath(args.serial), args.baud) if args.serial else None
     vehicle = TestVehicle(
         cfg,
         args.listen,
+        gcs_address=f"{host}:{args.gcs_port}" if args.gcs_port else None,
+        serial=serial,
         speed_factor=args.speed_factor,
         warmup_s=args.warmup,
         report_current=True if args.report_current else None,
@@ -422,7 +440,12 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     vehicle.start()
-    print(f"test vehicle streaming to {args.listen} (connect with udpin://{args.listen}); Ctrl-C stops", flush=True)
+    if serial is not None:
+        where = f"serial {serial.path} (connect with serial://{serial.path}:{serial.baud})"
+    else:
+        where = f"{args.listen} (connect with udpin://{args.listen})"
+    gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
+    print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
     seen = 0
     try:
         while not stop.wait(0.2):

@@ -200,9 +200,20 @@ class _Port:
     intervals: dict[int, float] = field(default_factory=dict)
     next_send: dict[int, float] = field(default_factory=dict)
     next_heartbeat: float = 0.0
+    sizes: dict[int, int] = field(default_factory=dict)  # bytes on the wire, by message id
+    rate_mult: float = 1.0
 
     def __post_init__(self) -> None:
         self.intervals = {k: 1.0 / v for k, v in self.defaults_hz.items()}
+
+    def scale_rates(self) -> None:
+        """PX4's rate multiplier on a link of limited bandwidth: every stream slowed in proportion so
+        they fit (with PX4's margin), rather than the link shedding whichever message comes when full."""
+        capacity = getattr(self.link, "bytes_per_s", None)
+        if capacity is None:
+            return
+        wanted = sum(self.sizes.get(k, 0) / v for k, v in self.intervals.items() if math.isfinite(v))
+        self.rate_mult = 1.0 if wanted <= 0 else min(1.0, 0.8 * capacity / wanted)
 
 
 @dataclass
@@ -893,12 +904,16 @@ class TestVehicle:
             if now >= port.next_heartbeat:
                 port.next_heartbeat = now + 1.0 / HEARTBEAT_HZ
                 port.link.send(self._heartbeat())
+                port.scale_rates()
             for msg_id, interval in port.intervals.items():
                 if math.isinf(interval) or now < port.next_send.get(msg_id, 0.0):
                     continue
-                port.next_send[msg_id] = now + interval
+                port.next_send[msg_id] = now + interval / port.rate_mult
                 msg = self._message(msg_id)
                 if msg is not None:
+                    if isinstance(port.link, SerialLink) and msg_id not in port.sizes:
+                        port.sizes[msg_id] = len(msg.pack(port.link.mav))
+                        port.scale_rates()
                     port.link.send(msg, stream=True)
 
     def _send_heartbeat(self) -> None:
