@@ -399,6 +399,15 @@ class TestVehicle:
             raise VehicleLinkError("only a serial link can be unplugged; use drop_link for UDP")
         self.link.unplug()
 
+    def replug(self) -> None:
+        """The port comes back under the same name (a new pty, as a re-enumerated USB device)."""
+        old = self.link
+        if not isinstance(old, SerialLink) or not old.unplugged:
+            raise VehicleLinkError("replug needs an unplugged serial link")
+        with self._lock:
+            self.link = SerialLink(old.endpoint)
+            self._ports[0].link = self.link
+
     def mode_change_from_gcs(self, mode: Mode) -> int:
         """A ground station's (or pilot's) MAV_CMD_DO_SET_MODE to ``mode``, taken through the same handler as
         one on the wire: a user's mode change, so set-points that keep arriving do not bring OFFBOARD back.
