@@ -52,8 +52,8 @@ take-off and Return are position control on plain set-points, so Hold entered at
 harder than PX4's), RC and manual modes (they only hold position), missions, geofence, RTL's
 climb (Return flies home level, then Land, reported as LAND), the 12° ground tilt limit and
 spool-up, COM_DISARM_PRFLT auto-disarm, the battery's remaining-flight-time failsafe, sensors
-and EKF innovations, MAVLink FTP and the events protocol, signing, and PX4's adaptive stream rates
-(a full serial link sheds telemetry instead, see :class:`SerialLink`).
+and EKF innovations, MAVLink FTP and the events protocol, signing, RADIO_STATUS flow control (a
+serial link slows its streams by PX4's rate multiplier and sheds bursts, see :class:`SerialLink`).
 """
 
 from __future__ import annotations
