@@ -155,6 +155,15 @@ async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path:
         last_sp = b.vehicle.setpoints[-1].sim_s
         assert 1.0 <= changes[0].sim_s - last_sp <= 1.2
         assert not b.log.named("vehicle.hold")
+        # Plugged back in (a new device node under the same name): the daemon reopens it and
+        # hears the vehicle again, and leaves PX4's Land alone.
+        regained = len(b.log.named("link.regained"))  # one from the start-up
+        b.vehicle.replug()
+        await until(lambda: len(b.log.named("link.regained")) > regained, 15.0, "telemetry through the reopened port")
+        await until(lambda: bool(b.log.named("link.port_back")), 5.0, "the reopen to be reported")
+        assert b.log.named("link.port_back")[-1]["port"] == str(tty)
+        assert b.daemon.status()["connected"] is True
+        assert [c.mode for c in b.vehicle.mode_log if c.wall_s > unplugged] == [Mode.LAND]
     assert b.vehicle.mode is Mode.LAND
 
 

@@ -376,11 +376,36 @@ class MavsdkLink:
         self.texts: StatusTexts | None = None
         url = parse_link_url("link.url", cfg.url)
         self._serial_path = url.path if url.serial else None
+        self._handle: Any = None  # MAVSDK's handle of the link.url connection
+        self._forwarding: Any = None
 
     def vanished_port(self) -> str | None:
         """The serial device of ``link.url`` if its node is gone (USB unplugged), else None."""
         path = self._serial_path
         return path if path is not None and not os.path.exists(path) else None
+
+    async def reopen_serial(self) -> None:
+        """Open ``link.url`` again after its device came back (USB re-plugged).
+
+        MAVSDK keeps reading the old, dead file descriptor and never reopens the port itself, so
+        without this the link would stay lost until the daemon restarts. The system and its
+        subscriptions survive: telemetry resumes on the same plugins."""
+        if self._mavsdk is None or self._serial_path is None:
+            return
+        mavsdk, old = self._mavsdk, self._handle
+        forwarding = self._forwarding
+
+        def reopen() -> Any:
+            if old is not None:
+                with contextlib.suppress(Exception):
+                    mavsdk.remove_connection(old)
+            return mavsdk.add_any_connection_with_handle_and_forwarding(self.cfg.url, forwarding)
+
+        self._handle = None
+        try:
+            self._handle = await self.call(reopen, what=f"reopening {self.cfg.url}")
+        except ConnectionError as exc:
+            raise LinkError(f"cannot reopen {self.cfg.url} (link.url): {exc}") from None
 
     def status_text(self, text: str, level: str = "info") -> None:
         """A STATUSTEXT for the ground station, from any thread, never blocking (dropped when not connected)."""
@@ -493,15 +518,18 @@ class MavsdkLink:
         # With link.forward_url both connections forward (MAVSDK passes what one receives to the
         # other), so QGroundControl or a log recorder shares the autopilot link through us.
         forwarding = ForwardingOption.ON if cfg.forward_url else ForwardingOption.OFF
+        self._forwarding = forwarding
         for key, url in (("link.url", cfg.url), ("link.forward_url", cfg.forward_url)):
             if not url:
                 continue
             try:
-                await self.call(
+                handle = await self.call(
                     self._mavsdk.add_any_connection_with_handle_and_forwarding, url, forwarding, what=f"opening {url}"
                 )
             except ConnectionError as exc:
                 raise LinkError(f"cannot open {url} ({key}): {exc}") from None
+            if key == "link.url":
+                self._handle = handle
         if cfg.system_id is None:
             system = await self._first_autopilot(cfg.connect_timeout_s)
         else:
@@ -590,7 +618,7 @@ class MavsdkLink:
 
     async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
-        failing: list[str] = ["no health report"]
+        why = "no health report from the autopilot yet"
         while time.monotonic() < deadline:
             try:
                 h = await self.call(self.telemetry.health, what="reading health")
@@ -606,12 +634,11 @@ class MavsdkLink:
                 failing = [name for name, ok in checks.items() if not ok]
                 if not failing:
                     return
+                why = ", ".join(failing) + " not OK"
             if on_wait is not None:
-                on_wait(", ".join(failing) + " not OK")
+                on_wait(why)
             await asyncio.sleep(0.2)
-        raise LinkError(
-            f"the vehicle is not ready after {timeout_s:g} s: {', '.join(failing)} not OK (link.health_timeout_s)"
-        )
+        raise LinkError(f"the vehicle is not ready after {timeout_s:g} s: {why} (link.health_timeout_s)")
 
     async def check_offboard_safety(self) -> dict[str, float | int]:
         """Read COM_OF_LOSS_T and COM_OBL_RC_ACT; raise :class:`UnsafeVehicleConfig` if a lost

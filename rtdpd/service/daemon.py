@@ -110,6 +110,8 @@ class Daemon:
         self._busy_since: float | None = None
         self._link_up = False
         self._link_lost_s: float | None = None
+        self._port_gone: str | None = None  # a serial device that vanished and has not been reopened
+        self._reopen_task: asyncio.Task[None] | None = None
         self._warned: set[str] = set()
         self.log_error: str | None = None
         self._tick_errors = 0
@@ -202,7 +204,7 @@ class Daemon:
         elif self._end_task is not None and not self._end_task.done():
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(asyncio.shield(self._end_task), budget_s)
-        for task in (*self._tasks, self._fly_task, self._aux_task):
+        for task in (*self._tasks, self._fly_task, self._aux_task, self._reopen_task):
             if task is not None and not task.done():
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -812,6 +814,10 @@ class Daemon:
 
     def _watch_link(self, snap: VehicleSnapshot) -> None:
         vanished = self.link.vanished_port()
+        if vanished is not None:
+            self._port_gone = vanished
+        elif self._port_gone is not None and (self._reopen_task is None or self._reopen_task.done()):
+            self._reopen_task = asyncio.create_task(self._reopen_port(self._port_gone), name="reopen-serial")
         up = snap.alive and vanished is None
         if up == self._link_up:
             return
@@ -845,6 +851,21 @@ class Daemon:
             self._aux_task = asyncio.create_task(
                 self.link.hold_if_offboard("reconnected with the vehicle in the air", wait_mode_s=3.0)
             )
+
+    async def _reopen_port(self, port: str) -> None:
+        """The serial device is back (USB re-plugged): open it again, so telemetry (and with it
+        the link) can return; whatever PX4 does meanwhile stays its own decision."""
+        await asyncio.sleep(0.5)  # udev creates the node before the device is ready for use
+        if self.link.vanished_port() is not None:
+            return  # gone again: the next tick tries once it is back
+        try:
+            await self.link.reopen_serial()
+        except LinkError as exc:
+            self.log("link.reopen_failed", level="warning", port=port, error=str(exc))
+            await asyncio.sleep(2.0)  # then the next tick tries again
+            return
+        self._port_gone = None
+        self.log("link.port_back", level="warning", port=port, message=f"serial port {port} is back; reopened")
 
     def _watch_mode(self, run: MissionRun, snap: VehicleSnapshot) -> None:
         """PX4 or a pilot left the mode the mission needs: hand over at once."""
