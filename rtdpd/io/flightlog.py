@@ -57,7 +57,60 @@ COLUMNS: tuple[str, ...] = (
     "sweep_ms",
     "event",
     "battery_pct",
+    "utc",
+    "autopilot_time_s",
 )
+"""Columns in file order. New ones are appended, so older logs (fewer columns) still read;
+``read_flight_log`` gives a missing column as all None. ``t_s`` counts from the mission's
+acceptance (take-off and landing included); ``utc`` is ISO 8601 with milliseconds; and
+``autopilot_time_s`` is PX4's boot clock (the time base of its ULog), see :class:`AutopilotClock`."""
+
+
+def utc_iso(epoch_s: float | None = None) -> str:
+    """``2026-12-15T06:25:20.411Z``: the UTC column's format (ISO 8601, milliseconds, Z)."""
+    t = time.time() if epoch_s is None else epoch_s
+    ms = round(t * 1000.0)
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(ms // 1000)) + f".{ms % 1000:03d}Z"
+
+
+class AutopilotClock:
+    """This computer's monotonic clock mapped onto the autopilot's boot clock, so that a flight
+    log lines up with PX4's own ULog (whose timestamps are that boot clock).
+
+    MAVSDK's NED position carries no time, so the clock is learnt from a message PX4 stamps:
+    ATTITUDE's ``time_boot_ms`` (MAVSDK's ``attitude_euler.timestamp_us``). Each one received
+    gives ``received − boot``, the true offset plus that message's link delay; the smallest
+    seen is the best estimate (the least-delayed message). A boot time that runs backwards
+    (PX4 rebooted) starts over. Written from MAVSDK's thread, read from the loop: one tuple,
+    replaced whole.
+    """
+
+    REBOOT_S = 1.0  # an offset this much above the best one means PX4's boot clock restarted
+
+    def __init__(self) -> None:
+        self._best: tuple[float, float] | None = None  # (offset = monotonic − boot, last boot seen)
+
+    def observe(self, boot_s: float, received_s: float | None = None) -> None:
+        if not math.isfinite(boot_s) or boot_s <= 0:
+            return  # 0: the autopilot did not stamp the message
+        offset = (time.monotonic() if received_s is None else received_s) - boot_s
+        best = self._best
+        if best is None or boot_s < best[1] - self.REBOOT_S or offset < best[0]:
+            self._best = (offset, boot_s)
+        else:
+            self._best = (best[0], boot_s)
+
+    def on_attitude(self, euler: Any, _user_data: Any = None) -> None:
+        """MAVSDK ``subscribe_attitude_euler`` callback (``timestamp_us`` from ATTITUDE)."""
+        with contextlib.suppress(Exception):
+            self.observe(float(euler.timestamp_us) * 1e-6)
+
+    def boot_s(self, monotonic_s: float | None = None) -> float | None:
+        """The autopilot's boot time (s) at a monotonic instant; None until a stamped message came."""
+        best = self._best
+        if best is None:
+            return None
+        return (time.monotonic() if monotonic_s is None else monotonic_s) - best[0]
 
 
 def _cell(value: Any) -> str:
@@ -358,7 +411,8 @@ def new_log_name(prefix: str = "flight") -> str:
 
 def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
     """A flight CSV as columns (floats where numeric, None where empty); a half-written last
-    line (a crash) is skipped."""
+    line (a crash) is skipped. Columns an older log lacks are all None (``utc``, ...); the
+    ``utc`` column stays text."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
@@ -378,7 +432,13 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
                 out[h].append(None)
                 continue
             try:
-                out[h].append(float(v))
+                out[h].append(v if h in _TEXT_COLUMNS else float(v))
             except ValueError:
                 out[h].append(v)
+    n = len(out[header[0]]) if header else 0
+    for c in COLUMNS:
+        out.setdefault(c, [None] * n)
     return out
+
+
+_TEXT_COLUMNS = frozenset({"phase", "event", "utc"})
