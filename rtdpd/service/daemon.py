@@ -34,7 +34,7 @@ from typing import Any
 from rtdpd.config import Config
 from rtdpd.errors import DeviceError, GripperError, LinkError, MissionRefused, RtdpdError
 from rtdpd.io.calls import DaemonThreadPool, bounded
-from rtdpd.io.flightlog import FlightLog, new_log_name
+from rtdpd.io.flightlog import AutopilotClock, FlightLog, new_log_name, utc_iso
 from rtdpd.io.gripper import open_gripper
 from rtdpd.io.link import MavsdkLink, VehicleSnapshot, check_link_free
 from rtdpd.io.power import open_power
@@ -53,7 +53,7 @@ from rtdpd.mission import (
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
-from rtdpd.service.summary import MissionRequest, MissionRun, build_summary
+from rtdpd.service.summary import MissionRequest, MissionRun, ModelEnergy, build_summary
 from rtdpd.service.watchdog import Beats, Watchdog
 
 __all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
@@ -107,6 +107,9 @@ class Daemon:
         self._warned: set[str] = set()
         self.log_error: str | None = None
         self._tick_errors = 0
+        self.autopilot_clock = AutopilotClock()  # for the flight log's autopilot_time_s
+        self._clock_subscription: Any = None
+        self._landing_task: asyncio.Task[None] | None = None
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
@@ -120,6 +123,11 @@ class Daemon:
     @property
     def reason(self) -> str:
         return self.sm.reason
+
+    @property
+    def logging_landing(self) -> bool:
+        """The last mission's log is still open, logging its landing (its summary file comes after)."""
+        return self._landing_task is not None and not self._landing_task.done()
 
     @property
     def mission(self) -> TransportMission | None:
@@ -146,6 +154,7 @@ class Daemon:
         self.sm.to(State.CONNECTING, f"connecting to {cfg.link.url}")
         await self.link.connect()
         self.log("link.connected", url=cfg.link.url)
+        await self._subscribe_autopilot_clock()
         self._tasks.append(asyncio.create_task(self._setpoint_loop(), name="setpoint-loop"))
         self._watchdog.start()
         self.sm.to(State.CONNECTING, "waiting for health")
@@ -164,6 +173,16 @@ class Daemon:
             # cancel a Land or Return that PX4 began when the last daemon died.
             await self.link.hold_if_offboard("started with the vehicle in the air", wait_mode_s=3.0)
         self.sm.to(State.IDLE, "ready")
+
+    async def _subscribe_autopilot_clock(self) -> None:
+        """PX4's boot clock for the flight log (see AutopilotClock); a log without it still flies."""
+        tel = self.link.telemetry
+        try:
+            self._clock_subscription = await self.link.call(
+                tel.subscribe_attitude_euler, self.autopilot_clock.on_attitude, what="subscribing to the attitude"
+            )
+        except Exception as exc:
+            self.log("flightlog.no_autopilot_time", level="warning", error=str(exc))
 
     def _waiting_for(self, why: str) -> None:
         self.sm.to(State.CONNECTING, f"waiting for health: {why}")
@@ -190,7 +209,7 @@ class Daemon:
         elif self._end_task is not None and not self._end_task.done():
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(asyncio.shield(self._end_task), budget_s)
-        for task in (*self._tasks, self._fly_task, self._aux_task):
+        for task in (*self._tasks, self._fly_task, self._aux_task, self._landing_task):
             if task is not None and not task.done():
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -203,6 +222,10 @@ class Daemon:
             if closer is not None:
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(closer(), 0.5)
+        handle, self._clock_subscription = self._clock_subscription, None
+        if handle is not None:
+            with contextlib.suppress(Exception):
+                await self.link.call(self.link.telemetry.unsubscribe_attitude_euler, handle, what="unsubscribing")
         await self.link.close()
 
     # ------------------------------------------------------------------ commands
@@ -439,8 +462,10 @@ class Daemon:
             stream.silence()
         await self._finish(run)
 
-    async def _finish(self, run: MissionRun) -> None:
-        """The summary and the flight log of a mission that has ended (once)."""
+    async def _finish(self, run: MissionRun, *, landing: bool = False) -> None:
+        """The summary and the flight log of a mission that has ended (once). ``landing``: the
+        log stays open, logging the landing, until PX4 reports the vehicle down (bounded);
+        the summary file is written then."""
         if run.summary is not None:
             return
         snap = self.link.snapshot()
@@ -449,11 +474,39 @@ class Daemon:
         self.last_summary = summary
         level = "info" if run.arrived and run.outcome == "arrived" else "warning"
         self.log("mission.summary", level=level, **{k: v for k, v in summary.items() if k != "settings"})
+        if landing and run.log is not None:
+            self._landing_task = asyncio.create_task(self._log_landing(run, summary), name="log-landing")
+            return
         log, run.log = run.log, None
         if log is not None:
             ok = await asyncio.to_thread(log.close, summary)
             if ok is False:
                 self.log("flightlog.summary_failed", level="error", path=str(log.summary_path))
+
+    async def _log_landing(self, run: MissionRun, summary: dict[str, Any]) -> None:
+        """Rows of phase ``landing`` until PX4 says landed or disarmed (at most 60 s plus 1 s per
+        metre of height), then the log's end and the summary file."""
+        period = 1.0 / self.cfg.service.log_rate_hz
+        snap = self.link.snapshot()
+        deadline = time.monotonic() + 60.0 + max(0.0, snap.relative_altitude_m)
+        try:
+            while time.monotonic() < deadline:
+                snap = self.link.snapshot()
+                if not snap.armed or not snap.in_air:
+                    run.landed_s = time.monotonic()
+                    self._log_row(f"landed: {'disarmed' if not snap.armed else 'on the ground'}", run=run,
+                                  phase="landing")  # fmt: skip
+                    break
+                self._log_row(run=run, phase="landing")
+                await asyncio.sleep(period)
+        finally:
+            log, run.log = run.log, None
+            if log is not None:
+                if run.landed_s is not None:
+                    summary = {**summary, "landed_s": round(run.landed_s - run.accepted_s, 3)}
+                ok = await asyncio.to_thread(log.close, summary)
+                if ok is False:
+                    self.log("flightlog.summary_failed", level="error", path=str(log.summary_path))
 
     # ------------------------------------------------------------------ the flight
 
@@ -486,6 +539,7 @@ class Daemon:
         run.executor = executor
         try:
             self._open_log(run)
+            self._log_row(f"{self.sm.state.value}: {self.sm.reason}")  # the acceptance, with λ and the goal
             if req.takeoff:
                 await self._takeoff(run, req.altitude_m or cfg.service.takeoff_altitude_m)
             assert self._planner is not None
@@ -496,6 +550,7 @@ class Daemon:
             await bounded(executor, self._planner.replan, 0.0, math.hypot(*req.goal_ne_m), req.lam, self._env,
                           timeout_s=10.0, what="building the planner's tables")  # fmt: skip
             run.mission = mission
+            run.model_energy = ModelEnergy(self._planner.model, self._env.air_density_kgm3, self._env.headwind_mps)
             sample = self.link.sample
             if sample is None or time.monotonic() - sample.t_s > 0.5 * cfg.mission.stale_after_s:
                 sample = await self.link.next_sample(2.0)
@@ -555,7 +610,7 @@ class Daemon:
             self.setpoint = None
             stream.silence()
             run.outcome = "arrived" if run.released is not False else "arrived, not released"
-            await self._finish(run)  # idle once the summary is written, not before
+            await self._finish(run, landing=req.land)  # idle once the summary is made, not before
             self.sm.to(State.IDLE, "mission complete")
         except asyncio.CancelledError:
             raise  # whoever cancelled ends the mission (end_mission)
@@ -737,8 +792,12 @@ class Daemon:
         if state in STREAMING and run.mission is not None and run.outcome is None:
             self._check_telemetry(run, snap, now)
         latest = self._power.fresh(now) if self._power is not None else None
-        if latest is not None and state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
-            run.energy.add(latest)
+        if state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+            if latest is not None:
+                run.energy.add(latest)
+            good = run.mission.guard.last_good if run.mission is not None else None
+            if run.model_energy is not None and good is not None:
+                run.model_energy.add(now, good)  # the same ticks and phases as the measurement
         sp, stream = self.setpoint, run.stream
         if state in STREAMING and sp is not None and stream is not None and not stream.silenced:
             stream.post(sp.velocity_ned_mps, sp.yaw_deg)
@@ -822,14 +881,26 @@ class Daemon:
         self.log("vehicle.taken_over", level="warning", flight_mode=mode, state=state.value)
         self._request_end("handover", f"PX4 in {mode}")
 
-    def _log_row(self, event: str | None = None, *, position: bool = True, **extra: Any) -> None:
-        run = self.run
+    def _log_row(
+        self, event: str | None = None, *, position: bool = True, run: MissionRun | None = None, **extra: Any
+    ) -> None:
+        """One flight-log row; ``run`` defaults to the current mission (the landing logger passes its own)."""
+        run = run or self.run
         log = run.log if run is not None else None
         if log is None or run is None:
             return
         m = run.mission
-        good = m.guard.last_good if m is not None else self.link.sample
-        row: dict[str, Any] = {"t_s": time.monotonic() - run.accepted_s, "phase": self.sm.state.value}
+        now = time.monotonic()
+        # Before the transport (take-off) and after it (landing) the mission's guard has no say.
+        good = m.guard.last_good if m is not None and run.landed_s is None and run.summary is None else None
+        if good is None:
+            good = self.link.sample
+        row: dict[str, Any] = {
+            "t_s": max(0.0, now - run.accepted_s),
+            "phase": "landing" if run.summary is not None else self.sm.state.value,
+            "utc": utc_iso(),
+            "autopilot_time_s": self.autopilot_clock.boot_s(now),
+        }
         if good is not None and position:
             row.update(zip(("north_m", "east_m", "down_m"), good.position_ned_m, strict=True))
             row.update(zip(("v_north_mps", "v_east_mps", "v_down_mps"), good.velocity_ned_mps, strict=True))
@@ -841,9 +912,12 @@ class Daemon:
             row.update(voltage_v=latest.voltage_v, current_a=latest.current_a, power_w=latest.power_w)
         row["energy_j"] = run.energy.energy_j if run.energy.covered_s > 0 else None
         row["battery_pct"] = self.link.snapshot().battery_pct
+        me = run.model_energy
+        if me is not None and me.covered_s > 0:
+            if run.summary is None and self.sm.state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+                row["predicted_power_w"] = me.power_w  # only where it is integrated, as the measurement
+            row["predicted_energy_j"] = me.energy_j
         if m is not None:
-            row["predicted_power_w"] = m.predicted_power_w
-            row["predicted_energy_j"] = m.predicted_energy_j
             row["lambda"] = m.lam
         if event is not None:
             row["event"] = event

@@ -16,6 +16,8 @@ from typing import Any
 
 from rtdpd.config import Config
 from rtdpd.io.power import EnergyCounter
+from rtdpd.mission import Sample
+from rtdpd.physics.trim import ReducedModel
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,58 @@ def gap_stats(times: list[float]) -> dict[str, float]:
     }
 
 
+class ModelEnergy:
+    """The planner's power model (Algorithm 1's pitch, Eq. 20 with the thrust ratio) at the speed
+    and acceleration the vehicle really flies, integrated (trapezoid) over the same ticks and
+    phases as the measured energy, so that predicted and measured compare like for like.
+
+    The plan's own energy (``TransportMission.predicted_energy_j``) counts only the intervals
+    as planned: not the hover at B, not the approach that creeps onto it, not the speeds PX4
+    really flew. Acceleration is the along-track speed's slope over ``accel_window_s`` (one
+    telemetry step would be noise); vertical motion is outside the model (it holds altitude).
+    """
+
+    def __init__(
+        self, model: ReducedModel, rho_kgm3: float, headwind_mps: float = 0.0, *,
+        max_gap_s: float = 2.0, accel_window_s: float = 0.5,
+    ) -> None:  # fmt: skip
+        self.model = model
+        self.rho_kgm3 = rho_kgm3
+        self.headwind_mps = headwind_mps
+        self.max_gap_s = max_gap_s
+        self.accel_window_s = accel_window_s
+        self.energy_j = 0.0
+        self.covered_s = 0.0
+        self.power_w: float | None = None  # at the last tick
+        self._last_t: float | None = None
+        self._speeds: list[tuple[float, float]] = []  # (sample time, ground speed) over the window
+
+    def power_of(self, sample: Sample) -> float:
+        """Model power (W) for one telemetry sample (and the ones before it, for the acceleration)."""
+        speed = math.hypot(sample.velocity_ned_mps[0], sample.velocity_ned_mps[1])
+        speeds = self._speeds
+        if not speeds or sample.t_s > speeds[-1][0]:
+            speeds.append((sample.t_s, speed))
+        while len(speeds) > 2 and speeds[-1][0] - speeds[1][0] >= self.accel_window_s:
+            speeds.pop(0)
+        (t0, v0), (t1, v1) = speeds[0], speeds[-1]
+        accel = (v1 - v0) / (t1 - t0) if t1 - t0 >= 0.5 * self.accel_window_s else 0.0
+        power, _ = self.model.power(accel, speed + self.headwind_mps, self.rho_kgm3)
+        return float(power)
+
+    def add(self, t_s: float, sample: Sample) -> None:
+        """Integrate up to ``t_s`` (a tick) at the power of ``sample`` (the newest good one)."""
+        p = self.power_of(sample)
+        if not math.isfinite(p):
+            self._last_t = None
+            return
+        last_t, last_p = self._last_t, self.power_w
+        if last_t is not None and last_p is not None and 0 < t_s - last_t <= self.max_gap_s:
+            self.energy_j += 0.5 * (p + last_p) * (t_s - last_t)
+            self.covered_s += t_s - last_t
+        self._last_t, self.power_w = t_s, p
+
+
 @dataclass
 class MissionRun:
     """One accepted mission, from acceptance to its summary (owned by the event loop)."""
@@ -53,6 +107,8 @@ class MissionRun:
     stream: Any = None  # the OffboardStream, once opened
     log: Any = None  # the FlightLog
     energy: EnergyCounter = field(default_factory=EnergyCounter)
+    model_energy: ModelEnergy | None = None  # the model's energy over the same ticks (see ModelEnergy)
+    landed_s: float | None = None  # when PX4 reported the vehicle down after our Land
     replan_latency_ms: list[float] = field(default_factory=list)
     rejected_samples: int = 0
     battery_start_pct: float | None = None
@@ -74,7 +130,9 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
     now = time.monotonic()
     t = now - run.transport_s if run.transport_s is not None else 0.0
     measured_ok = t > 0 and run.energy.covered_s >= 0.9 * t
-    predicted = round(m.predicted_energy_j, 1) if m is not None else None
+    me = run.model_energy
+    predicted = round(me.energy_j, 1) if me is not None and me.covered_s > 0 else None
+    planned = round(m.predicted_energy_j, 1) if m is not None else None
     req = run.request
     sends = run.stream.send_times if run.stream is not None else []
     summary: dict[str, Any] = {
@@ -89,6 +147,8 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "replans": m.replans if m is not None else 0,
         "energy_measured_j": round(run.energy.energy_j, 1) if measured_ok else None,
         "energy_predicted_j": predicted,
+        "energy_planned_j": planned,
+        "energy_ratio": round(run.energy.energy_j / predicted, 3) if measured_ok and predicted else None,
         "energy_source": "measured" if measured_ok else "predicted: the power sensor gave no current",
         "battery_start_pct": run.battery_start_pct,
         "battery_end_pct": battery_pct,
