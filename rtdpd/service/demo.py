@@ -1,7 +1,9 @@
 """``rtdpd demo``: the test vehicle, the daemon and one mission in one process tree.
 
 The vehicle runs in a thread, the daemon on this event loop, and the mission is started
-through the control socket exactly as ``rtdpd mission start`` would.
+through the control socket exactly as ``rtdpd mission start`` would. The vehicle reports its
+modelled battery current (PX4 SITL and the test vehicle's default report it as unknown), so
+the summary holds the measured energy beside the model's prediction over the same phases.
 """
 
 from __future__ import annotations
@@ -36,8 +38,11 @@ async def run_demo(
     log: Any,
     *,
     vehicle_done: Callable[[Any], None] | None = None,
+    on_progress: Callable[[dict[str, Any]], None] | None = None,
+    report_current: bool = True,
 ) -> dict[str, Any]:
-    """Fly one mission; ``vehicle_done`` is handed the test vehicle (recording its track) once it has landed."""
+    """Fly one mission; ``vehicle_done`` is handed the test vehicle (recording its track) once it
+    has landed; ``on_progress`` gets the daemon's status five times a second while it flies."""
     from rtdpd.sim.vehicle import TestVehicle
 
     port = _free_port()
@@ -45,7 +50,9 @@ async def run_demo(
         cfg = replace_in(cfg, "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=30.0)
         cfg = replace_in(cfg, "service", socket_path=str(Path(tmp) / "rtdpd.sock"), log_dir=str(log_dir))
         # Real time: the daemon judges telemetry (dead reckoning, staleness) on the real clock.
-        vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=1.0, record_track=vehicle_done is not None)
+        vehicle = TestVehicle(
+            cfg, f"127.0.0.1:{port}", warmup_s=1.0, record_track=vehicle_done is not None, report_current=report_current
+        )
         vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
         vehicle.start()
         daemon = Daemon(cfg, log=log)
@@ -64,11 +71,13 @@ async def run_demo(
                 raise RtdpdError(f"the daemon refused the mission: {reply['error']}")
             deadline = time.monotonic() + 120.0 + 3.0 * distance_m
             while daemon.state not in READY and time.monotonic() < deadline:
+                _progress(on_progress, daemon)
                 await asyncio.sleep(0.2)
             if daemon.state is not State.IDLE:
                 raise RtdpdError(f"the demo mission ended {daemon.state.value}: {daemon.reason}")
             deadline = time.monotonic() + 60.0
-            while vehicle.armed and time.monotonic() < deadline:  # landing
+            while (vehicle.armed or daemon.logging_landing) and time.monotonic() < deadline:  # landing
+                _progress(on_progress, daemon, landing=True)
                 await asyncio.sleep(0.2)
             if vehicle_done is not None:
                 vehicle_done(vehicle)
@@ -80,6 +89,28 @@ async def run_demo(
             await server.close()
             await daemon.close()
             vehicle.stop()
+
+
+def _progress(on_progress: Callable[[dict[str, Any]], None] | None, daemon: Daemon, landing: bool = False) -> None:
+    if on_progress is None:
+        return
+    status = daemon.status()
+    if landing:
+        status["state"] = "landing"
+    on_progress(status)
+
+
+def progress_line(status: dict[str, Any]) -> str:
+    """One line for a terminal: phase, distance to B, speed, ETA (blank where unknown)."""
+
+    def num(key: str, fmt: str) -> str:
+        v = status.get(key)
+        return format(v, fmt) if isinstance(v, int | float) else "–"
+
+    return (
+        f"{status.get('state', '?'):<16} {num('remaining_m', '6.1f')} m to B  {num('speed_mps', '4.1f')} m/s  "
+        f"ETA {num('eta_s', '5.1f')} s"
+    )
 
 
 def _max_gap_ms(vehicle: Any) -> float | None:
