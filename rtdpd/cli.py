@@ -504,12 +504,16 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     pl = sub.add_parser("plot", help="draw a flight log (the panels of the paper's Figure 15)")
     pl.add_argument("flight", metavar="FLIGHT.csv")
     pl.add_argument("-o", "--output", required=True, metavar="PNG")
+    pl.add_argument(
+        "--ulog", metavar="LOG.ulg", help="overlay PX4's own battery power and velocity from its ULog (rtdpd[ulog])"
+    )
     pl.set_defaults(run=_run_plot)
 
     d = sub.add_parser("demo", help="test vehicle + daemon + one mission, in one process")
     d.add_argument("--lambda", dest="lam", type=_number("--lambda", 0.0, 1.0), default=0.7)
     d.add_argument("--distance", type=_number("--distance", 1.0, 5000.0), default=250.0)
     d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)")
+    d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _add_config_options(d)
     d.set_defaults(run=_run_demo)
 
@@ -606,7 +610,12 @@ def _run_plot(args: argparse.Namespace) -> int:
     from rtdpd.io.flightlog import read_flight_log
     from rtdpd.plots import plot_flight_log
 
-    plot_flight_log(read_flight_log(args.flight), args.output, title=str(args.flight))
+    ulog = None
+    if args.ulog:
+        from rtdpd.io.ulog import read_ulog
+
+        ulog = read_ulog(args.ulog)
+    plot_flight_log(read_flight_log(args.flight), args.output, source=str(args.flight), ulog=ulog)
     print(f"plot -> {args.output}")
     return EXIT_OK
 
@@ -615,30 +624,65 @@ def _run_demo(args: argparse.Namespace) -> int:
     import asyncio
     from pathlib import Path
 
-    from rtdpd.service.demo import run_demo
+    from rtdpd.service.demo import progress_line, run_demo
     from rtdpd.service.logs import configure, event_logger, route_mavsdk_log
 
     cfg = _load(args)
-    log = event_logger(configure())
+    # On a terminal: warnings only, and one progress line rewritten in place; piped (CI, a
+    # journal): every event as JSON lines, and no progress line.
+    tty = sys.stderr.isatty()
+    log = event_logger(configure(level="warning" if tty else "info"))
     route_mavsdk_log(log, cfg.link.mavsdk_log_level)
-    summary = asyncio.run(run_demo(cfg, args.lam, args.distance, Path(args.log_dir), log))
+
+    def on_progress(status: dict[str, object]) -> None:
+        sys.stderr.write("\r\x1b[K" + progress_line(status))
+        sys.stderr.flush()
+
+    try:
+        summary = asyncio.run(
+            run_demo(cfg, args.lam, args.distance, Path(args.log_dir), log, on_progress=on_progress if tty else None)
+        )
+    finally:
+        if tty:
+            sys.stderr.write("\r\x1b[K")
     log_path = summary.get("log")
-    sp = summary.get("setpoints", {})
-    print(
-        f"demo: λ = {args.lam:g}, {args.distance:g} m: time {summary.get('time_s')} s, "
-        f"energy {summary.get('energy_j')} J ({summary.get('energy_source')}), "
-        f"{summary.get('remaining_m')} m from B, {summary.get('replans')} replans, "
-        f"set-point gaps max {sp.get('gap_ms_max', float('nan')):.1f} ms / "
-        f"p99 {sp.get('gap_ms_p99', float('nan')):.1f} ms"
-    )
+    png = None
     if log_path:
         from rtdpd.io.flightlog import read_flight_log
         from rtdpd.plots import plot_flight_log
 
         png = str(Path(str(log_path)).with_suffix(".png"))
-        plot_flight_log(read_flight_log(str(log_path)), png, title=f"rtdpd demo, λ = {args.lam:g}")
+        plot_flight_log(read_flight_log(str(log_path)), png, source=str(log_path))
+    summary["plot"] = png
+    if args.json:
+        print(json.dumps(summary, default=str))
+        return EXIT_OK
+    sp = summary.get("setpoints", {})
+    print(
+        f"demo: λ = {args.lam:g}, {args.distance:g} m: time {summary.get('time_s')} s, "
+        f"{summary.get('remaining_m')} m from B, {summary.get('replans')} replans, "
+        f"set-point gaps max {sp.get('gap_ms_max', float('nan')):.1f} ms / "
+        f"p99 {sp.get('gap_ms_p99', float('nan')):.1f} ms"
+    )
+    print(f"energy: {_energy_line(summary)}")
+    if log_path:
         print(f"flight log -> {log_path}\nplot -> {png}")
     return EXIT_OK
+
+
+def _energy_line(summary: dict[str, object]) -> str:
+    """Measured beside predicted (the model over the same phases), or why only one is there."""
+    measured, predicted = summary.get("energy_measured_j"), summary.get("energy_predicted_j")
+
+    def kj(v: object) -> str:
+        return f"{v / 1000:.2f} kJ" if isinstance(v, int | float) else "–"
+
+    if measured is None:
+        return f"predicted {kj(predicted)} (the vehicle reports no current: nothing measured)"
+    ratio = summary.get("energy_ratio")
+    return f"measured {kj(measured)}, predicted {kj(predicted)}" + (
+        f" (measured / predicted {ratio:.3f})" if isinstance(ratio, int | float) else ""
+    )
 
 
 # --------------------------------------------------------------------------- entry point

@@ -6,6 +6,7 @@ with the non-interactive Agg backend, so a headless companion computer can draw 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -15,6 +16,7 @@ import numpy as np
 from rtdpd.errors import PlotError
 
 if TYPE_CHECKING:
+    from rtdpd.io.ulog import UlogOverlay
     from rtdpd.planner import JourneyResult, TransitionTables
     from rtdpd.sim import SimResult
 
@@ -130,9 +132,67 @@ def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = ""
     _save(fig, path)
 
 
-def plot_flight_log(log: dict[str, list[Any]], path: str | Path, title: str = "") -> None:
-    """The panels of Figure 15: trajectory, velocity, power and energy, along-track progress
-    with the replans marked by sweep kind."""
+_GOAL_RE = re.compile(r"goal (?:changed to )?(-?[0-9.eE+-]+) N (-?[0-9.eE+-]+) E")
+_LAMBDA_RE = re.compile(r"(?:lambda changed to|λ) ([0-9.eE+-]+)")
+
+
+_Mark = tuple[float, str, str, tuple[float, float] | None]  # time, kind, label, new goal (N, E of A)
+
+
+def _marks(log: dict[str, list[Any]], t: np.ndarray) -> tuple[list[_Mark], tuple[float, float] | None]:
+    """Goal and λ changes, and the first goal (north, east of A) from the acceptance event,
+    all from the event column."""
+    marks: list[_Mark] = []
+    first_goal: tuple[float, float] | None = None
+    for i, ev in enumerate(log.get("event", [])):
+        if not isinstance(ev, str) or not np.isfinite(t[i]):
+            continue
+        g = _GOAL_RE.search(ev)
+        if "mission accepted" in ev:
+            if g and first_goal is None:
+                first_goal = (float(g.group(1)), float(g.group(2)))
+        elif ev.startswith("goal changed") and g:
+            goal = (float(g.group(1)), float(g.group(2)))
+            marks.append((float(t[i]), "goal", f"goal → {goal[0]:g} N {goal[1]:g} E", goal))
+        elif ev.startswith("lambda changed"):
+            lam = _LAMBDA_RE.search(ev)
+            marks.append((float(t[i]), "lambda", f"λ → {lam.group(1)}" if lam else "λ changed", None))
+    return marks, first_goal
+
+
+def _along_track(north: np.ndarray, east: np.ndarray, a: np.ndarray, goals: list[tuple[int, np.ndarray]]) -> np.ndarray:
+    """Distance along the track (m): projected on A → B, and after each goal change on the new
+    track from where the vehicle then was (as the mission replans it), continuing the count."""
+    s = np.full(north.shape, np.nan)
+    pos = np.column_stack([north, east])
+    origin, offset = a, 0.0
+    starts = [0, *[i for i, _ in goals[1:]]]
+    ends = [*starts[1:], len(north)]
+    for k, (i0, i1) in enumerate(zip(starts, ends, strict=True)):
+        if k > 0:
+            ok = np.flatnonzero(np.isfinite(s[:i0]))
+            if ok.size:
+                origin, offset = pos[ok[-1]], float(s[ok[-1]])
+        d = goals[k][1] - origin
+        u = d / max(float(np.hypot(*d)), 1e-9)
+        s[i0:i1] = offset + (pos[i0:i1] - origin) @ u
+    return s
+
+
+def plot_flight_log(
+    log: dict[str, list[Any]],
+    path: str | Path,
+    title: str = "",
+    *,
+    source: str | None = None,
+    ulog: UlogOverlay | None = None,
+) -> Any:
+    """The panels of Figure 15 for one flight log: (a) the trajectory with A, B and any moved B,
+    (b) speed, (c) power and energy, measured against the model's prediction, (d) along-track
+    progress with the replans by sweep kind. Goal and λ changes are marked on the time panels;
+    legend entries exist only for what is drawn, and a note says when the current is unknown.
+    ``source`` (the log's file) goes in small print; ``ulog`` overlays PX4's own battery power
+    and speed. Returns the (closed) Figure, whose artists tests may inspect."""
     plt = _pyplot()
 
     def col(name: str) -> np.ndarray:
@@ -141,49 +201,188 @@ def plot_flight_log(log: dict[str, list[Any]], path: str | Path, title: str = ""
     t = col("t_s")
     if t.size == 0:
         raise PlotError("the flight log has no rows")
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    north, east = col("north_m"), col("east_m")
+    phases = [p if isinstance(p, str) else "" for p in log.get("phase", [""] * t.size)]
+    lam = col("lambda")
+    marks, first_goal = _marks(log, t)
+    transport = [i for i, p in enumerate(phases) if p not in ("", "takeoff", "connecting", "idle")]
+    i_a = next((i for i in transport if np.isfinite(north[i])), None)
+    a = np.array([north[i_a], east[i_a]]) if i_a is not None else None
+
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9), layout="constrained")
+    # (a) trajectory
     ax = axes[0, 0]
-    ax.plot(col("east_m"), col("north_m"))
+    ax.plot(east, north, color="tab:blue", lw=1.2, label="flown")
+    goals: list[tuple[int, np.ndarray]] = []
+    if a is not None:
+        ax.plot(a[1], a[0], "o", color="black", ms=7, label="A (start)")
+        ax.annotate("A", (a[1], a[0]), xytext=(6, 6), textcoords="offset points", weight="bold")
+        if first_goal is not None:
+            goals.append((i_a, a + np.array(first_goal)))
+        for ti, _, _, moved in marks:
+            if moved is not None:
+                goals.append((int(np.searchsorted(t, ti)), a + np.array(moved)))
+        for k, (_, b) in enumerate(goals):
+            last = k == len(goals) - 1
+            ax.plot(b[1], b[0], "*" if last else "x", color="tab:red" if last else "grey", ms=12 if last else 9,
+                    label="B (goal)" if last and k == 0 else ("B, moved" if last else "B, first goal"))  # fmt: skip
+            ax.annotate("B" if last else "B₀", (b[1], b[0]), xytext=(6, -12), textcoords="offset points", weight="bold")
+    fix = np.isfinite(north) & np.isfinite(east)
+    pts_n = np.concatenate([north[fix], [b[0] for _, b in goals]])
+    pts_e = np.concatenate([east[fix], [b[1] for _, b in goals]])
+    if pts_n.size:
+        span = max(float(np.ptp(pts_n)), float(np.ptp(pts_e)), 1.0)
+        pad = max(0.08 * span, 3.0)
+        lo_n, hi_n = pts_n.min() - pad, pts_n.max() + pad
+        lo_e, hi_e = pts_e.min() - pad, pts_e.max() + pad
+        ax.set_xlim(lo_e, hi_e)
+        ax.set_ylim(lo_n, hi_n)
+        ratio = (hi_n - lo_n) / (hi_e - lo_e)
+        if 0.25 <= ratio <= 4.0:
+            ax.set_aspect("equal", adjustable="box")
+        else:
+            ax.text(0.02, 0.02, "axes not to scale", transform=ax.transAxes, fontsize=8, color="grey")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_title("(a) trajectory")
-    ax.axis("equal")
+    ax.legend(loc="best", fontsize=8)
+    # (b) speed
     ax = axes[0, 1]
     ax.plot(t, np.hypot(col("v_north_mps"), col("v_east_mps")), label="flown")
-    ax.plot(t, np.hypot(col("sp_north_mps"), col("sp_east_mps")), label="set-point", alpha=0.7)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("speed (m/s)")
-    ax.set_title("(b) velocity")
-    ax.legend()
+    sp = np.hypot(col("sp_north_mps"), col("sp_east_mps"))
+    if np.isfinite(sp).any():
+        ax.plot(t, sp, label="set-point", alpha=0.7)
+    offset = _boot_offset(col("autopilot_time_s"), t) if ulog is not None else None
+    if ulog is not None and offset is not None and ulog.speed_t_s.size:
+        ax.plot(ulog.speed_t_s - offset, ulog.speed_mps, color="tab:green", lw=0.8, alpha=0.8,
+                label=f"PX4 ({ulog.name})")  # fmt: skip
+    ax.set_xlabel("time since the mission start (s)")
+    ax.set_ylabel("horizontal speed (m/s)")
+    ax.set_title("(b) speed")
+    # (c) power and energy
     ax = axes[1, 0]
-    ax.plot(t, col("power_w"), label="measured power")
-    ax.plot(t, col("predicted_power_w"), label="model power", alpha=0.7)
-    ax.set_xlabel("time (s)")
+    power, model_power = col("power_w"), col("predicted_power_w")
+    energy, model_energy = col("energy_j"), col("predicted_energy_j")
+    measured = bool(np.isfinite(power).any())
+    if measured:
+        ax.plot(t, power, color="tab:blue", lw=1, label="measured power (V·I)")
+    if np.isfinite(model_power).any():
+        ax.plot(t, model_power, color="tab:orange", lw=1, alpha=0.8, label="model power")
+    if ulog is not None and offset is not None and ulog.power_t_s.size:
+        ax.plot(ulog.power_t_s - offset, ulog.power_w, color="tab:green", lw=0.8, alpha=0.8,
+                label=f"PX4 battery ({ulog.name})")  # fmt: skip
+    ax.set_xlabel("time since the mission start (s)")
     ax.set_ylabel("power (W)")
-    energy = col("energy_j")
-    if np.isfinite(energy).any():
+    twin = None
+    if np.isfinite(energy).any() or np.isfinite(model_energy).any():
         twin = ax.twinx()
-        twin.plot(t, energy / 1000.0, color="black", lw=1, label="energy")
-        twin.set_ylabel("measured energy (kJ)")
+        if np.isfinite(energy).any():
+            twin.plot(t, energy / 1000.0, color="black", lw=1.2, label="measured energy")
+        if np.isfinite(model_energy).any():
+            twin.plot(t, model_energy / 1000.0, color="black", lw=1.2, ls="--", label="model energy")
+        twin.set_ylabel("energy since the transport began (kJ)")
+    _headroom(ax, twin)  # an empty band on top for the legend and the note
     ax.set_title("(c) power and energy")
-    ax.legend(loc="upper left")
+    # (d) progress
     ax = axes[1, 1]
-    north = col("north_m")
-    ax.plot(t, north, color="grey")
-    events = log.get("event", [])
-    phases = log.get("phase", [])
-    for i, ev in enumerate(events):
-        if isinstance(ev, str) and ev.startswith("replan"):
-            final = i < len(phases) and phases[i] == "final horizon"
-            ax.plot(t[i], north[i], "o", ms=3, color="tab:red" if final else "tab:blue")
-    ax.plot([], [], "o", color="tab:blue", label="sweep with terminal cost")
-    ax.plot([], [], "o", color="tab:red", label="finite-stage sweep")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("north (m)")
+    if a is not None and goals:
+        s = _along_track(north, east, a, goals)
+        ax.plot(t, s, color="grey", label="along-track distance")
+        ax.set_ylabel("distance along the track from A (m)")
+    else:  # no transport (or an older log without the goal): the distance from the first fix
+        ok = np.flatnonzero(np.isfinite(north))
+        s = np.hypot(north - north[ok[0]], east - east[ok[0]]) if ok.size else np.full(t.shape, np.nan)
+        ax.plot(t, s, color="grey", label="distance from the first position")
+        ax.set_ylabel("distance (m)")
+    kinds = {"tab:blue": False, "tab:red": False}
+    for i, ev in enumerate(log.get("event", [])):
+        if isinstance(ev, str) and ev.startswith("replan") and np.isfinite(s[i]):
+            colour = "tab:red" if phases[i] == "final horizon" else "tab:blue"
+            kinds[colour] = True
+            ax.plot(t[i], s[i], "o", ms=3, color=colour)
+    if kinds["tab:blue"]:
+        ax.plot([], [], "o", color="tab:blue", label="replan: sweep with terminal cost")
+    if kinds["tab:red"]:
+        ax.plot([], [], "o", color="tab:red", label="replan: finite-stage sweep")
+    ax.set_xlabel("time since the mission start (s)")
     ax.set_title("(d) progress and replans")
-    ax.legend()
-    for a in axes.ravel():
-        a.grid(alpha=0.3)
-    if title:
-        fig.suptitle(title)
+    # goal and λ changes on every time panel; one legend entry per kind
+    styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
+    for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
+        seen: set[str] = set()
+        stack, last_t = 0, -np.inf
+        span = float(np.nanmax(t) - np.nanmin(t)) or 1.0
+        for ti, kind, label, _ in marks:
+            colour, name = styles[kind]
+            axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if kind not in seen else None)
+            seen.add(kind)
+            if axis is axes[1, 1]:  # labels of changes close in time stack downwards
+                stack = stack + 1 if ti - last_t < 0.15 * span else 0
+                last_t = ti
+                axis.annotate(label, (ti, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12 - 11 * stack),
+                              textcoords="offset points", fontsize=8, color=colour)  # fmt: skip
+    axes[0, 1].legend(loc="best", fontsize=8)
+    axes[1, 1].legend(loc="lower right", fontsize=8)  # the progress rises from lower left to upper right
+    handles, labels = ax_handles(axes[1, 0], twin)
+    # The note rides on the legend as its title, so the two can never overlap.
+    note = None if measured else "current unknown: energy is the model's prediction"
+    legend = axes[1, 0].legend(handles, labels, loc="upper left", fontsize=8, ncol=2, title=note,
+                               title_fontsize=9, alignment="left")  # fmt: skip
+    if note is not None:
+        legend.get_title().set_color("tab:red")
+    if twin is not None:  # the legend above the twin's lines, not under them
+        axes[1, 0].set_zorder(twin.get_zorder() + 1)
+        axes[1, 0].patch.set_visible(False)
+    for axis in axes.ravel():
+        axis.grid(alpha=0.3)
+    fig.suptitle(title or _flight_title(log, lam, goals, a))
+    if source:
+        fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
     _save(fig, path)
+    return fig
+
+
+def _headroom(ax: Any, twin: Any, factor: float = 1.45) -> None:
+    """Raise the top of an axis (and its twin) so the top third is free of lines."""
+    for axis in (ax, twin):
+        if axis is None or not axis.lines:
+            continue
+        lo, hi = axis.get_ylim()
+        axis.set_ylim(lo, lo + (hi - lo) * factor)
+
+
+def ax_handles(ax: Any, twin: Any) -> tuple[list[Any], list[str]]:
+    """The legend entries of an axis and its twin, in one list (a twin's lines are otherwise
+    missing from the legend, or drawn over it)."""
+    h, labels = ax.get_legend_handles_labels()
+    if twin is not None:
+        h2, l2 = twin.get_legend_handles_labels()
+        h, labels = h + h2, labels + l2
+    return h, labels
+
+
+def _boot_offset(autopilot_s: np.ndarray, t: np.ndarray) -> float | None:
+    """PX4 boot time minus mission time (s), from the autopilot-time column; None without it."""
+    ok = np.isfinite(autopilot_s) & np.isfinite(t)
+    if not ok.any():
+        raise PlotError(
+            "the flight log has no autopilot_time_s column (an older rtdpd): it cannot be lined up with the ULog"
+        )
+    return float(np.median(autopilot_s[ok] - t[ok]))
+
+
+def _flight_title(log: dict[str, list[Any]], lam: np.ndarray, goals: list[tuple[int, np.ndarray]], a: Any) -> str:
+    """The mission's own title: λ, the distance A → B, the UTC date and time it started."""
+    parts = ["rtdpd flight"]
+    lams = [v for v in lam if np.isfinite(v)]
+    if lams:
+        first, last = lams[0], lams[-1]
+        parts.append(f"λ = {first:g}" + (f" → {last:g}" if last != first else ""))
+    if goals and a is not None:
+        parts.append(f"{float(np.hypot(*(goals[0][1] - a))):.0f} m to B")
+        if len(goals) > 1:
+            parts[-1] += f" (moved: {float(np.hypot(*(goals[-1][1] - a))):.0f} m)"
+    utc = next((u for u in log.get("utc", []) if isinstance(u, str) and u), None)
+    if utc:
+        parts.append(utc[:16].replace("T", " ") + " UTC")
+    return ", ".join(parts)

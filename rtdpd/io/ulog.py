@@ -1,0 +1,61 @@
+"""PX4's own log (ULog) for a flight plot: its battery power and velocity, on PX4's boot clock.
+
+pyulog is an optional extra (``pip install 'rtdpd[ulog]'``), imported only here. A ULog's
+timestamps are microseconds since PX4 booted; the flight log's ``autopilot_time_s`` is the
+same clock (see :class:`rtdpd.io.flightlog.AutopilotClock`), which is how the two line up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rtdpd.errors import FlightLogError
+
+
+@dataclass(frozen=True)
+class UlogOverlay:
+    """What PX4's own ULog adds to a flight plot, on PX4's boot clock (s): battery power
+    (voltage × current; empty when PX4 logged no current) and horizontal speed."""
+
+    power_t_s: np.ndarray
+    power_w: np.ndarray
+    speed_t_s: np.ndarray
+    speed_mps: np.ndarray
+    name: str = "ULog"
+
+
+def read_ulog(path: str | Path) -> UlogOverlay:
+    """``battery_status`` (voltage_v × current_a, samples with an unknown current dropped) and
+    ``vehicle_local_position`` (hypot(vx, vy)) of a ULog file."""
+    try:
+        from pyulog import ULog
+    except ImportError:
+        raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from None
+    try:
+        ulog = ULog(str(path), ["battery_status", "vehicle_local_position"])
+    except OSError as exc:
+        raise FlightLogError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except Exception as exc:  # pyulog raises plain exceptions on a file that is not a ULog
+        raise FlightLogError(f"{path} is not a readable ULog: {exc}") from None
+    topics = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
+    empty = np.array([], dtype=float)
+    power_t, power = empty, empty
+    bat = topics.get("battery_status")
+    if bat is not None and "current_a" in bat:
+        volts = bat.get("voltage_v", bat.get("voltage_filtered_v"))
+        if volts is not None:
+            amps = np.asarray(bat["current_a"], dtype=float)
+            ok = np.isfinite(amps) & (amps >= 0)
+            power_t = np.asarray(bat["timestamp"], dtype=float)[ok] * 1e-6
+            power = (np.asarray(volts, dtype=float) * amps)[ok]
+    speed_t, speed = empty, empty
+    pos = topics.get("vehicle_local_position")
+    if pos is not None and "vx" in pos and "vy" in pos:
+        speed_t = np.asarray(pos["timestamp"], dtype=float) * 1e-6
+        speed = np.hypot(np.asarray(pos["vx"], dtype=float), np.asarray(pos["vy"], dtype=float))
+    if not power_t.size and not speed_t.size:
+        raise FlightLogError(f"{path} has neither battery_status nor vehicle_local_position to overlay")
+    return UlogOverlay(power_t, power, speed_t, speed, Path(path).name)
