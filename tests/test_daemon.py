@@ -50,13 +50,35 @@ async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) 
         assert fig["transport_s"] <= 1.1 * sim.time_s
         assert summary["energy_source"] == "measured"
         assert summary["energy_measured_j"] == pytest.approx(sim.energy_j, rel=0.08)
+        # The model over the same ticks and phases as the measurement: like for like.
+        assert summary["energy_predicted_j"] == pytest.approx(summary["energy_measured_j"], rel=0.10)
         # Gap figures are the benchmark's (tools/bench_daemon.py); here: the daemon counted
         # its own sends at about the configured rate.
         assert summary["setpoints"]["sends"] > 20.0 * summary["time_s"] * 0.9
         log = read_flight_log(b.daemon.last_log_path)
         assert len(log["t_s"]) > 100 and any(isinstance(e, str) and e.startswith("replan") for e in log["event"])
         assert any(p is not None for p in log["battery_pct"])
+        assert min(log["t_s"]) >= 0 and log["phase"][0] == "takeoff" and "goal 250 N 0 E" in log["event"][0]
+        assert log["predicted_energy_j"][-1] == pytest.approx(summary["energy_predicted_j"], rel=0.01)
+        assert all(isinstance(u, str) and u.endswith("Z") for u in log["utc"])
+        boot = [a for a in log["autopilot_time_s"] if a is not None]  # the vehicle's sim clock, real time here
+        assert len(boot) > 0.9 * len(log["t_s"]) and boot == sorted(boot)
         assert b.log.tracebacks == 0
+
+
+async def test_landing_is_logged_until_the_vehicle_is_down(tmp_path: Path) -> None:
+    async with Bench(tmp_path) as b:
+        assert await cli(b, "mission", "start", "--lambda", "0.5", "--goal", "20,0", "--takeoff", "--land") == 0
+        await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
+        assert b.daemon.state is State.IDLE, b.daemon.reason
+        await until(lambda: not b.daemon.logging_landing, 90.0, "the landing's log")
+        summary_file = json.loads(Path(b.daemon.last_log_path).with_suffix(".json").read_text())
+        assert summary_file["landed_s"] > summary_file["mission_s"]
+        log = read_flight_log(b.daemon.last_log_path)
+        landing = [i for i, p in enumerate(log["phase"]) if p == "landing"]
+        assert landing and landing[-1] == len(log["phase"]) - 1 and str(log["event"][-1]).startswith("landed")
+        assert log["down_m"][landing[-1]] > log["down_m"][landing[0]] + 5.0  # it came down, and was logged doing so
+        assert log["t_s"] == sorted(log["t_s"])
 
 
 async def test_goal_change_abort_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -82,6 +104,12 @@ async def test_goal_change_abort_and_refusals(tmp_path: Path, capsys: pytest.Cap
         assert '"state": "aborted"' in out and '"battery_pct"' in out
         summary = b.daemon.last_summary
         assert summary is not None and summary["outcome"].startswith("aborted")
+    pytest.importorskip("matplotlib")
+    from rtdpd.plots import plot_flight_log
+
+    fig = plot_flight_log(read_flight_log(b.daemon.last_log_path), tmp_path / "moved.png")
+    labels = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()}
+    assert {"A (start)", "B, first goal", "B, moved", "goal changed"} <= labels
 
 
 async def test_refusals_at_start_name_what_to_fix(tmp_path: Path) -> None:
