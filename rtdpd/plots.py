@@ -306,6 +306,13 @@ def plot_flight_log(
         ax.plot([], [], "o", color="tab:red", label="replan: finite-stage sweep")
     ax.set_xlabel("time since the mission start (s)")
     ax.set_title("(d) progress and replans")
+    # take-off and landing shaded on every time panel (the transport's energy excludes them)
+    spans = _phase_spans(t, phases)
+    for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
+        for name, t0, t1 in spans:
+            colour = "tab:olive" if name == "takeoff" else "tab:cyan"
+            label = ("take-off" if name == "takeoff" else "landing") if axis is not axes[1, 0] else None
+            axis.axvspan(t0, t1, color=colour, alpha=0.12, lw=0, label=label)
     # goal and λ changes on every time panel; one legend entry per kind
     styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
@@ -340,6 +347,16 @@ def plot_flight_log(
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
     _save(fig, path)
     return fig
+
+
+def _phase_spans(t: np.ndarray, phases: list[str]) -> list[tuple[str, float, float]]:
+    """(phase, start, end) of the take-off and the landing, each as one span."""
+    out: list[tuple[str, float, float]] = []
+    for name in ("takeoff", "landing"):
+        idx = [i for i, p in enumerate(phases) if p == name and np.isfinite(t[i])]
+        if len(idx) > 1:
+            out.append((name, float(t[idx[0]]), float(t[idx[-1]])))
+    return out
 
 
 def _headroom(ax: Any, twin: Any, factor: float = 1.45) -> None:
