@@ -203,3 +203,4 @@ def test_utc_column_and_progress_line() -> None:
     line = progress_line({"state": "transport", "remaining_m": 123.45, "speed_mps": 8.04, "eta_s": 15.4})
     assert line.split() == ["transport", "123.5", "m", "to", "B", "8.0", "m/s", "ETA", "15.4", "s"]
     assert "\n" not in progress_line({"state": "takeoff"})
+    assert progress_line({"state": "landing", "height_m": 4.25}).endswith("height  4.2 m")

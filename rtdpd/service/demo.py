@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import math
 import socket
 import tempfile
 import time
@@ -97,6 +98,10 @@ def _progress(on_progress: Callable[[dict[str, Any]], None] | None, daemon: Daem
     status = daemon.status()
     if landing:
         status["state"] = "landing"
+    sample = daemon.link.sample
+    if status["state"] in ("takeoff", "landing") and sample is not None:  # the mission's guard has no say here
+        status["speed_mps"] = math.hypot(*sample.velocity_ned_mps[:2])
+        status["height_m"] = -sample.position_ned_m[2]
     on_progress(status)
 
 
@@ -107,10 +112,11 @@ def progress_line(status: dict[str, Any]) -> str:
         v = status.get(key)
         return format(v, fmt) if isinstance(v, int | float) else "–"
 
-    return (
-        f"{status.get('state', '?'):<16} {num('remaining_m', '6.1f')} m to B  {num('speed_mps', '4.1f')} m/s  "
+    line = (
+        f"{status.get('state', '?'):<17} {num('remaining_m', '6.1f')} m to B  {num('speed_mps', '4.1f')} m/s  "
         f"ETA {num('eta_s', '5.1f')} s"
     )
+    return line + (f"  height {num('height_m', '4.1f')} m" if "height_m" in status else "")
 
 
 def _max_gap_ms(vehicle: Any) -> float | None:
