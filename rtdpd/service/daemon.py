@@ -891,10 +891,9 @@ class Daemon:
             return
         m = run.mission
         now = time.monotonic()
-        # Before the transport (take-off) and after it (landing) the mission's guard has no say.
-        good = m.guard.last_good if m is not None and run.landed_s is None and run.summary is None else None
-        if good is None:
-            good = self.link.sample
+        # While the mission flies only positions its guard accepted are logged; before it (take-off)
+        # and after it (landing) the guard has no say.
+        good = m.guard.last_good if m is not None and run.summary is None else self.link.sample
         row: dict[str, Any] = {
             "t_s": max(0.0, now - run.accepted_s),
             "phase": "landing" if run.summary is not None else self.sm.state.value,
