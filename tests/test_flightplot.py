@@ -204,3 +204,13 @@ def test_utc_column_and_progress_line() -> None:
     assert line.split() == ["transport", "123.5", "m", "to", "B", "8.0", "m/s", "ETA", "15.4", "s"]
     assert "\n" not in progress_line({"state": "takeoff"})
     assert progress_line({"state": "landing", "height_m": 4.25}).endswith("height  4.2 m")
+
+
+def test_a_missing_pyulog_says_what_to_install(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyulog", None)  # as if it were not installed
+    flight = write_log(tmp_path, "f", flight_rows(current=True, goal_change=False))
+    assert main(["plot", "--ulog", str(tmp_path / "x.ulg"), str(flight), "-o", str(tmp_path / "o.png")]) == 1
+    assert "pip install 'rtdpd[ulog]'" in capsys.readouterr().err
