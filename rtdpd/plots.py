@@ -252,7 +252,7 @@ def plot_flight_log(
     sp = np.hypot(col("sp_north_mps"), col("sp_east_mps"))
     if np.isfinite(sp).any():
         ax.plot(t, sp, label="set-point", alpha=0.7)
-    offset = _boot_offset(col("autopilot_time_s"), t) if ulog is not None else None
+    offset = _boot_offset(col("autopilot_time_s"), t, log.get("utc", []), ulog) if ulog is not None else None
     if ulog is not None and offset is not None and ulog.speed_t_s.size:
         ax.plot(ulog.speed_t_s - offset, ulog.speed_mps, color="tab:green", lw=0.8, alpha=0.8,
                 label=f"PX4 ({ulog.name})")  # fmt: skip
@@ -378,14 +378,26 @@ def ax_handles(ax: Any, twin: Any) -> tuple[list[Any], list[str]]:
     return h, labels
 
 
-def _boot_offset(autopilot_s: np.ndarray, t: np.ndarray) -> float | None:
-    """PX4 boot time minus mission time (s), from the autopilot-time column; None without it."""
+def _boot_offset(autopilot_s: np.ndarray, t: np.ndarray, utc: list[Any], ulog: UlogOverlay) -> float:
+    """PX4 boot time minus mission time (s): from the autopilot-time column, else from the UTC
+    column and the ULog's GPS time."""
     ok = np.isfinite(autopilot_s) & np.isfinite(t)
-    if not ok.any():
-        raise PlotError(
-            "the flight log has no autopilot_time_s column (an older rtdpd): it cannot be lined up with the ULog"
-        )
-    return float(np.median(autopilot_s[ok] - t[ok]))
+    if ok.any():
+        return float(np.median(autopilot_s[ok] - t[ok]))
+    if ulog.utc_minus_boot_s is not None:
+        from datetime import datetime
+
+        pairs = []
+        for ti, u in zip(t, utc, strict=False):
+            if isinstance(u, str) and u and np.isfinite(ti):
+                epoch = datetime.fromisoformat(u.replace("Z", "+00:00")).timestamp()
+                pairs.append(epoch - ulog.utc_minus_boot_s - ti)
+        if pairs:
+            return float(np.median(pairs))
+    raise PlotError(
+        "the flight log has no autopilot_time_s (an older rtdpd) and no UTC the ULog's GPS time could "
+        "match: it cannot be lined up with the ULog"
+    )
 
 
 def _flight_title(log: dict[str, list[Any]], lam: np.ndarray, goals: list[tuple[int, np.ndarray]], a: Any) -> str:

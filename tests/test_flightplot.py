@@ -12,7 +12,7 @@ import pytest
 
 from rtdpd.cli import main
 from rtdpd.config import Config
-from rtdpd.errors import FlightLogError
+from rtdpd.errors import FlightLogError, PlotError
 from rtdpd.io.flightlog import COLUMNS, AutopilotClock, FlightLog, read_flight_log, utc_iso
 from rtdpd.mission import Sample
 from rtdpd.planner import Planner, environment_from_config
@@ -129,8 +129,9 @@ def test_an_older_log_without_the_new_columns_still_reads_and_plots(tmp_path: Pa
     assert "B (goal)" not in legend_labels(fig)  # an older log names no goal: no B is made up
 
 
-def _ulog(path: Path, boot_offset_s: float, t_s: list[float]) -> None:
-    """A minimal ULog (format version 1): header, flag bits, two formats, two subscriptions, data."""
+def _ulog(path: Path, boot_offset_s: float, t_s: list[float], utc_minus_boot_s: float | None = None) -> None:
+    """A minimal ULog (format version 1): header, flag bits, formats, subscriptions, data; with
+    ``utc_minus_boot_s`` also GPS time."""
 
     def msg(kind: str, payload: bytes) -> bytes:
         return struct.pack("<HB", len(payload), ord(kind)) + payload
@@ -139,12 +140,17 @@ def _ulog(path: Path, boot_offset_s: float, t_s: list[float]) -> None:
     out += msg("B", bytes(16) + struct.pack("<3Q", 0, 0, 0))
     out += msg("F", b"battery_status:uint64_t timestamp;float voltage_v;float current_a;")
     out += msg("F", b"vehicle_local_position:uint64_t timestamp;float vx;float vy;")
+    out += msg("F", b"vehicle_gps_position:uint64_t timestamp;uint64_t time_utc_usec;")
     out += msg("A", struct.pack("<BH", 0, 0) + b"battery_status")
     out += msg("A", struct.pack("<BH", 0, 1) + b"vehicle_local_position")
+    if utc_minus_boot_s is not None:
+        out += msg("A", struct.pack("<BH", 0, 2) + b"vehicle_gps_position")
     for t in t_s:
         us = int((boot_offset_s + t) * 1e6)
         out += msg("D", struct.pack("<HQff", 0, us, 15.0, 40.0))
         out += msg("D", struct.pack("<HQff", 1, us, 3.0, 4.0))
+        if utc_minus_boot_s is not None:
+            out += msg("D", struct.pack("<HQQ", 2, us, us + int(utc_minus_boot_s * 1e6)))
     path.write_bytes(out)
 
 
@@ -214,3 +220,27 @@ def test_a_missing_pyulog_says_what_to_install(tmp_path: Path, monkeypatch: pyte
     flight = write_log(tmp_path, "f", flight_rows(current=True, goal_change=False))
     assert main(["plot", "--ulog", str(tmp_path / "x.ulg"), str(flight), "-o", str(tmp_path / "o.png")]) == 1
     assert "pip install 'rtdpd[ulog]'" in capsys.readouterr().err
+
+
+def test_a_log_without_autopilot_time_lines_up_by_utc_with_the_ulogs_gps_time(tmp_path: Path) -> None:
+    pytest.importorskip("pyulog", reason="the ULog overlay needs pyulog (rtdpd[ulog])")
+    from rtdpd.io.ulog import read_ulog
+
+    rows = flight_rows(current=True, goal_change=False)
+    rows = [{k: v for k, v in r.items() if k != "autopilot_time_s"} for r in rows]
+    flight = write_log(tmp_path, "noboot", rows)
+    ulg = tmp_path / "gps.ulg"
+    _ulog(ulg, 100.0, [3.0 + 0.5 * k for k in range(40)], utc_minus_boot_s=1.8e9 - 100.0)
+    overlay = read_ulog(ulg)
+    assert overlay.utc_minus_boot_s == pytest.approx(1.8e9 - 100.0)
+    fig = plot_flight_log(read_flight_log(flight), tmp_path / "gps.png", ulog=overlay)
+    speed = next(ln for ln in fig.axes[1].lines if ln.get_label() == "PX4 (gps.ulg)")
+    assert speed.get_xdata()[0] == pytest.approx(3.0, abs=0.01)  # UTC resolves to the millisecond
+    without_gps = read_ulog(_write(tmp_path / "nogps.ulg"))
+    with pytest.raises(PlotError, match="cannot be lined up"):
+        plot_flight_log(read_flight_log(flight), tmp_path / "no.png", ulog=without_gps)
+
+
+def _write(path: Path) -> Path:
+    _ulog(path, 100.0, [3.0, 3.5])
+    return path

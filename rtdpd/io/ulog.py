@@ -2,7 +2,8 @@
 
 pyulog is an optional extra (``pip install 'rtdpd[ulog]'``), imported only here. A ULog's
 timestamps are microseconds since PX4 booted; the flight log's ``autopilot_time_s`` is the
-same clock (see :class:`rtdpd.io.flightlog.AutopilotClock`), which is how the two line up.
+same clock (see :class:`rtdpd.io.flightlog.AutopilotClock`), which is how the two line up;
+a flight log without it lines up by its ``utc`` column when the ULog has GPS time.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ class UlogOverlay:
     speed_t_s: np.ndarray
     speed_mps: np.ndarray
     name: str = "ULog"
+    utc_minus_boot_s: float | None = None  # from vehicle_gps_position's time_utc_usec, if PX4 had a fix
 
 
 def read_ulog(path: str | Path) -> UlogOverlay:
@@ -35,7 +37,7 @@ def read_ulog(path: str | Path) -> UlogOverlay:
     except ImportError:
         raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from None
     try:
-        ulog = ULog(str(path), ["battery_status", "vehicle_local_position"])
+        ulog = ULog(str(path), ["battery_status", "vehicle_local_position", "vehicle_gps_position"])
     except OSError as exc:
         raise FlightLogError(f"cannot read {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # pyulog raises plain exceptions on a file that is not a ULog
@@ -56,6 +58,13 @@ def read_ulog(path: str | Path) -> UlogOverlay:
     if pos is not None and "vx" in pos and "vy" in pos:
         speed_t = np.asarray(pos["timestamp"], dtype=float) * 1e-6
         speed = np.hypot(np.asarray(pos["vx"], dtype=float), np.asarray(pos["vy"], dtype=float))
+    utc_minus_boot = None
+    gps = topics.get("vehicle_gps_position")
+    if gps is not None and "time_utc_usec" in gps:
+        utc = np.asarray(gps["time_utc_usec"], dtype=float)
+        ok = utc > 0  # 0 until the receiver knows the time
+        if ok.any():
+            utc_minus_boot = float(np.median(utc[ok] - np.asarray(gps["timestamp"], dtype=float)[ok])) * 1e-6
     if not power_t.size and not speed_t.size:
         raise FlightLogError(f"{path} has neither battery_status nor vehicle_local_position to overlay")
-    return UlogOverlay(power_t, power, speed_t, speed, Path(path).name)
+    return UlogOverlay(power_t, power, speed_t, speed, Path(path).name, utc_minus_boot)
