@@ -163,8 +163,11 @@ async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path:
         await until(lambda: bool(b.log.named("link.port_back")), 5.0, "the reopen to be reported")
         assert b.log.named("link.port_back")[-1]["port"] == str(tty)
         assert b.daemon.status()["connected"] is True
-        assert [c.mode for c in b.vehicle.mode_log if c.wall_s > unplugged] == [Mode.LAND]
-    assert b.vehicle.mode is Mode.LAND
+        after = [(c.mode, c.reason) for c in b.vehicle.mode_log if c.wall_s > unplugged]
+        # Land, and (if it has touched down by now) the vehicle's own Hold once disarmed: nothing of ours.
+        assert after[0] == (Mode.LAND, "offboard loss, COM_OBL_RC_ACT=4")
+        assert after[1:] in ([], [(Mode.HOLD, "landed and disarmed")]), after
+        assert not b.log.named("vehicle.hold")  # telemetry from before the unplug proved nothing
 
 
 async def test_forward_url_shares_the_autopilot_link_and_system_id_picks_it(tmp_path: Path) -> None:

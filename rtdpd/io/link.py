@@ -79,6 +79,7 @@ class VehicleSnapshot:
     flight_mode: str = "UNKNOWN"
     mode_t_s: float = -math.inf  # when a heartbeat last reported the mode
     regained_t_s: float = -math.inf  # when telemetry last resumed after an outage
+    outage_t_s: float = -math.inf  # an outage known for certain (a vanished port) began; nothing before counts
     armed: bool = False
     in_air: bool = False
     relative_altitude_m: float = math.nan
@@ -94,7 +95,8 @@ class VehicleSnapshot:
     @property
     def alive(self) -> bool:
         """Telemetry is arriving (the only honest test of a link under packet loss)."""
-        return self.telemetry_age_s <= self.lost_after_s
+        fresh = self.sample is not None and self.sample.t_s > self.outage_t_s
+        return fresh and self.telemetry_age_s <= self.lost_after_s
 
     @property
     def mode_trusted(self) -> bool:
@@ -136,12 +138,18 @@ class VehicleCache:
         with self._lock:
             old = self._snap
             fields: dict[str, Any] = {"sample": sample}
-            if old.sample is not None and now - old.sample.t_s > old.lost_after_s:
+            if old.sample is not None and (now - old.sample.t_s > old.lost_after_s or old.sample.t_s <= old.outage_t_s):
                 fields["regained_t_s"] = now  # an outage ended: modes heard before it are stale
             self._snap = replace(old, **fields)
             self.samples += 1
         if self._on_sample is not None:
             self._on_sample()
+
+    def outage(self) -> None:
+        """The link is known to be cut (its serial device vanished): what was heard before
+        proves nothing, so the link is lost until new telemetry comes, and the flight mode
+        untrusted until a heartbeat after that — however young the last sample is."""
+        self._update(outage_t_s=time.monotonic())
 
     def flight_mode(self, mode: Any) -> None:
         self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=time.monotonic())
@@ -380,9 +388,13 @@ class MavsdkLink:
         self._forwarding: Any = None
 
     def vanished_port(self) -> str | None:
-        """The serial device of ``link.url`` if its node is gone (USB unplugged), else None."""
+        """The serial device of ``link.url`` if its node is gone (USB unplugged), else None; a
+        vanished port is an outage (:meth:`VehicleCache.outage`) from the moment it is seen."""
         path = self._serial_path
-        return path if path is not None and not os.path.exists(path) else None
+        if path is None or os.path.exists(path):
+            return None
+        self.cache.outage()
+        return path
 
     async def reopen_serial(self) -> None:
         """Open ``link.url`` again after its device came back (USB re-plugged).
