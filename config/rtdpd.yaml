@@ -93,6 +93,12 @@ mission:                          # the transport logic (simulator and daemon al
   approach_kp: 1.0                # PX4: speed per metre left where that is below the planned stop (1/s)
   handback_drift_m: 0.1           # PX4: hold B until PX4's own hold would drift less than this (its integrator bleeds) ...
   handback_settle_max_s: 15.0     # ... but at most this long, then hand back anyway
+  learn_wind: false               # learn the along-track head wind in flight from the tilt (or PX4's WIND_COV) and
+                                  # plan with it; off: the environment section's wind only. The tilt reads any drag the
+                                  # model lacks as wind, so turn it on once the airframe's drag is right
+  wind_tau_s: 3.0                 # ... smoothing time constant of the learned wind
+  wind_step_mps: 0.5              # ... the planner's tables are rebuilt when it moves by this much
+  wind_max_mps: 15.0              # ... plausible magnitude; the estimate is capped there
   arrival_tolerance_m: 0.3        # at B when this close ...
   arrival_speed_mps: 0.2          # ... and this slow
   stale_after_s: 1.0              # no trustworthy position this long: the daemon commands PX4 Hold (30 samples at 30 Hz:

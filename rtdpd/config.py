@@ -266,6 +266,10 @@ class MissionConfig:
     approach_kp: float = _num(1.0, 0.05, 5.0, unit="1/s")
     handback_drift_m: float = _num(0.1, 0.01, 10.0, unit="m")
     handback_settle_max_s: float = _num(15.0, 0.0, 120.0, unit="s")
+    learn_wind: bool = False
+    wind_tau_s: float = _num(3.0, 0.1, 60.0, unit="s")
+    wind_step_mps: float = _num(0.5, 0.05, 5.0, unit="m/s")
+    wind_max_mps: float = _num(15.0, 0.5, 40.0, unit="m/s")
     arrival_tolerance_m: float = _num(0.3, 0.01, 10.0, unit="m")
     arrival_speed_mps: float = _num(0.2, 0.01, 5.0, unit="m/s")
     stale_after_s: float = _num(1.0, 0.05, 10.0, unit="s")

@@ -12,6 +12,7 @@ from rtdpd.mission.transport import (
     StepResult,
     TelemetryRejected,
     TransportMission,
+    WindLearned,
 )
 from rtdpd.mission.types import Sample, Setpoint
 
@@ -31,4 +32,5 @@ __all__ = [
     "TelemetryGuard",
     "TelemetryRejected",
     "TransportMission",
+    "WindLearned",
 ]

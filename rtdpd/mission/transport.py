@@ -26,6 +26,7 @@ from rtdpd.errors import InvalidArgument, PlanInfeasible
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
+from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
 
 
@@ -76,7 +77,18 @@ class TelemetryRejected:
     reason: str
 
 
-Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected
+@dataclass(frozen=True)
+class WindLearned:
+    """The learned head wind moved by a step: whoever owns the planner builds ``env``'s tables
+    (off the event loop) and hands it back with :meth:`TransportMission.set_environment`."""
+
+    t_s: float
+    headwind_mps: float
+    step_mps: float
+    env: Environment
+
+
+Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned
 
 
 @dataclass(frozen=True)
@@ -96,6 +108,7 @@ class MissionSettings:
     px4: Px4VelocityGains | None = None  # lead PX4's velocity loop (None: a vehicle that tracks its set-points)
     approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
     handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
+    wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -103,6 +116,8 @@ class MissionSettings:
         c = cfg.controller
         kind = cfg.sim.controller if controller is None else controller
         px4 = None
+        m = cfg.mission
+        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps) if m.learn_wind else None
         if kind == "px4":
             px4 = Px4VelocityGains(
                 p=cfg.px4.MPC_XY_VEL_P_ACC,
@@ -130,6 +145,7 @@ class MissionSettings:
             px4=px4,
             approach_kp=cfg.mission.approach_kp,
             handback_drift_m=cfg.mission.handback_drift_m,
+            wind=wind,
         )
 
 
@@ -190,6 +206,11 @@ class TransportMission:
         self.lead: Px4VelocityLead | None = None
         if settings.px4 is not None:
             self.lead = Px4VelocityLead(settings.px4, _drag_table(planner, env, settings.max_speed_mps))
+        self.wind: WindEstimator | None = None
+        if settings.wind is not None:
+            airspeed = AirspeedFromTilt(planner.model, env.air_density_kgm3)
+            self.wind = WindEstimator(settings.wind, airspeed, env.headwind_mps)
+        self._pending_env: Environment | None = None
 
     # ------------------------------------------------------------------ commands
 
@@ -204,6 +225,11 @@ class TransportMission:
         _check_lambda(lam)
         self.lam = lam
         self._rebase_pending = True
+
+    def set_environment(self, env: Environment) -> None:
+        """Fly in ``env`` (a learned wind) from the next replan on; its tables should exist
+        already (:meth:`Planner.tables`), or that replan builds them."""
+        self._pending_env = env
 
     @property
     def goal_ned(self) -> tuple[float, float, float] | None:
@@ -255,6 +281,11 @@ class TransportMission:
             self.start_ned = sample.position_ned_m
         if self._rebase_pending:
             self._rebase(sample, events)
+        if self.wind is not None and self.phase is not Phase.IDLE:
+            learned = self.wind.update(sample, self.unit)
+            if learned is not None:
+                env = Environment(self.env.interval_m, self.env.air_density_kgm3, learned)
+                events.append(WindLearned(sample.t_s, learned, self.wind.settings.step_mps, env))
         if self.phase in (Phase.TRANSPORT, Phase.FINAL, Phase.BRAKING):
             self._check_crossings(sample, events)
         sp = self._setpoint(sample, events)
@@ -336,7 +367,23 @@ class TransportMission:
         v0 = max(0.0, self._along_speed(sample))
         self._replan(sample, count, self.boundaries[count - 1], v0, events)
 
+    def _switch_environment(self, sample: Sample) -> None:
+        """Take the pending environment. The lead's bias had absorbed the old wind's drag
+        error; it is shifted by the model's drag change so the set-point does not jump."""
+        env, self._pending_env = self._pending_env, None
+        assert env is not None
+        lead = self.lead
+        if lead is not None:
+            v = self._along_speed(sample)
+            delta = lead.drag(v + env.headwind_mps) - lead.drag(v + self.env.headwind_mps)
+            lead.bias_ne[0] += delta * self.unit[0]
+            lead.bias_ne[1] += delta * self.unit[1]
+            lead.headwind_ne = (env.headwind_mps * self.unit[0], env.headwind_mps * self.unit[1])
+        self.env = env
+
     def _replan(self, sample: Sample, boundary: int, s_m: float, v0: float, events: list[Event]) -> None:
+        if self._pending_env is not None:
+            self._switch_environment(sample)
         remaining = self.distance_m - s_m
         try:
             result = self._plan(v0, remaining, self.lam, self.env)

@@ -7,11 +7,15 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Sample:
-    """One telemetry sample: time (s, monotonic), position and velocity in local NED (m, m/s)."""
+    """One telemetry sample: time (s, monotonic), position and velocity in local NED (m, m/s);
+    where the link has them, the attitude (roll, pitch, yaw in rad, NED, nose up positive) and
+    the autopilot's wind estimate (air velocity north, east in m/s): what wind learning reads."""
 
     t_s: float
     position_ned_m: tuple[float, float, float]
     velocity_ned_mps: tuple[float, float, float]
+    attitude_rad: tuple[float, float, float] | None = None
+    wind_ne_mps: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

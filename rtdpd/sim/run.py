@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from rtdpd.config import Config
 from rtdpd.errors import SimulationError
-from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission
+from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission, WindLearned
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim.control import make_control
@@ -61,6 +61,7 @@ class SimResult:
     decisions: list[tuple[float, float, float]] = field(default_factory=list)  # (t, s, v decided)
     plan_failures: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    winds_learned: list[tuple[float, float]] = field(default_factory=list)  # (t, head wind) announced
 
     def to_json(self) -> dict[str, float | int]:
         return {
@@ -85,6 +86,7 @@ def simulate_transport(
     payload_mass_kg: float | None = None,
     cruise_mps: float | None = None,
     progress: Callable[[float], None] | None = None,
+    world: Config | None = None,
 ) -> SimResult:
     """Fly A → B (B ``distance_m`` north of A) and return time, energy and the flight log.
 
@@ -93,7 +95,8 @@ def simulate_transport(
     ``sim.arrival_speed_mps``); ``SimulationError`` if that has not happened by
     ``sim.timeout_s``. ``progress`` is called with the fraction of the distance covered.
     With ``cruise_mps`` the vehicle flies the PX4-style constant-speed leg instead of the
-    RTDP (``lam`` is then ignored).
+    RTDP (``lam`` is then ignored). ``world`` is the config whose environment (wind) the
+    vehicle flies in, when it differs from what the mission is told (``cfg``).
     """
     wall = time.perf_counter()
     planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
@@ -106,7 +109,8 @@ def simulate_transport(
     sim = cfg.sim
     dt = sim.dt_s
     att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
-    veh = Multirotor(MultirotorParams.from_config(cfg, payload_mass_kg), Environment6Dof(cfg), dt, att_every * dt)
+    params = MultirotorParams.from_config(cfg, payload_mass_kg)
+    veh = Multirotor(params, Environment6Dof(world or cfg), dt, att_every * dt)
     ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
     mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
     log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))
@@ -123,6 +127,7 @@ def simulate_transport(
     rows: list[list[float]] = []
     decisions: list[tuple[float, float, float]] = []
     failures: list[str] = []
+    winds: list[tuple[float, float]] = []
     sweep_max = 0.0
     max_speed = 0.0
     arrived_t: float | None = None
@@ -135,7 +140,9 @@ def simulate_transport(
             if pending_goal is not None and t >= pending_goal.t_s:
                 mission.set_goal(pending_goal.goal_ne_m)
                 pending_goal = None
-            out = mission.step(Sample(t, veh.ned_position(), veh.ned_velocity()))
+            # The simulator's frame is x north / y west / z up (see the test vehicle's ATTITUDE).
+            attitude = (veh.s[6], -veh.s[7], -veh.s[8])
+            out = mission.step(Sample(t, veh.ned_position(), veh.ned_velocity(), attitude))
             setpoint = out.setpoint.velocity_ned_mps
             pos_sp = out.setpoint.position_ned_m or nan3
             yaw_sp = math.radians(out.setpoint.yaw_deg)
@@ -145,6 +152,9 @@ def simulate_transport(
                     decisions.append((t, ev.s_m, ev.result.decision_mps))
                 elif isinstance(ev, PlanFailed):
                     failures.append(ev.message)
+                elif isinstance(ev, WindLearned) and isinstance(mission, TransportMission):
+                    winds.append((t, ev.headwind_mps))
+                    mission.set_environment(ev.env)  # no event loop here: its next replan builds the tables
             if mission.phase is Phase.ARRIVED:
                 arrived_t = t
                 break
@@ -207,4 +217,5 @@ def simulate_transport(
         decisions=decisions,
         plan_failures=failures,
         wall_s=time.perf_counter() - wall,
+        winds_learned=winds,
     )

@@ -1,0 +1,121 @@
+"""Wind learned in flight: the estimator on synthetic samples, and the closed loop offline."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtdpd.config import Config, replace_in
+from rtdpd.errors import InvalidArgument
+from rtdpd.mission import Sample
+from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings, specific_force_ne
+from rtdpd.physics import air_density
+from rtdpd.planner import reduced_model
+from rtdpd.sim import simulate_transport
+
+CFG = Config()
+MODEL = reduced_model(CFG)
+RHO = float(air_density(CFG.environment.altitude_m))
+NORTH = (1.0, 0.0)
+
+
+def estimator(**kw: float) -> WindEstimator:
+    return WindEstimator(WindSettings(**kw), AirspeedFromTilt(MODEL, RHO))
+
+
+def steady(
+    est: WindEstimator, wind: float, speed: float, seconds: float, *, t0: float = 0.0, hz: float = 30.0
+) -> list[float]:
+    """Fly north at ``speed`` against ``wind`` for ``seconds`` at the model's steady tilt; the announcements."""
+    pitch = float(MODEL.pitch(0.0, speed + wind, RHO))  # nose down positive
+    out = []
+    for k in range(round(seconds * hz)):
+        t = t0 + k / hz
+        s = Sample(t, (speed * t, 0.0, -10.0), (speed, 0.0, 0.0), (0.0, -pitch, 0.0))
+        got = est.update(s, NORTH)
+        if got is not None:
+            out.append(got)
+    return out
+
+
+def test_steady_head_wind_is_recovered_and_announced_once() -> None:
+    est = estimator()
+    assert steady(est, 5.0, 8.0, 10.0) == [5.0]
+    assert est.estimate_mps == pytest.approx(5.0, abs=0.05)
+
+
+def test_track_east_with_the_nose_east_reads_the_pitch() -> None:
+    pitch = float(MODEL.pitch(0.0, 6.0 + 3.0, RHO))
+    est = estimator()
+    for k in range(300):
+        t = k / 30
+        est.update(Sample(t, (0.0, 6.0 * t, -10.0), (0.0, 6.0, 0.0), (0.0, -pitch, math.pi / 2)), (0.0, 1.0))
+    assert est.announced_mps == 3.0
+    # Nose north, flying east: the same force is a roll to the right.
+    fn, fe = specific_force_ne((pitch, 0.0, 0.0), MODEL.gravity_mps2)
+    assert fn == pytest.approx(0.0, abs=1e-9) and fe == pytest.approx(MODEL.gravity_mps2 * math.tan(pitch))
+
+
+def test_accelerations_are_gated() -> None:
+    est = estimator()
+    for k in range(300):  # accelerating at 2 m/s² with a tilt that would read as a storm
+        t = k / 30
+        est.update(Sample(t, (t * t, 0.0, -10.0), (2.0 * t, 0.0, 0.0), (0.0, -0.6, 0.0)), NORTH)
+    assert est.steady_s == 0.0 and est.estimate_mps is None and est.announced_mps == 0.0
+
+
+def test_a_gust_moves_the_estimate_little_and_announces_nothing() -> None:
+    est = estimator(tau_s=3.0)
+    assert steady(est, 5.0, 8.0, 10.0) == [5.0]
+    assert steady(est, 12.0, 8.0, 0.5, t0=10.0) == []  # a half-second gust of 12 m/s
+    assert est.estimate_mps is not None and est.estimate_mps < 5.0 + 0.375
+    assert steady(est, 5.0, 8.0, 5.0, t0=10.5) == []
+
+
+def test_announcements_are_stepped_with_hysteresis() -> None:
+    est = estimator(step_mps=0.5)
+    assert steady(est, 5.2, 8.0, 10.0) == [5.0]
+    assert steady(est, 5.3, 8.0, 10.0, t0=10.0) == []  # within the hysteresis of 5.0
+    assert steady(est, 5.6, 8.0, 20.0, t0=20.0) == [5.5]
+
+
+def test_implausible_winds_are_rejected_and_the_estimate_capped() -> None:
+    est = estimator(max_mps=10.0)
+    assert steady(est, 25.0, 2.0, 5.0) == []
+    assert est.rejected > 0 and est.estimate_mps is None
+    est = estimator(max_mps=10.0)
+    assert steady(est, 11.5, 2.0, 10.0) == [10.0]
+
+
+def test_the_autopilots_wind_is_used_without_attitude() -> None:
+    est = estimator()
+    for k in range(300):  # PX4 says the air moves south at 4 m/s: a 4 m/s head wind flying north
+        t = k / 30
+        est.update(Sample(t, (8.0 * t, 0.0, -10.0), (8.0, 0.0, 0.0), wind_ne_mps=(-4.0, 0.0)), NORTH)
+    assert est.announced_mps == 4.0
+
+
+def test_settings_are_checked() -> None:
+    with pytest.raises(InvalidArgument):
+        WindSettings(tau_s=0.0)
+
+
+WORLD = replace_in(CFG, "environment", wind_speed_mps=5.0)  # 5 m/s head wind at the flight height
+
+
+def test_closed_loop_learns_the_wind_and_saves_energy() -> None:
+    learn = replace_in(CFG, "mission", learn_wind=True)
+    blind = simulate_transport(CFG, 0.5, 100.0, world=WORLD)
+    learned = simulate_transport(learn, 0.5, 100.0, world=WORLD)
+    assert blind.winds_learned == []
+    assert learned.winds_learned and abs(learned.winds_learned[-1][1] - 5.0) <= 0.5
+    assert learned.energy_j < 0.95 * blind.energy_j
+    assert learned.final_error_m <= CFG.mission.arrival_tolerance_m
+
+
+def test_calm_air_learns_no_wind() -> None:
+    learn = replace_in(CFG, "mission", learn_wind=True)
+    calm = simulate_transport(CFG, 0.5, 60.0)
+    r = simulate_transport(learn, 0.5, 60.0)
+    assert r.winds_learned == [] and r.energy_j == calm.energy_j
