@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
+from fault_scenarios import TAKEOFF_M, Bench, until
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import InvalidArgument
@@ -12,7 +14,7 @@ from rtdpd.mission import Sample
 from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings, specific_force_ne
 from rtdpd.physics import air_density
 from rtdpd.planner import reduced_model
-from rtdpd.sim import simulate_transport
+from rtdpd.sim import Environment6Dof, simulate_transport
 
 CFG = Config()
 MODEL = reduced_model(CFG)
@@ -119,3 +121,19 @@ def test_calm_air_learns_no_wind() -> None:
     calm = simulate_transport(CFG, 0.5, 60.0)
     r = simulate_transport(learn, 0.5, 60.0)
     assert r.winds_learned == [] and r.energy_j == calm.energy_j
+
+
+async def test_daemon_learns_the_test_vehicles_wind(tmp_path: Path) -> None:
+    """The daemon's config knows no wind; the vehicle flies in 5 m/s (at 10 m): the learned
+    head wind is logged and close to the wind at the flight height."""
+    overrides = {"mission": {"learn_wind": True}}
+    async with Bench(tmp_path, overrides=overrides, vehicle_kw={"headwind_mps": 5.0}) as b:
+        await b.start((100.0, 0.0), 0.5)
+        await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
+        summary = b.daemon.last_summary
+        assert summary is not None and summary["outcome"] == "arrived", b.daemon.reason
+        learned = b.log.named("wind.learned")
+        assert learned and all(f["step_mps"] == 0.5 for f in learned)
+        truth = -Environment6Dof(b.cfg, 5.0).at(TAKEOFF_M)[1]  # air moving south: a head wind flying north
+        assert abs(learned[-1]["headwind_mps"] - truth) <= 1.0
+        assert b.log.named("wind.tables_failed") == [] and b.log.tracebacks == 0

@@ -60,6 +60,8 @@ _FINAL_RESULTS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "COMMAND_DENIED
                   "NO_SETPOINT_SET", "UNSUPPORTED", "INVALID_ARGUMENT", "PARAMETER_ERROR"}  # fmt: skip
 
 Log = Callable[..., None]
+#: Oldest attitude attached to a position sample (s): older says nothing of this sample's tilt.
+ATTITUDE_FRESH_S = 0.2
 
 
 def _quiet(event: str, **kw: Any) -> None:
@@ -121,6 +123,7 @@ class VehicleCache:
         self._snap = VehicleSnapshot(0.0, lost_after_s)
         self._on_sample = on_sample
         self.samples = 0
+        self._attitude: tuple[float, tuple[float, float, float]] | None = None  # (when, roll/pitch/yaw rad)
 
     def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
         with self._lock:
@@ -134,7 +137,9 @@ class VehicleCache:
     def position_velocity(self, pv: Any) -> None:
         now = time.monotonic()
         p, v = pv.position, pv.velocity
-        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s))
+        att = self._attitude
+        attitude = att[1] if att is not None and now - att[0] <= ATTITUDE_FRESH_S else None
+        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), attitude)
         with self._lock:
             old = self._snap
             fields: dict[str, Any] = {"sample": sample}
@@ -150,6 +155,13 @@ class VehicleCache:
         proves nothing, so the link is lost until new telemetry comes, and the flight mode
         untrusted until a heartbeat after that — however young the last sample is."""
         self._update(outage_t_s=time.monotonic())
+
+    def attitude_euler(self, e: Any) -> None:
+        """The newest attitude, attached to the next position sample (wind learning reads it)."""
+        self._attitude = (
+            time.monotonic(),
+            (math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)),
+        )
 
     def flight_mode(self, mode: Any) -> None:
         self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=time.monotonic())
@@ -564,6 +576,7 @@ class MavsdkLink:
             (tel.subscribe_in_air, tel.unsubscribe_in_air, cache.in_air),
             (tel.subscribe_position, tel.unsubscribe_position, cache.position),
             (tel.subscribe_battery, tel.unsubscribe_battery, cache.battery),
+            (tel.subscribe_attitude_euler, tel.unsubscribe_attitude_euler, cache.attitude_euler),
         ):
             handle = await self.call(sub, _drop_user_data(cb), what="subscribing to telemetry")
             self._subscriptions.append((unsub, handle))

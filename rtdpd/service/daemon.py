@@ -49,6 +49,7 @@ from rtdpd.mission import (
     StepResult,
     TelemetryRejected,
     TransportMission,
+    WindLearned,
 )
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
@@ -654,6 +655,8 @@ class Daemon:
             self.log("mission.failed", level="error", error=str(exc))
             self._request_end("abort", f"mission failed: {exc}")
         finally:
+            if run.wind_task is not None:
+                run.wind_task.cancel()
             executor.shutdown(wait=False, cancel_futures=True)
 
     async def _takeoff(self, run: MissionRun, altitude_m: float) -> None:
@@ -753,6 +756,12 @@ class Daemon:
                 run.pending_lambda = None
                 mission.set_lambda(lam)
                 self._log_row(f"lambda changed to {lam:g}")
+            env = run.pending_env
+            if env is not None:  # a learned wind whose tables now exist: flown from the next replan
+                run.pending_env = None
+                mission.set_environment(env)
+                if run.model_energy is not None:
+                    run.model_energy.headwind_mps = env.headwind_mps
             sample = await self.link.next_sample(stale)
             if sample is None:
                 continue  # the set-point loop acts on stale telemetry
@@ -786,6 +795,8 @@ class Daemon:
                 if run.rejected_samples == 1 or run.rejected_samples % 100 == 0:
                     self.log("telemetry.rejected", level="warning", field=ev.field, reason=ev.reason,
                              count=run.rejected_samples)  # fmt: skip
+            elif isinstance(ev, WindLearned):
+                self._wind_learned(run, ev)
             elif isinstance(ev, PlanFailed):
                 self.log("mission.plan_failed", level="warning", error=ev.message)
                 self._log_row(f"plan failed: {ev.message}")
@@ -797,6 +808,27 @@ class Daemon:
                 elif ev.new in (Phase.BRAKING, Phase.FAILED):
                     self.log("mission.braking" if ev.new is Phase.BRAKING else "mission.stopped",
                              level="warning", reason=ev.reason)  # fmt: skip
+
+    def _wind_learned(self, run: MissionRun, ev: WindLearned) -> None:
+        """Build the learned wind's tables in a worker thread (never on the loop); the mission
+        worker hands them to the mission once built, unless a newer wind was learned meanwhile."""
+        self.log("wind.learned", headwind_mps=ev.headwind_mps, step_mps=ev.step_mps)
+        self._log_row(f"wind learned: {ev.headwind_mps:+.1f} m/s head wind")
+        run.wanted_env = env = ev.env
+        planner, mission = self._planner, run.mission
+        assert planner is not None
+        remaining = max(mission.remaining_m, env.interval_m) if math.isfinite(mission.remaining_m) else env.interval_m
+
+        async def build() -> None:
+            try:
+                await asyncio.to_thread(planner.replan, 0.0, remaining, mission.lam, env)
+            except Exception as exc:  # the old environment keeps flying
+                self.log("wind.tables_failed", level="warning", headwind_mps=env.headwind_mps, error=str(exc))
+                return
+            if run.wanted_env is env:
+                run.pending_env = env
+
+        run.wind_task = asyncio.create_task(build(), name="wind-tables")
 
     # ------------------------------------------------------------------ set-point loop
 

@@ -119,6 +119,9 @@ class MissionRun:
     offboard_seen: bool = False  # a heartbeat has reported OFFBOARD since
     pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
     pending_lambda: float | None = None
+    pending_env: Any = None  # a learned wind's Environment whose tables are built, for the worker
+    wanted_env: Any = None  # the newest learned wind's Environment
+    wind_task: Any = None  # building the tables of wanted_env
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends

@@ -264,7 +264,11 @@ class TestVehicle:
         report_current: bool | None = None,
         seed: int = 0,
         record_track: bool = False,
+        headwind_mps: float | None = None,
     ) -> None:
+        """``headwind_mps`` replaces ``environment.wind_speed_mps`` for this vehicle alone (the
+        wind near the ground, from ``wind_from_deg``; negative: from the opposite side), so
+        the daemon's config can know a different wind than the one flown in."""
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
@@ -293,7 +297,8 @@ class TestVehicle:
         self.params = px4.default_params(cfg.px4)
         self.params["MAV_TYPE"].value = px4.MAV_TYPE_BY_ROTORS[cfg.airframe.rotor_count]
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
-        self._hex = Multirotor(MultirotorParams.from_config(cfg), Environment6Dof(cfg), cfg.sim.dt_s, 2 * cfg.sim.dt_s)
+        air = Environment6Dof(cfg, headwind_mps)
+        self._hex = Multirotor(MultirotorParams.from_config(cfg), air, cfg.sim.dt_s, 2 * cfg.sim.dt_s)
         self._hex.omega2 = [0.0] * self._hex.rotor_count
         hp = self._hex.p
         self._ctrl = Px4Control(self._gains(), hp.mass_kg, hp.max_total_thrust_n, (hp.ix, hp.iy, hp.iz))
