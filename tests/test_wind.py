@@ -10,10 +10,10 @@ from fault_scenarios import TAKEOFF_M, Bench, until
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import InvalidArgument
-from rtdpd.mission import Sample
+from rtdpd.mission import MissionSettings, Sample, TransportMission, WindLearned
 from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings, specific_force_ne
 from rtdpd.physics import air_density
-from rtdpd.planner import reduced_model
+from rtdpd.planner import Environment, Planner, environment_from_config, reduced_model
 from rtdpd.sim import Environment6Dof, simulate_transport
 
 CFG = Config()
@@ -116,6 +116,37 @@ def test_closed_loop_learns_the_wind_and_saves_energy() -> None:
     assert learned.final_error_m <= CFG.mission.arrival_tolerance_m
 
 
+def test_a_learned_environment_is_flown_from_the_next_replan_without_a_set_point_jump() -> None:
+    cfg = replace_in(CFG, "mission", learn_wind=True)
+    planner = Planner.from_config(cfg)
+    env = environment_from_config(cfg)
+    mission = TransportMission(planner, env, MissionSettings.from_config(cfg, "px4"), 0.5, (50.0, 0.0))
+    pitch = float(MODEL.pitch(0.0, 3.0 + 5.0, RHO))
+    events = []
+    for k in range(300):  # 3 m/s north against 5 m/s: steady, but for the plan's own commands
+        t = k / 30
+        out = mission.step(Sample(t, (3.0 * t, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, -pitch, 0.0)))
+        events += [e for e in out.events if isinstance(e, WindLearned)]
+        if events:
+            break
+    assert [e.headwind_mps for e in events] == [5.0] and mission.env is env
+    learned = events[0].env
+    assert learned == Environment(env.interval_m, env.air_density_kgm3, 5.0)
+    mission.set_environment(learned)
+    before = mission.step(Sample(t + 1 / 30, (3.0 * t + 0.1, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, -pitch, 0.0)))
+    assert mission.env is env  # not before the next boundary
+    replans = mission.replans
+    k = 1
+    while mission.replans == replans:
+        k += 1
+        s = Sample(t + k / 30, (3.0 * t + 0.1 * k, 0.0, 0.0), (3.0, 0.0, 0.0), (0.0, -pitch, 0.0))
+        out = mission.step(s)
+    assert mission.env is learned and mission.lead is not None
+    assert mission.lead.headwind_ne == (5.0, 0.0)
+    # The lead's bias took the model's drag change: the set-point moves by the new plan only.
+    assert abs(out.setpoint.velocity_ned_mps[0] - before.setpoint.velocity_ned_mps[0]) < 0.5  # 1.6 unshifted
+
+
 def test_calm_air_learns_no_wind() -> None:
     learn = replace_in(CFG, "mission", learn_wind=True)
     calm = simulate_transport(CFG, 0.5, 60.0)
@@ -123,17 +154,19 @@ def test_calm_air_learns_no_wind() -> None:
     assert r.winds_learned == [] and r.energy_j == calm.energy_j
 
 
-async def test_daemon_learns_the_test_vehicles_wind(tmp_path: Path) -> None:
-    """The daemon's config knows no wind; the vehicle flies in 5 m/s (at 10 m): the learned
-    head wind is logged and close to the wind at the flight height."""
+@pytest.mark.parametrize("source", ["tilt", "autopilot"])
+async def test_daemon_learns_the_test_vehicles_wind(tmp_path: Path, source: str) -> None:
+    """The daemon's config knows no wind; the vehicle flies in 5 m/s (at 10 m), reporting it in
+    WIND_COV or not: the learned head wind is logged and close to the wind at the flight height."""
     overrides = {"mission": {"learn_wind": True}}
-    async with Bench(tmp_path, overrides=overrides, vehicle_kw={"headwind_mps": 5.0}) as b:
+    kw = {"headwind_mps": 5.0, "wind_estimate": source == "autopilot"}
+    async with Bench(tmp_path, overrides=overrides, vehicle_kw=kw) as b:
         await b.start((100.0, 0.0), 0.5)
         await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
         summary = b.daemon.last_summary
         assert summary is not None and summary["outcome"] == "arrived", b.daemon.reason
         learned = b.log.named("wind.learned")
-        assert learned and all(f["step_mps"] == 0.5 for f in learned)
+        assert learned and all(f["step_mps"] == 0.5 and f["source"] == source for f in learned)
         truth = -Environment6Dof(b.cfg, 5.0).at(TAKEOFF_M)[1]  # air moving south: a head wind flying north
         assert abs(learned[-1]["headwind_mps"] - truth) <= 1.0
         assert b.log.named("wind.tables_failed") == [] and b.log.tracebacks == 0

@@ -62,6 +62,8 @@ _FINAL_RESULTS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "COMMAND_DENIED
 Log = Callable[..., None]
 #: Oldest attitude attached to a position sample (s): older says nothing of this sample's tilt.
 ATTITUDE_FRESH_S = 0.2
+#: Oldest autopilot wind estimate attached (s): PX4 sends WIND_COV at a few Hz, and wind is slow.
+WIND_FRESH_S = 3.0
 
 
 def _quiet(event: str, **kw: Any) -> None:
@@ -124,6 +126,7 @@ class VehicleCache:
         self._on_sample = on_sample
         self.samples = 0
         self._attitude: tuple[float, tuple[float, float, float]] | None = None  # (when, roll/pitch/yaw rad)
+        self._wind: tuple[float, tuple[float, float]] | None = None  # (when, air velocity N/E m/s)
 
     def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
         with self._lock:
@@ -139,7 +142,9 @@ class VehicleCache:
         p, v = pv.position, pv.velocity
         att = self._attitude
         attitude = att[1] if att is not None and now - att[0] <= ATTITUDE_FRESH_S else None
-        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), attitude)
+        w = self._wind
+        wind = w[1] if w is not None and now - w[0] <= WIND_FRESH_S else None
+        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), attitude, wind)
         with self._lock:
             old = self._snap
             fields: dict[str, Any] = {"sample": sample}
@@ -162,6 +167,12 @@ class VehicleCache:
             time.monotonic(),
             (math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)),
         )
+
+    def wind(self, w: Any) -> None:
+        """PX4's wind estimate (WIND_COV; sent only while its EKF2 estimates the wind)."""
+        x, y = float(w.wind_x_ned_m_s), float(w.wind_y_ned_m_s)
+        if math.isfinite(x) and math.isfinite(y):
+            self._wind = (time.monotonic(), (x, y))
 
     def flight_mode(self, mode: Any) -> None:
         self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=time.monotonic())
@@ -577,6 +588,7 @@ class MavsdkLink:
             (tel.subscribe_position, tel.unsubscribe_position, cache.position),
             (tel.subscribe_battery, tel.unsubscribe_battery, cache.battery),
             (tel.subscribe_attitude_euler, tel.unsubscribe_attitude_euler, cache.attitude_euler),
+            (tel.subscribe_wind, tel.unsubscribe_wind, cache.wind),
         ):
             handle = await self.call(sub, _drop_user_data(cb), what="subscribing to telemetry")
             self._subscriptions.append((unsub, handle))

@@ -86,6 +86,7 @@ class WindLearned:
     headwind_mps: float
     step_mps: float
     env: Environment
+    source: str = "tilt"  # "tilt" (attitude against the model) or "autopilot" (PX4's WIND_COV)
 
 
 Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned
@@ -285,7 +286,8 @@ class TransportMission:
             learned = self.wind.update(sample, self.unit)
             if learned is not None:
                 env = Environment(self.env.interval_m, self.env.air_density_kgm3, learned)
-                events.append(WindLearned(sample.t_s, learned, self.wind.settings.step_mps, env))
+                step = self.wind.settings.step_mps
+                events.append(WindLearned(sample.t_s, learned, step, env, self.wind.source or "tilt"))
         if self.phase in (Phase.TRANSPORT, Phase.FINAL, Phase.BRAKING):
             self._check_crossings(sample, events)
         sp = self._setpoint(sample, events)

@@ -92,6 +92,7 @@ class WindEstimator:
         self.estimate_mps: float | None = None  # the smoothed raw estimate
         self.steady_s = 0.0  # time of accepted samples so far
         self.rejected = 0
+        self.source: str | None = None  # what the last raw value came from: "autopilot" or "tilt"
         self._prev: tuple[float, float] | None = None  # (t, along speed) of the previous sample
         self._accel: float | None = None  # low-passed along-track acceleration (m/s²)
 
@@ -109,6 +110,7 @@ class WindEstimator:
         self._accel = accel
         if sample.wind_ne_mps is not None:  # the autopilot's estimate: air moving towards (N, E)
             w = sample.wind_ne_mps
+            self.source = "autopilot"
             return -(w[0] * unit_ne[0] + w[1] * unit_ne[1])
         if sample.attitude_rad is None or abs(accel) > STEADY_ACCEL_MPS2:
             return None
@@ -116,6 +118,7 @@ class WindEstimator:
         f_along = fn * unit_ne[0] + fe * unit_ne[1]
         if not math.isfinite(f_along):
             return None
+        self.source = "tilt"
         return self.airspeed(f_along - accel) - v_along
 
     def update(self, sample: Sample, unit_ne: tuple[float, float]) -> float | None:

@@ -812,7 +812,7 @@ class Daemon:
     def _wind_learned(self, run: MissionRun, ev: WindLearned) -> None:
         """Build the learned wind's tables in a worker thread (never on the loop); the mission
         worker hands them to the mission once built, unless a newer wind was learned meanwhile."""
-        self.log("wind.learned", headwind_mps=ev.headwind_mps, step_mps=ev.step_mps)
+        self.log("wind.learned", headwind_mps=ev.headwind_mps, step_mps=ev.step_mps, source=ev.source)
         self._log_row(f"wind learned: {ev.headwind_mps:+.1f} m/s head wind")
         run.wanted_env = env = ev.env
         planner, mission = self._planner, run.mission

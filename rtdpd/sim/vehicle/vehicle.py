@@ -101,6 +101,8 @@ GCS_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
 }
 HEARTBEAT_HZ = 1.0
+#: WIND_COV's rate (Hz) when the vehicle reports its wind like a PX4 whose EKF2 estimates it.
+WIND_COV_HZ = 2.0
 _POSITION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -265,10 +267,13 @@ class TestVehicle:
         seed: int = 0,
         record_track: bool = False,
         headwind_mps: float | None = None,
+        wind_estimate: bool = False,
     ) -> None:
         """``headwind_mps`` replaces ``environment.wind_speed_mps`` for this vehicle alone (the
         wind near the ground, from ``wind_from_deg``; negative: from the opposite side), so
-        the daemon's config can know a different wind than the one flown in."""
+        the daemon's config can know a different wind than the one flown in. With
+        ``wind_estimate`` it sends WIND_COV in flight, as a PX4 whose EKF2 estimates the wind
+        (drag or airspeed fusion) does: here the true air velocity at its height."""
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
@@ -284,7 +289,8 @@ class TestVehicle:
         else:
             self.link = OfflineLink() if address is None else VehicleLink(address, seed=seed)
         self.gcs_link: VehicleLink | None = None
-        self._ports = [_Port("offboard", self.link, DEFAULT_RATES_HZ)]
+        rates = DEFAULT_RATES_HZ | ({mavlink.MAVLINK_MSG_ID_WIND_COV: WIND_COV_HZ} if wind_estimate else {})
+        self._ports = [_Port("offboard", self.link, rates)]
         if gcs_address is not None:
             try:
                 self.gcs_link = VehicleLink(gcs_address, seed=seed + 1)
@@ -1014,6 +1020,12 @@ class TestVehicle:
                 int(r.lat_deg * 1e7), int(r.lon_deg * 1e7), int(r.alt_m * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
                 0.0, 0.0, 0.0,
             )  # fmt: skip
+        elif msg_id == mavlink.MAVLINK_MSG_ID_WIND_COV:
+            if self.landed or not self.healthy:
+                return None  # PX4's wind estimate exists in flight only
+            _, wx, wy = h.env.at(h.s[2])  # x north, y west
+            alt = self.cfg.environment.altitude_m + h.s[2]
+            mav_msg = mav.wind_cov_encode(int(self.sim_s * 1e6), wx, -wy, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
         elif msg_id in _POSITION_MESSAGES:
             pos = self._telemetry_position()
             if pos is None:
