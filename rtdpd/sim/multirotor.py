@@ -302,6 +302,11 @@ class Multirotor:
         self._w2_cmd = list(self._w2)
         self._constants = None
 
+    def set_params(self, params: MultirotorParams) -> None:
+        """Other mass or drag mid-flight (a payload dropped); the rotor layout stays."""
+        self.p = params
+        self._constants = None
+
     def apply_wrench(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> None:
         """Command the rotor speeds that produce this total thrust and these body torques.
 

@@ -58,6 +58,7 @@ serial link slows its streams by PX4's rate multiplier and sheds bursts, see :cl
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import threading
@@ -407,6 +408,20 @@ class TestVehicle:
         with self._lock:
             self.link = SerialLink(old.endpoint)
             self._ports[0].link = self.link
+
+    @property
+    def payload_attached(self) -> bool:
+        """Whether the 6-DOF vehicle still carries the payload's mass and drag."""
+        with self._lock:
+            return self._hex.p.payload_cd_area > 0.0 or self._hex.p.mass_kg > self.cfg.airframe.mass_kg
+
+    def drop_payload(self) -> None:
+        """The payload falls away (the EPM let go): its mass and drag leave the dynamics at once;
+        PX4's hover-thrust estimator (MPC_USE_HTE) is taken as converged on the new mass."""
+        with self._lock:
+            hp = dataclasses.replace(self._hex.p, mass_kg=self.cfg.airframe.mass_kg, payload_cd_area=0.0)
+            self._hex.set_params(hp)
+            self._ctrl.mass_kg = hp.mass_kg
 
     def mode_change_from_gcs(self, mode: Mode) -> int:
         """A ground station's (or pilot's) MAV_CMD_DO_SET_MODE to ``mode``, taken through the same handler as
