@@ -666,7 +666,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         description="Start a transport from here to B at the given λ.",
         epilog="examples:\n"
         "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --alt 10\n"
-        "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock",
+        "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock\n"
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land",
     )
     start.add_argument(
         "--lambda",
@@ -703,7 +704,24 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         action="store_true",
         help="release the payload at B (default: keep it; needs gripper.backend)",
     )
-    start.add_argument("--land", action="store_true", help="land at B (default: hand back to PX4 in Hold)")
+    start.add_argument(
+        "--land",
+        action="store_true",
+        help="land at the end: at B, or at A with --return (default: hand back to PX4 in Hold)",
+    )
+    start.add_argument(
+        "--return",
+        dest="return_home",
+        action="store_true",
+        help="fly back to A after B, replanned without the payload once it was released (default: stay at B)",
+    )
+    start.add_argument(
+        "--lambda-return",
+        dest="lambda_return",
+        type=_number("--lambda-return", 0.0, 1.0),
+        metavar="L",
+        help="λ of the return leg in [0, 1] (default: the outbound leg's λ; needs --return)",
+    )
     goal = msub.add_parser(
         "goal",
         help="move the goal mid-flight (metres north,east of the mission start)",
@@ -870,6 +888,10 @@ def _run_mission(args: argparse.Namespace) -> int:
             payload["alt"] = args.alt
         for flag in ("takeoff", "release_at_goal", "land"):
             payload[flag] = bool(getattr(args, flag))
+        if args.return_home:
+            payload["return"] = True
+        if args.lambda_return is not None:
+            payload["lambda_return"] = args.lambda_return
         reply = _ask(args, payload)
         said = f"mission started ({reply.get('state')})"
     elif args.mission_cmd == "goal":

@@ -59,11 +59,13 @@ COLUMNS: tuple[str, ...] = (
     "battery_pct",
     "utc",
     "autopilot_time_s",
+    "leg",
 )
 """Columns in file order. New ones are appended, so older logs (fewer columns) still read;
 ``read_flight_log`` gives a missing column as all None. ``t_s`` counts from the mission's
 acceptance (take-off and landing included); ``utc`` is ISO 8601 with milliseconds; and
-``autopilot_time_s`` is PX4's boot clock (the time base of its ULog), see :class:`AutopilotClock`."""
+``autopilot_time_s`` is PX4's boot clock (the time base of its ULog), see :class:`AutopilotClock`;
+``leg`` is ``outbound`` or ``return`` (``--return``) from the transport on, empty during take-off."""
 
 
 def utc_iso(epoch_s: float | None = None) -> str:
@@ -441,4 +443,4 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
     return out
 
 
-_TEXT_COLUMNS = frozenset({"phase", "event", "utc"})
+_TEXT_COLUMNS = frozenset({"phase", "event", "utc", "leg"})

@@ -4,7 +4,7 @@ Requests are objects with a ``cmd``; every field is validated before anything ha
 a bad request gets ``{"ok": false, "error": "..."}`` naming the field, changing nothing.
 
     {"cmd": "mission.start", "lambda": 0.7, "goal": [250, 0], "alt": 10, "takeoff": true,
-     "release_at_goal": false, "land": false}
+     "release_at_goal": false, "land": false, "return": false, "lambda_return": 0.9}
     {"cmd": "mission.goal", "goal": [300, 20]}      {"cmd": "mission.lambda", "lambda": 0.5}
     {"cmd": "mission.abort"}    {"cmd": "status"}    {"cmd": "gripper", "action": "release"}
 
@@ -211,7 +211,8 @@ def _flag(req: dict[str, Any], key: str) -> bool:
 
 
 _KEYS = {
-    "mission.start": {"cmd", "lambda", "goal", "goal_gps", "alt", "takeoff", "release_at_goal", "land"},
+    "mission.start": {"cmd", "lambda", "goal", "goal_gps", "alt", "takeoff", "release_at_goal", "land"}
+    | {"return", "lambda_return"},
     "mission.goal": {"cmd", "goal", "goal_gps"},
     "mission.lambda": {"cmd", "lambda"},
     "mission.abort": {"cmd"},
@@ -281,7 +282,11 @@ async def handle_request(
                 takeoff=_flag(req, "takeoff"),
                 release_at_goal=_flag(req, "release_at_goal"),
                 land=_flag(req, "land"),
+                return_home=_flag(req, "return"),
+                lambda_return=_number(req, "lambda_return", 0.0, 1.0) if "lambda_return" in req else None,
             )
+            if mreq.lambda_return is not None and not mreq.return_home:
+                raise RequestError("'lambda_return' needs 'return': true (it is the return leg's λ)")
             await ready()
             daemon.start_mission(mreq)
             return {"ok": True, "state": daemon.state.value}

@@ -31,7 +31,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from rtdpd.config import Config
+from rtdpd.config import Config, replace_in
 from rtdpd.errors import DeviceError, GripperError, LinkError, MissionRefused, RtdpdError
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.flightlog import AutopilotClock, FlightLog, new_log_name, utc_iso
@@ -54,7 +54,16 @@ from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.ground import tee
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
-from rtdpd.service.summary import ENERGY_KEYS, MissionRequest, MissionRun, ModelEnergy, build_summary, energy_figures
+from rtdpd.service.summary import (
+    ENERGY_KEYS,
+    Leg,
+    MissionRequest,
+    MissionRun,
+    ModelEnergy,
+    build_summary,
+    energy_figures,
+    leg_figures,
+)
 from rtdpd.service.watchdog import Beats, Watchdog
 
 __all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
@@ -65,6 +74,10 @@ Log = Callable[..., None]
 #: controlled hover); never Land, Return, Mission or another controller's Offboard.
 _START_MODES = frozenset({"HOLD", "POSCTL", "ALTCTL", "READY", "MANUAL", "STABILIZED"})
 
+
+#: States whose energy is counted, measured and predicted alike: the transport and the hover at
+#: its goal (the EPM's release there included).
+_COUNTED = frozenset({State.TRANSPORT, State.FINAL, State.AT_GOAL, State.RELEASING})
 
 #: After PX4 acknowledged OFFBOARD, heartbeats this old may still show the mode before it
 #: (MAVSDK's own offboard plugin waits as long before it believes one).
@@ -255,6 +268,9 @@ class Daemon:
             raise MissionRefused(f"lambda must be within [0, 1], got {req.lam!r}")
         if not all(math.isfinite(g) for g in req.goal_ne_m):
             raise MissionRefused(f"goal must be finite metres north, east; got {req.goal_ne_m!r}")
+        lr = req.lambda_return
+        if lr is not None and not (req.return_home and math.isfinite(lr) and 0.0 <= lr <= 1.0):
+            raise MissionRefused(f"lambda_return must be within [0, 1] and needs return; got {lr!r}")
         dist = math.hypot(*req.goal_ne_m)
         if dist < cfg.mission.arrival_tolerance_m:
             raise MissionRefused("goal is where the vehicle already is")
@@ -443,6 +459,8 @@ class Daemon:
             out["eta_s"] = round(m.remaining_m / speed, 1) if moving else None
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
+        if run is not None and run.leg is not None and self.sm.active:
+            out["leg"] = run.leg.name
         if run is not None:
             # An ended mission's figures are its summary's: the clock must not keep running on them.
             energy = energy_figures(run) if run.summary is None else {k: run.summary.get(k) for k in ENERGY_KEYS}
@@ -504,6 +522,7 @@ class Daemon:
         the summary file is written then."""
         if run.summary is not None:
             return
+        self._end_leg(run)
         snap = self.link.snapshot()
         summary = build_summary(run, self.cfg, battery_pct=snap.battery_pct, log_error=self.log_error)
         run.summary = summary
@@ -619,24 +638,26 @@ class Daemon:
                 # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
                 # seconds to say so. The mode watch judges from then on (see _watch_mode).
                 run.offboard_acked_s = run.transport_s = time.monotonic()
+                self._begin_leg(run, "outbound", mission, payload=cfg.payload.attached)
                 self.sm.to(State.TRANSPORT, "offboard started")
                 await worker
             finally:
                 worker.cancel()
-            while True:
-                run.arrived = True
-                self.sm.to(State.AT_GOAL, f"within {mission.remaining_m:.2f} m of B")
-                if run.pending_goal is None:
-                    break
-                run.arrived = False
-                self.sm.to(State.TRANSPORT, "goal changed at B")
-                await self._mission_worker(run)
+            await self._at_goal(run, "B")
             holding = asyncio.create_task(self._hold_at_goal(run), name="hold-at-goal")
+            back: TransportMission | None = None
             try:
-                if not await self._release_and_settle(run, req):
+                if not await self._release(run, req):
                     return
+                await self._settle(run)
+                if req.return_home:
+                    back = await self._prepare_return(run, req)
             finally:
                 holding.cancel()
+            await asyncio.wait({holding})  # no step of the outbound mission after this
+            if back is not None:
+                await self._fly_return(run, back)
+            self._end_leg(run)
             self.sm.to(State.HANDBACK, "land" if req.land else "hold")
             t0 = time.monotonic()
             if req.land:
@@ -645,7 +666,10 @@ class Daemon:
                 await self.link.command("Hold", self.link.action.hold, done=lambda s: s.reports("HOLD", t0))
             self.setpoint = None
             stream.silence()
-            run.outcome = "arrived" if run.released is not False else "arrived, not released"
+            if run.released is False:
+                run.outcome = "arrived, not released: returned with the payload"
+            else:
+                run.outcome = "arrived"
             await self._finish(run, landing=req.land)  # idle once the summary is made, not before
             self.sm.to(State.IDLE, "mission complete")
         except asyncio.CancelledError:
@@ -680,11 +704,12 @@ class Daemon:
                 raise LinkError(f"take-off to {altitude_m:g} m did not complete in {deadline - run.accepted_s:.0f} s")
             await asyncio.sleep(0.1)
 
-    async def _step(self, run: MissionRun, sample: Sample) -> StepResult:
+    async def _step(self, run: MissionRun, sample: Sample, mission: TransportMission | None = None) -> StepResult:
+        """One sample through ``mission`` (the run's current one by default) on the mission's executor."""
         loop = asyncio.get_running_loop()
         self._busy_since = time.monotonic()
         try:
-            return await loop.run_in_executor(run.executor, run.mission.step, sample)
+            return await loop.run_in_executor(run.executor, (mission or run.mission).step, sample)
         finally:
             self._busy_since = None
 
@@ -706,29 +731,65 @@ class Daemon:
         except Exception as exc:  # the last set-point stays; the settle wait is bounded
             self.log("mission.hold_failed", level="warning", error=str(exc))
 
-    async def _release_and_settle(self, run: MissionRun, req: MissionRequest) -> bool:
-        """At B: release the payload if asked, then wait (bounded) until PX4 can hold B itself.
-        False when the mission was ended instead (a failed release)."""
+    async def _at_goal(self, run: MissionRun, where: str) -> None:
+        """Arrived at the leg's goal; a goal changed meanwhile flies on from here."""
+        while True:
+            run.arrived = True
+            leg = run.leg
+            if leg is not None:
+                leg.arrived_s = time.monotonic()
+            self.sm.to(State.AT_GOAL, f"within {run.mission.remaining_m:.2f} m of {where}")
+            if run.pending_goal is None:
+                return
+            run.arrived = False
+            self.sm.to(State.TRANSPORT, f"goal changed at {where}")
+            await self._mission_worker(run)
+
+    async def _release(self, run: MissionRun, req: MissionRequest) -> bool:
+        """At B: release the payload if asked (waiting the EPM's settle time). False when the
+        mission was ended instead: a failed release without ``--return`` holds at B; with it the
+        vehicle comes home with the payload (and its model), and says so."""
         cfg = self.cfg
-        if req.release_at_goal:
-            self.sm.to(State.RELEASING, "release at goal")
-            try:
-                async with asyncio.timeout(cfg.gripper.reply_timeout_s + 2.0):
-                    result = await self.gripper.release()
-            except (DeviceError, TimeoutError) as exc:
-                run.released = False
-                run.outcome = None
-                self.log("gripper.release_failed", level="error", backend=cfg.gripper.backend,
-                         error=str(exc) or "no answer", remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
-                self._request_end("abort", f"arrived, not released: {exc or 'no answer'}")
-                return False
-            run.released = True
-            self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
-                     remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
-            await asyncio.sleep(result.settle_s)
+        if not req.release_at_goal:
+            return True
+        leg = run.leg
+        self.sm.to(State.RELEASING, "release at goal")
+        try:
+            async with asyncio.timeout(cfg.gripper.reply_timeout_s + 2.0):
+                result = await self.gripper.release()
+        except (DeviceError, TimeoutError) as exc:
+            run.released = False
+            if leg is not None:
+                leg.released = False
+            why = str(exc) or "no answer"
+            if req.return_home:
+                note = "not released: returning with the payload"
+                if leg is not None:
+                    leg.note = note
+                self.log("gripper.release_failed", level="error", backend=cfg.gripper.backend, error=why,
+                         remaining_m=_rounded(run.mission.remaining_m), note=note)  # fmt: skip
+                self._log_row(f"release failed: {why}; {note}")
+                return True
+            run.outcome = None
+            self.log("gripper.release_failed", level="error", backend=cfg.gripper.backend,
+                     error=why, remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
+            self._request_end("abort", f"arrived, not released: {why}")
+            return False
+        run.released = True
+        if leg is not None:
+            leg.released = True
+        self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
+                 remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
+        self._log_row(f"released: {result.reply}; waiting {result.settle_s:g} s for the EPM")
+        await asyncio.sleep(result.settle_s)
+        return True
+
+    async def _settle(self, run: MissionRun) -> None:
+        """Wait (bounded) until PX4 can hold the goal itself: before the hand-back, and before
+        the return leg, whose PX4 lead starts from a bled integrator."""
         mission: TransportMission = run.mission
         t0 = time.monotonic()
-        while not mission.handback_ready and time.monotonic() - t0 < cfg.mission.handback_settle_max_s:
+        while not mission.handback_ready and time.monotonic() - t0 < self.cfg.mission.handback_settle_max_s:
             await asyncio.sleep(0.1)
         drift = mission.lead.handback_drift_m() if mission.lead is not None else 0.0
         self.log(
@@ -737,7 +798,81 @@ class Daemon:
             waited_s=round(time.monotonic() - t0, 2),
             px4_hold_drift_m=round(drift, 3),
         )
-        return True
+
+    async def _prepare_return(self, run: MissionRun, req: MissionRequest) -> TransportMission:
+        """The return leg's mission, from B to A: without the payload's mass and drag once it was
+        released (the payload's model otherwise), its tables built in a thread of their own while
+        the vehicle holds B (the hold keeps stepping on the mission's executor)."""
+        out: TransportMission = run.mission
+        keep = self.cfg.payload.attached and run.released is not True
+        planner, env = self._planner, self._env
+        if not keep:
+            free = replace_in(self.cfg, "payload", attached=False)
+            planner, env = Planner.from_config(free), environment_from_config(free)
+        assert planner is not None and out.start_ned is not None
+        lam = req.lambda_return if req.lambda_return is not None else out.lam
+        here = out.guard.last_good or self.link.sample
+        dist = math.hypot(here.position_ned_m[0] - out.start_ned[0], here.position_ned_m[1] - out.start_ned[1]) if (
+            here is not None) else 0.0  # fmt: skip
+        self.log("leg.preparing", leg="return", lam=lam, payload=keep, mass_kg=round(planner.model.mass_kg, 4),
+                 distance_m=round(dist, 2))  # fmt: skip
+        if dist > self.cfg.mission.arrival_tolerance_m:
+            try:
+                async with asyncio.timeout(10.0):
+                    await asyncio.to_thread(planner.replan, 0.0, dist, lam, env)
+            except TimeoutError:
+                raise MissionFailed("building the return leg's tables took more than 10 s") from None
+        back = TransportMission(planner, env, self._settings, lam, (0.0, 0.0), plan_fn=self._plan_fn)
+        back.start_ned = out.start_ned  # goals stay metres from A, as on the outbound leg
+        return back
+
+    async def _fly_return(self, run: MissionRun, back: TransportMission) -> None:
+        """B → A on the stream that already flies (PX4 stays in OFFBOARD), then hold A until settled."""
+        sample = self.link.sample
+        if sample is None or time.monotonic() - sample.t_s > 0.5 * self.cfg.mission.stale_after_s:
+            sample = await self.link.next_sample(2.0)
+        if sample is None:
+            raise LinkError("no position telemetry: cannot start the return leg")
+        first = await self._step(run, sample, back)
+        if back.guard.last_good is None:
+            raise LinkError(f"position telemetry cannot be trusted: {back.guard.last_rejection}")
+        self._end_leg(run)
+        run.mission = back
+        self.setpoint = first.setpoint
+        if run.model_energy is not None:
+            run.model_energy.use(back.planner.model, back.env.air_density_kgm3, back.env.headwind_mps)
+        payload = self.cfg.payload.attached and run.released is not True
+        run.arrived = False
+        self._begin_leg(run, "return", back, payload=payload)
+        what = "with the payload" if payload else "without the payload"
+        self.sm.to(State.TRANSPORT, f"return leg to A: λ {back.lam:g}, {what}")
+        await self._mission_worker(run)
+        await self._at_goal(run, "A")
+        holding = asyncio.create_task(self._hold_at_goal(run), name="hold-at-A")
+        try:
+            await self._settle(run)
+        finally:
+            holding.cancel()
+        await asyncio.wait({holding})
+
+    def _begin_leg(self, run: MissionRun, name: str, mission: TransportMission, *, payload: bool) -> None:
+        mass = mission.planner.model.mass_kg
+        run.legs.append(Leg.begin(run, name, mission, payload=payload, mass_kg=mass))
+        self.log("leg.start", leg=name, lam=mission.lam, payload=payload, mass_kg=round(mass, 4))
+        self._log_row(f"leg.start: {name}, λ {mission.lam:g}, {'with' if payload else 'without'} the payload, "
+                      f"model {mass:.3f} kg")  # fmt: skip
+
+    def _end_leg(self, run: MissionRun) -> None:
+        """Freeze the current leg's figures (once) and say so in the journal and the flight log."""
+        leg = run.leg
+        if leg is None or leg.ended_s is not None:
+            return
+        leg.end(run)
+        fig = leg_figures(run, leg)
+        self.log("leg.end", **{k: v for k, v in fig.items() if v is not None})
+        energy = fig["energy_measured_j"] if fig["energy_measured_j"] is not None else fig["energy_predicted_j"]
+        self._log_row(f"leg.end: {leg.name}, {fig['time_s']:.1f} s, "
+                      + (f"{energy / 1000.0:.2f} kJ" if energy is not None else "energy unknown"))  # fmt: skip
 
     async def _mission_worker(self, run: MissionRun) -> None:
         mission: TransportMission = run.mission
@@ -832,7 +967,7 @@ class Daemon:
         if state in STREAMING and run.mission is not None and run.outcome is None:
             self._check_telemetry(run, snap, now)
         latest = self._power.fresh(now) if self._power is not None else None
-        if state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+        if state in _COUNTED:
             if latest is not None:
                 run.energy.add(latest)
             good = run.mission.guard.last_good if run.mission is not None else None
@@ -980,11 +1115,13 @@ class Daemon:
         row["battery_pct"] = self.link.snapshot().battery_pct
         me = run.model_energy
         if me is not None and me.covered_s > 0:
-            if run.summary is None and self.sm.state in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
+            if run.summary is None and self.sm.state in _COUNTED:
                 row["predicted_power_w"] = me.power_w  # only where it is integrated, as the measurement
             row["predicted_energy_j"] = me.energy_j
         if m is not None:
             row["lambda"] = m.lam
+        if run.leg is not None:
+            row["leg"] = run.leg.name
         if event is not None:
             row["event"] = event
         row.update(extra)

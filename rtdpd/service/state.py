@@ -11,6 +11,7 @@ allow is a bug; it is refused and logged at error level rather than flying on co
                    ▲                                                                      │  ▲
                    │            ◄──────────── goal changed ───────────────────────────────┘  │
                    └── handing back ◄── releasing payload ◄──────────────────────────────────┘
+    hover at B / releasing payload ─► transport (the return leg to A, --return) ─► ... ─► hover at B (A)
     any flying state ─► aborted (the daemon commanded Hold)  |  handed over (PX4 or a pilot took over)
 """
 
@@ -55,7 +56,7 @@ _ALLOWED: dict[State, set[State]] = {
     State.TRANSPORT: {State.FINAL, State.AT_GOAL} | _ENDS,
     State.FINAL: {State.TRANSPORT, State.AT_GOAL} | _ENDS,
     State.AT_GOAL: {State.TRANSPORT, State.RELEASING, State.HANDBACK} | _ENDS,
-    State.RELEASING: {State.HANDBACK} | _ENDS,
+    State.RELEASING: {State.HANDBACK, State.TRANSPORT} | _ENDS,  # transport: the return leg
     State.HANDBACK: {State.IDLE} | _ENDS,
     State.ABORTED: {State.TAKEOFF, State.STARTING},
     State.HANDED_OVER: {State.TAKEOFF, State.STARTING},

@@ -28,6 +28,8 @@ class MissionRequest:
     takeoff: bool = False
     release_at_goal: bool = False
     land: bool = False
+    return_home: bool = False  # fly back to A after B (a second leg, replanned without a released payload)
+    lambda_return: float | None = None  # λ of the return leg (None: ``lam``)
 
 
 def gap_stats(times: list[float]) -> dict[str, float]:
@@ -95,6 +97,78 @@ class ModelEnergy:
             self.covered_s += t_s - last_t
         self._last_t, self.power_w = t_s, p
 
+    def use(self, model: ReducedModel, rho_kgm3: float, headwind_mps: float) -> None:
+        """Go on integrating with another model: the return leg flies without the released payload."""
+        self.model, self.rho_kgm3, self.headwind_mps = model, rho_kgm3, headwind_mps
+
+
+@dataclass
+class Leg:
+    """One leg of a mission (``outbound`` A→B, ``return`` B→A): its mission and where the mission's
+    energy counters stood when it began and ended, so each leg reports its own share."""
+
+    name: str
+    mission: Any  # its TransportMission
+    payload: bool  # the leg's model carries the payload
+    mass_kg: float  # the planner model's mass for this leg
+    started_s: float  # monotonic: its transport began
+    measured0: tuple[float, float]  # (energy J, covered s) of the measured counter at the start
+    predicted0: tuple[float, float]  # the same of the model's counter
+    arrived_s: float | None = None  # first within tolerance of its goal
+    ended_s: float | None = None
+    measured1: tuple[float, float] | None = None
+    predicted1: tuple[float, float] | None = None
+    released: bool | None = None  # outbound: the release at B (None: not asked)
+    note: str | None = None
+
+    @classmethod
+    def begin(cls, run: MissionRun, name: str, mission: Any, *, payload: bool, mass_kg: float) -> Leg:
+        """A leg that starts now, from where the mission's counters stand."""
+        return cls(name, mission, payload, mass_kg, time.monotonic(), _counter(run.energy), _counter(run.model_energy))
+
+    def end(self, run: MissionRun, now: float | None = None) -> None:
+        """Freeze this leg's figures (once): the next leg, the hand-back or the summary."""
+        if self.ended_s is not None:
+            return
+        self.ended_s = time.monotonic() if now is None else now
+        self.measured1 = _counter(run.energy)
+        self.predicted1 = _counter(run.model_energy)
+
+
+def _counter(c: Any) -> tuple[float, float]:
+    return (c.energy_j, c.covered_s) if c is not None else (0.0, 0.0)
+
+
+def leg_figures(run: MissionRun, leg: Leg, now: float | None = None) -> dict[str, Any]:
+    """A leg's summary: its own time (its transport to its end, hover at its goal included, as
+    the whole mission's ``time_s``), λ, and the energy counted within it — measured under the
+    rule of :func:`energy_figures` (the sensor covered nearly all of it), predicted by its model."""
+    now = time.monotonic() if now is None else now
+    end = leg.ended_s if leg.ended_s is not None else now
+    m1 = leg.measured1 if leg.measured1 is not None else _counter(run.energy)
+    p1 = leg.predicted1 if leg.predicted1 is not None else _counter(run.model_energy)
+    t = max(0.0, end - leg.started_s)
+    measured_j, measured_s = m1[0] - leg.measured0[0], m1[1] - leg.measured0[1]
+    predicted_j, predicted_s = p1[0] - leg.predicted0[0], p1[1] - leg.predicted0[1]
+    measured_ok = t > 0 and measured_s >= 0.9 * t
+    m = leg.mission
+    rem = m.remaining_m if m is not None else math.nan
+    return {
+        "leg": leg.name,
+        "lambda": m.lam if m is not None else None,
+        "time_s": round(t, 3),
+        "arrived_after_s": round(leg.arrived_s - leg.started_s, 3) if leg.arrived_s is not None else None,
+        "energy_measured_j": round(measured_j, 1) if measured_ok else None,
+        "energy_predicted_j": round(predicted_j, 1) if predicted_s > 0 else None,
+        "payload": leg.payload,
+        "mass_kg": round(leg.mass_kg, 4),
+        "released": leg.released,
+        "goal_ne_m": list(m.goal_rel) if m is not None else None,
+        "remaining_m": round(rem, 3) if math.isfinite(rem) else None,
+        "replans": sum(leg.mission.replans for leg in run.legs) if run.legs else (m.replans if m is not None else 0),
+        "note": leg.note,
+    }
+
 
 @dataclass
 class MissionRun:
@@ -123,6 +197,12 @@ class MissionRun:
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
     summary: dict[str, Any] | None = None
+    legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
+
+    @property
+    def leg(self) -> Leg | None:
+        """The leg flying now (the last one begun)."""
+        return self.legs[-1] if self.legs else None
 
 
 #: The energy fields of a summary and of the live status (see energy_figures).
@@ -159,6 +239,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
     t = now - run.transport_s if run.transport_s is not None else 0.0
     energy = energy_figures(run, now)
     req = run.request
+    first = run.legs[0].mission if run.legs else m  # B and λ are the outbound leg's
     sends = run.stream.send_times if run.stream is not None else []
     summary: dict[str, Any] = {
         "outcome": run.outcome or "unknown",
@@ -166,10 +247,10 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "released": run.released,
         "time_s": round(t, 3),
         "mission_s": round(now - run.accepted_s, 3),
-        "lambda": m.lam if m is not None else req.lam,
-        "goal_ne_m": list(m.goal_rel if m is not None else req.goal_ne_m),
+        "lambda": first.lam if first is not None else req.lam,
+        "goal_ne_m": list(first.goal_rel if first is not None else req.goal_ne_m),
         "remaining_m": round(m.remaining_m, 3) if m is not None and math.isfinite(m.remaining_m) else None,
-        "replans": m.replans if m is not None else 0,
+        "replans": sum(leg.mission.replans for leg in run.legs) if run.legs else (m.replans if m is not None else 0),
         "energy_measured_j": energy["energy_measured_j"],
         "energy_predicted_j": energy["energy_predicted_j"],
         "energy_planned_j": energy["energy_planned_j"],
@@ -189,7 +270,10 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
             "takeoff": req.takeoff,
             "land": req.land,
             "release_at_goal": req.release_at_goal,
+            "return": req.return_home,
+            "lambda_return": req.lambda_return,
         },
+        "legs": [leg_figures(run, leg, now) for leg in run.legs],
     }
     summary["energy_j"] = energy["energy_j"]
     return summary
