@@ -1,0 +1,105 @@
+"""A delivery with its return leg (issue 11, item 4), end to end: the test vehicle, the real
+MAVSDK, the serial gripper on a pty (the simulated EPM drops the payload from the vehicle when
+it lets go), the CLI over the control socket."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from pathlib import Path
+
+import pytest
+from fault_scenarios import Bench, until
+
+from rtdpd.cli import main
+from rtdpd.io.flightlog import read_flight_log
+from rtdpd.service.daemon import State
+from rtdpd.sim.epm import SimulatedEpm
+from rtdpd.sim.vehicle import Mode
+
+PAYLOAD_KG = 0.586  # Table 1's cube
+
+
+async def cli(b: Bench, *args: str) -> int:
+    return await asyncio.to_thread(main, [*args[:1], "--socket", b.socket, *args[1:]])
+
+
+def _index(events: list[str], prefix: str) -> int:
+    return next(i for i, e in enumerate(events) if e.startswith(prefix))
+
+
+async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(tmp_path: Path) -> None:
+    port = tmp_path / "ttyACM0"
+    gripper = {"backend": "serial", "port": str(port), "reply_timeout_s": 0.5, "reopen_interval_s": 0.0}
+    b = Bench(tmp_path, overrides={"gripper": gripper, "payload": {"mass_kg": PAYLOAD_KG}})
+    airframe_kg = b.cfg.airframe.mass_kg
+    with SimulatedEpm(port, b.cfg.gripper, held=True, on_release=b.vehicle.drop_payload) as epm:
+        async with b:
+            args = ("--lambda", "0.7", "--goal", "40,0", "--takeoff", "--release-at-goal", "--return")
+            assert await cli(b, "mission", "start", *args, "--lambda-return", "0.5", "--land") == 0
+            await until(lambda: b.daemon.state is State.TRANSPORT or not b.daemon.sm.active, 40.0, "the transport")
+            assert b.daemon.status()["leg"] == "outbound"
+            run = b.daemon.run
+            assert run is not None
+            await until(lambda: len(run.legs) == 2 or not b.daemon.sm.active, 60.0, "the return leg")
+            status = b.daemon.status()
+            assert status["leg"] == "return" and status["lambda"] == 0.5, status
+            assert not b.vehicle.payload_attached and epm.held is False
+            outbound, back = run.legs[0].mission, run.legs[1].mission
+            # The return leg's planner flies the vehicle without the payload: mass and drag removed.
+            assert outbound.planner.model.mass_kg == pytest.approx(airframe_kg + PAYLOAD_KG)
+            assert back.planner.model.mass_kg == pytest.approx(airframe_kg)
+            assert back.planner.model.payload_cd_area_m2 == 0.0 < outbound.planner.model.payload_cd_area_m2
+            a_ne = outbound.start_ned[:2]
+            await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
+            assert b.daemon.state is State.IDLE, b.daemon.reason
+            await until(lambda: not b.daemon.logging_landing, 90.0, "the landing's log")
+            assert not b.vehicle.armed or b.vehicle.landed
+            n, e, _ = b.vehicle.position_ned
+            landed_from_a = math.hypot(n - a_ne[0], e - a_ne[1])
+            assert landed_from_a < 0.5
+            assert epm.lines == ["STATUS", "RELEASE"]  # the check at start, the release at B
+            assert b.vehicle.mode is Mode.LAND or not b.vehicle.armed
+    summary = b.daemon.last_summary
+    assert summary is not None and summary["outcome"] == "arrived" and summary["released"] is True
+    assert summary["goal_ne_m"] == [40.0, 0.0] and summary["settings"]["return"] is True
+    legs = summary["legs"]
+    assert [leg["leg"] for leg in legs] == ["outbound", "return"]
+    out, ret = legs
+    assert (out["lambda"], ret["lambda"]) == (0.7, 0.5)
+    assert (out["payload"], out["released"], ret["payload"]) == (True, True, False)
+    assert ret["mass_kg"] == pytest.approx(airframe_kg) and out["mass_kg"] == pytest.approx(airframe_kg + PAYLOAD_KG)
+    assert ret["goal_ne_m"] == [0.0, 0.0] and ret["remaining_m"] < 0.5
+    for leg in legs:
+        assert leg["time_s"] > 0 and leg["arrived_after_s"] is not None
+        assert leg["energy_measured_j"] > 0 and leg["energy_predicted_j"] > 0
+        assert leg["energy_measured_j"] == pytest.approx(leg["energy_predicted_j"], rel=0.15)
+    # The legs split the whole mission's figures.
+    assert out["energy_measured_j"] + ret["energy_measured_j"] == pytest.approx(summary["energy_measured_j"], abs=1.0)
+    assert out["energy_predicted_j"] + ret["energy_predicted_j"] == pytest.approx(
+        summary["energy_predicted_j"], abs=1.0
+    )
+    summary_file = json.loads(Path(b.daemon.last_log_path).with_suffix(".json").read_text())
+    assert [leg["leg"] for leg in summary_file["legs"]] == ["outbound", "return"] and "landed_s" in summary_file
+    log = read_flight_log(b.daemon.last_log_path)
+    events = [str(e) for e in log["event"] if e is not None]
+    order = [
+        _index(events, "leg.start: outbound"),
+        _index(events, "released:"),
+        _index(events, "leg.end: outbound"),
+        _index(events, "leg.start: return"),
+        _index(events, "leg.end: return"),
+        _index(events, "handing back: land"),
+        _index(events, "landed"),
+    ]
+    assert order == sorted(order), events
+    legs_logged = [g for g in log["leg"] if g is not None]
+    assert legs_logged[0] == "outbound" and legs_logged[-1] == "return"
+    assert log["phase"][-1] == "landing" and log["leg"][-1] == "return"
+    print(
+        f"\nreturn leg: outbound {out['time_s']} s {out['energy_measured_j']} / {out['energy_predicted_j']} J, "
+        f"return {ret['time_s']} s {ret['energy_measured_j']} / {ret['energy_predicted_j']} J, "
+        f"landed {landed_from_a:.3f} m from A"
+    )
+    assert b.log.tracebacks == 0
