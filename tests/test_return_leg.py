@@ -103,3 +103,54 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
         f"landed {landed_from_a:.3f} m from A"
     )
     assert b.log.tracebacks == 0
+
+
+async def test_failed_release_comes_home_with_the_payload_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    b = Bench(tmp_path, overrides={"gripper": {"backend": "virtual"}, "payload": {"mass_kg": PAYLOAD_KG}})
+    async with b:
+        # The return leg's λ belongs to --return; out of range or alone it is refused, and nothing flies.
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [25, 0], "lambda_return": 0.5})
+        assert not reply["ok"] and "'lambda_return' needs 'return'" in reply["error"]
+        assert await cli(b, "mission", "start", "--lambda", "0.5", "--goal", "25,0", "--lambda-return", "1.5") == 2
+        assert "--lambda-return" in capsys.readouterr().err and not b.vehicle.armed
+        b.daemon.gripper.fail_next("magnet stuck")
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [25, 0], "takeoff": True,
+                                 "release_at_goal": True, "return": True})  # fmt: skip
+        assert reply["ok"], reply
+        run = b.daemon.run
+        assert run is not None
+        await until(lambda: len(run.legs) == 2 or not b.daemon.sm.active, 90.0, "the return leg")
+        assert b.daemon.status()["leg"] == "return"
+        a_ne = run.legs[0].mission.start_ned[:2]
+        await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
+        assert b.daemon.state is State.IDLE, b.daemon.reason
+        await until(lambda: b.vehicle.mode is Mode.HOLD, 5.0, "PX4 Hold at A")
+        n, e, _ = b.vehicle.position_ned
+        assert math.hypot(n - a_ne[0], e - a_ne[1]) < 0.5 and b.vehicle.armed  # handed back in Hold at A
+    failed = b.log.named("gripper.release_failed")
+    assert len(failed) == 1 and failed[0]["note"] == "not released: returning with the payload"
+    summary = b.daemon.last_summary
+    assert summary is not None and summary["released"] is False
+    assert summary["outcome"] == "arrived, not released: returned with the payload"
+    out, ret = summary["legs"]
+    assert out["released"] is False and out["note"] == "not released: returning with the payload"
+    # The return leg's model keeps the payload: the planner the outbound leg flew.
+    assert ret["payload"] is True and ret["mass_kg"] == pytest.approx(b.cfg.airframe.mass_kg + PAYLOAD_KG)
+    assert ret["lambda"] == 0.5 and run.legs[1].mission.planner is run.legs[0].mission.planner
+    assert out["replans"] > 0 and ret["replans"] > 0 and summary["replans"] == out["replans"] + ret["replans"]
+
+
+def test_status_says_which_leg_and_from_where() -> None:
+    from rtdpd.service.status_text import format_status
+
+    flying = {"state": "transport", "reason": "return leg to A: λ 0.5, without the payload", "lambda": 0.5,
+              "leg": "return", "remaining_m": 12.3, "goal_ne_m": [0, 0], "speed_mps": 5.0, "eta_s": 2.5,
+              "energy_j": 9000.0, "energy_source": "measured"}  # fmt: skip
+    assert "return leg   λ 0.5   to A 12.3 m (goal 0 N 0 E)" in format_status(flying)
+    assert "to B 12.3 m" in format_status({**flying, "leg": "outbound"})
+    legs = [{"leg": "outbound"}, {"leg": "return"}]
+    last = {"outcome": "arrived", "time_s": 24.5, "energy_j": 15800.0, "energy_source": "measured", "lambda": 0.7,
+            "remaining_m": 0.1, "legs": legs}  # fmt: skip
+    assert format_status({"state": "idle", "reason": "mission complete", "last_flight": last}).endswith("0.10 m from A")

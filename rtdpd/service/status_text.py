@@ -94,9 +94,15 @@ def last_flight_text(summary: Mapping[str, Any]) -> str:
         number(summary.get("time_s"), "s"),
         energy_text(summary.get("energy_j"), summary.get("energy_source")),
         f"λ {_lambda(summary.get('lambda'))}",
-        f"{number(summary.get('remaining_m'), 'm', 2)} from B",
+        f"{number(summary.get('remaining_m'), 'm', 2)} from {'A' if _returned(summary) else 'B'}",
     ]
     return "last flight: " + _SEP.join(parts)
+
+
+def _returned(summary: Mapping[str, Any]) -> bool:
+    """The flight had a return leg: its end is measured from A, not B."""
+    legs = summary.get("legs")
+    return isinstance(legs, list) and any(isinstance(g, Mapping) and g.get("leg") == "return" for g in legs)
 
 
 def format_status(status: Mapping[str, Any]) -> str:
@@ -115,11 +121,14 @@ def format_status(status: Mapping[str, Any]) -> str:
         )
     )
     if "lambda" in status:  # a mission is running
+        back = status.get("leg") == "return"  # its goal is A (metres from A, as every goal)
+        goal = _goal(status.get("goal_ne_m"))
         lines.append(
             _SEP.join(
                 (
+                    *(("return leg",) if back else ()),
                     f"λ {_lambda(status.get('lambda'))}",
-                    f"to B {number(status.get('remaining_m'), 'm')}{_goal(status.get('goal_ne_m'))}",
+                    f"to {'A' if back else 'B'} {number(status.get('remaining_m'), 'm')}{goal}",
                     f"speed {number(status.get('speed_mps'), 'm/s')}",
                     f"ETA {number(status.get('eta_s'), 's', 0)}",
                     f"energy {energy_text(status.get('energy_j'), status.get('energy_source'))}",

@@ -165,7 +165,7 @@ def leg_figures(run: MissionRun, leg: Leg, now: float | None = None) -> dict[str
         "released": leg.released,
         "goal_ne_m": list(m.goal_rel) if m is not None else None,
         "remaining_m": round(rem, 3) if math.isfinite(rem) else None,
-        "replans": sum(leg.mission.replans for leg in run.legs) if run.legs else (m.replans if m is not None else 0),
+        "replans": m.replans if m is not None else 0,
         "note": leg.note,
     }
 
