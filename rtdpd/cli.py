@@ -531,6 +531,12 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         default=921600,
         help="the --serial link's baud rate: bytes leave at baud/10 per second (default: %(default)s)",
     )
+    p.add_argument(
+        "--epm",
+        metavar="PATH",
+        help="an EPM's Arduino on a pty linked at PATH, holding the payload (gripper.backend serial, gripper.port "
+        "PATH); its RELEASE drops the payload's mass and drag from the vehicle (default: none)",
+    )
     _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
 
@@ -564,6 +570,11 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         report_current=True if args.report_current else None,
     )
+    epm = None
+    if args.epm:
+        from rtdpd.sim.epm import SimulatedEpm
+
+        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -573,6 +584,7 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     else:
         where = f"{args.listen} (connect with udpin://{args.listen})"
     gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
+    gcs += f", EPM on {epm.path}" if epm is not None else ""
     print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
     seen = 0
     try:
@@ -583,6 +595,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
             seen = len(texts)
     finally:
         vehicle.stop()
+        if epm is not None:
+            epm.close()
     return EXIT_OK
 
 
