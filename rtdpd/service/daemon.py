@@ -812,8 +812,9 @@ class Daemon:
         assert planner is not None and out.start_ned is not None
         lam = req.lambda_return if req.lambda_return is not None else out.lam
         here = out.guard.last_good or self.link.sample
-        dist = math.hypot(here.position_ned_m[0] - out.start_ned[0], here.position_ned_m[1] - out.start_ned[1]) if (
-            here is not None) else 0.0  # fmt: skip
+        dist = 0.0
+        if here is not None:
+            dist = math.hypot(here.position_ned_m[0] - out.start_ned[0], here.position_ned_m[1] - out.start_ned[1])
         self.log("leg.preparing", leg="return", lam=lam, payload=keep, mass_kg=round(planner.model.mass_kg, 4),
                  distance_m=round(dist, 2))  # fmt: skip
         if dist > self.cfg.mission.arrival_tolerance_m:

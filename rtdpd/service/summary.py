@@ -221,7 +221,10 @@ def energy_figures(run: MissionRun, now: float | None = None) -> dict[str, Any]:
     measured_ok = t > 0 and run.energy.covered_s >= 0.9 * t
     me = run.model_energy
     predicted = round(me.energy_j, 1) if me is not None and me.covered_s > 0 else None
-    planned = round(m.predicted_energy_j, 1) if m is not None else None
+    if run.legs:  # every leg's plan (the return leg's mission is the run's mission by then)
+        planned: float | None = round(sum(leg.mission.predicted_energy_j for leg in run.legs), 1)
+    else:
+        planned = round(m.predicted_energy_j, 1) if m is not None else None
     measured = round(run.energy.energy_j, 1) if measured_ok else None
     return {
         "energy_measured_j": measured,
