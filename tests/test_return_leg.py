@@ -154,3 +154,31 @@ def test_status_says_which_leg_and_from_where() -> None:
     last = {"outcome": "arrived", "time_s": 24.5, "energy_j": 15800.0, "energy_source": "measured", "lambda": 0.7,
             "remaining_m": 0.1, "legs": legs}  # fmt: skip
     assert format_status({"state": "idle", "reason": "mission complete", "last_flight": last}).endswith("0.10 m from A")
+
+
+async def test_return_without_release_keeps_the_payload_and_lambda_and_abort_act_on_the_return_leg(
+    tmp_path: Path,
+) -> None:
+    async with Bench(tmp_path, overrides={"payload": {"mass_kg": PAYLOAD_KG}}) as b:
+        assert await cli(b, "mission", "start", "--lambda", "0.5", "--goal", "30,0", "--takeoff", "--return") == 0
+        run = b.daemon.run
+        assert run is not None
+        await until(lambda: len(run.legs) == 2 or not b.daemon.sm.active, 90.0, "the return leg")
+        outbound, back = run.legs[0].mission, run.legs[1].mission
+        assert back.planner is outbound.planner and run.legs[1].payload  # nothing released: the same model
+        await until(lambda: b.daemon.state is State.TRANSPORT and b.north() < 20.0, 30.0, "the way back")
+        assert await cli(b, "mission", "lambda", "0.3") == 0  # the leg flying now
+        await until(lambda: back.lam == 0.3, 5.0, "the return leg's new λ")
+        assert outbound.lam == 0.5
+        assert await cli(b, "mission", "abort") == 0
+        assert b.daemon.state is State.ABORTED
+        await until(lambda: b.vehicle.mode is Mode.HOLD, 5.0, "PX4 Hold")
+    summary = b.daemon.last_summary
+    assert summary is not None and summary["outcome"].startswith("aborted")
+    out, ret = summary["legs"]
+    assert (out["lambda"], ret["lambda"]) == (0.5, 0.3) and out["released"] is None and ret["payload"] is True
+    assert ret["arrived_after_s"] is None and ret["remaining_m"] > 5.0 and ret["time_s"] > 0
+    log = read_flight_log(b.daemon.last_log_path)
+    events = [str(e) for e in log["event"] if e is not None]
+    assert _index(events, "leg.start: return") < _index(events, "lambda changed to 0.3") < _index(events, "aborted")
+    assert _index(events, "aborted") < _index(events, "leg.end: return")
