@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -94,6 +95,9 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
         _index(events, "landed"),
     ]
     assert order == sorted(order), events
+    leg_ends = [e for e in events if e.startswith("leg.end")]
+    assert len(leg_ends) == 2 and all(re.fullmatch(r"leg\.end: \w+, λ 0\.[57], [\d.]+ s, measured [\d.]+ kJ, "
+                                                   r"predicted [\d.]+ kJ", e) for e in leg_ends), leg_ends  # fmt: skip
     legs_logged = [g for g in log["leg"] if g is not None]
     assert legs_logged[0] == "outbound" and legs_logged[-1] == "return"
     assert log["phase"][-1] == "landing" and log["leg"][-1] == "return"

@@ -88,6 +88,10 @@ def _rounded(x: float, digits: int = 2) -> float | None:
     return round(x, digits) if math.isfinite(x) else None
 
 
+def _kj(energy_j: float | None) -> str:
+    return f"{energy_j / 1000.0:.2f} kJ" if energy_j is not None else "unknown"
+
+
 def _quiet_log(event: str, **kw: Any) -> None:
     return None
 
@@ -871,9 +875,8 @@ class Daemon:
         leg.end(run)
         fig = leg_figures(run, leg)
         self.log("leg.end", **{k: v for k, v in fig.items() if v is not None})
-        energy = fig["energy_measured_j"] if fig["energy_measured_j"] is not None else fig["energy_predicted_j"]
-        self._log_row(f"leg.end: {leg.name}, {fig['time_s']:.1f} s, "
-                      + (f"{energy / 1000.0:.2f} kJ" if energy is not None else "energy unknown"))  # fmt: skip
+        self._log_row(f"leg.end: {leg.name}, λ {fig['lambda']:g}, {fig['time_s']:.1f} s, measured "
+                      f"{_kj(fig['energy_measured_j'])}, predicted {_kj(fig['energy_predicted_j'])}")  # fmt: skip
 
     async def _mission_worker(self, run: MissionRun) -> None:
         mission: TransportMission = run.mission
