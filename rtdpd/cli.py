@@ -531,6 +531,12 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         default=921600,
         help="the --serial link's baud rate: bytes leave at baud/10 per second (default: %(default)s)",
     )
+    p.add_argument(
+        "--epm",
+        metavar="PATH",
+        help="an EPM's Arduino on a pty linked at PATH, holding the payload (gripper.backend serial, gripper.port "
+        "PATH); its RELEASE drops the payload's mass and drag from the vehicle (default: none)",
+    )
     _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
 
@@ -564,6 +570,11 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         report_current=True if args.report_current else None,
     )
+    epm = None
+    if args.epm:
+        from rtdpd.sim.epm import SimulatedEpm
+
+        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -573,6 +584,7 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     else:
         where = f"{args.listen} (connect with udpin://{args.listen})"
     gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
+    gcs += f", EPM on {epm.path}" if epm is not None else ""
     print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
     seen = 0
     try:
@@ -583,6 +595,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
             seen = len(texts)
     finally:
         vehicle.stop()
+        if epm is not None:
+            epm.close()
     return EXIT_OK
 
 
@@ -666,7 +680,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         description="Start a transport from here to B at the given λ.",
         epilog="examples:\n"
         "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --alt 10\n"
-        "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock",
+        "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock\n"
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land",
     )
     start.add_argument(
         "--lambda",
@@ -703,7 +718,24 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         action="store_true",
         help="release the payload at B (default: keep it; needs gripper.backend)",
     )
-    start.add_argument("--land", action="store_true", help="land at B (default: hand back to PX4 in Hold)")
+    start.add_argument(
+        "--land",
+        action="store_true",
+        help="land at the end: at B, or at A with --return (default: hand back to PX4 in Hold)",
+    )
+    start.add_argument(
+        "--return",
+        dest="return_home",
+        action="store_true",
+        help="fly back to A after B, replanned without the payload once it was released (default: stay at B)",
+    )
+    start.add_argument(
+        "--lambda-return",
+        dest="lambda_return",
+        type=_number("--lambda-return", 0.0, 1.0),
+        metavar="L",
+        help="λ of the return leg in [0, 1] (default: the outbound leg's λ; needs --return)",
+    )
     goal = msub.add_parser(
         "goal",
         help="move the goal mid-flight (metres north,east of the mission start)",
@@ -870,6 +902,10 @@ def _run_mission(args: argparse.Namespace) -> int:
             payload["alt"] = args.alt
         for flag in ("takeoff", "release_at_goal", "land"):
             payload[flag] = bool(getattr(args, flag))
+        if args.return_home:
+            payload["return"] = True
+        if args.lambda_return is not None:
+            payload["lambda_return"] = args.lambda_return
         reply = _ask(args, payload)
         said = f"mission started ({reply.get('state')})"
     elif args.mission_cmd == "goal":
