@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from rtdpd.config import Config, replace_in
-from rtdpd.planner import Environment, Planner, SweepMode, environment_from_config, fly_receding_horizon, split_distance
+from rtdpd.planner import (
+    Environment,
+    Planner,
+    SweepMode,
+    course_environment,
+    environment_from_config,
+    fly_receding_horizon,
+    split_distance,
+)
 
 
 def test_lambda_trades_time_for_energy(planner: Planner, env: Environment) -> None:
@@ -80,3 +88,13 @@ def test_replan_switches_to_the_final_sweep_within_the_horizon(planner: Planner,
         planner.replan(11.0, 8.0, 0.5, env, clamp_start=False)
     with pytest.raises(ValueError, match="already reached"):
         planner.replan(0.0, 0.0, 0.5, env)
+
+
+def test_each_leg_plans_for_the_wind_on_its_own_course() -> None:
+    # A 4 m/s north wind (from 0°): head wind flying north, none flying east, tail wind home again.
+    cfg = replace_in(Config(), "environment", wind_speed_mps=4.0, wind_from_deg=0.0)
+    north = course_environment(cfg, (250.0, 0.0)).headwind_mps
+    assert north > 3.0 and north == environment_from_config(cfg).headwind_mps
+    assert abs(course_environment(cfg, (0.0, 250.0)).headwind_mps) < 1e-6
+    assert course_environment(cfg, (-250.0, 0.0)).headwind_mps == pytest.approx(-north)
+    assert course_environment(cfg, (100.0, 100.0)).headwind_mps == pytest.approx(north * 2**-0.5, abs=1e-5)

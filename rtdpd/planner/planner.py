@@ -56,6 +56,15 @@ def environment_from_config(cfg: Config, track_deg: float = 0.0, interval_m: flo
     )
 
 
+def course_environment(cfg: Config, leg_ne_m: tuple[float, float], interval_m: float | None = None) -> Environment:
+    """The environment of a leg flown along ``leg_ne_m`` (metres north, east): the configured
+    wind's head component on that course, so a leg east in a north wind plans for none and the
+    way back from B plans for the tail wind the way out was a head wind."""
+    north, east = leg_ne_m
+    track = math.degrees(math.atan2(east, north)) % 360.0 if math.hypot(north, east) > 0 else 0.0
+    return environment_from_config(cfg, track_deg=track, interval_m=interval_m)
+
+
 def split_distance(distance_m: float, interval_m: float) -> tuple[int, float]:
     """Intervals to the goal: (count, length of the last one).
 

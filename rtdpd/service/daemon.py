@@ -52,7 +52,7 @@ from rtdpd.mission import (
     WindLearned,
 )
 from rtdpd.physics.geo import GeoReference
-from rtdpd.planner import Planner, environment_from_config
+from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service.ground import tee
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
@@ -603,14 +603,15 @@ class Daemon:
             if req.takeoff:
                 await self._takeoff(run, req.altitude_m or cfg.service.takeoff_altitude_m)
             assert self._planner is not None
+            env = course_environment(cfg, req.goal_ne_m)  # the configured wind's head component on A→B
             mission = TransportMission(
-                self._planner, self._env, self._settings, req.lam, req.goal_ne_m, plan_fn=self._plan_fn
+                self._planner, env, self._settings, req.lam, req.goal_ne_m, plan_fn=self._plan_fn
             )
             # This journey's tables, built before the set-point stream starts.
-            await bounded(executor, self._planner.replan, 0.0, math.hypot(*req.goal_ne_m), req.lam, self._env,
+            await bounded(executor, self._planner.replan, 0.0, math.hypot(*req.goal_ne_m), req.lam, env,
                           timeout_s=10.0, what="building the planner's tables")  # fmt: skip
             run.mission = mission
-            run.model_energy = ModelEnergy(self._planner.model, self._env.air_density_kgm3, self._env.headwind_mps)
+            run.model_energy = ModelEnergy(self._planner.model, env.air_density_kgm3, env.headwind_mps)
             sample = self.link.sample
             if sample is None or time.monotonic() - sample.t_s > 0.5 * cfg.mission.stale_after_s:
                 sample = await self.link.next_sample(2.0)
@@ -812,16 +813,18 @@ class Daemon:
         the vehicle holds B (the hold keeps stepping on the mission's executor)."""
         out: TransportMission = run.mission
         keep = self.cfg.payload.attached and run.released is not True
-        planner, env = self._planner, self._env
+        leg_cfg, planner = self.cfg, self._planner
         if not keep:
-            free = replace_in(self.cfg, "payload", attached=False)
-            planner, env = Planner.from_config(free), environment_from_config(free)
+            leg_cfg = replace_in(self.cfg, "payload", attached=False)
+            planner = Planner.from_config(leg_cfg)
         assert planner is not None and out.start_ned is not None
         lam = req.lambda_return if req.lambda_return is not None else out.lam
         here = out.guard.last_good or self.link.sample
-        dist = 0.0
+        home_ne = (0.0, 0.0)  # B → A
         if here is not None:
-            dist = math.hypot(here.position_ned_m[0] - out.start_ned[0], here.position_ned_m[1] - out.start_ned[1])
+            home_ne = (out.start_ned[0] - here.position_ned_m[0], out.start_ned[1] - here.position_ned_m[1])
+        dist = math.hypot(*home_ne)
+        env = course_environment(leg_cfg, home_ne if dist > 0 else (-out.goal_rel[0], -out.goal_rel[1]))
         self.log("leg.preparing", leg="return", lam=lam, payload=keep, mass_kg=round(planner.model.mass_kg, 4),
                  distance_m=round(dist, 2))  # fmt: skip
         if dist > self.cfg.mission.arrival_tolerance_m:
