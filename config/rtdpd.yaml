@@ -180,3 +180,11 @@ power:                            # battery / power sensor (rtdpd.io.power)
   baudrate: 115200
   line_format: "{voltage},{current}"   # one reading per line, volts and amperes
   battery_rate_hz: 10.0           # BATTERY_STATUS rate asked of PX4 (it may ignore it)
+
+battery:                          # will the battery suffice? (README "Will the battery suffice?")
+  enabled: true                   # false: no check at mission start nor in flight; needed when PX4 reports
+                                  #   no remaining charge (-1), since a daemon that cannot tell refuses
+  capacity_wh: 74.0               # the pack's energy when full: mAh x cells x 3.7 V / 1000 (5000 mAh 4S: 74)
+  reserve_pct: 20.0               # % of capacity_wh never planned into (the common 20 % field rule)
+  check_margin: 1.1               # the prediction is multiplied by this before it is compared (model error)
+  action: land                    # when the reserve would break in flight: hold, land or return (PX4 RTL)

@@ -402,6 +402,22 @@ class PowerConfig:
 
 
 @dataclass(frozen=True)
+class BatteryConfig:
+    """Will the battery suffice (rtdpd.mission.energy_budget): checked at mission start and in flight.
+
+    ``reserve_pct`` of ``capacity_wh`` is never planned into: 20 % is the common field rule,
+    because a lithium pack's voltage collapses below it, the remaining % is least accurate
+    there, and the pilot needs that energy for the unplanned (wind, a go-around, a landing spot).
+    """
+
+    enabled: bool = True
+    capacity_wh: float = _num(74.0, 1.0, 100_000.0, unit="Wh")
+    reserve_pct: float = _num(20.0, 0.0, 90.0, unit="%")
+    check_margin: float = _num(1.1, 1.0, 3.0)
+    action: str = _choice("land", ("hold", "land", "return"))
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The PX4-like test vehicle (``rtdpd sim-vehicle``, the tests, ``rtdpd demo``)."""
 
@@ -430,6 +446,7 @@ class Config:
     link: LinkConfig = field(default_factory=LinkConfig)
     service: ServiceConfig = field(default_factory=ServiceConfig)
     power: PowerConfig = field(default_factory=PowerConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
 
     @property
     def total_mass_kg(self) -> float:

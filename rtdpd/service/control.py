@@ -283,6 +283,7 @@ async def handle_request(
                 land=_flag(req, "land"),
             )
             await ready()
+            await daemon.check_battery(mreq)  # refuses, with both numbers, a mission the battery cannot fly
             daemon.start_mission(mreq)
             return {"ok": True, "state": daemon.state.value}
         if cmd == "mission.goal":

@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import functools
 import math
 import sys
 import time
@@ -50,6 +51,7 @@ from rtdpd.mission import (
     TelemetryRejected,
     TransportMission,
 )
+from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, judge, predict_mission
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.ground import tee
@@ -69,6 +71,9 @@ _START_MODES = frozenset({"HOLD", "POSCTL", "ALTCTL", "READY", "MANUAL", "STABIL
 #: After PX4 acknowledged OFFBOARD, heartbeats this old may still show the mode before it
 #: (MAVSDK's own offboard plugin waits as long before it believes one).
 _STALE_HEARTBEAT_S = 3.0
+
+#: The battery check's planning at mission start (tens of ms; a new table build takes longer).
+_PREDICT_TIMEOUT_S = 10.0
 
 
 def _rounded(x: float, digits: int = 2) -> float | None:
@@ -118,6 +123,8 @@ class Daemon:
         self.autopilot_clock = AutopilotClock()  # for the flight log's autopilot_time_s
         self._clock_subscription: Any = None
         self._landing_task: asyncio.Task[None] | None = None
+        self._vertical = VerticalSpeeds.from_config(cfg)  # PX4's climb/descent speeds, read at start
+        self._budget: tuple[MissionRequest, ReserveWatch] | None = None  # the last start's battery check
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
@@ -171,6 +178,8 @@ class Daemon:
         params = await self.link.check_offboard_safety()
         self.log("link.params_ok", **params)
         await self._read_velocity_gains()
+        px4_z = await self.link.read_floats(("MPC_TKO_SPEED", "MPC_Z_VEL_MAX_DN", "MPC_LAND_SPEED"))
+        self._vertical = VerticalSpeeds.from_config(cfg, px4_z)
         await self.link.set_rates(cfg.link.telemetry_rate_hz)
         await self._open_devices()
         deadline = time.monotonic() + 3.0
@@ -292,12 +301,50 @@ class Daemon:
             if self.gripper_error is not None:
                 raise MissionRefused(f"--release-at-goal: the gripper is not available ({self.gripper_error})")
         run = MissionRun(req, battery_start_pct=snap.battery_pct, start_mode=snap.flight_mode)
+        if self._budget is not None and self._budget[0] is req:
+            run.battery = self._budget[1]  # check_battery judged this very request
         self.run = run
         self._watchdog.rearm()
         self.setpoint = None
         first = State.TAKEOFF if req.takeoff else State.STARTING
         self.sm.to(first, f"mission accepted: λ {req.lam:g}, goal {req.goal_ne_m[0]:g} N {req.goal_ne_m[1]:g} E")
         self._fly_task = asyncio.create_task(self._fly(run), name="mission")
+
+    async def check_battery(self, req: MissionRequest) -> None:
+        """Refuse (MissionRefused, both numbers) a mission the battery cannot fly above its
+        reserve; the prediction is planned off the loop, bounded. Call before start_mission."""
+        bc, self._budget = self.cfg.battery, None
+        snap = self.link.snapshot()
+        if not bc.enabled or self.sm.state not in READY or snap.telemetry_age_s > 0.5 * self.cfg.mission.stale_after_s:
+            return  # disabled, or start_mission refuses anyway (busy, connecting, no telemetry) and says why
+        pct = snap.battery_pct
+        if pct is None and self._power is not None and (latest := self._power.fresh()) is not None:
+            pct = latest.remaining_pct  # the power sensor's own state of charge
+        budget = BatteryBudget(bc.capacity_wh, bc.reserve_pct, pct)
+        if not budget.known:
+            raise MissionRefused(
+                "the battery's remaining charge is unknown (PX4 reports none): the daemon cannot tell whether "
+                "the mission fits; check the battery monitor (BAT1_SOURCE, BAT1_N_CELLS) or set battery.enabled: false"
+            )
+        alt = (req.altitude_m or self.cfg.service.takeoff_altitude_m) if req.takeoff else snap.relative_altitude_m
+        goal = req.goal_ne_m
+        plan = functools.partial(
+            predict_mission, self.cfg, req.lam, math.hypot(*goal), altitude_m=alt, takeoff=req.takeoff,
+            return_home=req.return_home, lambda_return=req.lambda_return,
+            track_deg=math.degrees(math.atan2(goal[1], goal[0])) % 360.0, speeds=self._vertical,
+            planner=self._planner, env=self._env,
+        )  # fmt: skip
+        try:
+            pred = await asyncio.wait_for(asyncio.to_thread(plan), _PREDICT_TIMEOUT_S)
+        except TimeoutError:
+            raise MissionRefused(f"the energy prediction took over {_PREDICT_TIMEOUT_S:g} s; try again") from None
+        except RtdpdError as exc:
+            raise MissionRefused(f"cannot predict the mission's energy: {exc}") from None
+        verdict = judge(pred, bc.check_margin, budget)
+        self.log("battery.check", level="info" if verdict.ok else "warning", **verdict.to_json(), **pred.to_json())
+        if not verdict.ok:
+            raise MissionRefused(verdict.message)
+        self._budget = (req, ReserveWatch(pred, budget, bc.check_margin, took_off=req.takeoff))
 
     def goal_from_gps(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         """A WGS-84 goal as metres north, east of the mission start (or of here, before one)."""
@@ -456,7 +503,7 @@ class Daemon:
     # ------------------------------------------------------------------ ending a mission
 
     async def end_mission(self, kind: str, reason: str, *, link_down: bool = False) -> None:
-        """End the current mission once (``kind``: ``abort`` or ``handover``) and wait for it."""
+        """End the current mission once (``kind``: ``abort``, ``handover`` or ``battery``) and wait for it."""
         self._request_end(kind, reason, link_down=link_down)
         if self._end_task is not None:
             await asyncio.shield(self._end_task)
@@ -485,10 +532,15 @@ class Daemon:
             done, _ = await asyncio.wait({task}, timeout=2.0)
             if not done:  # a bug of ours: say where it hangs, and end the mission anyway
                 self.log("mission.task_stuck", level="error", stack=repr(task.get_stack(limit=3)))
+        if kind == "battery" and not link_down:
+            await self._brake(run)  # still streaming the stop set-point: PX4's own limits brake
         end_state = State.HANDED_OVER if kind == "handover" else State.ABORTED
         run.outcome = f"{end_state.value}: {reason}"
         self.sm.to(end_state, reason)
-        if kind == "abort" and not link_down:
+        landing = False
+        if kind == "battery" and not link_down:
+            landing = await self._battery_action(run, reason)
+        elif kind == "abort" and not link_down:
             try:
                 await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"), switched_s=run.offboard_acked_s)
             except LinkError as exc:
@@ -496,7 +548,40 @@ class Daemon:
         self.setpoint = None
         if stream is not None:
             stream.silence()
-        await self._finish(run)
+        await self._finish(run, landing=landing)
+
+    async def _brake(self, run: MissionRun, max_s: float = 10.0) -> None:
+        """Zero set-points until the vehicle is (nearly) at rest, bounded, while PX4 stays in OFFBOARD."""
+        deadline = time.monotonic() + max_s
+        while time.monotonic() < deadline and run.offboard_acked_s is not None:
+            s, snap = self.link.sample, self.link.snapshot()
+            left = snap.mode_trusted and snap.flight_mode != "OFFBOARD"
+            if s is None or left or math.hypot(*s.velocity_ned_mps[:2]) < 0.3:
+                return
+            await asyncio.sleep(0.05)
+
+    async def _battery_action(self, run: MissionRun, reason: str) -> bool:
+        """battery.action once the transport has stopped: only while PX4 is still in OFFBOARD (its
+        own battery failsafe or a pilot may have taken over: theirs stands). True: it lands."""
+        action = self.cfg.battery.action
+        try:
+            if action == "hold":
+                await self.link.hold_if_offboard(reason, switched_s=run.offboard_acked_s)
+                return False
+            snap = self.link.snapshot()
+            if not (snap.mode_trusted and snap.flight_mode == "OFFBOARD"):
+                self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
+                return False
+            act = self.link.action
+            fn, mode = (act.land, "LAND") if action == "land" else (act.return_to_launch, "RETURN_TO_LAUNCH")
+            self.log("vehicle.battery_action", level="warning", action=action, reason=reason)
+            t0 = time.monotonic()
+            # PX4's Return ends in Land: either mode proves the command was carried out.
+            await self.link.command(action, fn, done=lambda s: s.reports(mode, t0) or s.reports("LAND", t0))
+            return True
+        except LinkError as exc:
+            self.log("vehicle.battery_action_failed", level="error", action=action, reason=reason, error=str(exc))
+            return False
 
     async def _finish(self, run: MissionRun, *, landing: bool = False) -> None:
         """The summary and the flight log of a mission that has ended (once). ``landing``: the
@@ -841,6 +926,8 @@ class Daemon:
         sp, stream = self.setpoint, run.stream
         if state in STREAMING and sp is not None and stream is not None and not stream.silenced:
             stream.post(sp.velocity_ned_mps, sp.yaw_deg)
+        if run.battery is not None and state in (State.TRANSPORT, State.FINAL) and run.outcome is None:
+            self._check_reserve(run, snap, now)
         pct = snap.battery_pct
         if pct is not None and pct < self.cfg.mission.min_battery_percent and "battery" not in self._warned:
             self._warned.add("battery")
@@ -848,6 +935,15 @@ class Daemon:
                      note="PX4's battery failsafe decides; the daemon hands over when it acts")  # fmt: skip
         if log_now:
             self._log_row()
+
+    def _check_reserve(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
+        """The energy used plus the predicted remainder would break the reserve: end the transport."""
+        used = energy_figures(run, now)["energy_j"] or 0.0
+        breach = run.battery.update(now, used, run.mission.remaining_m, snap.battery_pct)
+        if breach is not None:
+            self.log("battery.reserve", level="warning", action=self.cfg.battery.action, battery_pct=snap.battery_pct,
+                     remaining_m=_rounded(run.mission.remaining_m, 1), **breach.to_json())  # fmt: skip
+            self._request_end("battery", breach.message)
 
     def _check_telemetry(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
         """No trustworthy position for ``mission.stale_after_s``: end the mission.

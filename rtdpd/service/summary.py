@@ -28,6 +28,8 @@ class MissionRequest:
     takeoff: bool = False
     release_at_goal: bool = False
     land: bool = False
+    return_home: bool = False
+    lambda_return: float | None = None
 
 
 def gap_stats(times: list[float]) -> dict[str, float]:
@@ -122,6 +124,7 @@ class MissionRun:
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
+    battery: Any = None  # the ReserveWatch of the battery check (rtdpd.mission.energy_budget), if it ran
     summary: dict[str, Any] | None = None
 
 
@@ -181,6 +184,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "setpoints": gap_stats(sends),
         "replan_latency_ms_max": round(max(run.replan_latency_ms), 2) if run.replan_latency_ms else None,
         "log_error": log_error,
+        "battery": run.battery.to_json() if run.battery is not None else None,
         "settings": {
             "interval_m": cfg.planner.interval_m,
             "horizon_stages": cfg.planner.horizon_stages,

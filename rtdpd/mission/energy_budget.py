@@ -1,0 +1,283 @@
+"""Will the battery suffice? The mission's energy, the battery's, and the verdict.
+
+Pure: numbers in, numbers out; no clock, no I/O. The daemon asks it at ``mission start`` and
+on every set-point tick of the transport, ``rtdpd plan --battery-wh`` asks it offline, so the
+two answer the same question the same way.
+
+The prediction is the planner's own journey (the receding horizon flown on its reduced model,
+what ``rtdpd plan`` prints) plus the vertical parts it does not plan, kept simple and on the
+safe side: the take-off climbs at MPC_TKO_SPEED with hover power plus the potential energy
+through a propulsive efficiency; the landing descends on PX4's Land profile with hover power;
+the hover at B waits for ``mission.handback_settle_max_s`` at most; the payload-free return
+leg is planned like the outbound one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+from rtdpd.config import Config, replace_in
+from rtdpd.errors import InvalidArgument
+from rtdpd.planner import Environment, Planner, environment_from_config, fly_receding_horizon
+
+G_MPS2 = 9.80665
+J_PER_WH = 3600.0
+#: Electrical power to potential energy in a climb (motor x ESC x propeller). 0.5 is a
+#: conservative figure for small multirotors; the climb's hover share dominates anyway.
+CLIMB_EFFICIENCY = 0.5
+#: PX4's MPC_LAND_ALT1 / MPC_LAND_ALT2 defaults: Land descends fast above ALT1, at
+#: MPC_LAND_SPEED below ALT2, and in between on a linear ramp of speed over height.
+LAND_ALT1_M = 10.0
+LAND_ALT2_M = 5.0
+#: The remaining-charge check in flight must hold this long before it acts: PX4's
+#: remaining % follows the voltage, which sags under load and jumps back at once.
+CONFIRM_S = 2.0
+
+
+@dataclass(frozen=True)
+class VerticalSpeeds:
+    """PX4's climb and descent speeds (m/s): MPC_TKO_SPEED, MPC_Z_VEL_MAX_DN, MPC_LAND_SPEED."""
+
+    takeoff_mps: float = 1.5
+    descent_fast_mps: float = 1.5
+    land_mps: float = 0.7
+
+    @classmethod
+    def from_config(cls, cfg: Config, px4: dict[str, float] | None = None) -> VerticalSpeeds:
+        """From the px4 section, overridden by values read from the autopilot (``px4``)."""
+        got = px4 or {}
+        p = cfg.px4
+        return cls(
+            got.get("MPC_TKO_SPEED", p.MPC_TKO_SPEED),
+            got.get("MPC_Z_VEL_MAX_DN", p.MPC_Z_VEL_MAX_DN),
+            got.get("MPC_LAND_SPEED", p.MPC_LAND_SPEED),
+        )
+
+
+def takeoff_energy_j(hover_w: float, mass_kg: float, height_m: float, climb_mps: float) -> float:
+    """Hover power for the climb's duration plus the potential energy through CLIMB_EFFICIENCY."""
+    if height_m <= 0.0:
+        return 0.0
+    return hover_w * height_m / climb_mps + mass_kg * G_MPS2 * height_m / CLIMB_EFFICIENCY
+
+
+def descent_time_s(height_m: float, speeds: VerticalSpeeds) -> float:
+    """Time PX4's Land takes from ``height_m`` (its speed profile over height, integrated)."""
+    h = max(0.0, height_m)
+    fast, slow = speeds.descent_fast_mps, speeds.land_mps
+    t = min(h, LAND_ALT2_M) / slow + max(0.0, h - LAND_ALT1_M) / fast
+    lo, hi = LAND_ALT2_M, min(h, LAND_ALT1_M)
+    if hi > lo:  # v(z) = slow + (fast - slow)(z - lo)/(ALT1 - lo): ∫dz/v
+        k = (fast - slow) / (LAND_ALT1_M - LAND_ALT2_M)
+        t += (hi - lo) / slow if abs(k) < 1e-9 else math.log((slow + k * (hi - lo)) / slow) / k
+    return t
+
+
+def landing_energy_j(hover_w: float, height_m: float, speeds: VerticalSpeeds) -> float:
+    """Hover power over the descent (the potential energy is not given back by the rotors)."""
+    return hover_w * descent_time_s(height_m, speeds)
+
+
+@dataclass(frozen=True)
+class EnergyPrediction:
+    """A mission's energy, by part (J); ``distance_m`` is the transport's."""
+
+    distance_m: float
+    transport_j: float
+    transport_s: float
+    takeoff_j: float = 0.0
+    hover_at_goal_j: float = 0.0
+    return_j: float = 0.0
+    landing_j: float = 0.0
+
+    @property
+    def total_j(self) -> float:
+        return self.takeoff_j + self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
+
+    def remainder_j(self, remaining_m: float) -> float:
+        """What is still to come, ``remaining_m`` before B: the transport's share by distance
+        (the cruise dominates it), the hover at B, the return and the landing."""
+        frac = min(1.0, max(0.0, remaining_m / self.distance_m)) if math.isfinite(remaining_m) else 1.0
+        return frac * self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
+
+    def to_json(self) -> dict[str, float]:
+        return {
+            "takeoff_wh": wh(self.takeoff_j),
+            "transport_wh": wh(self.transport_j),
+            "hover_at_goal_wh": wh(self.hover_at_goal_j),
+            "return_wh": wh(self.return_j),
+            "landing_wh": wh(self.landing_j),
+            "total_wh": wh(self.total_j),
+        }
+
+
+def wh(j: float) -> float:
+    return round(j / J_PER_WH, 2)
+
+
+def predict_mission(
+    cfg: Config,
+    lam: float,
+    distance_m: float,
+    *,
+    altitude_m: float,
+    takeoff: bool = True,
+    return_home: bool = False,
+    lambda_return: float | None = None,
+    track_deg: float = 0.0,
+    speeds: VerticalSpeeds | None = None,
+    planner: Planner | None = None,
+    env: Environment | None = None,
+) -> EnergyPrediction:
+    """The whole mission's energy at λ: take-off (if asked), the journey to B, the hover at B,
+    the payload-free return at ``lambda_return`` (or λ) if asked, and the landing from
+    ``altitude_m``. ``planner``/``env``: the transport's, when the caller has them cached."""
+    if not (distance_m > 0.0 and math.isfinite(distance_m)):
+        raise InvalidArgument(f"distance must be > 0 m, got {distance_m}")
+    speeds = speeds or VerticalSpeeds.from_config(cfg)
+    planner = planner or Planner.from_config(cfg)
+    env = env or environment_from_config(cfg, track_deg)
+    out = fly_receding_horizon(planner, distance_m, lam, env)
+    hover_w = planner.model.hover_power(env.air_density_kgm3)
+    pred = EnergyPrediction(
+        distance_m=distance_m,
+        transport_j=out.energy_j,
+        transport_s=out.time_s,
+        takeoff_j=takeoff_energy_j(hover_w, planner.model.mass_kg, altitude_m, speeds.takeoff_mps) if takeoff else 0.0,
+        hover_at_goal_j=hover_w * cfg.mission.handback_settle_max_s,
+        landing_j=landing_energy_j(hover_w, altitude_m, speeds),
+    )
+    if not return_home:
+        return pred
+    back_cfg = replace_in(cfg, "payload", attached=False)
+    back = Planner.from_config(back_cfg)
+    back_env = environment_from_config(back_cfg, (track_deg + 180.0) % 360.0)
+    ret = fly_receding_horizon(back, distance_m, lam if lambda_return is None else lambda_return, back_env)
+    back_hover_w = back.model.hover_power(back_env.air_density_kgm3)
+    return replace(pred, return_j=ret.energy_j, landing_j=landing_energy_j(back_hover_w, altitude_m, speeds))
+
+
+@dataclass(frozen=True)
+class BatteryBudget:
+    """The battery's side: energy now and above the reserve (J); ``remaining_pct`` None = unknown."""
+
+    capacity_wh: float
+    reserve_pct: float
+    remaining_pct: float | None
+
+    @property
+    def known(self) -> bool:
+        return self.remaining_pct is not None and math.isfinite(self.remaining_pct) and self.remaining_pct >= 0.0
+
+    @property
+    def available_j(self) -> float:
+        """Energy above the reserve (negative below it); NaN when the remaining charge is unknown."""
+        if not self.known:
+            return math.nan
+        assert self.remaining_pct is not None
+        return (min(100.0, self.remaining_pct) - self.reserve_pct) / 100.0 * self.capacity_wh * J_PER_WH
+
+    def at(self, remaining_pct: float | None) -> BatteryBudget:
+        return replace(self, remaining_pct=remaining_pct)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    ok: bool
+    needed_j: float
+    available_j: float
+    message: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"suffices": self.ok, "needed_wh": wh(self.needed_j), "available_wh": wh(self.available_j),
+                "message": self.message}  # fmt: skip
+
+
+def judge(pred: EnergyPrediction, margin: float, budget: BatteryBudget) -> Verdict:
+    """Does the mission (its prediction x ``margin``) fit above the reserve? Both numbers in the message."""
+    needed = pred.total_j * margin
+    have = budget.available_j
+    of = f"{budget.remaining_pct:.0f} % of {budget.capacity_wh:g} Wh (battery.capacity_wh)"
+    rsv = f"the {budget.reserve_pct:g} % reserve (battery.reserve_pct)"
+    need = f"needs {wh(needed):.1f} Wh ({wh(pred.total_j):.1f} Wh predicted x {margin:g} battery.check_margin)"
+    if have >= needed:
+        return Verdict(True, needed, have, f"the mission {need}; the battery has {wh(have):.1f} Wh above {rsv}: {of}")
+    return Verdict(
+        False, needed, have,
+        f"the battery does not suffice: the mission {need}, the battery has {wh(max(have, 0.0)):.1f} Wh above "
+        f"{rsv}: {of}. Charge or swap the battery, shorten the journey, or raise lambda towards energy",
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Breach:
+    """The reserve would break: what was used, what is to come, what there was (J)."""
+
+    used_j: float
+    needed_j: float
+    available_j: float
+    basis: str  # "energy used" (against the start's budget) or "remaining charge" (against now's)
+
+    @property
+    def message(self) -> str:
+        return (
+            f"battery reserve: {wh(self.used_j):.1f} Wh used, {wh(self.needed_j):.1f} Wh still needed "
+            f"(with margin), only {wh(self.available_j):.1f} Wh left above the reserve ({self.basis})"
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {"used_wh": wh(self.used_j), "needed_wh": wh(self.needed_j), "available_wh": wh(self.available_j),
+                "basis": self.basis}  # fmt: skip
+
+
+class ReserveWatch:
+    """The in-flight check of one mission, fed once per tick.
+
+    Two tests, either ends the transport:
+
+    * **energy used** — the energy used so far (measured, or the model's) plus the predicted
+      remainder x margin against what there was above the reserve at the start: the robust one,
+      since integrated energy does not jump; it catches a mission costlier than predicted
+      (wind, a heavier payload);
+    * **remaining charge** — the remainder x margin against the charge PX4 reports now above
+      the reserve: it catches a pack that loses charge the energy count does not see (a weak
+      cell, the cold, a wrong capacity_wh). PX4's remaining % sags under load, so this one must
+      hold for ``CONFIRM_S`` before it counts.
+    """
+
+    def __init__(self, pred: EnergyPrediction, start: BatteryBudget, margin: float, *, took_off: bool) -> None:
+        self.pred = pred
+        self.start = start
+        self.margin = margin
+        self.start_available_j = start.available_j
+        self.spent_before_j = pred.takeoff_j if took_off else 0.0  # the take-off is not in the energy count
+        self.breach: Breach | None = None
+        self._low_since: float | None = None
+
+    def update(self, t_s: float, used_j: float, remaining_m: float, remaining_pct: float | None) -> Breach | None:
+        """A :class:`Breach` the first time the reserve would break, else None."""
+        if self.breach is not None:
+            return None
+        used = self.spent_before_j + max(0.0, used_j)
+        need = self.margin * self.pred.remainder_j(remaining_m)
+        if used + need > self.start_available_j:
+            self.breach = Breach(used, need, self.start_available_j - used, "energy used")
+            return self.breach
+        now = self.start.at(remaining_pct).available_j
+        if not (now < need):  # also NaN: the charge unknown for now
+            self._low_since = None
+            return None
+        self._low_since = t_s if self._low_since is None else self._low_since
+        if t_s - self._low_since >= CONFIRM_S:
+            self.breach = Breach(used, need, now, "remaining charge")
+        return self.breach
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "predicted": self.pred.to_json(),
+            "start_available_wh": wh(self.start_available_j),
+            "margin": self.margin,
+            "breach": self.breach.to_json() if self.breach is not None else None,
+        }
