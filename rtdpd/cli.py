@@ -198,7 +198,8 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
         epilog="examples:\n"
         "  rtdpd plan --lambda 0.7 --distance 250\n"
         "  rtdpd plan --lambda 0.2 --interval 2 --dv 0.5 --json\n"
-        "  rtdpd plan --dv 1 --sweep-plot space.png --initial-speed 2",
+        "  rtdpd plan --dv 1 --sweep-plot space.png --initial-speed 2\n"
+        "  rtdpd plan --lambda 0.7 --distance 250 --battery-wh 50 --return",
     )
     p.add_argument(
         "--lambda",
@@ -224,7 +225,43 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
         default=0.0,
         help="start speed of --sweep-plot in m/s (default: %(default)g)",
     )
+    _add_battery_options(p)
     p.set_defaults(run=_run_plan)
+
+
+def _add_battery_options(p: argparse.ArgumentParser) -> None:
+    """``plan``'s offline battery check: the question ``mission start`` asks the vehicle's battery."""
+    d = Config()
+    p.add_argument(
+        "--battery-wh",
+        type=_number("--battery-wh", 0.0, 100_000.0, lo_open=True),
+        metavar="WH",
+        help="check the mission against a full pack of this energy in Wh: take-off, the journey, the hover "
+        "at B, the return if asked and the landing, x battery.check_margin, against the energy above the "
+        "reserve; exit status 1 if it does not suffice (default: no check)",
+    )
+    p.add_argument(
+        "--reserve-pct",
+        type=_number("--reserve-pct", 0.0, 90.0),
+        metavar="PCT",
+        help=f"reserve never planned into, in %% of --battery-wh (default: battery.reserve_pct, "
+        f"{d.battery.reserve_pct:g} embedded)",
+    )
+    p.add_argument("--return", dest="return_home", action="store_true",
+                   help="with --battery-wh: add the payload-free return leg to A (default: one way)")  # fmt: skip
+    p.add_argument(
+        "--lambda-return",
+        type=_number("--lambda-return", 0.0, 1.0),
+        metavar="L",
+        help="λ of the return leg (default: --lambda)",
+    )
+    p.add_argument(
+        "--alt",
+        type=_number("--alt", 1.0, 500.0),
+        metavar="M",
+        help=f"take-off and landing height in m for --battery-wh (default: service.takeoff_altitude_m, "
+        f"{d.service.takeoff_altitude_m:g} embedded)",
+    )
 
 
 def _validated(cfg: Config, source: str | None) -> Config:
@@ -275,17 +312,36 @@ def _run_plan(args: argparse.Namespace) -> int:
             return EXIT_OK
 
     journey = fly_receding_horizon(planner, args.distance, lam, env)
+    verdict = _battery_verdict(args, cfg, planner, env) if args.battery_wh is not None else None
     if args.plot:
         from rtdpd.plots import plot_profile
 
         plot_profile([journey], args.plot, title=f"RTDP velocity profile, {args.distance:g} m")
     if args.json:
-        print(json.dumps(journey.to_json()))
-        return EXIT_OK
-    _print_journey(journey, cfg, args.distance)
-    if args.plot:
-        print(f"profile plot -> {args.plot}")
-    return EXIT_OK
+        print(json.dumps({**journey.to_json(), **({"battery": verdict} if verdict is not None else {})}))
+    else:
+        _print_journey(journey, cfg, args.distance)
+        if verdict is not None:
+            parts = ", ".join(f"{k[:-3].replace('_', ' ')} {v:.2f}" for k, v in verdict["predicted"].items())
+            print(f"energy (Wh): {parts}")
+            print(("the battery suffices: " if verdict["suffices"] else "") + verdict["message"])
+        if args.plot:
+            print(f"profile plot -> {args.plot}")
+    return EXIT_OK if verdict is None or verdict["suffices"] else EXIT_FAILED
+
+
+def _battery_verdict(args: argparse.Namespace, cfg: Config, planner: Any, env: Any) -> dict[str, Any]:
+    """The battery check of ``mission start``, offline: a full pack of ``--battery-wh``."""
+    from rtdpd.mission.energy_budget import BatteryBudget, judge, predict_mission
+
+    lam = cfg.planner.default_lambda
+    alt = cfg.service.takeoff_altitude_m if args.alt is None else args.alt
+    reserve = cfg.battery.reserve_pct if args.reserve_pct is None else args.reserve_pct
+    pred = predict_mission(cfg, lam, args.distance, altitude_m=alt, return_home=args.return_home,
+                           lambda_return=args.lambda_return, planner=planner, env=env)  # fmt: skip
+    budget = BatteryBudget(args.battery_wh, reserve, 100.0)
+    verdict = judge(pred, cfg.battery.check_margin, budget, ("--battery-wh", "--reserve-pct"))
+    return {**verdict.to_json(), "predicted": pred.to_json()}
 
 
 def _print_journey(journey, cfg: Config, distance: float) -> None:  # type: ignore[no-untyped-def]

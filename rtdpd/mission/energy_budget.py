@@ -183,6 +183,10 @@ class BatteryBudget:
         return replace(self, remaining_pct=remaining_pct)
 
 
+#: The config keys a verdict names; ``rtdpd plan`` names its flags instead.
+_KEYS = ("battery.capacity_wh", "battery.reserve_pct")
+
+
 @dataclass(frozen=True)
 class Verdict:
     ok: bool
@@ -195,12 +199,13 @@ class Verdict:
                 "message": self.message}  # fmt: skip
 
 
-def judge(pred: EnergyPrediction, margin: float, budget: BatteryBudget) -> Verdict:
-    """Does the mission (its prediction x ``margin``) fit above the reserve? Both numbers in the message."""
+def judge(pred: EnergyPrediction, margin: float, budget: BatteryBudget, keys: tuple[str, str] = _KEYS) -> Verdict:
+    """Does the mission (its prediction x ``margin``) fit above the reserve? Both numbers in the
+    message, and the settings (``keys``: of the capacity and the reserve) that set them."""
     needed = pred.total_j * margin
     have = budget.available_j
-    of = f"{budget.remaining_pct:.0f} % of {budget.capacity_wh:g} Wh (battery.capacity_wh)"
-    rsv = f"the {budget.reserve_pct:g} % reserve (battery.reserve_pct)"
+    of = f"{budget.remaining_pct:.0f} % of {budget.capacity_wh:g} Wh ({keys[0]})"
+    rsv = f"the {budget.reserve_pct:g} % reserve ({keys[1]})"
     need = f"needs {wh(needed):.1f} Wh ({wh(pred.total_j):.1f} Wh predicted x {margin:g} battery.check_margin)"
     if have >= needed:
         return Verdict(True, needed, have, f"the mission {need}; the battery has {wh(have):.1f} Wh above {rsv}: {of}")

@@ -1,0 +1,105 @@
+"""The battery check's arithmetic (rtdpd.mission.energy_budget) and ``rtdpd plan --battery-wh``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from rtdpd.cli import EXIT_FAILED, EXIT_OK, main
+from rtdpd.config import Config
+from rtdpd.mission.energy_budget import (
+    CONFIRM_S,
+    BatteryBudget,
+    EnergyPrediction,
+    ReserveWatch,
+    VerticalSpeeds,
+    descent_time_s,
+    judge,
+    predict_mission,
+    takeoff_energy_j,
+)
+
+PRED = EnergyPrediction(distance_m=100.0, transport_j=7200.0, transport_s=20.0, takeoff_j=1800.0,
+                        hover_at_goal_j=0.0, landing_j=1800.0)  # fmt: skip  # 3 Wh in all
+
+
+def test_descent_follows_px4s_land_profile() -> None:
+    s = VerticalSpeeds(takeoff_mps=1.5, descent_fast_mps=1.5, land_mps=0.7)
+    assert descent_time_s(3.0, s) == pytest.approx(3.0 / 0.7)
+    assert descent_time_s(0.0, s) == 0.0
+    # The ramp between MPC_LAND_ALT2 and ALT1 is faster than the slow speed, slower than the fast one.
+    ramp = descent_time_s(10.0, s) - descent_time_s(5.0, s)
+    assert 5.0 / 1.5 < ramp < 5.0 / 0.7
+    assert descent_time_s(20.0, s) - descent_time_s(10.0, s) == pytest.approx(10.0 / 1.5)
+    same = VerticalSpeeds(1.0, 1.0, 1.0)
+    assert descent_time_s(12.0, same) == pytest.approx(12.0)
+
+
+def test_takeoff_is_hover_for_the_climb_plus_potential_energy() -> None:
+    assert takeoff_energy_j(500.0, 3.0, 10.0, 2.0) == pytest.approx(500.0 * 5.0 + 3.0 * 9.80665 * 10.0 / 0.5)
+    assert takeoff_energy_j(500.0, 3.0, 0.0, 2.0) == 0.0
+
+
+def test_verdict_names_both_numbers_and_the_keys() -> None:
+    ok = judge(PRED, 1.1, BatteryBudget(10.0, 20.0, 100.0))  # 8 Wh above the reserve, 3.3 needed
+    assert ok.ok and ok.needed_j == pytest.approx(3.3 * 3600) and ok.available_j == pytest.approx(8 * 3600)
+    no = judge(PRED, 1.1, BatteryBudget(10.0, 20.0, 50.0))  # 3 Wh above the reserve
+    assert not no.ok
+    assert "needs 3.3 Wh" in no.message and "has 3.0 Wh above the 20 % reserve" in no.message
+    assert "battery.reserve_pct" in no.message and "battery.capacity_wh" in no.message
+    below = judge(PRED, 1.0, BatteryBudget(10.0, 20.0, 10.0))  # under the reserve already
+    assert not below.ok and "has 0.0 Wh" in below.message
+    assert not BatteryBudget(10.0, 20.0, None).known and math.isnan(BatteryBudget(10.0, 20.0, None).available_j)
+
+
+def test_remainder_shrinks_with_the_distance_flown() -> None:
+    assert PRED.total_j == pytest.approx(10800.0)
+    assert PRED.remainder_j(100.0) == pytest.approx(9000.0)  # all but the take-off
+    assert PRED.remainder_j(50.0) == pytest.approx(5400.0)
+    assert PRED.remainder_j(0.0) == pytest.approx(1800.0)  # the landing is still to come
+    assert PRED.remainder_j(math.nan) == pytest.approx(9000.0)
+
+
+def test_watch_on_energy_used_acts_at_once() -> None:
+    w = ReserveWatch(PRED, BatteryBudget(10.0, 20.0, 60.0), 1.0, took_off=True)  # 4 Wh above the reserve
+    assert w.update(0.0, 0.0, 100.0, 60.0) is None  # 0.5 used (take-off) + 2.5 to come
+    breach = w.update(1.0, 3.0 * 3600, 60.0, 60.0)  # a costly journey: 3.5 used + 1.7 to come > 4
+    assert breach is not None and breach.basis == "energy used"
+    assert breach.used_j == pytest.approx(3.5 * 3600) and breach.available_j == pytest.approx(0.5 * 3600)
+    assert "3.5 Wh used" in breach.message and "1.7 Wh still needed" in breach.message
+    assert w.update(2.0, 0.0, 60.0, 60.0) is None  # once
+
+
+def test_watch_on_remaining_charge_waits_out_a_voltage_sag() -> None:
+    w = ReserveWatch(PRED, BatteryBudget(10.0, 20.0, 100.0), 1.0, took_off=False)
+    assert w.update(0.0, 0.0, 100.0, 30.0) is None  # 1 Wh above the reserve, 2.5 needed: low, not yet
+    assert w.update(CONFIRM_S / 2, 0.0, 100.0, 90.0) is None  # the sag is over: back up
+    assert w.update(CONFIRM_S, 0.0, 100.0, 30.0) is None  # low again, the clock restarts
+    assert w.update(CONFIRM_S * 1.5, 0.0, 100.0, None) is None  # unknown for a moment: no verdict
+    assert w.update(CONFIRM_S * 2, 0.0, 100.0, 30.0) is None
+    breach = w.update(CONFIRM_S * 3, 0.0, 100.0, 30.0)
+    assert breach is not None and breach.basis == "remaining charge"
+    assert breach.available_j == pytest.approx(3600.0)
+
+
+def test_prediction_adds_the_vertical_parts_and_the_payload_free_return() -> None:
+    cfg = Config()
+    one = predict_mission(cfg, 0.7, 100.0, altitude_m=10.0)
+    back = predict_mission(cfg, 0.7, 100.0, altitude_m=10.0, return_home=True)
+    assert one.return_j == 0.0 and one.takeoff_j > 0 and one.landing_j > 0 and one.transport_j > 0
+    assert 0.0 < back.return_j <= 1.01 * one.transport_j  # no payload's drag on the way back
+    no_takeoff = predict_mission(cfg, 0.7, 100.0, altitude_m=10.0, takeoff=False)
+    assert no_takeoff.takeoff_j == 0.0 and no_takeoff.total_j == pytest.approx(one.total_j - one.takeoff_j)
+
+
+def test_plan_battery_wh_answers_offline(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", "--lambda", "0.7", "--distance", "100", "--battery-wh", "50", "--json"]) == EXIT_OK
+    out = json.loads(capsys.readouterr().out)["battery"]
+    assert out["suffices"] is True and out["available_wh"] == 40.0
+    assert out["predicted"]["total_wh"] * 1.1 == pytest.approx(out["needed_wh"], abs=0.02)
+    args = ["plan", "--lambda", "0.7", "--distance", "100", "--battery-wh", "5", "--return", "--reserve-pct", "30"]
+    assert main(args) == EXIT_FAILED
+    text = capsys.readouterr().out
+    assert "does not suffice" in text and "3.5 Wh above the 30 % reserve (--reserve-pct)" in text
