@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
+import pytest
 from fault_scenarios import Bench, until
 
 from rtdpd.service.daemon import State
@@ -27,26 +29,39 @@ async def test_a_mission_the_battery_cannot_fly_is_refused_with_both_numbers(tmp
         assert b.daemon.state is State.IDLE and not b.vehicle.armed
         checked = b.log.named("battery.check")[-1]
         assert checked["suffices"] is False and round(checked["needed_wh"], 1) == needed
+        # A charge nobody reports (PX4 SITL's -1, no sensor): refused, naming the key that turns the check off.
+        snapshot = b.daemon.link.snapshot
+        b.daemon.link.snapshot = lambda *a: dataclasses.replace(snapshot(*a), battery_pct=None)  # type: ignore[method-assign]
+        b.daemon._power.fresh = lambda *a: None  # type: ignore[method-assign]
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [10, 0], "takeoff": True})
+        assert reply["ok"] is False and "remaining charge is unknown" in reply["error"]
+        assert "battery.enabled: false" in reply["error"] and b.daemon.state is State.IDLE
 
 
 def _half_charged(v: TestVehicle) -> None:
     v._battery.soc = 0.45  # accepted: 25 % of 74 Wh above the reserve, a few Wh needed
 
 
-async def test_a_battery_drained_in_flight_ends_the_transport_with_a_landing(tmp_path: Path) -> None:
-    async with Bench(tmp_path, vehicle_setup=_half_charged) as b:
+@pytest.mark.parametrize("action", ["land", "return"])
+async def test_a_battery_drained_in_flight_ends_the_transport_with_the_action(tmp_path: Path, action: str) -> None:
+    async with Bench(tmp_path, overrides={"battery": {"action": action}}, vehicle_setup=_half_charged) as b:
         await b.start((100.0, 0.0), lam=0.5)
         assert b.daemon.run is not None and b.daemon.run.battery is not None
         b.vehicle.faults.battery_drain_per_s = 0.03  # a failing cell: 3 % a second the current does not explain
         await until(lambda: b.daemon.state is State.ABORTED, 30.0, "the daemon to end the transport")
         assert b.daemon.reason.startswith("battery reserve:"), b.daemon.reason
         breach = b.log.named("battery.reserve")[0]
-        assert breach["basis"] == "remaining charge" and breach["action"] == "land"
+        assert breach["basis"] == "remaining charge" and breach["action"] == action
         assert breach["needed_wh"] > breach["available_wh"] and breach["used_wh"] > 0.0
         assert breach["remaining_m"] > 5.0 and b.north() < 95.0  # ended early, short of B
-        await until(lambda: b.vehicle.mode is Mode.LAND, 10.0, "PX4 Land")
-        alt = -b.vehicle.position_ned[2]
-        await until(lambda: -b.vehicle.position_ned[2] < alt - 1.0, 10.0, "the vehicle to descend")
+        if action == "land":
+            await until(lambda: b.vehicle.mode is Mode.LAND, 10.0, "PX4 Land")
+            alt = -b.vehicle.position_ned[2]
+            await until(lambda: -b.vehicle.position_ned[2] < alt - 1.0, 10.0, "the vehicle to descend")
+        else:
+            await until(lambda: b.vehicle.mode is Mode.RTL, 10.0, "PX4 Return")
+            north = b.north()
+            await until(lambda: b.north() < north - 5.0, 20.0, "the vehicle to fly home")
         summary = b.daemon.last_summary
         assert summary is not None and summary["outcome"].startswith("aborted: battery reserve")
         assert summary["battery"]["breach"]["basis"] == "remaining charge"

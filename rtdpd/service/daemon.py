@@ -323,8 +323,9 @@ class Daemon:
         budget = BatteryBudget(bc.capacity_wh, bc.reserve_pct, pct)
         if not budget.known:
             raise MissionRefused(
-                "the battery's remaining charge is unknown (PX4 reports none): the daemon cannot tell whether "
-                "the mission fits; check the battery monitor (BAT1_SOURCE, BAT1_N_CELLS) or set battery.enabled: false"
+                "the battery's remaining charge is unknown (PX4 reports none, nor does the power sensor): the "
+                "daemon cannot tell whether the mission fits; check PX4's battery monitor (BAT1_SOURCE, "
+                "BAT1_N_CELLS, BAT1_CAPACITY) or set battery.enabled: false to fly without the battery check"
             )
         alt = (req.altitude_m or self.cfg.service.takeoff_altitude_m) if req.takeoff else snap.relative_altitude_m
         goal = req.goal_ne_m
