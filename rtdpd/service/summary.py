@@ -28,8 +28,8 @@ class MissionRequest:
     takeoff: bool = False
     release_at_goal: bool = False
     land: bool = False
-    return_home: bool = False
-    lambda_return: float | None = None
+    return_home: bool = False  # fly back to A after B (a second leg, replanned without a released payload)
+    lambda_return: float | None = None  # λ of the return leg (None: ``lam``)
 
 
 def gap_stats(times: list[float]) -> dict[str, float]:
