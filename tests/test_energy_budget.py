@@ -60,6 +60,9 @@ def test_remainder_shrinks_with_the_distance_flown() -> None:
     assert PRED.remainder_j(50.0) == pytest.approx(5400.0)
     assert PRED.remainder_j(0.0) == pytest.approx(1800.0)  # the landing is still to come
     assert PRED.remainder_j(math.nan) == pytest.approx(9000.0)
+    back = EnergyPrediction(100.0, 7200.0, 20.0, return_j=3600.0, landing_j=1800.0)
+    assert back.remainder_j(0.0) == pytest.approx(5400.0)  # at B: the whole return and the landing
+    assert back.remainder_j(50.0, returning=True) == pytest.approx(3600.0)  # half way home
 
 
 def test_watch_on_energy_used_acts_at_once() -> None:

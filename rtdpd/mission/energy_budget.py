@@ -96,10 +96,12 @@ class EnergyPrediction:
     def total_j(self) -> float:
         return self.takeoff_j + self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
 
-    def remainder_j(self, remaining_m: float) -> float:
-        """What is still to come, ``remaining_m`` before B: the transport's share by distance
-        (the cruise dominates it), the hover at B, the return and the landing."""
+    def remainder_j(self, remaining_m: float, *, returning: bool = False) -> float:
+        """What is still to come, ``remaining_m`` before the leg's end: the leg's share by distance
+        (the cruise dominates it), then the hover at B and the return (outbound), and the landing."""
         frac = min(1.0, max(0.0, remaining_m / self.distance_m)) if math.isfinite(remaining_m) else 1.0
+        if returning:
+            return frac * self.return_j + self.landing_j
         return frac * self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
 
     def to_json(self) -> dict[str, float]:
@@ -261,12 +263,15 @@ class ReserveWatch:
         self.breach: Breach | None = None
         self._low_since: float | None = None
 
-    def update(self, t_s: float, used_j: float, remaining_m: float, remaining_pct: float | None) -> Breach | None:
-        """A :class:`Breach` the first time the reserve would break, else None."""
+    def update(
+        self, t_s: float, used_j: float, remaining_m: float, remaining_pct: float | None, *, returning: bool = False
+    ) -> Breach | None:
+        """A :class:`Breach` the first time the reserve would break, else None. ``returning``:
+        ``remaining_m`` is to A on the return leg."""
         if self.breach is not None:
             return None
         used = self.spent_before_j + max(0.0, used_j)
-        need = self.margin * self.pred.remainder_j(remaining_m)
+        need = self.margin * self.pred.remainder_j(remaining_m, returning=returning)
         if used + need > self.start_available_j:
             self.breach = Breach(used, need, self.start_available_j - used, "energy used")
             return self.breach
