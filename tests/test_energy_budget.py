@@ -38,7 +38,8 @@ def test_descent_follows_px4s_land_profile() -> None:
 
 
 def test_takeoff_is_hover_for_the_climb_plus_potential_energy() -> None:
-    assert takeoff_energy_j(500.0, 3.0, 10.0, 2.0) == pytest.approx(500.0 * 5.0 + 3.0 * 9.80665 * 10.0 / 0.5)
+    climb_s = 5.0 + 1.5  # 10 m at 2 m/s, and half PX4's 3 s speed ramp
+    assert takeoff_energy_j(500.0, 3.0, 10.0, 2.0) == pytest.approx(500.0 * climb_s + 3.0 * 9.80665 * 10.0 / 0.5)
     assert takeoff_energy_j(500.0, 3.0, 0.0, 2.0) == 0.0
 
 

@@ -27,6 +27,10 @@ J_PER_WH = 3600.0
 #: Electrical power to potential energy in a climb (motor x ESC x propeller). 0.5 is a
 #: conservative figure for small multirotors; the climb's hover share dominates anyway.
 CLIMB_EFFICIENCY = 0.5
+#: PX4's MPC_TKO_RAMP_T default: the take-off's climb speed ramps up over this time, which
+#: costs about half of it in extra hover (the test vehicle measured 0.96 Wh for 10 m at 3 m/s;
+#: predicted 0.72 Wh without the ramp, 0.96 Wh with it).
+TAKEOFF_RAMP_S = 3.0
 #: PX4's MPC_LAND_ALT1 / MPC_LAND_ALT2 defaults: Land descends fast above ALT1, at
 #: MPC_LAND_SPEED below ALT2, and in between on a linear ramp of speed over height.
 LAND_ALT1_M = 10.0
@@ -57,10 +61,12 @@ class VerticalSpeeds:
 
 
 def takeoff_energy_j(hover_w: float, mass_kg: float, height_m: float, climb_mps: float) -> float:
-    """Hover power for the climb's duration plus the potential energy through CLIMB_EFFICIENCY."""
+    """Hover power for the climb's duration (and half PX4's speed ramp) plus the potential
+    energy through CLIMB_EFFICIENCY."""
     if height_m <= 0.0:
         return 0.0
-    return hover_w * height_m / climb_mps + mass_kg * G_MPS2 * height_m / CLIMB_EFFICIENCY
+    climb_s = height_m / climb_mps + 0.5 * TAKEOFF_RAMP_S
+    return hover_w * climb_s + mass_kg * G_MPS2 * height_m / CLIMB_EFFICIENCY
 
 
 def descent_time_s(height_m: float, speeds: VerticalSpeeds) -> float:
