@@ -9,7 +9,8 @@ mission's record (:mod:`.summary`) and the set-point of the moment. Around it:
 * the **set-point loop** ticks on a deadline clock, posts the newest set-point to the
   mission's :class:`OffboardStream` (which never blocks), and watches: telemetry that cannot
   be trusted for ``mission.stale_after_s`` (Hold), PX4 leaving OFFBOARD without being asked
-  (hand over, stop streaming), the link's age, the battery; an exception in a tick is logged
+  (hand over, stop streaming), the link's age, the battery (its reserve: the energy used plus
+  the predicted remainder, :mod:`rtdpd.mission.energy_budget`); an exception in a tick is logged
   and the loop goes on;
 * the **watchdog thread** (:mod:`.watchdog`) commands Hold and asks the loop to end the
   mission when the loop, the planner or the set-point sender stalls.
