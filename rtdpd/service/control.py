@@ -288,6 +288,7 @@ async def handle_request(
             if mreq.lambda_return is not None and not mreq.return_home:
                 raise RequestError("'lambda_return' needs 'return': true (it is the return leg's λ)")
             await ready()
+            await daemon.check_battery(mreq)  # refuses, with both numbers, a mission the battery cannot fly
             daemon.start_mission(mreq)
             return {"ok": True, "state": daemon.state.value}
         if cmd == "mission.goal":

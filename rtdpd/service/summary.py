@@ -199,6 +199,7 @@ class MissionRun:
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
+    battery: Any = None  # the ReserveWatch of the battery check (rtdpd.mission.energy_budget), if it ran
     summary: dict[str, Any] | None = None
     legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
 
@@ -268,6 +269,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "setpoints": gap_stats(sends),
         "replan_latency_ms_max": round(max(run.replan_latency_ms), 2) if run.replan_latency_ms else None,
         "log_error": log_error,
+        "battery": run.battery.to_json() if run.battery is not None else None,
         "settings": {
             "interval_m": cfg.planner.interval_m,
             "horizon_stages": cfg.planner.horizon_stages,
