@@ -22,6 +22,7 @@
     │   ├── GripperError     the gripper did not do what it was told
     │   └── PowerSensorError a power reading could not be understood or the sensor failed
     ├── FlightLogError       the flight log cannot be written or read
+    ├── CalibrationError     flight logs that cannot calibrate the airframe; names the file and what is missing
     └── VehicleLinkError     the test vehicle cannot open or use its endpoint
 
 Code outside this module raises only these (``InvalidArgument`` where a plain
@@ -122,6 +123,11 @@ class PowerSensorError(DeviceError):
 
 class FlightLogError(RtdpdError):
     """The flight log cannot be written or read; the path and the reason say what to fix."""
+
+
+class CalibrationError(RtdpdError):
+    """Flight logs cannot calibrate the airframe (no current, too short, too little speed); the
+    message names the file and what is missing."""
 
 
 class VehicleLinkError(RtdpdError):

@@ -1,0 +1,197 @@
+"""Flight logs → the samples a calibration fits: measured power beside the flight condition
+(air-relative speed, along-track acceleration, air density, payload carried) the planner's
+model needs to predict it.
+
+Only rows the model covers are kept: ``transport``, ``final horizon``, ``hover at B`` and,
+after its release transient, ``releasing payload`` — level flight. Take-off and landing are
+vertical flight, which the reduced model (it holds altitude) does not describe. Rows without
+a battery current (unknown, -1, empty) or with a velocity that is not a number are skipped and
+counted per reason, so a user can see what a log did not give.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rtdpd.config import Config
+from rtdpd.errors import CalibrationError, RtdpdError
+from rtdpd.io.flightlog import read_flight_log
+from rtdpd.planner import environment_from_config
+
+#: Phases of level flight the planner's model describes.
+MODEL_PHASES = frozenset({"transport", "final horizon", "hover at B"})
+RELEASE_PHASE = "releasing payload"
+#: Fewest usable samples a flight must give (5 s of the daemon's 10 Hz log).
+MIN_SAMPLES = 50
+#: Half-width (s) of the centred window the acceleration is fitted over: one telemetry step
+#: is noise, and PX4 needs about a second to change speed.
+ACCEL_HALF_WINDOW_S = 0.5
+#: Seconds of ``releasing payload`` skipped after the release command (the EPM lets go, the
+#: vehicle settles), on top of ``gripper.release_s``.
+RELEASE_SETTLE_S = 1.0
+
+
+@dataclass
+class FlightSamples:
+    """One flight's usable samples (arrays of equal length) and what was skipped, by reason."""
+
+    path: str
+    t_s: NDArray[np.float64]
+    airspeed_mps: NDArray[np.float64]
+    accel_mps2: NDArray[np.float64]
+    power_w: NDArray[np.float64]
+    payload: NDArray[np.bool_]  # carried at this sample
+    rho_kgm3: float
+    rows: int
+    skipped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def used(self) -> int:
+        return int(self.power_w.size)
+
+    def counts(self) -> dict[str, Any]:
+        return {"file": self.path, "rows": self.rows, "used": self.used, "skipped": dict(self.skipped)}
+
+
+def _column(log: dict[str, list[Any]], name: str) -> NDArray[np.float64]:
+    """A numeric column with None/text as NaN."""
+    return np.array([v if isinstance(v, float) else math.nan for v in log[name]], dtype=float)
+
+
+def centred_slope(t: NDArray[np.float64], v: NDArray[np.float64], half_window_s: float) -> NDArray[np.float64]:
+    """dv/dt at every t by a least-squares line through the points within ±half_window_s
+    (a centred derivative: the model's acceleration belongs to the same instant as the power)."""
+    n = t.size
+    out = np.zeros(n)
+    if n < 3:
+        return out
+    lo = np.searchsorted(t, t - half_window_s, side="left")
+    hi = np.searchsorted(t, t + half_window_s, side="right")
+    t0 = t - t[0]  # conditioning of the sums
+    c = [np.concatenate(([0.0], np.cumsum(x))) for x in (np.ones(n), t0, v, t0 * t0, t0 * v)]
+    s1, st, sv, stt, stv = (x[hi] - x[lo] for x in c)
+    den = s1 * stt - st * st
+    ok = (s1 >= 3) & (den > 1e-12 * np.maximum(s1 * stt, 1e-300))
+    out[ok] = (s1[ok] * stv[ok] - st[ok] * sv[ok]) / den[ok]
+    return out
+
+
+def _summary_next_to(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None = None) -> FlightSamples:
+    """The usable samples of one flight log; :class:`CalibrationError` naming the file when it
+    has none the model covers, no current, or too few samples.
+
+    ``payload_at_start`` (default: ``cfg.payload.attached``) is whether the flight began with
+    the payload; a ``releasing payload`` phase (the summary beside the log saying it released,
+    or, without one, the mission carrying on to its hand-back) drops it from then on.
+    """
+    p = Path(path)
+    name = str(path)
+    try:
+        log = read_flight_log(p)
+    except RtdpdError as exc:
+        raise CalibrationError(str(exc)) from None
+    phase = np.array([v if isinstance(v, str) else "" for v in log["phase"]], dtype=object)
+    rows = int(phase.size)
+    if rows == 0:
+        raise CalibrationError(f"{name}: the flight log has no rows")
+    t = _column(log, "t_s")
+    vn, ve = _column(log, "v_north_mps"), _column(log, "v_east_mps")
+    current = _column(log, "current_a")
+    power = _column(log, "power_w")
+    voltage = _column(log, "voltage_v")
+    power = np.where(np.isfinite(power), power, voltage * current)
+
+    # The payload: carried from the start (or not), dropped when the release phase begins.
+    carried = np.full(rows, cfg.payload.attached if payload_at_start is None else payload_at_start)
+    in_release = phase == RELEASE_PHASE
+    transient = np.zeros(rows, dtype=bool)
+    if in_release.any():
+        first = int(np.argmax(in_release))
+        summary = _summary_next_to(p)
+        if summary is not None:
+            released = bool(summary.get("released"))
+        else:  # no summary: a mission that went on to its hand-back had released
+            released = bool((phase[first:] == "handing back").any())
+        if released:
+            carried[first:] = False
+            t_rel = t[first] if math.isfinite(t[first]) else -math.inf
+            transient = in_release & ~(t > t_rel + cfg.gripper.release_s + RELEASE_SETTLE_S)
+    modelled = np.isin(phase, list(MODEL_PHASES)) | (in_release & ~transient)
+
+    finite_v = np.isfinite(t) & np.isfinite(vn) & np.isfinite(ve)
+    has_current = np.isfinite(current) & (current >= 0) & np.isfinite(power)
+    skipped: Counter[str] = Counter()
+    skipped["phase outside the model (take-off, landing, ...)"] = int((~modelled & ~transient).sum())
+    skipped["payload release transient"] = int(transient.sum())
+    skipped["velocity or time NaN/empty"] = int((modelled & ~finite_v).sum())
+    skipped["no current"] = int((modelled & finite_v & ~has_current).sum())
+    n_modelled = int(modelled.sum())
+    if n_modelled == 0:
+        raise CalibrationError(
+            f"{name}: no rows in the phases the model covers ({', '.join(sorted(MODEL_PHASES))}): "
+            "only take-off, landing or other phases were logged"
+        )
+    if not (modelled & has_current).any():
+        raise CalibrationError(
+            f"{name}: no current: none of its {n_modelled} transport/hover rows has a battery current "
+            "(current_a empty or -1: the autopilot reported it as unknown, as PX4 SITL does); "
+            "calibration needs a measured current (a power module, power.backend, or sim-vehicle --report-current)"
+        )
+
+    # Acceleration from the whole logged speed trace (take-off rows included), time-ordered.
+    order = np.flatnonzero(finite_v)
+    order = order[np.argsort(t[order], kind="stable")]
+    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))
+    order = order[keep_t]
+    speed = np.hypot(vn, ve)
+    accel = np.full(rows, math.nan)
+    accel[order] = centred_slope(t[order], speed[order], ACCEL_HALF_WINDOW_S)
+
+    use = modelled & finite_v & has_current & np.isfinite(accel)
+    skipped["velocity or time NaN/empty"] += int((modelled & finite_v & has_current & ~np.isfinite(accel)).sum())
+    n_used = int(use.sum())
+    if n_used < MIN_SAMPLES:
+        why = "; ".join(f"{k}: {v}" for k, v in skipped.items() if v) or "nothing skipped"
+        raise CalibrationError(
+            f"{name}: too short: {n_used} usable samples, at least {MIN_SAMPLES} needed "
+            f"(about {MIN_SAMPLES / 10:g} s of transport or hover with current; skipped rows, {why})"
+        )
+
+    # Air density and head wind as the planner has them, for the course flown (A → B).
+    north, east = _column(log, "north_m"), _column(log, "east_m")
+    pos = np.flatnonzero(use & np.isfinite(north) & np.isfinite(east))
+    track_deg = 0.0
+    if pos.size >= 2:
+        dn, de = north[pos[-1]] - north[pos[0]], east[pos[-1]] - east[pos[0]]
+        if math.hypot(dn, de) > 1.0:
+            track_deg = math.degrees(math.atan2(de, dn))
+    env = environment_from_config(cfg, track_deg)
+    idx = np.flatnonzero(use)
+    idx = idx[np.argsort(t[idx], kind="stable")]
+    return FlightSamples(
+        path=name,
+        t_s=t[idx],
+        airspeed_mps=speed[idx] + env.headwind_mps,
+        accel_mps2=accel[idx],
+        power_w=power[idx],
+        payload=carried[idx],
+        rho_kgm3=env.air_density_kgm3,
+        rows=rows,
+        skipped={k: v for k, v in skipped.items() if v},
+    )
