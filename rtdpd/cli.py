@@ -1002,6 +1002,92 @@ def _energy_line(summary: dict[str, object]) -> str:
     )
 
 
+# --------------------------------------------------------------------------- calibrate
+
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "calibrate",
+        help="fit the airframe's drag and power coefficient to flights with measured current",
+        description="Least squares on the measured power (V·I) against the planner's model over the logged "
+        "transport, braking and hover samples; writes an airframe overlay for --airframe.",
+        epilog="examples:\n"
+        "  rtdpd calibrate flights/*.csv -o fit.yaml\n"
+        "  rtdpd calibrate a.csv b.csv --config my.yaml -o fit.yaml --json --plot fit.png\n"
+        "  rtdpd plan --lambda 0.7 --config my.yaml --airframe fit.yaml   # fly on the fitted airframe",
+    )
+    _file_arg(p.add_argument("flights", nargs="+", metavar="FLIGHT.csv", help="flight logs written by serve or demo"))
+    _file_arg(
+        p.add_argument("-o", "--output", required=True, metavar="YAML", help="airframe overlay to write (required)")
+    )
+    _add_config_options(p, "YAML configuration the flights were flown with (default: the embedded DJI F550)")
+    p.add_argument(
+        "--fit-exponent",
+        action="store_true",
+        help="also fit Eq. 20's power exponent (default: keep airframe.power_exponent; nearly collinear with the "
+        "coefficient)",
+    )
+    p.add_argument(
+        "--drag",
+        choices=("auto", "separate", "scale"),
+        default="auto",
+        help="frame drag: separate frontal and top areas, one scale on both, or auto: separate unless the flights "
+        "cannot tell them apart (default: %(default)s)",
+    )
+    _file_arg(
+        p.add_argument(
+            "--no-payload",
+            action="append",
+            default=[],
+            metavar="FLIGHT.csv",
+            help="a flight of those given that carried no payload; repeatable (default: payload.attached for all)",
+        )
+    )
+    _add_json_option(p, "one JSON object: parameters before/after/σ, rms_w, samples used and skipped per file")
+    _file_arg(
+        p.add_argument("--plot", metavar="PNG", help="draw measured and model power before/after (default: none)")
+    )
+    p.set_defaults(run=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from rtdpd.calibration import fit_airframe, load_flight
+    from rtdpd.calibration.overlay import overlay_text, write_overlay
+
+    cfg = _load(args)
+    unknown = set(args.no_payload) - set(args.flights)
+    if unknown:
+        raise UsageError(f"--no-payload {sorted(unknown)[0]}: not one of the flights given")
+    flights = [load_flight(f, cfg, payload_at_start=False if f in args.no_payload else None) for f in args.flights]
+    fit = fit_airframe(flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent)
+    write_overlay(args.output, overlay_text(fit, args.flights, base=args.config, airframe=args.airframe))
+    _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
+    if args.plot:
+        from rtdpd.calibration.plot import plot_fit
+
+        plot_fit(flights, fit, args.plot)
+    if args.json:
+        print(json.dumps({**fit.to_json(), "overlay": args.output, "plot": args.plot}))
+        return EXIT_OK
+    skipped = sum(sum(f.skipped.values()) for f in flights)
+    print(f"calibrated from {len(flights)} flights: {fit.samples} samples used, {skipped} skipped")
+    for f in flights:
+        why = ", ".join(f"{k} {v}" for k, v in f.skipped.items()) or "none"
+        print(f"  {f.path}: {f.used} of {f.rows} rows used; skipped: {why}")
+    width = max(len(p.key) for p in fit.parameters)
+    print(f"{'parameter':<{width}}  {'before':>11}  {'after':>11}  {'±1σ':>9}")
+    for p in fit.parameters:
+        print(f"{p.key:<{width}}  {p.before:11.5g}  {p.after:11.5g}  {p.sigma:9.2g}")
+    print(f"RMS power residual: {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after "
+          f"(mean power {fit.mean_power_w:.0f} W)")  # fmt: skip
+    for note in fit.notes:
+        print(f"note: {note}")
+    print(f"airframe overlay -> {args.output} (use: rtdpd plan|simulate|serve --airframe {args.output})")
+    if args.plot:
+        print(f"plot -> {args.plot}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- entry point
 
 
@@ -1020,6 +1106,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_sim_vehicle(sub)
     _add_daemon(sub)
+    _add_calibrate(sub)
     return parser
 
 

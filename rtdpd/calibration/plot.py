@@ -1,0 +1,28 @@
+"""Measured against model power before and after the fit, one panel per flight (``--plot``):
+the eye sees at once whether a residual is noise or a phase the model misses."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from rtdpd.calibration.fit import FitResult
+from rtdpd.calibration.samples import FlightSamples
+from rtdpd.plots import _pyplot, _save
+
+
+def plot_fit(flights: Sequence[FlightSamples], fit: FitResult, path: str | Path) -> None:
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(flights), 1, figsize=(10, 3.2 * len(flights)), squeeze=False)
+    for ax, f, before, after in zip(axes[:, 0], flights, fit.predicted_before_w, fit.predicted_after_w, strict=True):
+        ax.plot(f.t_s, f.power_w, ".", ms=2, color="k", label="measured (V·I)")
+        ax.plot(f.t_s, before, ".", ms=2, color="tab:red", label=f"model before (RMS {fit.rms_before_w:.0f} W, all)")
+        ax.plot(f.t_s, after, ".", ms=2, color="tab:blue", label=f"model after (RMS {fit.rms_after_w:.0f} W, all)")
+        ax.set_title(Path(f.path).name, fontsize=9)
+        ax.set_ylabel("power (W)")
+        ax.legend(fontsize=8, markerscale=4, loc="best")
+    axes[-1, 0].set_xlabel("time since the mission's acceptance (s)")
+    fig.suptitle("rtdpd calibrate: measured and model power", fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
