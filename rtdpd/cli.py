@@ -1034,6 +1034,12 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         help="frame drag: separate frontal and top areas, one scale on both, or auto: separate unless the flights "
         "cannot tell them apart (default: %(default)s)",
     )
+    p.add_argument(
+        "--power-lag",
+        type=_number("--power-lag", -2.0, 2.0),
+        metavar="S",
+        help="delay of the logged power behind the logged velocity in s (default: estimated from the flights)",
+    )
     _file_arg(
         p.add_argument(
             "--no-payload",
@@ -1059,7 +1065,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if unknown:
         raise UsageError(f"--no-payload {sorted(unknown)[0]}: not one of the flights given")
     flights = [load_flight(f, cfg, payload_at_start=False if f in args.no_payload else None) for f in args.flights]
-    fit = fit_airframe(flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent)
+    fit = fit_airframe(
+        flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent, power_lag_s=args.power_lag
+    )
     write_overlay(args.output, overlay_text(fit, args.flights, base=args.config, airframe=args.airframe))
     _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
     if args.plot:
@@ -1079,7 +1087,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     for p in fit.parameters:
         print(f"{p.key:<{width}}  {p.before:11.5g}  {p.after:11.5g}  {p.sigma:9.2g}")
     print(f"RMS power residual: {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after "
-          f"(mean power {fit.mean_power_w:.0f} W)")  # fmt: skip
+          f"(mean power {fit.mean_power_w:.0f} W); power lags the velocity by {fit.power_lag_s:.2f} s")  # fmt: skip
     for note in fit.notes:
         print(f"note: {note}")
     print(f"airframe overlay -> {args.output} (use: rtdpd plan|simulate|serve --airframe {args.output})")

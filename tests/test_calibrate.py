@@ -69,6 +69,7 @@ def write_log(
     release_after_s: float | None = None,
     nan_velocity: bool = False,
     takeoff_rows: int = 20,
+    power_lag_s: float = 0.0,
 ) -> Path:
     """A flight log as the daemon writes it, its power from ``truth``'s planner model plus noise.
 
@@ -80,11 +81,12 @@ def write_log(
     empty = dataclasses.replace(carried, mass_kg=truth.airframe.mass_kg, payload_cd_area_m2=0.0)
     phase = np.array(["transport"] * t.size, dtype=object)
     phase[-30:] = "hover at B"
-    power = carried.power(a, v + env.headwind_mps, env.air_density_kgm3)[0]
+    v_p, a_p = np.interp(t - power_lag_s, t, v), np.interp(t - power_lag_s, t, a)  # what the power saw
+    power = carried.power(a_p, v_p + env.headwind_mps, env.air_density_kgm3)[0]
     if release_after_s is not None:
         gone = t >= release_after_s
         phase[gone] = "releasing payload"
-        power[gone] = empty.power(a[gone], v[gone], env.air_density_kgm3)[0]
+        power[gone] = empty.power(a_p[gone], v_p[gone], env.air_density_kgm3)[0]
     power = power + rng.normal(0.0, noise_w, t.size)
     north = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))))
     rows: list[dict[str, Any]] = []
@@ -135,6 +137,14 @@ def test_fit_recovers_known_drag_areas_and_power_coefficient(tmp_path: Path) -> 
     assert fit.rms_after_w == pytest.approx(5.0, rel=0.15)  # down to the noise
     assert fit.rms_before_w > 3 * fit.rms_after_w
     assert fit.samples == sum(f.used for f in flights)
+    assert fit.power_lag_s == pytest.approx(0.0, abs=0.02)
+
+
+def test_a_lagging_power_reading_is_found_and_aligned(tmp_path: Path) -> None:
+    log = write_log(tmp_path / "f.csv", airframe_cfg(TRUE), power_lag_s=0.2, noise_w=2.0)
+    fit = fit_airframe([load_flight(log, Config())], Config(), drag_mode="separate")
+    assert fit.power_lag_s == pytest.approx(0.2, abs=0.02)
+    assert fit.value(FRONTAL) == pytest.approx(TRUE[FRONTAL], rel=0.03)
 
 
 def test_one_scale_on_both_areas_and_the_exponent(tmp_path: Path) -> None:

@@ -45,6 +45,9 @@ DRAG_MODES = ("auto", "separate", "scale")
 MIN_SPEED_SPREAD_MPS = 3.0
 #: |correlation| of the two areas above which auto mode fits one scale on both.
 MAX_AREA_CORRELATION = 0.95
+#: Power-reading lags (s) tried when it is estimated: BATTERY_STATUS and the position arrive
+#: by different messages at different rates; the daemon logs the latest of each.
+LAG_GRID_S = np.round(np.arange(-0.3, 0.5001, 0.01), 3)
 #: Reference area (m^2) for a drag area whose configured value is 0 (a step size, not a prior).
 _AREA_REF_M2 = 0.05
 
@@ -74,6 +77,7 @@ class FitResult:
     samples: int
     flights: list[dict[str, Any]]
     drag_mode: str  # "separate" or "scale" (what was fitted)
+    power_lag_s: float  # the logged power's delay behind the logged velocity (estimated or given)
     area_correlation: float | None  # of the two areas when fitted separately
     correlation: list[list[float]]  # of the fitted parameters, in their order
     notes: list[str] = field(default_factory=list)
@@ -91,6 +95,7 @@ class FitResult:
             "samples": self.samples,
             "flights": self.flights,
             "drag_mode": self.drag_mode,
+            "power_lag_s": self.power_lag_s,
             "area_correlation": None if self.area_correlation is None else round(self.area_correlation, 4),
             "correlation": [[round(c, 4) for c in row] for row in self.correlation],
             "notes": self.notes,
@@ -107,10 +112,11 @@ class _Data:
     flight: NDArray[np.int64]  # index of the flight of each sample
 
 
-def _stack(flights: Sequence[FlightSamples]) -> _Data:
+def _stack(flights: Sequence[FlightSamples], lag_s: float = 0.0) -> _Data:
+    conditions = [f.condition_at(lag_s) for f in flights]
     return _Data(
-        airspeed=np.concatenate([f.airspeed_mps for f in flights]),
-        accel=np.concatenate([f.accel_mps2 for f in flights]),
+        airspeed=np.concatenate([c[0] for c in conditions]),
+        accel=np.concatenate([c[1] for c in conditions]),
         rho=np.concatenate([np.full(f.used, f.rho_kgm3) for f in flights]),
         payload=np.concatenate([f.payload for f in flights]),
         power=np.concatenate([f.power_w for f in flights]),
@@ -236,16 +242,21 @@ def _levenberg_marquardt(problem: _Problem, max_iter: int = 100) -> tuple[NDArra
     return x, _jacobian(problem.power, x, r)
 
 
-def _covariance(jac: NDArray[np.float64], r: NDArray[np.float64], flight: NDArray[np.int64]) -> NDArray[np.float64]:
-    """s² (JᵀJ)⁻¹, with s² inflated by (1 + ρ₁)/(1 − ρ₁) for the residuals' lag-1 correlation
-    within each flight (consecutive samples share the same transient)."""
-    n, p = jac.shape
-    s2 = float(r @ r) / max(1, n - p)
+def _inflation(r: NDArray[np.float64], flight: NDArray[np.int64]) -> float:
+    """(1 + ρ₁)/(1 − ρ₁) for the residuals' lag-1 correlation within each flight: consecutive
+    samples share the same transient, so n samples carry less than n samples' information."""
     same = flight[1:] == flight[:-1]
     num = float((r[1:] * r[:-1])[same].sum())
     den = float((r * r).sum())
     rho1 = min(max(num / den if den > 0 else 0.0, 0.0), 0.99)
-    return s2 * (1.0 + rho1) / (1.0 - rho1) * np.linalg.pinv(jac.T @ jac)
+    return (1.0 + rho1) / (1.0 - rho1)
+
+
+def _covariance(jac: NDArray[np.float64], r: NDArray[np.float64], flight: NDArray[np.int64]) -> NDArray[np.float64]:
+    """s² (JᵀJ)⁻¹ with s² = RSS/(n − p), inflated for correlated residuals (:func:`_inflation`)."""
+    n, p = jac.shape
+    s2 = float(r @ r) / max(1, n - p)
+    return s2 * _inflation(r, flight) * np.linalg.pinv(jac.T @ jac)
 
 
 def _value_jacobian(problem: _Problem, x: NDArray[np.float64], keys: list[str]) -> NDArray[np.float64]:
@@ -273,14 +284,38 @@ def _solve(
     return problem, x, _covariance(jac, data.power - problem.power(x), data.flight)
 
 
+def estimate_power_lag(
+    flights: Sequence[FlightSamples], cfg: Config, drag_mode: str = "separate", fit_exponent: bool = False
+) -> float:
+    """The delay (s) of the logged power behind the logged velocity that fits best: fit at the
+    current guess, then scan :data:`LAG_GRID_S` with those parameters, twice. The condition is
+    interpolated, not the measured power, so no lag smooths the measurement's noise away."""
+    lag = 0.0
+    for _ in range(2):
+        _, x, _ = _solve(cfg, _stack(flights, lag), drag_mode, fit_exponent)
+        rss = []
+        for tau in LAG_GRID_S:
+            shifted = _Problem(cfg, _stack(flights, float(tau)), drag_mode, fit_exponent)
+            r = shifted.data.power - shifted.power(x)
+            rss.append(float(r @ r))
+        lag = float(LAG_GRID_S[int(np.argmin(rss))])
+    return lag
+
+
 def fit_airframe(
-    flights: Sequence[FlightSamples], cfg: Config, *, drag_mode: str = "auto", fit_exponent: bool = False
+    flights: Sequence[FlightSamples],
+    cfg: Config,
+    *,
+    drag_mode: str = "auto",
+    fit_exponent: bool = False,
+    power_lag_s: float | None = None,
 ) -> FitResult:
     """Fit ``cfg``'s airframe to the flights' measured power (see the module docstring).
 
     ``drag_mode``: ``separate`` fits the frontal and top areas, ``scale`` one factor on both,
     ``auto`` fits them separately unless they come out correlated beyond
-    :data:`MAX_AREA_CORRELATION` (then one scale, with a note saying so).
+    :data:`MAX_AREA_CORRELATION` (then one scale, with a note saying so). ``power_lag_s``: how
+    far the logged power lags the logged velocity; None estimates it (:func:`estimate_power_lag`).
     """
     if drag_mode not in DRAG_MODES:
         raise CalibrationError(f"drag mode must be one of {', '.join(DRAG_MODES)}, got {drag_mode!r}")
@@ -301,6 +336,10 @@ def fit_airframe(
         raise CalibrationError("one drag scale needs a configured frame drag area (both are 0); use --drag separate")
     if mode == "auto" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
         mode = "separate"
+    lag = power_lag_s
+    if lag is None:
+        lag = estimate_power_lag(flights, cfg, "scale" if mode == "scale" else "separate", fit_exponent)
+    data = _stack(flights, lag)
     area_corr = None
     if mode in ("auto", "separate"):
         problem, x, cov = _solve(cfg, data, "separate", fit_exponent)
@@ -341,6 +380,7 @@ def fit_airframe(
         samples=int(data.power.size),
         flights=[f.counts() for f in flights],
         drag_mode=mode,
+        power_lag_s=lag,
         area_correlation=area_corr,
         correlation=corr.tolist(),
         notes=notes,

@@ -47,7 +47,7 @@ def overlay_text(
         f"# flights: {', '.join(sources)}",
         f"# base: {base or 'the embedded default'}" + (f" with airframe {airframe}" if airframe is not None else ""),
         f"# RMS power residual {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after "
-        f"(mean power {fit.mean_power_w:.0f} W); drag fitted as {fit.drag_mode}",
+        f"(mean power {fit.mean_power_w:.0f} W); drag fitted as {fit.drag_mode}; power lag {fit.power_lag_s:.2f} s",
     ]
     lines += [f"# {p.key}: {p.before:.5g} -> {p.after:.5g} ± {p.sigma:.2g} (1 σ)" for p in fit.parameters]
     lines += [f"# note: {n}" for n in fit.notes]

@@ -52,10 +52,25 @@ class FlightSamples:
     rho_kgm3: float
     rows: int
     skipped: dict[str, int] = field(default_factory=dict)
+    #: The whole logged trace (every row with a velocity): to read the flight condition at
+    #: another instant than the power's (:meth:`condition_at`).
+    trace_t_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    trace_airspeed_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    trace_accel_mps2: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     @property
     def used(self) -> int:
         return int(self.power_w.size)
+
+    def condition_at(self, lag_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(airspeed, acceleration) ``lag_s`` before each power sample: the power reading lags the
+        velocity it is logged beside (its own message, its own rate), and in a transient a few
+        hundredths of a second move the fitted drag split by percent."""
+        if lag_s == 0.0 or self.trace_t_s.size < 2:
+            return self.airspeed_mps, self.accel_mps2
+        t = self.t_s - lag_s
+        trace = self.trace_t_s
+        return np.interp(t, trace, self.trace_airspeed_mps), np.interp(t, trace, self.trace_accel_mps2)
 
     def counts(self) -> dict[str, Any]:
         return {"file": self.path, "rows": self.rows, "used": self.used, "skipped": dict(self.skipped)}
@@ -194,4 +209,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
         rho_kgm3=env.air_density_kgm3,
         rows=rows,
         skipped={k: v for k, v in skipped.items() if v},
+        trace_t_s=t[order],
+        trace_airspeed_mps=speed[order] + env.headwind_mps,
+        trace_accel_mps2=accel[order],
     )
