@@ -1065,9 +1065,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if unknown:
         raise UsageError(f"--no-payload {sorted(unknown)[0]}: not one of the flights given")
     flights = [load_flight(f, cfg, payload_at_start=False if f in args.no_payload else None) for f in args.flights]
-    fit = fit_airframe(
-        flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent, power_lag_s=args.power_lag
-    )
+    fit = fit_airframe(flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent, power_lag_s=args.power_lag)
     write_overlay(args.output, overlay_text(fit, args.flights, base=args.config, airframe=args.airframe))
     _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
     if args.plot:
