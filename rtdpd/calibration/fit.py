@@ -4,18 +4,26 @@ power: the frame's drag areas, Eq. 20's power coefficient and (optionally) its e
 The model is the planner's own (Algorithm 1's pitch, Eq. 20 with the thrust deficit, frame
 and payload drag: :class:`rtdpd.physics.trim.ReducedModel`) evaluated at every sample's
 airspeed, acceleration, density and payload state, so a fitted airframe is the one the planner
-would have needed to predict those flights. Levenberg–Marquardt on a numerical Jacobian; the
-1-σ uncertainties are from the Jacobian at the optimum, scaled by the residual variance and
-inflated for the residuals' correlation from sample to sample (10 Hz samples of one flight are
-not independent), so they are not overconfident.
+would have needed to predict those flights. Levenberg–Marquardt on a numerical Jacobian.
+
+Two things about logged power decide whether the fit is right, not just small:
+- the power reading lags the velocity beside it (its own message and rate); the lag is
+  estimated (or given) and the flight condition read that much earlier;
+- in an acceleration or a braking, a few hundredths of a second of timing are worth tens of
+  watts, so each sample weighs 1/(noise² + (δt·dP/dt)²). Cruise, acceleration and braking all
+  count; the transients just do not get to decide the drag split by their timing (on the test
+  vehicle, unweighted, they moved the two areas by up to 8 % in opposite directions).
+
+The 1-σ uncertainties are from the weighted Jacobian at the optimum, scaled by the residual
+variance and inflated for the residuals' correlation from sample to sample.
 
 What the data can tell apart (see :func:`fit_airframe`): the power coefficient is fixed by
 hover and slow flight; drag by cruise at several speeds. The frame's frontal and top areas act
 through ``C_D (A_f cos θ + A_t sin θ)`` at a pitch that itself grows with speed, so they are
-separable only with a wide speed range; when they are not (strongly correlated), one scale on
-both is fitted instead and the result says so. The exponent is nearly collinear with the
-coefficient (rotor speeds span a narrow band), so it is fitted only on request, and then as
-the pair (power at the hover rotor speed, exponent), which decorrelates them.
+separable only with a wide speed range (their estimates correlate about −0.9 even then); when
+they are not, one scale on both is fitted instead and the result says so. The exponent is
+nearly collinear with the coefficient (rotor speeds span a narrow band), so it is fitted only
+on request, and then as the pair (power at the hover rotor speed, exponent).
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rtdpd.calibration.samples import FlightSamples
+from rtdpd.calibration.samples import FlightSamples, centred_slope
 from rtdpd.config import Config
 from rtdpd.errors import CalibrationError
 from rtdpd.physics.trim import ReducedModel
@@ -48,6 +56,10 @@ MAX_AREA_CORRELATION = 0.95
 #: Power-reading lags (s) tried when it is estimated: BATTERY_STATUS and the position arrive
 #: by different messages at different rates; the daemon logs the latest of each.
 LAG_GRID_S = np.round(np.arange(-0.3, 0.5001, 0.01), 3)
+#: How far (s) a sample's logged power and logged velocity may be apart in time after the lag
+#: is taken out (half a row of the daemon's 10 Hz log): where the power changes fast, that
+#: much timing is worth many watts, so those samples weigh less (they still count).
+TIMING_UNCERTAINTY_S = 0.05
 #: Reference area (m^2) for a drag area whose configured value is 0 (a step size, not a prior).
 _AREA_REF_M2 = 0.05
 
@@ -110,6 +122,20 @@ class _Data:
     payload: NDArray[np.bool_]
     power: NDArray[np.float64]
     flight: NDArray[np.int64]  # index of the flight of each sample
+    weight: NDArray[np.float64]  # 1 / variance of each sample's residual, mean 1
+
+
+def sample_weights(f: FlightSamples) -> NDArray[np.float64]:
+    """1/(σ₀² + (δt·dP/dt)²): the measurement noise σ₀ (robustly, from successive differences)
+    plus what a timing error δt = :data:`TIMING_UNCERTAINTY_S` costs where the power changes.
+    Unweighted, the few seconds of each acceleration and braking decide the split between the
+    frame's two areas by their timing, not by their drag."""
+    p = f.power_w
+    if p.size < 3:
+        return np.ones_like(p)
+    sigma0 = max(float(np.median(np.abs(np.diff(p)))) / (0.6745 * math.sqrt(2.0)), 1e-3 * float(np.mean(np.abs(p))))
+    slope = centred_slope(f.t_s, p, 0.3)
+    return 1.0 / (sigma0**2 + (TIMING_UNCERTAINTY_S * slope) ** 2)
 
 
 def _stack(flights: Sequence[FlightSamples], lag_s: float = 0.0) -> _Data:
@@ -121,7 +147,12 @@ def _stack(flights: Sequence[FlightSamples], lag_s: float = 0.0) -> _Data:
         payload=np.concatenate([f.payload for f in flights]),
         power=np.concatenate([f.power_w for f in flights]),
         flight=np.concatenate([np.full(f.used, i) for i, f in enumerate(flights)]),
+        weight=_normalised(np.concatenate([sample_weights(f) for f in flights])),
     )
+
+
+def _normalised(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    return w / float(np.mean(w))
 
 
 def _base_models(cfg: Config) -> tuple[ReducedModel, ReducedModel]:
@@ -211,22 +242,27 @@ def _jacobian(f: Callable[[NDArray[np.float64]], NDArray[np.float64]], x: NDArra
 
 
 def _levenberg_marquardt(problem: _Problem, max_iter: int = 100) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """x minimising Σ(measured − model)², and the Jacobian there."""
-    y = problem.data.power
+    """x minimising Σ w (measured − model)², and the weighted Jacobian there."""
+    sw = np.sqrt(problem.data.weight)
+    y = sw * problem.data.power
+
+    def f(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return sw * problem.power(x)
+
     lo = problem.lower()
     x = np.array(problem.x0, dtype=float)
-    r = y - problem.power(x)
+    r = y - f(x)
     cost = float(r @ r)
     mu = 1e-3
     for _ in range(max_iter):
-        jac = _jacobian(problem.power, x, r)
+        jac = _jacobian(f, x, r)
         a = jac.T @ jac
         g = jac.T @ r
         improved = False
         for _ in range(30):
             step = np.linalg.solve(a + mu * np.diag(np.diag(a) + 1e-12 * np.trace(a)), g)
             x_new = np.maximum(x + step, lo)
-            r_new = y - problem.power(x_new)
+            r_new = y - f(x_new)
             cost_new = float(r_new @ r_new)
             if cost_new < cost:
                 improved = True
@@ -239,7 +275,7 @@ def _levenberg_marquardt(problem: _Problem, max_iter: int = 100) -> tuple[NDArra
         mu = max(mu / 3.0, 1e-12)
         if done:
             break
-    return x, _jacobian(problem.power, x, r)
+    return x, _jacobian(f, x, r)
 
 
 def _inflation(r: NDArray[np.float64], flight: NDArray[np.int64]) -> float:
@@ -281,7 +317,8 @@ def _solve(
 ) -> tuple[_Problem, NDArray[np.float64], NDArray[np.float64]]:
     problem = _Problem(cfg, data, drag_mode, fit_exponent)
     x, jac = _levenberg_marquardt(problem)
-    return problem, x, _covariance(jac, data.power - problem.power(x), data.flight)
+    sw = np.sqrt(data.weight)
+    return problem, x, _covariance(jac, sw * (data.power - problem.power(x)), data.flight)
 
 
 def estimate_power_lag(
@@ -297,7 +334,7 @@ def estimate_power_lag(
         for tau in LAG_GRID_S:
             shifted = _Problem(cfg, _stack(flights, float(tau)), drag_mode, fit_exponent)
             r = shifted.data.power - shifted.power(x)
-            rss.append(float(r @ r))
+            rss.append(float(shifted.data.weight @ (r * r)))
         lag = float(LAG_GRID_S[int(np.argmin(rss))])
     return lag
 
