@@ -1032,7 +1032,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
         choices=("auto", "separate", "scale"),
         default="auto",
         help="frame drag: separate frontal and top areas, one scale on both, or auto: separate unless the flights "
-        "cannot tell them apart (default: %(default)s)",
+        "cannot tell them apart, linear_n_per_mps for an airframe with frame_drag.coefficient 0 (default: %(default)s)",
     )
     p.add_argument(
         "--power-lag",

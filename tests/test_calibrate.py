@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rtdpd.calibration import fit_airframe, load_flight
-from rtdpd.calibration.fit import COEFFICIENT, EXPONENT, FRONTAL, TOP
+from rtdpd.calibration.fit import COEFFICIENT, EXPONENT, FRONTAL, LINEAR, TOP
 from rtdpd.calibration.samples import centred_slope
 from rtdpd.cli import main
 from rtdpd.config import Config, config_from_dict, load_config
@@ -264,3 +264,22 @@ def test_plot(tmp_path: Path) -> None:
     png = tmp_path / "fit.png"
     assert main(["calibrate", log, "-o", str(tmp_path / "fit.yaml"), "--plot", str(png), "--json"]) == 0
     assert png.stat().st_size > 1000
+
+
+def test_calibrated_on_a_bundled_airframe_the_overlay_stands_for_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # SIH's drag is linear (frame_drag.coefficient 0: its areas do nothing), so that is what is fitted.
+    sih = load_config(None, airframe="sih_quadx")
+    truth = airframe_cfg({LINEAR: 1.3, COEFFICIENT: 0.8 * sih.airframe.power_coefficient}, base=sih)
+    log = str(write_log(tmp_path / "sih.csv", truth, levels=(0.0, 3.0, 6.0, 9.0, 4.0, 0.0), noise_w=1.0))
+    overlay = tmp_path / "fit.yaml"
+    assert main(["calibrate", log, "--airframe", "sih_quadx", "-o", str(overlay), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["drag_mode"] == "linear" and FRONTAL not in out["parameters"]
+    cfg = load_config(None, airframe=overlay)  # the overlay alone is the calibrated SIH quadrotor
+    assert cfg.airframe.rotor_count == 4 and cfg.airframe.name == sih.airframe.name
+    assert cfg.airframe.frame_drag.linear_n_per_mps == pytest.approx(1.3, rel=0.03)
+    assert cfg.airframe.power_coefficient == pytest.approx(truth.airframe.power_coefficient, rel=0.03)
+    assert main(["calibrate", log, "--airframe", "sih_quadx", "--drag", "scale", "-o", str(overlay)]) == 1
+    assert "frame_drag.coefficient is 0" in capsys.readouterr().err

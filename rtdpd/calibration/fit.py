@@ -45,9 +45,10 @@ from rtdpd.planner import reduced_model
 
 FRONTAL = "airframe.frame_drag.frontal_area_m2"
 TOP = "airframe.frame_drag.top_area_m2"
+LINEAR = "airframe.frame_drag.linear_n_per_mps"
 COEFFICIENT = "airframe.power_coefficient"
 EXPONENT = "airframe.power_exponent"
-UNITS = {FRONTAL: "m^2", TOP: "m^2", COEFFICIENT: "W/(rad/s)^e", EXPONENT: ""}
+UNITS = {FRONTAL: "m^2", TOP: "m^2", LINEAR: "N/(m/s)", COEFFICIENT: "W/(rad/s)^e", EXPONENT: ""}
 DRAG_MODES = ("auto", "separate", "scale")
 #: A speed range narrower than this (m/s) cannot tell drag from the power coefficient.
 MIN_SPEED_SPREAD_MPS = 3.0
@@ -88,7 +89,7 @@ class FitResult:
     mean_power_w: float
     samples: int
     flights: list[dict[str, Any]]
-    drag_mode: str  # "separate" or "scale" (what was fitted)
+    drag_mode: str  # what was fitted: "separate", "scale", "linear" or "none"
     power_lag_s: float  # the logged power's delay behind the logged velocity (estimated or given)
     area_correlation: float | None  # of the two areas when fitted separately
     correlation: list[list[float]]  # of the fitted parameters, in their order
@@ -165,14 +166,28 @@ def _base_models(cfg: Config) -> tuple[ReducedModel, ReducedModel]:
     return carried, empty
 
 
+#: ReducedModel's field for each key the fit can change.
+_MODEL_FIELDS = {
+    FRONTAL: "frame_frontal_area_m2",
+    TOP: "frame_top_area_m2",
+    LINEAR: "frame_linear_drag_n_per_mps",
+    COEFFICIENT: "power_coefficient",
+    EXPONENT: "power_exponent",
+}
+
+
 class _Problem:
-    """x (dimensionless, O(1)) ↔ airframe values, and the model's power for an x."""
+    """x (dimensionless, O(1)) ↔ airframe values, and the model's power for an x.
+
+    Drag modes: ``separate`` (x: frontal, top), ``scale`` (one factor on both), ``linear`` (the
+    factor on ``frame_drag.linear_n_per_mps``, for an airframe whose drag is linear, as SIH's)
+    and ``none`` (no drag configured at all: power only)."""
 
     def __init__(self, cfg: Config, data: _Data, drag_mode: str, fit_exponent: bool) -> None:
         self.data = data
         self.carried, self.empty = _base_models(cfg)
         fd = cfg.airframe.frame_drag
-        self.f0, self.t0 = fd.frontal_area_m2, fd.top_area_m2
+        self.f0, self.t0, self.k0 = fd.frontal_area_m2, fd.top_area_m2, fd.linear_n_per_mps
         self.c0, self.e0 = cfg.airframe.power_coefficient, cfg.airframe.power_exponent
         # Hover rotor speed with the payload as most samples carry it: the exponent's pivot.
         mass = self.carried.mass_kg if data.payload.mean() >= 0.5 else self.empty.mass_kg
@@ -181,38 +196,29 @@ class _Problem:
         self.drag_mode, self.fit_exponent = drag_mode, fit_exponent
         self.f_ref = self.f0 if self.f0 > 0 else _AREA_REF_M2
         self.t_ref = self.t0 if self.t0 > 0 else _AREA_REF_M2
-        if drag_mode == "scale":
-            self.names = ["drag_scale", "power"]
-            self.x0 = [1.0, 1.0]
-        else:
-            self.names = ["frontal", "top", "power"]
-            self.x0 = [self.f0 / self.f_ref, self.t0 / self.t_ref, 1.0]
-        if fit_exponent:
-            self.names.append("exponent")
-            self.x0.append(0.0)
+        self.x0 = {"separate": [self.f0 / self.f_ref, self.t0 / self.t_ref], "none": []}.get(drag_mode, [1.0])
+        self.n_drag = len(self.x0)
+        self.x0 = [*self.x0, 1.0] + ([0.0] if fit_exponent else [])
 
     def values(self, x: NDArray[np.float64]) -> dict[str, float]:
-        """Airframe keys for x."""
+        """The fitted airframe keys for x."""
+        out: dict[str, float] = {}
         if self.drag_mode == "scale":
-            frontal, top, rest = self.f0 * x[0], self.t0 * x[0], x[1:]
-        else:
-            frontal, top, rest = self.f_ref * x[0], self.t_ref * x[1], x[2:]
+            out = {FRONTAL: self.f0 * x[0], TOP: self.t0 * x[0]}
+        elif self.drag_mode == "separate":
+            out = {FRONTAL: self.f_ref * x[0], TOP: self.t_ref * x[1]}
+        elif self.drag_mode == "linear":
+            out = {LINEAR: self.k0 * x[0]}
+        rest = x[self.n_drag :]
         exponent = self.e0 + (rest[1] if self.fit_exponent else 0.0)
         # x_c scales the power of a rotor at the hover speed, c ω_ref^e, whatever e is.
-        coefficient = self.c0 * rest[0] * self.omega_ref ** (self.e0 - exponent)
-        out = {FRONTAL: frontal, TOP: top, COEFFICIENT: coefficient}
+        out[COEFFICIENT] = self.c0 * rest[0] * self.omega_ref ** (self.e0 - exponent)
         if self.fit_exponent:
             out[EXPONENT] = exponent
         return out
 
     def power(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        v = self.values(x)
-        changes = {
-            "frame_frontal_area_m2": v[FRONTAL],
-            "frame_top_area_m2": v[TOP],
-            "power_coefficient": v[COEFFICIENT],
-            "power_exponent": v.get(EXPONENT, self.e0),
-        }
+        changes = {_MODEL_FIELDS[k]: v for k, v in self.values(x).items()}
         d = self.data
         out = np.empty_like(d.power)
         for mask, model in ((d.payload, self.carried), (~d.payload, self.empty)):
@@ -222,10 +228,9 @@ class _Problem:
         return out
 
     def lower(self) -> NDArray[np.float64]:
-        lo = [1e-3] * (len(self.x0) - (1 if self.fit_exponent else 0))
-        if self.drag_mode != "scale":
-            lo[0] = lo[1] = 0.0  # an area may be 0 (SIH has no area drag)
-        return np.array(lo + ([1.0 - self.e0] if self.fit_exponent else []))
+        """Bounds: drag ≥ 0 (an area may be 0), a positive coefficient, an exponent ≥ 1."""
+        lo = [0.0] * self.n_drag + [1e-3] + ([1.0 - self.e0] if self.fit_exponent else [])
+        return np.array(lo)
 
 
 def _jacobian(f: Callable[[NDArray[np.float64]], NDArray[np.float64]], x: NDArray[np.float64],
@@ -369,13 +374,25 @@ def fit_airframe(
     fd = cfg.airframe.frame_drag
     notes: list[str] = []
     mode = drag_mode
-    if mode == "scale" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
+    if fd.coefficient <= 0:  # areas that multiply a zero C_D: nothing the flights can see
+        if mode != "auto":
+            raise CalibrationError(
+                f"--drag {mode}: frame_drag.coefficient is 0, so the frame's areas have no effect; "
+                "set a drag coefficient in the configuration, or use --drag auto"
+            )
+        mode = "linear" if fd.linear_n_per_mps > 0 else "none"
+        notes.append(
+            "frame_drag.coefficient is 0: "
+            + ("the airframe's drag is linear, so linear_n_per_mps was fitted" if mode == "linear"
+               else "the airframe has no drag to fit, so only the power was fitted")
+        )  # fmt: skip
+    elif mode == "scale" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
         raise CalibrationError("one drag scale needs a configured frame drag area (both are 0); use --drag separate")
-    if mode == "auto" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
+    elif mode == "auto" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
         mode = "separate"
     lag = power_lag_s
     if lag is None:
-        lag = estimate_power_lag(flights, cfg, "scale" if mode == "scale" else "separate", fit_exponent)
+        lag = estimate_power_lag(flights, cfg, "separate" if mode == "auto" else mode, fit_exponent)
     data = _stack(flights, lag)
     area_corr = None
     if mode in ("auto", "separate"):
@@ -390,8 +407,8 @@ def fit_airframe(
             mode = "scale"
         else:
             mode = "separate"
-    if mode == "scale":
-        problem, x, cov = _solve(cfg, data, "scale", fit_exponent)
+    if mode in ("scale", "linear", "none"):
+        problem, x, cov = _solve(cfg, data, mode, fit_exponent)
     before_v = problem.values(np.array(problem.x0))
     after_v = problem.values(x)
     keys = list(after_v)
