@@ -1084,8 +1084,11 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     print(f"{'parameter':<{width}}  {'before':>11}  {'after':>11}  {'±1σ':>9}")
     for p in fit.parameters:
         print(f"{p.key:<{width}}  {p.before:11.5g}  {p.after:11.5g}  {p.sigma:9.2g}")
-    print(f"RMS power residual: {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after "
-          f"(mean power {fit.mean_power_w:.0f} W); power lags the velocity by {fit.power_lag_s:.2f} s")  # fmt: skip
+    print(
+        f"RMS power residual: {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after; weighted as fitted "
+        f"{fit.rms_weighted_before_w:.1f} W -> {fit.rms_weighted_after_w:.1f} W (mean power {fit.mean_power_w:.0f} W)"
+    )
+    print(f"power lags the velocity by {fit.power_lag_s:.2f} s")
     for note in fit.notes:
         print(f"note: {note}")
     print(f"airframe overlay -> {args.output} (use: rtdpd plan|simulate|serve --airframe {args.output})")

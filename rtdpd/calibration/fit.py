@@ -86,6 +86,10 @@ class FitResult:
     parameters: list[Parameter]
     rms_before_w: float
     rms_after_w: float
+    #: The same weighted as fitted (:func:`sample_weights`): what the fit minimises, so it never
+    #: grows, where the plain RMS may when the transients' timing dominates it.
+    rms_weighted_before_w: float
+    rms_weighted_after_w: float
     mean_power_w: float
     samples: int
     flights: list[dict[str, Any]]
@@ -104,6 +108,10 @@ class FitResult:
         return {
             "parameters": {p.key: p.to_json() for p in self.parameters},
             "rms_w": {"before": round(self.rms_before_w, 2), "after": round(self.rms_after_w, 2)},
+            "rms_weighted_w": {
+                "before": round(self.rms_weighted_before_w, 2),
+                "after": round(self.rms_weighted_after_w, 2),
+            },
             "mean_power_w": round(self.mean_power_w, 1),
             "samples": self.samples,
             "flights": self.flights,
@@ -430,6 +438,8 @@ def fit_airframe(
         parameters=[Parameter(k, before_v[k], after_v[k], float(s)) for k, s in zip(keys, sig, strict=True)],
         rms_before_w=_rms(data.power - pb),
         rms_after_w=_rms(data.power - pa),
+        rms_weighted_before_w=_rms(np.sqrt(data.weight) * (data.power - pb)),
+        rms_weighted_after_w=_rms(np.sqrt(data.weight) * (data.power - pa)),
         mean_power_w=float(data.power.mean()),
         samples=int(data.power.size),
         flights=[f.counts() for f in flights],
