@@ -1058,7 +1058,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
 
 def _run_calibrate(args: argparse.Namespace) -> int:
     from rtdpd.calibration import fit_airframe, load_flight
-    from rtdpd.calibration.overlay import overlay_text, write_overlay
+    from rtdpd.calibration.overlay import calibrated_config, overlay_text, write_overlay
 
     cfg = _load(args)
     unknown = set(args.no_payload) - set(args.flights)
@@ -1066,6 +1066,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         raise UsageError(f"--no-payload {sorted(unknown)[0]}: not one of the flights given")
     flights = [load_flight(f, cfg, payload_at_start=False if f in args.no_payload else None) for f in args.flights]
     fit = fit_airframe(flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent, power_lag_s=args.power_lag)
+    _validated(calibrated_config(cfg, fit), "the calibrated airframe")  # refused before anything is written
     write_overlay(args.output, overlay_text(fit, args.flights, base=args.config, airframe=args.airframe))
     _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
     if args.plot:

@@ -283,3 +283,13 @@ def test_calibrated_on_a_bundled_airframe_the_overlay_stands_for_it(
     assert cfg.airframe.power_coefficient == pytest.approx(truth.airframe.power_coefficient, rel=0.03)
     assert main(["calibrate", log, "--airframe", "sih_quadx", "--drag", "scale", "-o", str(overlay)]) == 1
     assert "frame_drag.coefficient is 0" in capsys.readouterr().err
+
+
+def test_a_fitted_value_out_of_range_is_refused_before_writing(tmp_path: Path) -> None:
+    from rtdpd.calibration.overlay import calibrated_config
+    from rtdpd.errors import ConfigError
+
+    fit = fit_airframe([load_flight(write_log(tmp_path / "f.csv", airframe_cfg(TRUE)), Config())], Config())
+    fit.parameters[0] = dataclasses.replace(fit.parameters[0], after=5.0)  # beyond frontal_area_m2's 2 m²
+    with pytest.raises(ConfigError, match="frontal_area_m2"):
+        calibrated_config(Config(), fit)

@@ -10,6 +10,7 @@ replaced: ``--airframe`` takes one file, and the overlay must stand for the airf
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 import yaml
 
 from rtdpd.calibration.fit import FitResult
-from rtdpd.config import airframe_overlay
+from rtdpd.config import Config, airframe_overlay, config_from_dict
 from rtdpd.errors import CalibrationError
 
 #: Significant digits written: well below the fit's uncertainty, and short enough to read.
@@ -35,6 +36,19 @@ def overlay_data(fit: FitResult, airframe: str | Path | None = None) -> dict[str
             node = node.setdefault(part, {})
         node[leaf] = float(f"{p.after:.{DIGITS}g}")
     return data
+
+
+def calibrated_config(cfg: Config, fit: FitResult) -> Config:
+    """``cfg`` with the fitted values, validated like a file: a fitted value outside a key's
+    allowed range is refused (naming the key) before any overlay is written."""
+    data = dataclasses.asdict(cfg)
+    for p in fit.parameters:
+        node = data
+        *parents, leaf = p.key.split(".")
+        for part in parents:
+            node = node[part]
+        node[leaf] = p.after
+    return config_from_dict(data, source="the calibrated airframe")
 
 
 def overlay_text(
