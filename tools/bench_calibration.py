@@ -12,7 +12,7 @@ and ``final horizon``). The held-out mission is flown twice, by a daemon with th
 config and by one with the overlay, so each prediction is judged against the flight its own
 config plans; ``energy_error_pct_after_same_flight`` judges the overlay on the default flight.
 
-Flights run in real time (about 40-80 s each, four of them).
+Flights run in real time: four of them, about 3.5 minutes in all.
 
     python tools/bench_calibration.py [--json] [--keep DIR]
 """
