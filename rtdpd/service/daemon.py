@@ -1115,7 +1115,8 @@ class Daemon:
     def _check_reserve(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
         """The energy used plus the predicted remainder would break the reserve: end the transport."""
         used = energy_figures(run, now)["energy_j"] or 0.0
-        breach = run.battery.update(now, used, run.mission.remaining_m, snap.battery_pct)
+        returning = run.leg is not None and run.leg.name == "return"  # remaining_m is then to A
+        breach = run.battery.update(now, used, run.mission.remaining_m, snap.battery_pct, returning=returning)
         if breach is not None:
             self.log("battery.reserve", level="warning", action=self.cfg.battery.action, battery_pct=snap.battery_pct,
                      remaining_m=_rounded(run.mission.remaining_m, 1), **breach.to_json())  # fmt: skip
