@@ -47,6 +47,8 @@ async def test_a_battery_drained_in_flight_ends_the_transport_with_the_action(tm
     async with Bench(tmp_path, overrides={"battery": {"action": action}}, vehicle_setup=_half_charged) as b:
         await b.start((100.0, 0.0), lam=0.5)
         assert b.daemon.run is not None and b.daemon.run.battery is not None
+        check = b.daemon.status()["battery_check"]  # what `rtdpd status` shows of it
+        assert check["predicted"]["total_wh"] > 0 and check["start_available_wh"] > 0 and check["breach"] is None
         b.vehicle.faults.battery_drain_per_s = 0.03  # a failing cell: 3 % a second the current does not explain
         await until(lambda: b.daemon.state is State.ABORTED, 30.0, "the daemon to end the transport")
         assert b.daemon.reason.startswith("battery reserve:"), b.daemon.reason

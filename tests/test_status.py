@@ -135,6 +135,15 @@ def test_flying_shows_the_transport_in_units() -> None:
     assert_readable(text)
 
 
+def test_the_battery_check_shows_its_prediction_and_a_reached_reserve() -> None:
+    check = {"predicted": {"total_wh": 11.03}, "start_available_wh": 59.2, "margin": 1.1, "breach": None}
+    line = format_status({**FLYING, "battery_check": check}).splitlines()[-1]
+    assert line == "battery check: mission 11.0 Wh predicted (× 1.10 margin), 59.2 Wh above the reserve at the start"
+    breach = {"used_wh": 2.0, "needed_wh": 5.3, "available_wh": 0.7, "basis": "remaining charge"}
+    line = format_status({**FLYING, "battery_check": {**check, "breach": breach}}).splitlines()[-1]
+    assert line.endswith("; reserve reached (remaining charge): 5.3 Wh needed, 0.7 Wh left")
+
+
 def test_lost_link_says_for_how_long() -> None:
     status = {**FLYING, "connected": False, "telemetry_age_s": 3.24, "flight_mode": "OFFBOARD (stale)"}
     line = format_status(status).splitlines()[1]

@@ -515,6 +515,8 @@ class Daemon:
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
         if run is not None and run.leg is not None and self.sm.active:
             out["leg"] = run.leg.name
+        if run is not None and run.battery is not None and self.sm.active:
+            out["battery_check"] = run.battery.to_json()  # the prediction the start was judged on
         if run is not None:
             # An ended mission's figures are its summary's: the clock must not keep running on them.
             energy = energy_figures(run) if run.summary is None else {k: run.summary.get(k) for k in ENERGY_KEYS}

@@ -105,6 +105,23 @@ def _returned(summary: Mapping[str, Any]) -> bool:
     return isinstance(legs, list) and any(isinstance(g, Mapping) and g.get("leg") == "return" for g in legs)
 
 
+def battery_check_text(check: Mapping[str, Any]) -> str:
+    """The battery check a flying mission was started on, and its verdict since."""
+    pred = check.get("predicted")
+    total = pred.get("total_wh") if isinstance(pred, Mapping) else None
+    line = (
+        f"battery check: mission {number(total, 'Wh')} predicted (× {number(check.get('margin'), '', 2)} margin), "
+        f"{number(check.get('start_available_wh'), 'Wh')} above the reserve at the start"
+    )
+    breach = check.get("breach")
+    if isinstance(breach, Mapping):
+        line += (
+            f"; reserve reached ({_text(breach.get('basis'))}): {number(breach.get('needed_wh'), 'Wh')} needed, "
+            f"{number(breach.get('available_wh'), 'Wh')} left"
+        )
+    return line
+
+
 def format_status(status: Mapping[str, Any]) -> str:
     """A few lines: the phase and why, the link and vehicle, the transport (while one flies) or
     the last flight's summary (when none does), and any device trouble."""
@@ -135,6 +152,9 @@ def format_status(status: Mapping[str, Any]) -> str:
                 )
             )
         )
+        check = status.get("battery_check")
+        if isinstance(check, Mapping):
+            lines.append(battery_check_text(check))
     else:
         last = status.get("last_flight")
         if isinstance(last, Mapping):
