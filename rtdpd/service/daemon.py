@@ -924,6 +924,10 @@ class Daemon:
                 raise MissionFailed("building the return leg's tables took more than 10 s") from None
         back = TransportMission(planner, env, self._settings, lam, (0.0, 0.0), plan_fn=self._plan_fn)
         back.start_ned = out.start_ned  # goals stay metres from A, as on the outbound leg
+        if back.lead is not None and out.lead is not None:
+            # PX4's velocity integrator flies on from B: its copy does too (the bias starts
+            # afresh: it absorbed the outbound model's errors, and the model has changed).
+            back.lead.integral_ne = list(out.lead.integral_ne)
         return back
 
     async def _fly_return(self, run: MissionRun, back: TransportMission) -> None:
