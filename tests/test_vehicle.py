@@ -261,8 +261,10 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
         grab = vehicle.gripper_commands[-1]
         await _until(lambda: not vehicle.gripper_moving, 10.0, "the gripper to finish")
         assert vehicle.sim_s >= grab.sim_s + 10.0  # PD_GRIPPER_TO of sim time
+        assert vehicle.carries_payload
         await drone.gripper.release(1)
         assert vehicle.gripper_grabbed is False
+        assert not vehicle.carries_payload  # gone from the dynamics, as through the serial EPM
         assert [(g.instance, g.grab) for g in vehicle.gripper_commands] == [(1, True), (1, False)]
 
 

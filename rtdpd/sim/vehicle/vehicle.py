@@ -382,6 +382,12 @@ class TestVehicle:
         return self.sim_s >= self.warmup_s
 
     @property
+    def carries_payload(self) -> bool:
+        """The payload's mass or drag is still in the dynamics (until a release drops it)."""
+        hp = self._hex.p
+        return hp.mass_kg > self.cfg.airframe.mass_kg or hp.payload_cd_area > 0.0
+
+    @property
     def battery_remaining(self) -> float:
         """State of charge, 0..1 (BATTERY_STATUS reports it in percent)."""
         return self._battery.soc
@@ -892,6 +898,8 @@ class TestVehicle:
         grab = msg.param2 == 1.0
         self.gripper_commands.append(GripperCommand(now, self.sim_s, int(msg.param1), grab))
         self.gripper_grabbed = grab
+        if not grab:
+            self.drop_payload()  # as the pty EPM's release does: the payload is gone from the dynamics
         self._gripper_done_sim = self.sim_s + float(self.params["PD_GRIPPER_TO"].value)
         return px4.ACCEPTED
 
