@@ -3,11 +3,7 @@ vehicle, the virtual EPM the daemon's tests use, and the absent gripper."""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import os
-import threading
-import tty
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -26,50 +22,23 @@ from rtdpd.io.gripper import (
     VirtualGripper,
     open_gripper,
 )
+from rtdpd.sim.epm import SimulatedEpm
 from rtdpd.sim.vehicle import TestVehicle
 
 
-class FakeArduino:
-    """The EPM's Arduino at the far end of a pty, reachable at a stable symlink (like /dev/ttyACM0)."""
+class FakeArduino(SimulatedEpm):
+    """The EPM's Arduino at the far end of a pty (like /dev/ttyACM0), saying whatever ``answer``
+    scripts for each line: garbage, a wrong prefix, or nothing at all (None)."""
 
     def __init__(self, link: Path, answer: Callable[[str], str | None]) -> None:
-        self.link, self.answer = link, answer
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        with contextlib.suppress(FileNotFoundError):
-            link.unlink()
-        link.symlink_to(os.ttyname(self.slave))
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=self._serve, daemon=True)
-        self._thread.start()
+        self._script = answer  # before the pty's thread starts asking
+        super().__init__(link)
 
-    def _serve(self) -> None:
-        buf = b""
-        while True:
-            try:
-                chunk = os.read(self.master, 256)
-            except OSError:
-                return
-            if not chunk:
-                return
-            buf += chunk
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                text = line.decode().strip()
-                self.lines.append(text)
-                reply = self.answer(text)
-                if reply is not None:
-                    try:
-                        os.write(self.master, reply.encode())
-                    except OSError:  # unplugged meanwhile
-                        return
+    def answer(self, line: str) -> str | None:
+        return self._script(line)
 
     def unplug(self) -> None:
-        for fd in (self.master, self.slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        with contextlib.suppress(FileNotFoundError):
-            self.link.unlink()
+        self.close()
 
 
 def epm(command: str) -> str:

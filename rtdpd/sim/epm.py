@@ -53,8 +53,8 @@ class SimulatedEpm:
         """The next ``times`` commands answer ``ERR reason`` and change nothing."""
         self._refusals.extend([reason] * times)
 
-    def answer(self, line: str) -> str:
-        """The reply line (with its newline) to one command line."""
+    def answer(self, line: str) -> str | None:
+        """The reply line (with its newline) to one command line; None sends nothing."""
         cfg = self.cfg
         word = line.strip()
         if word not in {c.strip() for c in (cfg.grab_command, cfg.release_command, cfg.status_command)}:
@@ -83,8 +83,11 @@ class SimulatedEpm:
                 raw, buf = buf.split(b"\n", 1)
                 line = raw.decode(errors="replace").strip()
                 self.lines.append(line)
+                reply = self.answer(line)
+                if reply is None:  # a device that says nothing (only scripted far ends do)
+                    continue
                 try:
-                    os.write(self._master, self.answer(line).encode())
+                    os.write(self._master, reply.encode())
                 except OSError:  # unplugged meanwhile
                     return
 
