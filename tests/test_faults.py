@@ -7,15 +7,24 @@ import json
 from pathlib import Path
 
 import pytest
-from fault_scenarios import SCENARIOS, FaultResult
+from fault_registry import FLOWN_IN_SUITE, SCENARIOS, SIMULATED_IN_SUITE
+from fault_scenarios import FaultResult
 
 
 def _report(results: list[FaultResult]) -> str:
     return "\n".join(json.dumps(r.as_dict(), default=str) for r in results)
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", FLOWN_IN_SUITE)
 async def test_fault(name: str, tmp_path: Path) -> None:
     out = await SCENARIOS[name](tmp_path)
     results = out if isinstance(out, list) else [out]
     assert results and all(r.passed for r in results), _report(results)
+
+
+@pytest.mark.parametrize("name", sorted(SIMULATED_IN_SUITE))
+def test_simulated_stand_in_exists(name: str) -> None:
+    """A row the suite covers in simulated time names a test that exists (the matrix flies it)."""
+    file_name, _, test_name = SIMULATED_IN_SUITE[name].partition("::")
+    source = (Path(__file__).parent / file_name).read_text()
+    assert f"def {test_name}(" in source, f"{name}: {SIMULATED_IN_SUITE[name]} not found"

@@ -2,7 +2,8 @@
 """The safety core's fault matrix: every fault of the hostile-field table flown against the
 test vehicle through the real MAVSDK, printed as expected / happened / figure / verdict.
 
-The scenarios are the ones tests/test_faults.py asserts on (tests/fault_scenarios.py).
+The scenarios are the ones tests/test_faults.py asserts on (tests/fault_registry.py: the safety
+core's in tests/fault_scenarios.py, each field area's in tests/faults_<area>.py).
 
     tools/fault_matrix.py [--json] [--only telemetry,sigkill] [--distance 250]
 """
@@ -18,14 +19,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-import fault_scenarios  # lives beside the tests that share it
+import fault_registry  # lives beside the tests that share it
+import fault_scenarios
 
 
 async def _run(names: list[str], distance_m: float) -> list[fault_scenarios.FaultResult]:
     results: list[fault_scenarios.FaultResult] = []
     for name in names:
         with tempfile.TemporaryDirectory(prefix=f"rtdpd-fault-{name}-") as tmp:
-            scenario = fault_scenarios.SCENARIOS[name]
+            scenario = fault_registry.SCENARIOS[name]
             try:
                 if name == "packet_loss":
                     out = await fault_scenarios.packet_loss(Path(tmp), distance_m)
@@ -40,11 +42,11 @@ async def _run(names: list[str], distance_m: float) -> list[fault_scenarios.Faul
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="one JSON object per fault")
-    ap.add_argument("--only", help=f"comma-separated scenarios: {', '.join(fault_scenarios.SCENARIOS)}")
+    ap.add_argument("--only", help=f"comma-separated scenarios: {', '.join(fault_registry.SCENARIOS)}")
     ap.add_argument("--distance", type=float, default=250.0, help="length of the packet-loss mission (m)")
     args = ap.parse_args()
-    names = [n.strip() for n in args.only.split(",")] if args.only else list(fault_scenarios.SCENARIOS)
-    unknown = [n for n in names if n not in fault_scenarios.SCENARIOS]
+    names = [n.strip() for n in args.only.split(",")] if args.only else list(fault_registry.SCENARIOS)
+    unknown = [n for n in names if n not in fault_registry.SCENARIOS]
     if unknown:
         ap.error(f"unknown scenario(s): {', '.join(unknown)}")
     for r in (results := asyncio.run(_run(names, args.distance))):
