@@ -186,6 +186,14 @@ power:                            # battery / power sensor (rtdpd.io.power)
   baudrate: 115200
   line_format: "{voltage},{current}"   # one reading per line, volts and amperes
   battery_rate_hz: 10.0           # BATTERY_STATUS rate asked of PX4 (it may ignore it)
+  # Plausibility of every reading (README "Power readings you can trust"): rejected readings are
+  # named in the journal and status, marked in the flight log, and never counted.
+  stale_after_s: 5.0              # no reading this long: the sensor is lost (a warning)
+  max_power_factor: 1.5           # above this x the airframe's full-thrust power: implausible
+  min_power_factor: 0.3           # in the air, below this x its hover power: implausible
+  px4_current_tolerance_a: 5.0    # a serial sensor's current against PX4's (where PX4 reports one):
+  px4_current_tolerance_pct: 30.0 #   apart by more than both of these ...
+  disagree_after_s: 2.0           #   ... for this long: implausible
 
 battery:                          # will the battery suffice? (README "Will the battery suffice?")
   enabled: true                   # false: no check at mission start nor in flight; needed when PX4 reports

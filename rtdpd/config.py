@@ -403,6 +403,13 @@ class PowerConfig:
     baudrate: int = _num(115200, 300, 4_000_000, unit="baud")
     line_format: str = "{voltage},{current}"
     battery_rate_hz: float = _num(10.0, 0.1, 100.0, unit="Hz")
+    # Plausibility (rtdpd.mission.power_check): a reading outside these is rejected, named, marked.
+    stale_after_s: float = _num(5.0, 0.5, 600.0, unit="s")  # silent this long: the sensor is lost
+    max_power_factor: float = _num(1.5, 1.0, 10.0)  # x the airframe's full-thrust power
+    min_power_factor: float = _num(0.3, 0.0, 1.0)  # x its hover power, in the air
+    px4_current_tolerance_a: float = _num(5.0, 0.0, 10_000.0, unit="A")  # against PX4's own current
+    px4_current_tolerance_pct: float = _num(30.0, 0.0, 1000.0, unit="%")  # ... or this share of it
+    disagree_after_s: float = _num(2.0, 0.0, 60.0, unit="s")  # a disagreement with PX4 must last this long
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,7 @@ async def test_a_mission_the_battery_cannot_fly_is_refused_with_both_numbers(tmp
         # A charge nobody reports (PX4 SITL's -1, no sensor): refused, naming the key that turns the check off.
         snapshot = b.daemon.link.snapshot
         b.daemon.link.snapshot = lambda *a: dataclasses.replace(snapshot(*a), battery_pct=None)  # type: ignore[method-assign]
-        b.daemon._power.fresh = lambda *a: None  # type: ignore[method-assign]
+        b.daemon._power_watch.accepted = lambda *a: None  # type: ignore[method-assign,union-attr]
         reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [10, 0], "takeoff": True})
         assert reply["ok"] is False and "remaining charge is unknown" in reply["error"]
         assert "battery.enabled: false" in reply["error"] and b.daemon.state is State.IDLE

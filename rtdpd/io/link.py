@@ -91,6 +91,7 @@ class VehicleSnapshot:
     lon_deg: float = math.nan
     battery_pct: float | None = None
     battery_v: float | None = None
+    battery_a: float | None = None  # PX4's own current (None: PX4 reports none, -1)
 
     @property
     def telemetry_age_s(self) -> float:
@@ -192,7 +193,13 @@ class VehicleCache:
         self._update(
             battery_pct=float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None,
             battery_v=float(volts) if volts is not None and math.isfinite(volts) and volts > 0 else None,
+            battery_a=_current(getattr(b, "current_battery_a", None)),
         )
+
+
+def _current(amps: Any) -> float | None:
+    """BATTERY_STATUS current: None where PX4 reports none (-1, NaN)."""
+    return float(amps) if amps is not None and math.isfinite(amps) and amps >= 0 else None
 
 
 # --------------------------------------------------------------------------- set-point stream

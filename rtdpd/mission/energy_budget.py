@@ -9,12 +9,21 @@ what ``rtdpd plan`` prints) plus the vertical parts it does not plan, kept simpl
 safe side: the take-off climbs at MPC_TKO_SPEED with hover power plus the potential energy
 through a propulsive efficiency; the landing descends on PX4's Land profile with hover power;
 the hover at B waits for ``mission.handback_settle_max_s`` at most; the payload-free return
-leg is planned like the outbound one.
+leg is planned like the outbound one; between take-off and transport the vehicle hovers for
+``STARTUP_S`` (the journey's tables, the first set-points, PX4's switch to OFFBOARD).
+
+One test, three uses: :func:`needed_j` (energy spent so far + margin x the predicted remainder)
+against the energy above the reserve. At the start nothing is spent and the remainder is the
+whole mission; in flight (:class:`ReserveWatch`) the spent part is what was counted (and the
+predicted take-off and start-up, which are not counted); a goal change asks it with the
+remainder to the new goal. A mission the start accepted therefore passes the in-flight test at
+the moment its transport begins: it can fail only on energy really spent beyond the plan.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -38,6 +47,10 @@ LAND_ALT2_M = 5.0
 #: The remaining-charge check in flight must hold this long before it acts: PX4's
 #: remaining % follows the voltage, which sags under load and jumps back at once.
 CONFIRM_S = 2.0
+#: Hover between the take-off (or the start in the air) and the transport: the journey's tables,
+#: half a second of set-points before PX4 accepts OFFBOARD, its acknowledgement (about 1 s on
+#: the test vehicle; 3 s is the daemon's bound on the set-points before the switch).
+STARTUP_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -97,22 +110,40 @@ class EnergyPrediction:
     hover_at_goal_j: float = 0.0
     return_j: float = 0.0
     landing_j: float = 0.0
+    startup_j: float = 0.0
+    return_m: float | None = None  # the return leg's length (None: ``distance_m``)
 
     @property
     def total_j(self) -> float:
-        return self.takeoff_j + self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
+        return (self.takeoff_j + self.startup_j + self.transport_j + self.hover_at_goal_j + self.return_j
+                + self.landing_j)  # fmt: skip
 
     def remainder_j(self, remaining_m: float, *, returning: bool = False) -> float:
-        """What is still to come, ``remaining_m`` before the leg's end: the leg's share by distance
-        (the cruise dominates it), then the hover at B and the return (outbound), and the landing."""
-        frac = min(1.0, max(0.0, remaining_m / self.distance_m)) if math.isfinite(remaining_m) else 1.0
+        """What is still to come, ``remaining_m`` before the leg's end: the leg's energy per metre
+        of its plan (the cruise dominates it) over the distance really left, also beyond the
+        plan's length (blown back, a goal moved), then the hover at B and the return (outbound),
+        and the landing. An unknown distance counts as the whole leg."""
+        back_m = self.return_m if self.return_m is not None else self.distance_m
+        leg_m, leg_j = (back_m, self.return_j) if returning else (self.distance_m, self.transport_j)
+        left_m = max(0.0, remaining_m) if math.isfinite(remaining_m) else leg_m
+        leg = leg_j * left_m / leg_m if leg_m > 0.0 else leg_j
         if returning:
-            return frac * self.return_j + self.landing_j
-        return frac * self.transport_j + self.hover_at_goal_j + self.return_j + self.landing_j
+            return leg + self.landing_j
+        return leg + self.hover_at_goal_j + self.return_j + self.landing_j
+
+    def retargeted(self, goal_from_a_m: float) -> EnergyPrediction:
+        """The same mission to a moved goal ``goal_from_a_m`` from A: the transport is costed per
+        metre of what is left (``remainder_j``), the return leg (if any) over its new length."""
+        if self.return_j == 0.0:
+            return self
+        back_m = self.return_m if self.return_m is not None else self.distance_m
+        new_m = max(0.0, goal_from_a_m)
+        return replace(self, return_j=self.return_j * new_m / back_m if back_m > 0 else self.return_j, return_m=new_m)
 
     def to_json(self) -> dict[str, float]:
         return {
             "takeoff_wh": wh(self.takeoff_j),
+            "startup_wh": wh(self.startup_j),
             "transport_wh": wh(self.transport_j),
             "hover_at_goal_wh": wh(self.hover_at_goal_j),
             "return_wh": wh(self.return_j),
@@ -155,6 +186,7 @@ def predict_mission(
         transport_s=out.time_s,
         takeoff_j=takeoff_energy_j(hover_w, planner.model.mass_kg, altitude_m, speeds.takeoff_mps) if takeoff else 0.0,
         hover_at_goal_j=hover_w * cfg.mission.handback_settle_max_s,
+        startup_j=hover_w * STARTUP_S,
         landing_j=landing_energy_j(hover_w, altitude_m, speeds),
     )
     if not return_home:
@@ -207,10 +239,28 @@ class Verdict:
                 "message": self.message}  # fmt: skip
 
 
+def energy_used(figures: Mapping[str, Any]) -> tuple[float, bool]:
+    """The energy counted since the transport began (J) and whether a power sensor measured it,
+    from the daemon's energy figures: measured where the sensor covered the transport, else the
+    model's over the same ticks, else nothing. Never the plan's sum: what has not been flown
+    has not been spent (it is in the remainder)."""
+    measured = figures.get("energy_measured_j")
+    if measured is not None:
+        return float(measured), True
+    predicted = figures.get("energy_predicted_j")
+    return (float(predicted) if predicted is not None else 0.0), False
+
+
+def needed_j(spent_j: float, remainder_j: float, margin: float) -> float:
+    """The one test of the battery check, at the start, in flight and for a goal change: what
+    was spent, plus the predicted remainder x ``margin``, must fit above the reserve."""
+    return spent_j + margin * remainder_j
+
+
 def judge(pred: EnergyPrediction, margin: float, budget: BatteryBudget, keys: tuple[str, str] = _KEYS) -> Verdict:
     """Does the mission (its prediction x ``margin``) fit above the reserve? Both numbers in the
     message, and the settings (``keys``: of the capacity and the reserve) that set them."""
-    needed = pred.total_j * margin
+    needed = needed_j(0.0, pred.total_j, margin)
     have = budget.available_j
     of = f"{budget.remaining_pct:.0f} % of {budget.capacity_wh:g} Wh ({keys[0]})"
     rsv = f"the {budget.reserve_pct:g} % reserve ({keys[1]})"
@@ -248,12 +298,15 @@ class Breach:
 class ReserveWatch:
     """The in-flight check of one mission, fed once per tick.
 
-    Two tests, either ends the transport:
+    Two tests (both :func:`needed_j`, as the start's), either ends the transport:
 
-    * **energy used** — the energy used so far (measured, or the model's) plus the predicted
-      remainder x margin against what there was above the reserve at the start: the robust one,
-      since integrated energy does not jump; it catches a mission costlier than predicted
-      (wind, a heavier payload);
+    * **energy used** — the energy spent so far (counted: measured, or the model's; plus the
+      predicted take-off and start-up, which are not counted) plus the predicted remainder x
+      margin against what there was above the reserve at the start: the robust one, since
+      integrated energy does not jump; it catches a mission costlier than predicted (wind, a
+      heavier payload). Counted by a power sensor (``measured``), it does not act alone while
+      PX4's remaining charge says the remainder still fits: the two disagree, and a sensor that
+      reads high must not land a vehicle with a good pack (``disagreement`` says so);
     * **remaining charge** — the remainder x margin against the charge PX4 reports now above
       the reserve: it catches a pack that loses charge the energy count does not see (a weak
       cell, the cold, a wrong capacity_wh). PX4's remaining % sags under load, so this one must
@@ -265,30 +318,74 @@ class ReserveWatch:
         self.start = start
         self.margin = margin
         self.start_available_j = start.available_j
-        self.spent_before_j = pred.takeoff_j if took_off else 0.0  # the take-off is not in the energy count
+        # Spent before the transport and not in the energy count: predicted, as the start judged it.
+        self.spent_before_j = (pred.takeoff_j if took_off else 0.0) + pred.startup_j
         self.breach: Breach | None = None
+        self.disagreement: str | None = None  # the first time a measured count and PX4's charge disagreed
+        self.goal_checks = 0
         self._low_since: float | None = None
 
     def update(
-        self, t_s: float, used_j: float, remaining_m: float, remaining_pct: float | None, *, returning: bool = False
-    ) -> Breach | None:
+        self, t_s: float, used_j: float, remaining_m: float, remaining_pct: float | None, *,
+        returning: bool = False, measured: bool = False,
+    ) -> Breach | None:  # fmt: skip
         """A :class:`Breach` the first time the reserve would break, else None. ``returning``:
-        ``remaining_m`` is to A on the return leg."""
+        ``remaining_m`` is to A on the return leg; ``measured``: ``used_j`` is a power sensor's."""
         if self.breach is not None:
             return None
         used = self.spent_before_j + max(0.0, used_j)
-        need = self.margin * self.pred.remainder_j(remaining_m, returning=returning)
-        if used + need > self.start_available_j:
-            self.breach = Breach(used, need, self.start_available_j - used, "energy used")
-            return self.breach
+        rest = self.pred.remainder_j(remaining_m, returning=returning)
+        need_now = needed_j(0.0, rest, self.margin)
         now = self.start.at(remaining_pct).available_j
-        if not (now < need):  # also NaN: the charge unknown for now
+        if needed_j(used, rest, self.margin) > self.start_available_j:
+            if not (measured and now >= need_now):  # NaN (PX4's charge unknown): the count decides
+                self.breach = Breach(used, need_now, self.start_available_j - used, "energy used")
+                return self.breach
+            if self.disagreement is None:
+                self.disagreement = (
+                    f"the power sensor counts {wh(used):.1f} Wh used, too much for the {wh(need_now):.1f} Wh still "
+                    f"needed, but PX4's remaining charge ({remaining_pct:.0f} %) has {wh(now):.1f} Wh above the "
+                    "reserve: not acted on; check the power sensor"
+                )
+        if not (now < need_now):  # also NaN: the charge unknown for now
             self._low_since = None
             return None
         self._low_since = t_s if self._low_since is None else self._low_since
         if t_s - self._low_since >= CONFIRM_S:
-            self.breach = Breach(used, need, now, "remaining charge")
+            self.breach = Breach(used, need_now, now, "remaining charge")
         return self.breach
+
+    def goal_change(
+        self, used_j: float, to_goal_m: float, goal_from_a_m: float, remaining_pct: float | None, *,
+        returning: bool = False,
+    ) -> Verdict:  # fmt: skip
+        """The battery check again for a goal moved in flight, ``to_goal_m`` from here and
+        ``goal_from_a_m`` from A: the energy spent plus the remainder to the new goal (x margin)
+        against the start's energy above the reserve, and the remainder against PX4's charge now.
+        Accepted, the watch judges the new goal from now on."""
+        pred = self.pred.retargeted(goal_from_a_m)
+        used = self.spent_before_j + max(0.0, used_j)
+        rest = pred.remainder_j(to_goal_m, returning=returning)
+        need, have = needed_j(used, rest, self.margin), self.start_available_j
+        now = self.start.at(remaining_pct).available_j
+        self.goal_checks += 1
+        to = f"the new goal ({to_goal_m:.0f} m from here) needs {wh(need):.1f} Wh"
+        how = (f"{wh(used):.1f} Wh used + {wh(rest):.1f} Wh to come x {self.margin:g} battery.check_margin; "
+               f"the battery had {wh(have):.1f} Wh above the {self.start.reserve_pct:g} % reserve "
+               f"(battery.reserve_pct) of {self.start.capacity_wh:g} Wh (battery.capacity_wh) at the start")
+        if need > have:
+            return Verdict(False, need, have, f"the battery does not suffice: {to} ({how}). Keep the goal or "
+                           "choose a nearer one")  # fmt: skip
+        need_now = needed_j(0.0, rest, self.margin)
+        if now < need_now:
+            return Verdict(
+                False, need_now, now,
+                f"the battery does not suffice: the new goal ({to_goal_m:.0f} m from here) needs {wh(need_now):.1f} Wh "
+                f"more ({wh(rest):.1f} Wh to come x {self.margin:g} battery.check_margin), PX4's remaining charge "
+                f"({remaining_pct:.0f} %) has {wh(now):.1f} Wh above the reserve. Keep the goal or choose a nearer one",
+            )  # fmt: skip
+        self.pred = pred
+        return Verdict(True, need, have, f"{to} ({how})")
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -296,4 +393,5 @@ class ReserveWatch:
             "start_available_wh": wh(self.start_available_j),
             "margin": self.margin,
             "breach": self.breach.to_json() if self.breach is not None else None,
+            "sensor_disagrees": self.disagreement,
         }

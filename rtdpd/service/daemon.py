@@ -53,10 +53,11 @@ from rtdpd.mission import (
     TransportMission,
     WindLearned,
 )
-from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, judge, predict_mission
+from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, energy_used, judge, predict_mission
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service.ground import tee
+from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
     ENERGY_KEYS,
@@ -121,6 +122,7 @@ class Daemon:
         self.gripper: Any = None
         self.gripper_error: str | None = None
         self._power: Any = None
+        self._power_watch: PowerWatch | None = None  # every power reading judged before it counts
         self._plan_fn = plan_fn
         self._planner: Planner | None = None
         self._env: Any = None
@@ -242,6 +244,9 @@ class Daemon:
                 self.log("gripper.unavailable", level="error", error=self.gripper_error)
         self._power = open_power(cfg.power, self.link.battery_source())
         await self._power.start()  # never raises: a missing sensor shows in status, the flight uses the model
+        if self._planner is not None and self._env is not None:
+            self._power_watch = PowerWatch(self._power, cfg, self._planner.model, self._env.air_density_kgm3,
+                                           self.log, now_s=time.monotonic())  # fmt: skip
 
     async def close(self, budget_s: float = 1.8) -> None:
         """End any mission (Hold where it flies) and release everything, within about ``budget_s``."""
@@ -340,7 +345,7 @@ class Daemon:
         if not bc.enabled or self.sm.state not in READY or snap.telemetry_age_s > 0.5 * self.cfg.mission.stale_after_s:
             return  # disabled, or start_mission refuses anyway (busy, connecting, no telemetry) and says why
         pct = snap.battery_pct
-        if pct is None and self._power is not None and (latest := self._power.fresh()) is not None:
+        if pct is None and self._power_watch is not None and (latest := self._power_watch.accepted()) is not None:
             pct = latest.remaining_pct  # the power sensor's own state of charge
         budget = BatteryBudget(bc.capacity_wh, bc.reserve_pct, pct)
         if not budget.known:
@@ -421,6 +426,7 @@ class Daemon:
                     f"the new goal is {dist:.0f} m from the vehicle; at most "
                     f"{self.cfg.mission.max_goal_distance_m:g} m (mission.max_goal_distance_m)"
                 )
+        self._goal_battery_check(run, goal_ne_m, dist)  # refuses a goal the battery cannot reach
         run.pending_goal = goal_ne_m
         self.log(
             "mission.goal",
@@ -428,6 +434,32 @@ class Daemon:
             old_goal_ne_m=list(m.goal_rel),
             distance_m=round(dist, 1) if math.isfinite(dist) else None,
         )
+
+    def _goal_battery_check(self, run: MissionRun, goal_ne_m: tuple[float, float], to_goal_m: float) -> None:
+        """The battery check again for a goal change (MissionRefused, both numbers, when it does not fit)."""
+        watch = run.battery
+        if watch is None or not self.cfg.battery.enabled:
+            return
+        if not math.isfinite(to_goal_m):  # no trusted position yet: judge from A, the longer way
+            to_goal_m = math.hypot(*goal_ne_m)
+        used, _ = energy_used(energy_figures(run))
+        returning = run.leg is not None and run.leg.name == "return"
+        verdict = watch.goal_change(used, to_goal_m, math.hypot(*goal_ne_m), self.link.snapshot().battery_pct,
+                                    returning=returning)  # fmt: skip
+        self.log("battery.goal_check", level="info" if verdict.ok else "warning", goal_ne_m=list(goal_ne_m),
+                 **verdict.to_json())  # fmt: skip
+        if not verdict.ok:
+            raise MissionRefused(verdict.message)
+
+    def _tick_power(self, now: float, snap: VehicleSnapshot) -> Any:
+        """The power sensor's reading judged (rtdpd.service.power_watch); rejected ones marked in the log."""
+        watch = self._power_watch
+        if watch is None:
+            return None
+        latest = watch.tick(now, in_air=snap.in_air, px4_current_a=snap.battery_a)
+        for mark in watch.take_marks():
+            self._log_row(mark)
+        return latest
 
     def set_lambda(self, lam: float) -> None:
         run = self.run
@@ -495,7 +527,10 @@ class Daemon:
             "battery_v": round(snap.battery_v, 2) if snap.battery_v is not None else None,
             "log_error": self.log_error,
             "gripper_error": self.gripper_error,
+            "power_error": self._power_watch.problem if self._power_watch is not None else None,
         }
+        if self._power_watch is not None:
+            out["power_check"] = self._power_watch.status()
         good = m.guard.last_good if m is not None else s
         if good is not None:
             out["position_ned_m"] = [round(v, 3) for v in good.position_ned_m]
@@ -1091,6 +1126,7 @@ class Daemon:
     def _tick(self, now: float, log_now: bool) -> None:
         snap = self.link.snapshot(now)
         self._watch_link(snap)
+        latest = self._tick_power(now, snap)  # the power sensor's reading, if plausible and fresh
         run = self.run
         if run is None or not self.sm.active:
             return
@@ -1098,7 +1134,6 @@ class Daemon:
         state = self.sm.state
         if state in STREAMING and run.mission is not None and run.outcome is None:
             self._check_telemetry(run, snap, now)
-        latest = self._power.fresh(now) if self._power is not None else None
         if state in _COUNTED:
             if latest is not None:
                 run.energy.add(latest)
@@ -1120,9 +1155,14 @@ class Daemon:
 
     def _check_reserve(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
         """The energy used plus the predicted remainder would break the reserve: end the transport."""
-        used = energy_figures(run, now)["energy_j"] or 0.0
+        used, measured = energy_used(energy_figures(run, now))
         returning = run.leg is not None and run.leg.name == "return"  # remaining_m is then to A
-        breach = run.battery.update(now, used, run.mission.remaining_m, snap.battery_pct, returning=returning)
+        watch = run.battery
+        breach = watch.update(now, used, run.mission.remaining_m, snap.battery_pct, returning=returning,
+                              measured=measured)  # fmt: skip
+        if watch.disagreement is not None and "battery.disagree" not in self._warned:
+            self._warned.add("battery.disagree")
+            self.log("battery.disagree", level="warning", message=watch.disagreement, battery_pct=snap.battery_pct)
         if breach is not None:
             self.log("battery.reserve", level="warning", action=self.cfg.battery.action, battery_pct=snap.battery_pct,
                      remaining_m=_rounded(run.mission.remaining_m, 1), **breach.to_json())  # fmt: skip
@@ -1252,7 +1292,7 @@ class Daemon:
         sp = self.setpoint
         if sp is not None:
             row.update(zip(("sp_north_mps", "sp_east_mps", "sp_down_mps"), sp.velocity_ned_mps, strict=True))
-        latest = self._power.fresh() if self._power is not None else None
+        latest = self._power_watch.accepted() if self._power_watch is not None else None  # rejected: marked
         if latest is not None:
             row.update(voltage_v=latest.voltage_v, current_a=latest.current_a, power_w=latest.power_w)
         row["energy_j"] = run.energy.energy_j if run.energy.covered_s > 0 else None

@@ -159,7 +159,7 @@ def format_status(status: Mapping[str, Any]) -> str:
         last = status.get("last_flight")
         if isinstance(last, Mapping):
             lines.append(last_flight_text(last))
-    for key, what in (("log_error", "flight log"), ("gripper_error", "gripper")):
+    for key, what in (("log_error", "flight log"), ("gripper_error", "gripper"), ("power_error", "power")):
         if status.get(key):
             lines.append(f"{what}: {status[key]}")
     return "\n".join(lines)
