@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import os
 import tty
 from pathlib import Path
@@ -67,23 +68,45 @@ def test_a_reading_of_100x_the_current_is_rejected_naming_the_figure() -> None:
 def test_a_reading_too_low_to_fly_is_rejected_only_in_the_air() -> None:
     check = PowerCheck(BOUNDS, CFG.power, compare_px4=False, started_s=0.0)
     assert check.judge(0.0, 16.0, 0.5, in_air=False).accepted  # disarmed on the ground
-    low = check.judge(0.1, 16.0, 0.5, in_air=True)
+    assert check.judge(0.1, 16.0, 0.5, in_air=True).accepted  # a dip (the climb stopped): not yet
+    assert check.judge(1.0, 16.0, 0.5, in_air=True).accepted
+    low = check.judge(2.1, 16.0, 0.5, in_air=True)
+    assert not low.accepted and "for 2.0 s" in (low.reason or "")
     assert not low.accepted and "in the air" in (low.reason or "") and "power.min_power_factor" in (low.reason or "")
-    assert check.judge(0.2, 16.0, None, in_air=True).accepted  # unknown current: nothing to judge, nothing counted
+    assert check.judge(2.2, 16.0, 40.0, in_air=True).accepted  # flying power again
+    assert check.judge(2.3, 16.0, 0.5, in_air=True).accepted  # a new dip: the clock restarts
+    assert check.judge(2.4, 16.0, None, in_air=True).accepted  # unknown current: nothing to judge, nothing counted
 
 
 def test_a_current_apart_from_px4s_for_long_is_rejected() -> None:
+    """Each PX4 sample (1 Hz here) against the sensor's reading nearest in time (10 Hz)."""
     check = PowerCheck(BOUNDS, CFG.power, compare_px4=True, started_s=0.0)
     amps = BOUNDS.hover_w / 16.0
-    assert check.judge(0.0, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps).accepted  # a load step: not yet
-    assert check.judge(0.5, 16.0, amps, in_air=True, px4_current_a=amps).accepted  # agreed again: the clock restarts
-    for t in (1.0, 2.0):
-        assert check.judge(t, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps).accepted
-    apart = check.judge(3.0, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps)
+
+    def feed(t0: float, t1: float, sensor_a: float, px4_a: float | None) -> list[bool]:
+        """Sensor readings every 0.1 s over [t0, t1); PX4's sample once a second, on the second."""
+        out = []
+        for k in range(round((t1 - t0) * 10)):
+            t = t0 + 0.1 * k
+            px4_t = float(math.floor(t + 1e-9))
+            out.append(check.judge(t, 16.0, sensor_a, in_air=True, px4_current_a=px4_a, px4_t_s=px4_t).accepted)
+        return out
+
+    assert all(feed(0.0, 2.0, amps, amps))  # agreed
+    assert all(feed(2.0, 3.0, 2.5 * amps, amps))  # apart on one PX4 sample: a load step, not yet
+    assert all(feed(3.0, 3.5, amps, amps))  # agreed again: the clock restarts
+    assert all(feed(4.0, 6.0, 2.5 * amps, amps))  # apart on the samples of 4 s and 5 s: 1 s, not yet
+    apart = check.judge(6.0, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps, px4_t_s=6.0)
     assert not apart.accepted and apart.kind == "px4" and "power.px4_current_tolerance_a" in (apart.reason or "")
-    assert check.judge(3.1, 16.0, 2.5 * amps, in_air=True, px4_current_a=None).accepted  # PX4 reports none (-1)
+    assert "on 3 of PX4's readings over 2.0 s" in (apart.reason or "")
+    assert not any(feed(6.1, 7.0, 2.5 * amps, amps))  # rejected until PX4 agrees again
+    assert all(feed(7.0, 8.0, amps, amps))
+    assert all(feed(8.0, 12.0, 2.5 * amps, None))  # PX4 reports no current (-1): no say
+    stale = PowerCheck(BOUNDS, CFG.power, compare_px4=True, started_s=0.0)  # PX4's sample far from any reading
+    assert stale.judge(10.0, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps, px4_t_s=2.0).accepted
     own = PowerCheck(BOUNDS, CFG.power, compare_px4=False, started_s=0.0)  # the sensor is PX4's BATTERY_STATUS
-    assert own.judge(5.0, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps).accepted
+    for t in range(10):
+        assert own.judge(t, 16.0, 2.5 * amps, in_air=True, px4_current_a=amps, px4_t_s=t).accepted
 
 
 def test_a_silent_sensor_is_lost_after_stale_after_s() -> None:

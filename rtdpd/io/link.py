@@ -92,6 +92,7 @@ class VehicleSnapshot:
     battery_pct: float | None = None
     battery_v: float | None = None
     battery_a: float | None = None  # PX4's own current (None: PX4 reports none, -1)
+    battery_t_s: float | None = None  # when that BATTERY_STATUS arrived (monotonic)
 
     @property
     def telemetry_age_s(self) -> float:
@@ -194,6 +195,7 @@ class VehicleCache:
             battery_pct=float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None,
             battery_v=float(volts) if volts is not None and math.isfinite(volts) and volts > 0 else None,
             battery_a=_current(getattr(b, "current_battery_a", None)),
+            battery_t_s=time.monotonic(),
         )
 
 

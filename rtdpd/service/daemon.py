@@ -456,7 +456,8 @@ class Daemon:
         watch = self._power_watch
         if watch is None:
             return None
-        latest = watch.tick(now, in_air=snap.in_air, px4_current_a=snap.battery_a)
+        flying = snap.in_air and self.sm.state in STREAMING  # not the take-off's spool-up nor the landing
+        latest = watch.tick(now, in_air=flying, px4_current_a=snap.battery_a, px4_t_s=snap.battery_t_s)
         for mark in watch.take_marks():
             self._log_row(mark)
         return latest

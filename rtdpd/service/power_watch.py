@@ -40,8 +40,11 @@ class PowerWatch:
         self._marked_t: float | None = None
         self._good_since: float | None = None
 
-    def tick(self, now: float, *, in_air: bool, px4_current_a: float | None) -> PowerSample | None:
-        """Judge the newest reading; the plausible fresh one, or None."""
+    def tick(
+        self, now: float, *, in_air: bool, px4_current_a: float | None, px4_t_s: float | None = None
+    ) -> PowerSample | None:
+        """Judge the newest reading (``in_air``: flying, so hover power at least; PX4's current and
+        when it came); the plausible fresh one, or None."""
         self._accepted = None
         if not self.enabled:
             return None
@@ -53,7 +56,7 @@ class PowerWatch:
         if lost is not None or latest is None:  # lost, or none yet (starting up)
             return None
         verdict = self.check.judge(latest.t_s, latest.voltage_v, latest.current_a, in_air=in_air,
-                                   px4_current_a=px4_current_a)  # fmt: skip
+                                   px4_current_a=px4_current_a, px4_t_s=px4_t_s)  # fmt: skip
         if not verdict.accepted:
             self._trouble(verdict, now)
             if latest.t_s != self._marked_t:  # one mark per rejected reading
