@@ -133,9 +133,11 @@ def test_a_mission_the_start_accepts_is_not_ended_when_its_transport_begins(slac
     # The daemon's first tick of the transport: nothing counted yet (the plan's own sum is not
     # energy spent), PX4's charge down by what the take-off and the start-up really took.
     assert w.update(0.0, 0.0, 150.0, 100.0 - spent_pct) is None
-    # Flown as planned to B, tick by tick: the reserve holds all the way (both tests).
+    # Flown as planned to B, tick by tick: the reserve holds all the way (both tests), also
+    # through the acceleration, which spends more than its share of the distance.
+    assert pred.transport_j - pred.transport_left_j(140.0) > pred.transport_j * 10.0 / 150.0
     for k in range(1, 151):
-        flown = pred.transport_j * k / 150.0
+        flown = pred.transport_j - pred.transport_left_j(150.0 - k)
         pct = 100.0 - spent_pct - 100.0 * flown / (budget.capacity_wh * 3600.0)
         assert w.update(0.1 * k, flown, 150.0 - k, pct, measured=True) is None, k
     assert w.breach is None and w.disagreement is None

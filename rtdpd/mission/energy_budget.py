@@ -27,9 +27,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import InvalidArgument
 from rtdpd.planner import Environment, Planner, environment_from_config, fly_receding_horizon
+from rtdpd.planner.journey import JourneyResult
 
 G_MPS2 = 9.80665
 J_PER_WH = 3600.0
@@ -112,6 +115,9 @@ class EnergyPrediction:
     landing_j: float = 0.0
     startup_j: float = 0.0
     return_m: float | None = None  # the return leg's length (None: ``distance_m``)
+    #: The transport's energy (J) flown by each boundary of its plan (m): (metres, joules) pairs,
+    #: from (0, 0) to (distance_m, transport_j). Empty: spread evenly over the distance.
+    profile: tuple[tuple[float, float], ...] = ()
 
     @property
     def total_j(self) -> float:
@@ -124,12 +130,25 @@ class EnergyPrediction:
         plan's length (blown back, a goal moved), then the hover at B and the return (outbound),
         and the landing. An unknown distance counts as the whole leg."""
         back_m = self.return_m if self.return_m is not None else self.distance_m
-        leg_m, leg_j = (back_m, self.return_j) if returning else (self.distance_m, self.transport_j)
-        left_m = max(0.0, remaining_m) if math.isfinite(remaining_m) else leg_m
-        leg = leg_j * left_m / leg_m if leg_m > 0.0 else leg_j
         if returning:
-            return leg + self.landing_j
-        return leg + self.hover_at_goal_j + self.return_j + self.landing_j
+            left_m = max(0.0, remaining_m) if math.isfinite(remaining_m) else back_m
+            return (self.return_j * left_m / back_m if back_m > 0.0 else self.return_j) + self.landing_j
+        return self.transport_left_j(remaining_m) + self.hover_at_goal_j + self.return_j + self.landing_j
+
+    def transport_left_j(self, remaining_m: float) -> float:
+        """The transport's energy still to come ``remaining_m`` before B: what its plan spends on
+        the metres left (the acceleration is spent early, the cruise and the braking late), and
+        beyond the plan's length the plan's mean per metre."""
+        d, e = self.distance_m, self.transport_j
+        if not math.isfinite(remaining_m):
+            return e
+        left = max(0.0, remaining_m)
+        if left >= d:
+            return e + (left - d) * e / d
+        if len(self.profile) < 2:
+            return e * left / d
+        s_m, e_j = zip(*self.profile, strict=True)
+        return e - float(np.interp(d - left, s_m, e_j))
 
     def retargeted(self, goal_from_a_m: float) -> EnergyPrediction:
         """The same mission to a moved goal ``goal_from_a_m`` from A: the transport is costed per
@@ -180,6 +199,7 @@ def predict_mission(
     env = env or environment_from_config(cfg, track_deg)
     out = fly_receding_horizon(planner, distance_m, lam, env)
     hover_w = planner.model.hover_power(env.air_density_kgm3)
+    profile = energy_profile(planner, out, env)
     pred = EnergyPrediction(
         distance_m=distance_m,
         transport_j=out.energy_j,
@@ -188,6 +208,7 @@ def predict_mission(
         hover_at_goal_j=hover_w * cfg.mission.handback_settle_max_s,
         startup_j=hover_w * STARTUP_S,
         landing_j=landing_energy_j(hover_w, altitude_m, speeds),
+        profile=profile,
     )
     if not return_home:
         return pred
@@ -197,6 +218,24 @@ def predict_mission(
     ret = fly_receding_horizon(back, distance_m, lam if lambda_return is None else lambda_return, back_env)
     back_hover_w = back.model.hover_power(back_env.air_density_kgm3)
     return replace(pred, return_j=ret.energy_j, landing_j=landing_energy_j(back_hover_w, altitude_m, speeds))
+
+
+def energy_profile(planner: Planner, out: JourneyResult, env: Environment) -> tuple[tuple[float, float], ...]:
+    """The journey's energy by distance: each stage's model power (its acceleration at its mean
+    airspeed) x its time, summed and scaled to the journey's own total."""
+    s, v, t = out.s_m, out.v_mps, out.t_s
+    if len(s) < 2:
+        return ()
+    dt = np.diff(t)
+    ok = dt > 0.0
+    accel = np.where(ok, np.diff(v) / np.where(ok, dt, 1.0), 0.0)
+    airspeed = 0.5 * (v[1:] + v[:-1]) + env.headwind_mps
+    power, _ = planner.model.power(accel, airspeed, env.air_density_kgm3)
+    cum = np.concatenate(([0.0], np.cumsum(np.where(ok, power * dt, 0.0))))
+    if not (cum[-1] > 0.0 and np.all(np.isfinite(cum))):
+        return ()
+    cum *= out.energy_j / cum[-1]
+    return tuple((float(a), float(b)) for a, b in zip(s, cum, strict=True))
 
 
 @dataclass(frozen=True)
