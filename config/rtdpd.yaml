@@ -194,3 +194,13 @@ battery:                          # will the battery suffice? (README "Will the 
   reserve_pct: 20.0               # % of capacity_wh never planned into (the common 20 % field rule)
   check_margin: 1.1               # the prediction is multiplied by this before it is compared (model error)
   action: land                    # when the reserve would break in flight: hold, land or return (PX4 RTL)
+
+telemetry:                        # window checks: reported position against the velocity integrated on PX4's clock
+  window_s: 30.0                  # longest window checked
+  tolerance_m: 2.0                # sideways: allowed disagreement over a window ...
+  growth_mps: 0.35                # ... plus this per second of its length up to knee_s (PX4 SIH's EKF2 shows
+  knee_s: 10.0                    #   up to 3.0 m in 5 s and 4.9 m in 10 s: GPS corrections move the position only)
+  drift_mps: 0.1                  # ... and this per second beyond knee_s
+  height_tolerance_m: 1.0         # vertical (and against PX4's relative altitude) ...
+  height_growth_mps: 0.1          # ... plus this per second of window length
+  confirm_s: 0.3                  # a disagreement must last this long (an estimator reset is announced just after it)

@@ -434,6 +434,20 @@ class VehicleConfig:
 
 
 @dataclass(frozen=True)
+class TelemetryConfig:
+    """Window checks of the telemetry (rtdpd.mission.consistency): position against integrated velocity."""
+
+    window_s: float = _num(30.0, 1.0, 300.0, unit="s")
+    tolerance_m: float = _num(2.0, 0.1, 100.0, unit="m")
+    growth_mps: float = _num(0.35, 0.0, 10.0, unit="m/s")
+    knee_s: float = _num(10.0, 0.0, 300.0, unit="s")
+    drift_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")
+    height_tolerance_m: float = _num(1.0, 0.1, 100.0, unit="m")
+    height_growth_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")
+    confirm_s: float = _num(0.3, 0.0, 5.0, unit="s")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole rtdpd configuration."""
 
@@ -451,6 +465,7 @@ class Config:
     service: ServiceConfig = field(default_factory=ServiceConfig)
     power: PowerConfig = field(default_factory=PowerConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
     @property
     def total_mass_kg(self) -> float:

@@ -46,9 +46,10 @@ def test_one_replan_per_boundary_on_a_noisy_non_monotonic_trace() -> None:
     north[700:800] -= np.linspace(0.0, 3.0, 100)  # pushed backwards by 3 m ...
     north[800:] -= 3.0  # ... and then flying on from there
     north = np.clip(north, 0.0, 70.0)
+    speed = np.gradient(north, t)  # the velocity a real estimator reports with it (the window checks compare the two)
     replans = []
-    for ti, ni in zip(t, north, strict=True):
-        out = m.step(_sample(float(ti), float(ni)))
+    for ti, ni, vi in zip(t, north, speed, strict=True):
+        out = m.step(_sample(float(ti), float(ni), float(vi)))
         replans += [e for e in out.events if isinstance(e, Replanned)]
     crossed = math.floor(np.max(north))  # Δx = 1 m boundaries passed at least once
     assert [e.boundary for e in replans] == list(range(crossed + 1))  # the start, then each boundary once

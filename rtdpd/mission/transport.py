@@ -23,6 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.consistency import consistency_settings
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -142,6 +143,7 @@ class MissionSettings:
                 position_tolerance_m=cfg.mission.position_tolerance_m,
                 position_tolerance_growth_mps=cfg.mission.position_tolerance_growth_mps,
                 frozen_after_m=cfg.mission.frozen_after_m,
+                consistency=consistency_settings(cfg),
             ),
             px4=px4,
             approach_kp=cfg.mission.approach_kp,
