@@ -198,8 +198,8 @@ battery:                          # will the battery suffice? (README "Will the 
 telemetry:                        # window checks: reported position against the velocity integrated on PX4's clock
   window_s: 30.0                  # longest window checked
   tolerance_m: 2.0                # sideways: allowed disagreement over a window ...
-  growth_mps: 0.35                # ... plus this per second of its length up to knee_s (PX4 SIH's EKF2 shows
-  knee_s: 10.0                    #   up to 3.0 m in 5 s and 4.9 m in 10 s: GPS corrections move the position only)
+  growth_mps: 0.4                 # ... plus this per second of its length up to knee_s (PX4 SIH's EKF2 shows
+  knee_s: 12.0                    #   up to 3.0 m in 5 s and 4.9 m in 10 s: GPS corrections move the position only)
   drift_mps: 0.1                  # ... and this per second beyond knee_s
   height_tolerance_m: 1.0         # vertical (and against PX4's relative altitude) ...
   height_growth_mps: 0.1          # ... plus this per second of window length

@@ -439,8 +439,8 @@ class TelemetryConfig:
 
     window_s: float = _num(30.0, 1.0, 300.0, unit="s")
     tolerance_m: float = _num(2.0, 0.1, 100.0, unit="m")
-    growth_mps: float = _num(0.35, 0.0, 10.0, unit="m/s")
-    knee_s: float = _num(10.0, 0.0, 300.0, unit="s")
+    growth_mps: float = _num(0.4, 0.0, 10.0, unit="m/s")
+    knee_s: float = _num(12.0, 0.0, 300.0, unit="s")
     drift_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")
     height_tolerance_m: float = _num(1.0, 0.1, 100.0, unit="m")
     height_growth_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")

@@ -13,9 +13,10 @@ must last ``confirm_s`` (an estimator reset's announcement may come a message af
 
 The bounds are set by real PX4: on PX4 v1.15.4 SIH (tests/data) EKF2's position and velocity
 disagree by up to 0.7 m in 1 s, 3.0 m in 5 s, 4.9 m in 10 s and 6.3 m in 30 s horizontally
-(GPS corrections move the position, not the velocity) and 1.0 / 1.3 / 1.4 m vertically. A
-sideways walk slower than about 0.35 m/s therefore hides in that for 10 s, one slower than
-``drift_mps`` (0.1 m/s) within ``window_s``; a vertical one slower than ``height_growth_mps``.
+(GPS corrections move the position, not the velocity) and 1.0 / 1.3 / 1.4 m vertically; the
+defaults keep that trace 19 % below every window's bound. A sideways walk of 0.5 m/s is therefore
+seen after about 14 s, one slower than about 0.25 m/s not within ``window_s``; a vertical one
+slower than ``height_growth_mps`` (0.1 m/s) not at all.
 
 Also checked:
 
@@ -78,8 +79,8 @@ class ConsistencySettings:
 
     window_s: float = 30.0  # longest window checked (s)
     tolerance_m: float = 2.0  # horizontal: allowed change of position − ∫velocity over a window ...
-    growth_mps: float = 0.35  # ... plus this much per second of its length up to knee_s ...
-    knee_s: float = 10.0
+    growth_mps: float = 0.4  # ... plus this much per second of its length up to knee_s ...
+    knee_s: float = 12.0
     drift_mps: float = 0.1  # ... and this much per second beyond
     height_tolerance_m: float = 1.0  # vertical (and the second height source) ...
     height_growth_mps: float = 0.1  # ... plus this much per second of window length
