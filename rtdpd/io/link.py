@@ -41,6 +41,7 @@ from typing import Any
 
 from rtdpd.config import LinkConfig, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
+from rtdpd.io import stamps
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.mission import Sample
 
@@ -127,6 +128,7 @@ class VehicleCache:
         self.samples = 0
         self._attitude: tuple[float, tuple[float, float, float]] | None = None  # (when, roll/pitch/yaw rad)
         self._wind: tuple[float, tuple[float, float]] | None = None  # (when, air velocity N/E m/s)
+        self.reports = stamps.EstimatorReports()  # PX4's reset counter, relative altitude, estimator flags
 
     def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
         with self._lock:
@@ -138,13 +140,25 @@ class VehicleCache:
             self._snap = replace(self._snap, **fields)
 
     def position_velocity(self, pv: Any) -> None:
-        now = time.monotonic()
         p, v = pv.position, pv.velocity
+        self._store((p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), None)
+
+    def local_position(self, lp: stamps.LocalPosition) -> None:
+        """LOCAL_POSITION_NED with PX4's stamp (MavlinkDirect), and PX4's estimator reports with it."""
+        boot_s, pos, vel = lp
+        self._store(pos, vel, boot_s)
+
+    def _store(self, pos: tuple[float, float, float], vel: tuple[float, float, float], boot_s: float | None) -> None:
+        now = time.monotonic()
         att = self._attitude
         attitude = att[1] if att is not None and now - att[0] <= ATTITUDE_FRESH_S else None
         w = self._wind
         wind = w[1] if w is not None and now - w[0] <= WIND_FRESH_S else None
-        sample = Sample(now, (p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), attitude, wind)
+        sample = Sample(now, pos, vel, attitude, wind)
+        if boot_s is not None:
+            r = self.reports
+            sample = replace(sample, autopilot_t_s=boot_s, reset_counter=r.reset_counter,
+                             height_alt_m=r.height_at(boot_s, vel[2]), estimator_flags=r.flags_at(boot_s))  # fmt: skip
         with self._lock:
             old = self._snap
             fields: dict[str, Any] = {"sample": sample}
@@ -403,6 +417,7 @@ class MavsdkLink:
         self.action: Any = None
         self.param: Any = None
         self._subscriptions: list[tuple[Any, Any]] = []
+        self._unsubscribe_stamped: Callable[[], None] | None = None
         self._hold_results: list[str] = []
         self.texts: StatusTexts | None = None
         url = parse_link_url("link.url", cfg.url)
@@ -580,8 +595,16 @@ class MavsdkLink:
         self.action = Action(system)
         self.param = Param(system)
         tel, cache = self.telemetry, self.cache
+        try:  # samples on PX4's clock; MAVSDK's PositionVelocityNed (arrival time only) where that fails
+            self._unsubscribe_stamped = await self.call(
+                stamps.subscribe, system, cache.local_position, cache.reports, what="subscribing to LOCAL_POSITION_NED"
+            )
+        except Exception as exc:
+            self.log("link.no_autopilot_stamps", level="warning", error=str(exc))
+            on_pv = _drop_user_data(cache.position_velocity)
+            handle = await self.call(tel.subscribe_position_velocity_ned, on_pv, what="subscribing to telemetry")
+            self._subscriptions.append((tel.unsubscribe_position_velocity_ned, handle))
         for sub, unsub, cb in (
-            (tel.subscribe_position_velocity_ned, tel.unsubscribe_position_velocity_ned, cache.position_velocity),
             (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, cache.flight_mode),
             (tel.subscribe_armed, tel.unsubscribe_armed, cache.armed),
             (tel.subscribe_in_air, tel.unsubscribe_in_air, cache.in_air),
@@ -635,10 +658,13 @@ class MavsdkLink:
         subs, self._subscriptions = self._subscriptions, []
         mavsdk, self._mavsdk = self._mavsdk, None
         texts, self.texts = self.texts, None
+        stamped, self._unsubscribe_stamped = self._unsubscribe_stamped, None
 
         def teardown() -> None:
             if texts is not None:
                 texts.close()
+            if stamped is not None:
+                stamped()
             for unsub, handle in subs:
                 with contextlib.suppress(Exception):
                     unsub(handle)

@@ -26,11 +26,14 @@ No I/O and no clock of its own: times are the samples' and the caller's.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from rtdpd.mission.consistency import ConsistencyMonitor, ConsistencySettings
 from rtdpd.mission.types import Sample
 
+#: Autopilot time over which the smallest arrival − stamp is taken (s).
+OFFSET_WINDOW_S = 2.0
 _NAMES = ("time", "north", "east", "down", "v_north", "v_east", "v_down")
 
 
@@ -71,7 +74,10 @@ class TelemetryGuard:
         self._unchanged_m = 0.0  # distance the velocity integrated while the position did not change
         self.consistency = ConsistencyMonitor(self.settings.consistency)
         self.inconsistent: Rejection | None = None  # the window checks' verdict: no position trusted after it
-        self._offset_s: float | None = None  # smallest arrival − autopilot stamp seen (link delay + clock offset)
+        # (autopilot stamp, arrival − stamp) of the last OFFSET_WINDOW_S of autopilot time: the smallest is the
+        # link delay plus the clocks' offset, followed as the clocks' rates differ (a SITL slower than real time)
+        self._offsets: deque[tuple[float, float]] = deque()
+        self._offset_s: float | None = None
         self.last_good_valid_s: float | None = None  # when the last good sample was valid, on the arrival clock
 
     def check(self, sample: Sample) -> Rejection | None:
@@ -123,6 +129,15 @@ class TelemetryGuard:
             return sample.t_s
         return min(sample.t_s, sample.autopilot_t_s + self._offset_s)
 
+    def _observe_offset(self, stamp_s: float, offset_s: float) -> None:
+        q = self._offsets
+        while q and q[-1][1] >= offset_s:
+            q.pop()  # never the minimum again
+        q.append((stamp_s, offset_s))
+        while q[0][0] < stamp_s - OFFSET_WINDOW_S:
+            q.popleft()
+        self._offset_s = q[0][1]
+
     @staticmethod
     def _clock(sample: Sample, prev: Sample) -> tuple[float, float]:
         """(previous, this) time on the autopilot's clock when both have it, else on arrival."""
@@ -141,8 +156,7 @@ class TelemetryGuard:
             if t1 <= t0:
                 return ("time", f"did not advance ({t1:.3f} s after {t0:.3f} s)")
         if sample.autopilot_t_s is not None:
-            offset = sample.t_s - sample.autopilot_t_s
-            self._offset_s = offset if self._offset_s is None else min(self._offset_s, offset)
+            self._observe_offset(sample.autopilot_t_s, sample.t_s - sample.autopilot_t_s)
             late = sample.t_s - self._valid_s(sample)
             if late > self.settings.stale_after_s:
                 self._last_seen = sample

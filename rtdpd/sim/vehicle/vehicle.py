@@ -18,7 +18,8 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
 - telemetry on the offboard link at PX4's rates (the GCS link at lower ones), each settable with SET_MESSAGE_INTERVAL:
   SYS_STATUS (present 0x0220002D, healthy incl. accel, PREARM_CHECK once armable),
   GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
-  EXTENDED_SYS_STATE, HOME_POSITION (only once home is set), BATTERY_STATUS (current -1,
+  EXTENDED_SYS_STATE, HOME_POSITION (only once home is set), ODOMETRY (with EKF2's reset counter),
+  ESTIMATOR_STATUS (flags; see :mod:`rtdpd.sim.vehicle.estimator`), BATTERY_STATUS (current -1,
   as SITL, unless configured to report the modelled current; charge_state from BAT_*_THR);
 - an estimator warm-up: no position, no home and not armable until it has passed;
 - parameters with PX4's defaults and bytewise INT32 encoding (PARAM_REQUEST_LIST/READ/SET,
@@ -74,6 +75,7 @@ from rtdpd.physics.geo import GeoReference
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.px4_control import Px4Control, Px4Gains
 from rtdpd.sim.vehicle import px4
+from rtdpd.sim.vehicle.estimator import EstimatorModel
 from rtdpd.sim.vehicle.link import OfflineLink, SerialEndpoint, SerialLink, VehicleLink, mavlink, parse_serial_address
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 
@@ -88,6 +90,8 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 30.0,
+    mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
 }
 #: The GCS link's rates (Hz): about PX4's "normal" MAVLink mode, which QGroundControl gets on 14550.
 GCS_RATES_HZ = {
@@ -109,6 +113,7 @@ _POSITION_MESSAGES = (
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
     mavlink.MAVLINK_MSG_ID_ALTITUDE,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY,
 )
 _TYPE_MASK_VELOCITY = 0x09C7  # MAVSDK set_velocity_ned
 _TYPE_MASK_POSITION_VELOCITY = 0x09C0  # MAVSDK set_position_velocity_ned
@@ -168,6 +173,11 @@ class VehicleFaults:
     deny_arming: bool = False
     ignore_setpoints: bool = False
     battery_drain_per_s: float = 0.0  # extra state of charge lost per simulated second (0..1)
+    # The position estimate's faults (rtdpd.sim.vehicle.estimator; PX4 flies the estimate):
+    position_drift_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # reported position walks (NED)
+    position_step_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ... or steps by this ...
+    position_step_every_s: float = 0.0  # ... this often (simulated s)
+    estimator_flags: int | None = None  # ESTIMATOR_STATUS flags instead of a healthy EKF2's
 
 
 @dataclass
@@ -301,6 +311,7 @@ class TestVehicle:
             self._ports.append(_Port("gcs", self.gcs_link, GCS_RATES_HZ))
         self._reply = self._ports[0]  # the port the message being handled came from
         self.faults = VehicleFaults()
+        self.estimator = EstimatorModel()  # the position estimate PX4 reports and flies
         self.params = px4.default_params(cfg.px4)
         self.params["MAV_TYPE"].value = px4.MAV_TYPE_BY_ROTORS[cfg.airframe.rotor_count]
         self.home_ref = GeoReference(vc.home_lat_deg, vc.home_lon_deg, cfg.environment.altitude_m)
@@ -563,7 +574,7 @@ class TestVehicle:
             self._battery_fs.stand_down()
         if mode is self.mode:
             return
-        n, e, d = self._hex.ned_position()
+        n, e, d = self.estimator.reported(self._hex.ned_position())
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.LAND):
             self._target_ned = (n, e, d)
         self.mode = mode
@@ -596,6 +607,7 @@ class TestVehicle:
         power = h.electrical_power_w() if self.armed else 0.0
         self._energy_j += power * dt
         self._battery.draw(power, dt, self.faults.battery_drain_per_s)
+        self.estimator.update(self.sim_s, dt, self.faults)
         if not self.armed:
             return
         self._battery_failsafe()
@@ -640,6 +652,7 @@ class TestVehicle:
     def _fly(self, pos_sp: tuple[float, float, float], vel_sp: tuple[float, float, float], dt: float) -> None:
         sp = self._offboard.setpoint
         yaw = sp.yaw_rad if self.mode is Mode.OFFBOARD and sp is not None else 0.0
+        pos_sp = self.estimator.to_true(pos_sp)  # position set-points are in the estimate's frame
         self._ctrl.update(self._hex, pos_sp, vel_sp, yaw if math.isfinite(yaw) else 0.0, dt)
 
     def _gains(self) -> Px4Gains:
@@ -817,7 +830,7 @@ class TestVehicle:
         self.armed = True
         level = self._battery_level()  # PX4 acts only on a battery level worse than the one at arming
         self._battery_fs = _BatteryFailsafe(handled=level)
-        self._target_ned = self._hex.ned_position()
+        self._target_ned = self.estimator.reported(self._hex.ned_position())
         self._status("Armed by external command")
         return px4.ACCEPTED
 
@@ -830,7 +843,7 @@ class TestVehicle:
             self._takeoff_alt_down = -(msg.param7 - self.home_ref.alt_m)
         else:
             self._takeoff_alt_down = d - alt
-        self._target_ned = self._hex.ned_position()
+        self._target_ned = self.estimator.reported(self._hex.ned_position())
         self._set_mode(Mode.TAKEOFF, "takeoff command", user=True)
         return px4.ACCEPTED
 
@@ -977,7 +990,7 @@ class TestVehicle:
         """NED position as the estimator reports it (faults applied), or None before warm-up."""
         if not self.healthy:
             return None
-        pos = self._hex.ned_position()
+        pos = self.estimator.reported(self._hex.ned_position())
         if self.faults.freeze_position:
             return self._last_position
         if self.faults.corrupt_position == "nan":
@@ -1049,6 +1062,11 @@ class TestVehicle:
             _, wx, wy = h.env.at(h.s[2])  # x north, y west
             alt = self.cfg.environment.altitude_m + h.s[2]
             mav_msg = mav.wind_cov_encode(int(self.sim_s * 1e6), wx, -wy, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
+        elif msg_id == mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS:
+            if not self.healthy:
+                return None
+            flags = self.estimator.flags(self.faults)
+            mav_msg = mav.estimator_status_encode(int(self.sim_s * 1e6), flags, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.8)
         elif msg_id in _POSITION_MESSAGES:
             pos = self._telemetry_position()
             if pos is None:
@@ -1064,6 +1082,13 @@ class TestVehicle:
         lat, lon, alt = self.home_ref.to_global(*pos) if math.isfinite(pos[0]) else (math.nan, math.nan, math.nan)
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mav.local_position_ned_encode(t_ms, pos[0], pos[1], pos[2], vn, ve, vd)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ODOMETRY:  # PX4's: local NED, its velocity NED here, EKF2's reset counter
+            nan21 = [math.nan] + [0.0] * 20
+            return mav.odometry_encode(
+                int(self.sim_s * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED, pos[0], pos[1], pos[2],
+                [1.0, 0.0, 0.0, 0.0], vn, ve, vd, 0.0, 0.0, 0.0, nan21, nan21, self.estimator.reset_counter,
+                mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            )  # fmt: skip
         lat_e7 = int(lat * 1e7) if math.isfinite(lat) else 0x7FFFFFFF
         lon_e7 = int(lon * 1e7) if math.isfinite(lon) else 0x7FFFFFFF
         alt_mm = int(alt * 1000) if math.isfinite(alt) else 0
