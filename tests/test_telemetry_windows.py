@@ -184,3 +184,15 @@ def test_px4_estimator_flags_and_a_second_height_source() -> None:
         local_down = -10.0 - (0.8 * (t - 2.0) if t > 2.0 else 0.0)  # the local feed climbs, its velocity says no
         verdict = verdict or m3.check(Sample(t, (0.0, 0.0, local_down), (0.0, 0.0, 0.0), height_alt_m=12.0))
     assert verdict is not None and ("relative altitude" in verdict or "height rose" in verdict)
+
+
+def test_an_autopilot_clock_slower_than_real_time_is_no_stale_feed() -> None:
+    """A lockstep SITL on a loaded computer runs at 0.8 x real time: its stamps fall behind this
+    computer's clock by 12 s in a minute, which is no queue (the offset follows the clocks)."""
+    g = TelemetryGuard()
+    for k in range(round(60 * RATE_HZ)):
+        arrival = k / RATE_HZ
+        t = 0.8 * arrival
+        north = 5.0 * t
+        assert g.check(Sample(arrival, (north, 0.0, -10.0), (5.0, 0.0, 0.0), autopilot_t_s=t)) is None
+    assert g.fault(arrival + 0.1) is None
