@@ -167,11 +167,18 @@ def test_takeoff_and_climb_with_packet_loss_pass() -> None:
 def test_px4_estimator_flags_and_a_second_height_source() -> None:
     ok = ESTIMATOR_VELOCITY_HORIZ | ESTIMATOR_POS_HORIZ_REL
     m = ConsistencyMonitor()
-    s = Sample(0.0, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), estimator_flags=ok)
-    assert m.check(s) is None
-    glitch = m.check(Sample(0.1, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), estimator_flags=ok | ESTIMATOR_GPS_GLITCH))
+
+    def at(t: float, flags: int) -> str | None:
+        return m.check(Sample(t, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), estimator_flags=flags))
+
+    assert at(0.0, ok) is None
+    assert at(1.0, ok | ESTIMATOR_GPS_GLITCH) is None and at(2.0, ok) is None  # one flicker is no fault
+    assert at(3.0, ok | ESTIMATOR_GPS_GLITCH) is None and at(4.0, ok | ESTIMATOR_GPS_GLITCH) is None
+    glitch = at(5.0, ok | ESTIMATOR_GPS_GLITCH)  # reported for 2 s
     assert glitch is not None and "GPS glitch" in glitch
-    lost = m.check(Sample(0.2, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), estimator_flags=ESTIMATOR_VELOCITY_HORIZ))
+    m = ConsistencyMonitor()
+    assert at(0.0, ok) is None and at(1.0, ESTIMATOR_VELOCITY_HORIZ) is None
+    lost = at(3.0, ESTIMATOR_VELOCITY_HORIZ)
     assert lost is not None and "horizontal position" in lost
     # A bit never present is not a loss (an estimator that does not report it).
     m2 = ConsistencyMonitor()

@@ -30,7 +30,8 @@ Also checked:
   estimator that drifts in both.
 * **PX4's own verdict** (ESTIMATOR_STATUS ``flags``): GPS glitch, accelerometer error or
   constant-position mode, or a loss of a solution bit (velocity, horizontal or vertical
-  position) that was present earlier in the leg.
+  position) that was present earlier in the leg, reported for ``estimator_confirm_s`` (EKF2
+  raises its glitch bit on a single failed innovation test).
 
 What cannot be seen from the companion: a walk whose velocity agrees with it (the estimate drifts
 in position and velocity together: an EKF following a spoofed or biased GPS, a slowly biased
@@ -85,6 +86,7 @@ class ConsistencySettings:
     height_tolerance_m: float = 1.0  # vertical (and the second height source) ...
     height_growth_mps: float = 0.1  # ... plus this much per second of window length
     confirm_s: float = 0.3  # a breach must last this long to count
+    estimator_confirm_s: float = 2.0  # PX4's estimator must report a fault this long (one innovation flickers)
     anchor_every_s: float = 0.25  # residuals kept this often (the windows' start points)
 
 
@@ -122,6 +124,7 @@ class ConsistencyMonitor:
         self._anchors: list[_Anchor] = []
         self._breach_since: float | None = None
         self._flags_seen = 0  # solution bits present earlier in the leg
+        self._estimator_bad_since: float | None = None
 
     @staticmethod
     def clock(sample: Sample) -> float:
@@ -129,10 +132,15 @@ class ConsistencyMonitor:
         return sample.t_s if sample.autopilot_t_s is None else sample.autopilot_t_s
 
     def check(self, sample: Sample) -> str | None:
-        estimator = self._estimator(sample.estimator_flags)
-        if estimator is not None:
-            return estimator
         t = self.clock(sample)
+        estimator = self._estimator(sample.estimator_flags)
+        if estimator is None:
+            self._estimator_bad_since = None
+        else:
+            if self._estimator_bad_since is None or t < self._estimator_bad_since:
+                self._estimator_bad_since = t
+            if t - self._estimator_bad_since >= self.settings.estimator_confirm_s:
+                return estimator
         prev = self._prev
         reset = prev is not None and sample.reset_counter is not None and sample.reset_counter != prev.reset_counter
         same_clock = prev is not None and (prev.autopilot_t_s is None) == (sample.autopilot_t_s is None)
