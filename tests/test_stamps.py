@@ -22,7 +22,7 @@ def test_reports_are_attached_to_the_next_sample_while_fresh() -> None:
     cache = VehicleCache(1.5)
     r = cache.reports
     r.on_message("ODOMETRY", {"time_usec": 1_000_000, "reset_counter": 3})
-    r.on_message("ALTITUDE", {"time_usec": 1_000_000, "altitude_relative": 10.0})
+    r.on_message("ALTITUDE", {"time_usec": 1_000_000, "altitude_amsl": 10.0})
     r.on_message("ESTIMATOR_STATUS", {"time_usec": 1_000_000, "flags": 831})
     cache.local_position((1.2, (0.0, 0.0, -10.0), (0.0, 0.0, -2.0)))  # climbing 2 m/s
     s = cache.snapshot().sample

@@ -183,14 +183,14 @@ def test_px4_estimator_flags_and_a_second_height_source() -> None:
     # A bit never present is not a loss (an estimator that does not report it).
     m2 = ConsistencyMonitor()
     assert m2.check(Sample(0.0, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0), estimator_flags=ESTIMATOR_VELOCITY_HORIZ)) is None
-    # The local height leaves PX4's relative altitude behind (both with a constant offset before).
+    # The local height leaves PX4's global altitude behind (both with a constant offset before).
     m3 = ConsistencyMonitor()
     verdict = None
     for k in range(300):
         t = k / RATE_HZ
         local_down = -10.0 - (0.8 * (t - 2.0) if t > 2.0 else 0.0)  # the local feed climbs, its velocity says no
         verdict = verdict or m3.check(Sample(t, (0.0, 0.0, local_down), (0.0, 0.0, 0.0), height_alt_m=12.0))
-    assert verdict is not None and ("relative altitude" in verdict or "height rose" in verdict)
+    assert verdict is not None and ("global altitude" in verdict or "height rose" in verdict)
 
 
 def test_an_autopilot_clock_slower_than_real_time_is_no_stale_feed() -> None:

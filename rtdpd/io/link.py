@@ -128,7 +128,7 @@ class VehicleCache:
         self.samples = 0
         self._attitude: tuple[float, tuple[float, float, float]] | None = None  # (when, roll/pitch/yaw rad)
         self._wind: tuple[float, tuple[float, float]] | None = None  # (when, air velocity N/E m/s)
-        self.reports = stamps.EstimatorReports()  # PX4's reset counter, relative altitude, estimator flags
+        self.reports = stamps.EstimatorReports()  # PX4's reset counter, global altitude, estimator flags
 
     def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
         with self._lock:

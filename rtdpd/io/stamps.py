@@ -7,7 +7,9 @@ any message on as JSON with every field. This module subscribes there to
 * LOCAL_POSITION_NED — the position samples, stamped with PX4's ``time_boot_ms``;
 * ODOMETRY — EKF2's ``reset_counter`` (PX4 v1.15 counts its position, velocity and attitude
   resets there; LOCAL_POSITION_NED has no counter);
-* ALTITUDE — ``altitude_relative`` (height above home), a second source for the height;
+* ALTITUDE — ``altitude_amsl`` (EKF2's global altitude), a second source for the height (only
+  its changes are compared, so the datum does not matter; not ``altitude_relative``, which
+  steps when a ground station moves home);
 * ESTIMATOR_STATUS — EKF2's solution and fault ``flags``,
 
 and keeps the newest of the last three for the next sample. Written from MAVSDK's threads;
@@ -54,11 +56,11 @@ def local_position(f: dict[str, Any]) -> LocalPosition | None:
 
 
 class EstimatorReports:
-    """The newest reset counter, relative altitude and estimator flags, for the next sample."""
+    """The newest reset counter, global altitude and estimator flags, for the next sample."""
 
     def __init__(self) -> None:
         self.reset_counter: int | None = None
-        self._altitude: tuple[float, float] | None = None  # (boot s, height above home m)
+        self._altitude: tuple[float, float] | None = None  # (boot s, altitude AMSL m)
         self._flags: tuple[float, int] | None = None  # (boot s, ESTIMATOR_STATUS flags)
 
     def on_message(self, name: str, f: dict[str, Any]) -> None:
@@ -68,7 +70,7 @@ class EstimatorReports:
             if isinstance(counter, int):
                 self.reset_counter = counter
         elif name == "ALTITUDE":
-            rel = _num(f.get("altitude_relative"))
+            rel = _num(f.get("altitude_amsl"))
             if math.isfinite(rel) and math.isfinite(t):
                 self._altitude = (t, rel)
         elif name == "ESTIMATOR_STATUS":
@@ -77,7 +79,7 @@ class EstimatorReports:
                 self._flags = (t, flags)
 
     def height_at(self, boot_s: float, v_down_mps: float) -> float | None:
-        """PX4's height above home carried forward to ``boot_s`` with the sample's own climb rate."""
+        """PX4's altitude carried forward to ``boot_s`` with the sample's own climb rate."""
         alt = self._altitude
         if alt is None or not math.isfinite(v_down_mps) or not 0.0 <= boot_s - alt[0] <= ALTITUDE_FRESH_S:
             return None

@@ -24,10 +24,10 @@ Also checked:
   which EKF2 increments whenever it resets position, velocity or attitude) is not a fault: the
   windows start again from that sample.
 * **A second source of the height** where PX4 gives one (``height_alt_m``: ALTITUDE's
-  ``altitude_relative`` / GLOBAL_POSITION_INT's ``relative_alt``): ``height − (−down)`` must
-  stay constant within ``height_tolerance_m`` (+ growth) over the same windows. On PX4 both come
-  from the same EKF2, so this catches a local feed that disagrees with the global one, not an
-  estimator that drifts in both.
+  ``altitude_amsl``, EKF2's global altitude): ``height − (−down)`` must stay constant within
+  ``height_tolerance_m`` (+ growth) over the same windows. On PX4 both come from the same
+  EKF2, so this catches a local feed that disagrees with the global one, not an estimator
+  that drifts in both.
 * **PX4's own verdict** (ESTIMATOR_STATUS ``flags``): GPS glitch, accelerometer error or
   constant-position mode, or a loss of a solution bit (velocity, horizontal or vertical
   position) that was present earlier in the leg, reported for ``estimator_confirm_s`` (EKF2
@@ -232,5 +232,5 @@ def _describe(kind: str, value: float, length_s: float) -> str:
     if kind == "height":
         way = "fell" if value > 0 else "rose"  # r_d grows when the reported down position runs ahead
         return f"reported height {way} {abs(value):.1f} m more than its vertical velocity says in {length_s:.1f} s"
-    return (f"reported height disagrees with PX4's relative altitude by {abs(value):.1f} m more than "
+    return (f"reported height disagrees with PX4's global altitude by {abs(value):.1f} m more than "
             f"{length_s:.1f} s before")  # fmt: skip

@@ -13,7 +13,7 @@ class Sample:
     ``t_s`` is when the sample arrived (this computer's clock); ``autopilot_t_s`` is when PX4
     stamped it (its boot clock, LOCAL_POSITION_NED's ``time_boot_ms``) where the link has it,
     ``reset_counter`` PX4's estimator reset counter (ODOMETRY's), ``height_alt_m`` a second
-    source of the height above home (ALTITUDE's ``altitude_relative``, MAVSDK's ``relative_altitude_m``)
+    source of the height, any datum (ALTITUDE's ``altitude_amsl``)
     and ``estimator_flags`` ESTIMATOR_STATUS's flags: what the telemetry guard reads."""
 
     t_s: float
