@@ -23,6 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -205,6 +206,8 @@ class TransportMission:
         self._now = 0.0
         self._hold_ne: tuple[float, float] | None = None  # where a failed mission holds
         self.lead: Px4VelocityLead | None = None
+        self._smooth = ReferenceSmoother()  # set-points that change smoothly: reference.py
+        self._smoothed_replans = 0
         if settings.px4 is not None:
             self.lead = Px4VelocityLead(settings.px4, _drag_table(planner, env, settings.max_speed_mps))
         self.wind: WindEstimator | None = None
@@ -535,7 +538,9 @@ class TransportMission:
         v = math.sqrt(max(0.0, v0 * v0 + dv2 * frac))
         if v_lin < v:
             return v_lin, a_lin, "approaching B"
-        return v, dv2 / (2.0 * length), ("final profile" if plan.mode is SweepMode.FINAL else "planned speed")
+        x_max = edges[max(1, plan.stages // 2)] if plan.mode is SweepMode.HORIZON else None
+        a = mean_acceleration(edges, plan.policy_mps, q, v_along, x_max)  # grid steps as ramps: reference.py
+        return v, a, ("final profile" if plan.mode is SweepMode.FINAL else "planned speed")
 
     def _led_setpoint(self, sample: Sample) -> tuple[float, float, float, str]:
         """(reference speed along the track, north, east, why): the set-point that makes PX4 fly the
@@ -549,13 +554,17 @@ class TransportMission:
         if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
             rem = self.distance_m - s
             along, a_ref, reason = st.approach_kp * rem, -st.approach_kp * v_along, "hold at B"
+            self._smooth.reset(sample.t_s, along, a_ref)
+            offset = 0.0
         else:
             along, a_ref, reason = self._along_reference(s, v_along)
+            replanned, self._smoothed_replans = self.replans != self._smoothed_replans, self.replans
+            offset, a_ref = self._smooth.update(sample.t_s, along, a_ref, replanned)
         vn_, ve_, _ = sample.velocity_ned_mps
         v_cross = -vn_ * u[1] + ve_ * u[0]
         kc = st.approach_kp if self.phase in (Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
         c_ref = -kc * cross
-        a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
+        a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps) + offset
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps
         a_cmd = max(-vmax, min(vmax, a_cmd))
