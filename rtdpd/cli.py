@@ -290,9 +290,11 @@ def _planner_config(args: argparse.Namespace) -> Config:
 
 
 def _run_plan(args: argparse.Namespace) -> int:
+    from rtdpd.mission.limits import Px4Limits, binding_texts, bound_config
     from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
 
-    cfg = _planner_config(args)
+    configured = _planner_config(args)
+    cfg, bindings = bound_config(configured, Px4Limits.from_config(configured.px4))
     lam = cfg.planner.default_lambda
     planner = Planner.from_config(cfg)
     env = environment_from_config(cfg)
@@ -317,10 +319,14 @@ def _run_plan(args: argparse.Namespace) -> int:
         from rtdpd.plots import plot_profile
 
         plot_profile([journey], args.plot, title=f"RTDP velocity profile, {args.distance:g} m")
+    limits = binding_texts(bindings, float(journey.v_mps.max()), cfg.planner.dv_mps)  # PX4's limits that bound it
     if args.json:
-        print(json.dumps({**journey.to_json(), **({"battery": verdict} if verdict is not None else {})}))
+        extra = {"limits": [{**b.to_json(), "text": t} for b, t in zip(bindings, limits, strict=True)]}
+        print(json.dumps({**journey.to_json(), **extra, **({"battery": verdict} if verdict is not None else {})}))
     else:
         _print_journey(journey, cfg, args.distance)
+        for text in limits:
+            print(f"limits: {text}")
         if verdict is not None:
             parts = ", ".join(f"{k[:-3].replace('_', ' ')} {v:.2f}" for k, v in verdict["predicted"].items())
             print(f"energy (Wh): {parts}")

@@ -23,6 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.limits import max_descent_mps
 from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
@@ -111,6 +112,7 @@ class MissionSettings:
     approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
     handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
     wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
+    max_descent_mps: float | None = None  # the altitude hold's descent cap (None: max_climb_mps); PX4 MPC_Z_VEL_MAX_DN
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -148,6 +150,7 @@ class MissionSettings:
             approach_kp=cfg.mission.approach_kp,
             handback_drift_m=cfg.mission.handback_drift_m,
             wind=wind,
+            max_descent_mps=max_descent_mps(cfg),
         )
 
 
@@ -477,7 +480,7 @@ class TransportMission:
             assert self._hold_ne is not None
             n, e, _ = sample.position_ned_m
             vn, ve = st.position_kp * (self._hold_ne[0] - n), st.position_kp * (self._hold_ne[1] - e)
-            vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+            vd = max(-st.max_climb_mps, min(st.max_descent_mps or st.max_climb_mps, vd))
             return Setpoint((vn, ve, vd), self.yaw_deg, "hold: no feasible plan")
         if self.lead is not None:
             along, vn, ve, reason = self._led_setpoint(sample)
@@ -504,7 +507,7 @@ class TransportMission:
             speed = math.hypot(*sample.velocity_ned_mps[:2])
             if err <= st.arrival_tolerance_m and speed <= st.arrival_speed_mps:
                 self._set_phase(Phase.ARRIVED, sample.t_s, f"at B within {err:.2f} m", events)
-        vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+        vd = max(-st.max_climb_mps, min(st.max_descent_mps or st.max_climb_mps, vd))
         return Setpoint((vn, ve, vd), self.yaw_deg, reason)
 
     def _along_reference(self, s: float, v_along: float) -> tuple[float, float, str]:
@@ -567,8 +570,9 @@ class TransportMission:
         a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps) + offset
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps
-        a_cmd = max(-vmax, min(vmax, a_cmd))
-        c_cmd = max(-vmax, min(vmax, c_cmd))
+        c_cmd = max(-vmax, min(vmax, c_cmd))  # as PX4's constrainXY: the correction first, the norm within vmax
+        room = math.sqrt(max(0.0, vmax * vmax - c_cmd * c_cmd))
+        a_cmd = max(-room, min(room, a_cmd))
         return along, a_cmd * u[0] - c_cmd * u[1], a_cmd * u[1] + c_cmd * u[0], reason
 
     def _stopped_after_failure(self, sample: Sample, events: list[Event]) -> None:

@@ -57,6 +57,7 @@ from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpe
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service.ground import tee
+from rtdpd.service.px4_limits import LimitsReading, read_px4_limits
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
     ENERGY_KEYS,
@@ -144,6 +145,7 @@ class Daemon:
         self._landing_task: asyncio.Task[None] | None = None
         self._vertical = VerticalSpeeds.from_config(cfg)  # PX4's climb/descent speeds, read at start
         self._budget: tuple[MissionRequest, ReserveWatch] | None = None  # the last start's battery check
+        self.px4_limits: LimitsReading | None = None  # PX4's limits, read at connect
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
@@ -197,6 +199,7 @@ class Daemon:
         params = await self.link.check_offboard_safety()
         self.log("link.params_ok", **params)
         await self._read_velocity_gains()
+        await self._apply_px4_limits()
         px4_z = await self.link.read_floats(("MPC_TKO_SPEED", "MPC_Z_VEL_MAX_DN", "MPC_LAND_SPEED"))
         self._vertical = VerticalSpeeds.from_config(cfg, px4_z)
         await self.link.set_rates(cfg.link.telemetry_rate_hz)
@@ -404,6 +407,18 @@ class Daemon:
         else:
             self.log("link.px4_gains", **got)
 
+    async def _apply_px4_limits(self) -> None:
+        """PX4's speed, acceleration, tilt and climb limits bound the plan and the set-points
+        (rtdpd/mission/limits.py): the config, planner and mission settings are rebuilt within them."""
+        reading = await read_px4_limits(self.link, self.cfg, self.log)
+        self.px4_limits = reading
+        if reading.config != self.cfg:
+            self.cfg = reading.config
+            self._planner = Planner.from_config(self.cfg)
+            self._env = environment_from_config(self.cfg)
+            await asyncio.to_thread(self._planner.tables, self._env)
+        self._settings = dataclasses.replace(MissionSettings.from_config(self.cfg, "px4"), px4=self._settings.px4)
+
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
         run = self.run
         if run is None or run.mission is None or self.sm.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
@@ -525,6 +540,8 @@ class Daemon:
             out.update(energy)
         if self.last_summary is not None:
             out["last_flight"] = self.last_summary
+        if self.px4_limits is not None:
+            out["px4_limits"] = self.px4_limits.to_json()
         return out
 
     # ------------------------------------------------------------------ ending a mission

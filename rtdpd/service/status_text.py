@@ -17,6 +17,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from rtdpd.service.px4_limits import limits_line
+
 UNKNOWN = "—"
 _SEP = "   "
 
@@ -159,6 +161,8 @@ def format_status(status: Mapping[str, Any]) -> str:
         last = status.get("last_flight")
         if isinstance(last, Mapping):
             lines.append(last_flight_text(last))
+    if (limits := limits_line(status)) is not None:
+        lines.append(limits)
     for key, what in (("log_error", "flight log"), ("gripper_error", "gripper")):
         if status.get(key):
             lines.append(f"{what}: {status[key]}")

@@ -18,6 +18,7 @@ from rtdpd.config import Config
 from rtdpd.errors import SimulationError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission, WindLearned
 from rtdpd.mission.cruise import CruiseMission
+from rtdpd.mission.limits import Px4Limits, bound_config
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim.control import make_control
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
@@ -99,6 +100,9 @@ def simulate_transport(
     vehicle flies in, when it differs from what the mission is told (``cfg``).
     """
     wall = time.perf_counter()
+    vehicle_cfg = cfg
+    if cfg.sim.controller == "px4":  # plan and command within the PX4 limits the vehicle flies with
+        cfg, _ = bound_config(cfg, Px4Limits.from_config(cfg.px4))
     planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
     env = environment_from_config(cfg)
     settings = MissionSettings.from_config(cfg)
@@ -109,15 +113,15 @@ def simulate_transport(
     sim = cfg.sim
     dt = sim.dt_s
     att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
-    params = MultirotorParams.from_config(cfg, payload_mass_kg)
-    veh = Multirotor(params, Environment6Dof(world or cfg), dt, att_every * dt)
+    params = MultirotorParams.from_config(vehicle_cfg, payload_mass_kg)
+    veh = Multirotor(params, Environment6Dof(world or vehicle_cfg), dt, att_every * dt)
     ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
     mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
     log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))
     dt_ctrl = ctrl_every * dt
     max_steps = int(sim.timeout_s / dt)
 
-    ctrl = make_control(cfg, veh)
+    ctrl = make_control(vehicle_cfg, veh)
     nan3 = (math.nan, math.nan, math.nan)
     setpoint = (0.0, 0.0, 0.0)
     pos_sp = nan3
