@@ -18,7 +18,8 @@ from rtdpd.cli import build_parser, main
 def test_plan_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "--lambda", "0.7", "--distance", "50", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == {"lambda", "time_s", "energy_kj", "replans", "profile"}
+    assert set(out) == {"lambda", "time_s", "energy_kj", "replans", "profile", "limits"}
+    assert out["limits"] == []  # the default config is within PX4's default limits
     assert out["lambda"] == 0.7 and out["replans"] == 50
     assert out["profile"][0] == {"s_m": 0.0, "v_mps": 0.0} and out["profile"][-1]["s_m"] == 50.0
     assert out["profile"][-1]["v_mps"] == 0.0
