@@ -34,6 +34,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from rtdpd.config import Config, Px4Config
 
@@ -151,7 +152,8 @@ def bound_config(cfg: Config, limits: Px4Limits) -> tuple[Config, list[Binding]]
             "climb", "m/s", "controller.max_climb_mps", c.max_climb_mps, "MPC_Z_VEL_MAX_UP", limits["MPC_Z_VEL_MAX_UP"]
         ),
     )
-    px4 = dataclasses.replace(cfg.px4, **{n: limits[n] for n in PARAMS if hasattr(cfg.px4, n)})
+    values: dict[str, Any] = {n: limits[n] for n in PARAMS if hasattr(cfg.px4, n)}
+    px4 = dataclasses.replace(cfg.px4, **values)
     bound = dataclasses.replace(cfg, planner=planner, airframe=airframe, controller=controller, px4=px4)
     return bound, out
 

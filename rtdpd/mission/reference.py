@@ -24,6 +24,11 @@ from __future__ import annotations
 import bisect
 from collections.abc import Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
+Profile = Sequence[float] | NDArray[np.float64]
+
 #: Window of the average, in seconds of flight at the speed flown (s): 0.3 s keeps a 1.1 m/s²
 #: grid step under 0.05 m/s of set-point change per 50 Hz tick at 11 m/s, and is short against
 #: the 1 s PX4's velocity loop needs to follow, so a real change of acceleration is not blurred.
@@ -32,7 +37,7 @@ WINDOW_S = 0.3
 MIN_WINDOW_M = 0.5
 
 
-def speed_squared(edges: Sequence[float], policy: Sequence[float], x: float) -> float:
+def speed_squared(edges: Sequence[float], policy: Profile, x: float) -> float:
     """v² of the profile at ``x`` metres into it (clamped to its ends)."""
     last = len(edges) - 1
     if x <= edges[0]:
@@ -46,7 +51,7 @@ def speed_squared(edges: Sequence[float], policy: Sequence[float], x: float) -> 
 
 
 def mean_acceleration(
-    edges: Sequence[float], policy: Sequence[float], x: float, speed_mps: float, x_max: float | None = None
+    edges: Sequence[float], policy: Profile, x: float, speed_mps: float, x_max: float | None = None
 ) -> float:
     """The profile's acceleration averaged over a window centred on ``x`` (m/s²).
 

@@ -19,7 +19,7 @@ from rtdpd.mission.limits import PARAMS, Binding, Px4Limits, bound_config
 
 
 class _ParamReader(Protocol):
-    read_floats: Callable[[tuple[str, ...]], Awaitable[dict[str, float]]]
+    def read_floats(self, names: tuple[str, ...], /) -> Awaitable[dict[str, float]]: ...
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ def limits_line(status: Mapping[str, Any]) -> str | None:
     info = status.get("px4_limits")
     if not isinstance(info, Mapping):
         return None
-    bound = [b.get("text") for b in info.get("bound", []) if isinstance(b, Mapping) and b.get("text")]
+    bound = [str(b["text"]) for b in info.get("bound", []) if isinstance(b, Mapping) and b.get("text")]
     missing = [m for m in info.get("missing", []) if isinstance(m, str)]
     parts = list(bound)
     if missing:
