@@ -150,7 +150,7 @@ class MissionSettings:
             approach_kp=cfg.mission.approach_kp,
             handback_drift_m=cfg.mission.handback_drift_m,
             wind=wind,
-            max_descent_mps=max_descent_mps(cfg),
+            max_descent_mps=max_descent_mps(cfg) if kind == "px4" else None,  # PX4 clamps descent; the paper not
         )
 
 
