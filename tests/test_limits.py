@@ -73,7 +73,10 @@ def test_an_unread_or_implausible_limit_falls_back_to_the_config_with_a_warning(
     assert reading.limits.source["MPC_XY_VEL_MAX"] == "autopilot" and reading.limits["MPC_XY_VEL_MAX"] == 6.0
     assert reading.limits.source["MPC_ACC_HOR"] == "config" and reading.limits["MPC_ACC_HOR"] == 3.0
     warning = [kw for event, kw in logged if kw.get("level") == "warning"]
-    assert len(warning) == 1 and {event for event, _ in logged} == {"link.px4_limits"}
+    assert len(warning) == 2 and {event for event, _ in logged} == {"link.px4_limits"}
+    assert warning[1]["message"] == (
+        "PX4's limits lower the plan: speed capped at 6.0 m/s by MPC_XY_VEL_MAX (planner.v_max_mps 12)"
+    )
     assert "MPC_ACC_HOR (read 100, outside 2..15)" in warning[0]["missing"] and "MPC_JERK_MAX" in warning[0]["missing"]
     assert reading.config.planner.v_max_mps == 6.0
     line = limits_line({"px4_limits": reading.to_json()})

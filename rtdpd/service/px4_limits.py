@@ -51,10 +51,13 @@ async def read_px4_limits(link: _ParamReader, cfg: Config, log: Callable[..., No
             using="px4 section of the config",
             message="PX4 did not give " + ", ".join(missing) + ": planning with the config's values instead",
         )
+    lowered = "; ".join(f"{b.text} ({b.key} {b.configured:g})" for b in bindings)
     log(
         "link.px4_limits",
+        level="warning" if bindings else "info",  # the mission will fly slower or gentler than configured
         **{n: limits[n] for n in PARAMS},
         bound=[b.text for b in bindings] or "nothing: the configuration is within PX4's limits",
+        **({"message": f"PX4's limits lower the plan: {lowered}"} if bindings else {}),
     )
     return LimitsReading(limits, bindings, bound, missing)
 
