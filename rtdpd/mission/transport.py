@@ -24,6 +24,8 @@ import numpy as np
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
 from rtdpd.mission.consistency import consistency_settings
+from rtdpd.mission.limits import max_descent_mps
+from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -111,6 +113,7 @@ class MissionSettings:
     approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
     handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
     wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
+    max_descent_mps: float | None = None  # the altitude hold's descent cap (None: max_climb_mps); PX4 MPC_Z_VEL_MAX_DN
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -149,6 +152,7 @@ class MissionSettings:
             approach_kp=cfg.mission.approach_kp,
             handback_drift_m=cfg.mission.handback_drift_m,
             wind=wind,
+            max_descent_mps=max_descent_mps(cfg) if kind == "px4" else None,  # PX4 clamps descent; the paper not
         )
 
 
@@ -207,6 +211,8 @@ class TransportMission:
         self._now = 0.0
         self._hold_ne: tuple[float, float] | None = None  # where a failed mission holds
         self.lead: Px4VelocityLead | None = None
+        self._smooth = ReferenceSmoother()  # set-points that change smoothly: reference.py
+        self._smoothed_replans = 0
         if settings.px4 is not None:
             self.lead = Px4VelocityLead(settings.px4, _drag_table(planner, env, settings.max_speed_mps))
         self.wind: WindEstimator | None = None
@@ -476,7 +482,7 @@ class TransportMission:
             assert self._hold_ne is not None
             n, e, _ = sample.position_ned_m
             vn, ve = st.position_kp * (self._hold_ne[0] - n), st.position_kp * (self._hold_ne[1] - e)
-            vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+            vd = max(-st.max_climb_mps, min(st.max_descent_mps or st.max_climb_mps, vd))
             return Setpoint((vn, ve, vd), self.yaw_deg, "hold: no feasible plan")
         if self.lead is not None:
             along, vn, ve, reason = self._led_setpoint(sample)
@@ -503,7 +509,7 @@ class TransportMission:
             speed = math.hypot(*sample.velocity_ned_mps[:2])
             if err <= st.arrival_tolerance_m and speed <= st.arrival_speed_mps:
                 self._set_phase(Phase.ARRIVED, sample.t_s, f"at B within {err:.2f} m", events)
-        vd = max(-st.max_climb_mps, min(st.max_climb_mps, vd))
+        vd = max(-st.max_climb_mps, min(st.max_descent_mps or st.max_climb_mps, vd))
         return Setpoint((vn, ve, vd), self.yaw_deg, reason)
 
     def _along_reference(self, s: float, v_along: float) -> tuple[float, float, str]:
@@ -537,7 +543,9 @@ class TransportMission:
         v = math.sqrt(max(0.0, v0 * v0 + dv2 * frac))
         if v_lin < v:
             return v_lin, a_lin, "approaching B"
-        return v, dv2 / (2.0 * length), ("final profile" if plan.mode is SweepMode.FINAL else "planned speed")
+        x_max = edges[max(1, plan.stages // 2)] if plan.mode is SweepMode.HORIZON else None
+        a = mean_acceleration(edges, plan.policy_mps, q, v_along, x_max)  # grid steps as ramps: reference.py
+        return v, a, ("final profile" if plan.mode is SweepMode.FINAL else "planned speed")
 
     def _led_setpoint(self, sample: Sample) -> tuple[float, float, float, str]:
         """(reference speed along the track, north, east, why): the set-point that makes PX4 fly the
@@ -551,17 +559,22 @@ class TransportMission:
         if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
             rem = self.distance_m - s
             along, a_ref, reason = st.approach_kp * rem, -st.approach_kp * v_along, "hold at B"
+            self._smooth.reset(sample.t_s, along, a_ref)
+            offset = 0.0
         else:
             along, a_ref, reason = self._along_reference(s, v_along)
+            replanned, self._smoothed_replans = self.replans != self._smoothed_replans, self.replans
+            offset, a_ref = self._smooth.update(sample.t_s, along, a_ref, replanned)
         vn_, ve_, _ = sample.velocity_ned_mps
         v_cross = -vn_ * u[1] + ve_ * u[0]
         kc = st.approach_kp if self.phase in (Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
         c_ref = -kc * cross
-        a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
+        a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps) + offset
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps
-        a_cmd = max(-vmax, min(vmax, a_cmd))
-        c_cmd = max(-vmax, min(vmax, c_cmd))
+        c_cmd = max(-vmax, min(vmax, c_cmd))  # as PX4's constrainXY: the correction first, the norm within vmax
+        room = math.sqrt(max(0.0, vmax * vmax - c_cmd * c_cmd))
+        a_cmd = max(-room, min(room, a_cmd))
         return along, a_cmd * u[0] - c_cmd * u[1], a_cmd * u[1] + c_cmd * u[0], reason
 
     def _stopped_after_failure(self, sample: Sample, events: list[Event]) -> None:
