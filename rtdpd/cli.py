@@ -849,6 +849,9 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         epilog="examples:\n  rtdpd gripper status\n  rtdpd gripper release --json",
     )
     g.add_argument("action", choices=("grab", "release", "status"), help="what the gripper is to do (or report)")
+    g.add_argument("--force", action="store_true",
+                   help="release even in flight (take-off, transport, hand-back): the payload drops; logged as a "
+                   "warning, and the mission flies on without it")  # fmt: skip
     _add_client_options(g)
     g.set_defaults(run=_run_gripper)
 
@@ -1000,7 +1003,7 @@ def _run_status(args: argparse.Namespace) -> int:
 def _run_gripper(args: argparse.Namespace) -> int:
     from rtdpd.service.status_text import number
 
-    reply = _ask(args, {"cmd": "gripper", "action": args.action})
+    reply = _ask(args, {"cmd": "gripper", "action": args.action, **({"force": True} if args.force else {})})
     if not args.json:
         print(f"gripper {reply.get('gripper')}: {reply.get('reply')} (settle {number(reply.get('settle_s'), 's')})")
     return EXIT_OK

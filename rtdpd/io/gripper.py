@@ -148,6 +148,17 @@ def _state_word(reply: str) -> GripperState:
     return {"grabbed": GripperState.GRABBED, "released": GripperState.RELEASED}.get(word, GripperState.UNKNOWN)
 
 
+def reply_matches(line: str, ok_prefix: str, error_prefix: str, expect: GripperState | None) -> bool:
+    """Whether ``line`` answers a command: a refusal (``ERR ...``) does; an ``OK`` answers a
+    grab or release only when its state word is the one asked for (``OK GRABBED`` is no answer
+    to RELEASE: a late reply to an earlier GRAB, or a magnet that held), any ``OK`` a status."""
+    if line.startswith(error_prefix):
+        return True
+    if not line.startswith(ok_prefix):
+        return False
+    return expect is None or _state_word(line[len(ok_prefix) :].strip()) is expect
+
+
 class SerialGripper(Gripper):
     """An EPM on an Arduino behind a serial port (pyserial)."""
 
@@ -204,47 +215,63 @@ class SerialGripper(Gripper):
         self._port = None
         self._next_open = time.monotonic() + self.cfg.reopen_interval_s
 
-    def _transact(self, command: str, attempts: int = 1) -> str:
+    def _transact(self, command: str, attempts: int = 1, expect: GripperState | None = None) -> str:
+        """Send ``command`` and return the first line that answers it (see :func:`reply_matches`):
+        input already waiting (a late answer to an earlier command, noise) is flushed before
+        sending, and lines that do not answer this command are skipped and named if nothing does."""
+        cfg = self.cfg
         with self._lock:
+            heard: list[str] = []
             for _ in range(attempts):
                 port = self._open_port()
                 try:
                     port.reset_input_buffer()  # a late answer to an earlier command is not this one's
                     port.write(_unescape(command))
                     port.flush()
-                    deadline = time.monotonic() + self.cfg.reply_timeout_s
+                    deadline = time.monotonic() + cfg.reply_timeout_s
                     line = b""
-                    while not line.endswith(b"\n") and time.monotonic() <= deadline:
+                    while time.monotonic() <= deadline:
                         line += port.readline()
+                        if not line.endswith(b"\n"):
+                            continue
+                        text, line = line.decode(errors="replace").strip(), b""
+                        if reply_matches(text, cfg.ok_prefix, cfg.error_prefix, expect):
+                            return text
+                        if text:
+                            heard.append(text)
                 except _PORT_ERRORS as exc:
                     self._drop()
                     raise GripperError(
-                        f"gripper serial port {self.cfg.port} failed ({exc}); it will be reopened"
+                        f"gripper serial port {cfg.port} failed ({exc}); it will be reopened"
                     ) from None
-                if line.endswith(b"\n"):
-                    return line.decode(errors="replace").strip()
-            tries = f" ({attempts} tries: an Arduino resets when its port opens)" if attempts > 1 else ""
-            raise GripperError(
-                f"gripper on {self.cfg.port} did not answer {command.strip()!r} within "
-                f"{self.cfg.reply_timeout_s:g} s (gripper.reply_timeout_s){tries}; "
-                f"is its sketch running at gripper.baudrate {self.cfg.baudrate}?"
-            )
+            raise GripperError(self._no_answer(command, attempts, expect, heard))
+
+    def _no_answer(self, command: str, attempts: int, expect: GripperState | None, heard: list[str]) -> str:
+        cfg, word = self.cfg, command.strip()
+        if heard:
+            last = heard[-1]
+            if expect is not None and last.startswith(cfg.ok_prefix):
+                return (f"gripper answered {word!r} with {last!r}, not {cfg.ok_prefix} {expect.name}: "
+                        f"{'not released' if expect is GripperState.RELEASED else 'not grabbed'}")  # fmt: skip
+            return (f"gripper answered {word!r} with an unknown line {last!r} "
+                    f"(expected {cfg.ok_prefix!r} or {cfg.error_prefix!r})")  # fmt: skip
+        tries = f" ({attempts} tries: an Arduino resets when its port opens)" if attempts > 1 else ""
+        return (
+            f"gripper on {cfg.port} did not answer {word!r} within "
+            f"{cfg.reply_timeout_s:g} s (gripper.reply_timeout_s){tries}; "
+            f"is its sketch running at gripper.baudrate {cfg.baudrate}?"
+        )
 
     def _check(self, command: str, reply: str) -> str:
         cfg = self.cfg
         if reply.startswith(cfg.ok_prefix):
             return reply[len(cfg.ok_prefix) :].strip()
-        if reply.startswith(cfg.error_prefix):
-            raise GripperError(f"gripper refused {command.strip()!r}: {reply}")
-        raise GripperError(
-            f"gripper answered {command.strip()!r} with an unknown line {reply!r} "
-            f"(expected {cfg.ok_prefix!r} or {cfg.error_prefix!r})"
-        )
+        raise GripperError(f"gripper refused {command.strip()!r}: {reply}")
 
     # Async half.
 
-    async def _run(self, command: str, attempts: int = 1) -> str:
-        reply = await asyncio.to_thread(self._transact, command, attempts)
+    async def _run(self, command: str, attempts: int = 1, expect: GripperState | None = None) -> str:
+        reply = await asyncio.to_thread(self._transact, command, attempts, expect)
         return self._check(command, reply)
 
     async def _open(self) -> GripperResult:
@@ -253,11 +280,11 @@ class SerialGripper(Gripper):
         return GripperResult(_state_word(reply), reply, 0.0)
 
     async def _grab(self) -> GripperResult:
-        reply = await self._run(self.cfg.grab_command)
+        reply = await self._run(self.cfg.grab_command, expect=GripperState.GRABBED)
         return GripperResult(GripperState.GRABBED, reply, self.cfg.magnetise_s)
 
     async def _release(self) -> GripperResult:
-        reply = await self._run(self.cfg.release_command)
+        reply = await self._run(self.cfg.release_command, expect=GripperState.RELEASED)
         return GripperResult(GripperState.RELEASED, reply, self.cfg.release_s)
 
     async def _status(self) -> GripperResult:
@@ -275,24 +302,33 @@ class MavlinkGripper(Gripper):
     backend = "mavlink"
 
     def __init__(self, cfg: GripperConfig, system: Any) -> None:
-        from mavsdk.asyncio.plugins.gripper import GripperAsync
+        from mavsdk.plugins.gripper import Gripper as MavsdkGripper
 
         super().__init__(f"gripper mavlink instance {cfg.mavlink_instance}")
         self.cfg = cfg
-        self._plugin = GripperAsync(system)
+        # The daemon holds MAVSDK's plain System; its asyncio wrapper (a test's) wraps one in ``_system``.
+        self._plugin = MavsdkGripper(getattr(system, "_system", system))
 
     async def _send(self, grab: bool) -> GripperResult:
         from mavsdk.plugins.gripper import GripperError as MavsdkGripperError
 
         confirmed = True
+        verb = "grab" if grab else "release"
+        call = self._plugin.grab if grab else self._plugin.release
         try:
-            await (self._plugin.grab if grab else self._plugin.release)(self.cfg.mavlink_instance)
+            await asyncio.to_thread(call, self.cfg.mavlink_instance)  # blocks until PX4's ACK or MAVSDK's timeout
             reply = "accepted"
         except MavsdkGripperError as exc:
             name = exc.result.name
             if name != "UNKNOWN":
+                why = {
+                    "FAILED": "the autopilot refused it (is gripper.mavlink_instance the gripper PX4 has?)",
+                    "TIMEOUT": "no answer from the autopilot (is PX4's gripper enabled, PD_GRIPPER_EN?)",
+                    "UNSUPPORTED": "the autopilot has no gripper support",
+                    "BUSY": "the autopilot is busy with another command; try again",
+                }.get(name, "")
                 raise GripperError(
-                    f"autopilot gripper {self.cfg.mavlink_instance} {('grab' if grab else 'release')}: {name}"
+                    f"autopilot gripper {self.cfg.mavlink_instance} {verb}: {name}" + (f": {why}" if why else "")
                 ) from None
             # PX4 answers IN_PROGRESS first, which MAVSDK 4.1 reports as UNKNOWN: sent, not confirmed.
             reply, confirmed = "in progress (not confirmed)", False

@@ -42,6 +42,7 @@ from typing import Any
 from rtdpd.config import LinkConfig, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
 from rtdpd.io.calls import DaemonThreadPool, bounded
+from rtdpd.io.discovery import LISTEN_S, Heard
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -399,6 +400,7 @@ class MavsdkLink:
         self._pool = DaemonThreadPool(4, "rtdpd-mavsdk")
         self._mavsdk: Any = None
         self.system: Any = None
+        self.system_id: int | None = None  # the autopilot's MAVLink system id, once chosen
         self.telemetry: Any = None
         self.action: Any = None
         self.param: Any = None
@@ -409,6 +411,7 @@ class MavsdkLink:
         self._serial_path = url.path if url.serial else None
         self._handle: Any = None  # MAVSDK's handle of the link.url connection
         self._forwarding: Any = None
+        self.heard = Heard(cfg.url, cfg.system_id)  # every system id heard on the link
 
     def vanished_port(self) -> str | None:
         """The serial device of ``link.url`` if its node is gone (USB unplugged), else None; a
@@ -565,10 +568,7 @@ class MavsdkLink:
                 raise LinkError(f"cannot open {url} ({key}): {exc}") from None
             if key == "link.url":
                 self._handle = handle
-        if cfg.system_id is None:
-            system = await self._first_autopilot(cfg.connect_timeout_s)
-        else:
-            system = await self._autopilot_with_id(cfg.system_id, cfg.connect_timeout_s)
+        system = await self._autopilot(cfg.connect_timeout_s)
         if system is None:
             raise LinkError(
                 f"no autopilot answered on {cfg.url} within {cfg.connect_timeout_s:g} s "
@@ -593,42 +593,53 @@ class MavsdkLink:
             handle = await self.call(sub, _drop_user_data(cb), what="subscribing to telemetry")
             self._subscriptions.append((unsub, handle))
 
-    async def _first_autopilot(self, timeout_s: float) -> Any:
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[Any] = loop.create_future()
+    async def _listen(self) -> list[Any]:
+        """MAVSDK's systems now; every id not heard before is named in the journal."""
+        systems = await self.call(self._mavsdk.get_systems, what="listing the systems on the link")
+        for system in systems:
+            sid, autopilot = system.get_system_id(), system.has_autopilot()
+            if self.heard.add(sid, autopilot):
+                flies = self.heard.wanted is None or sid == self.heard.wanted
+                self.log("link.system_heard", level="info" if flies else "warning", system_id=sid, autopilot=autopilot,
+                         systems=self.heard.named(), link_system_id=self.heard.wanted or "auto")  # fmt: skip
+        return list(systems)
 
-        def on_result(system: Any) -> None:
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(lambda: fut.done() or fut.set_result(system))
-
-        handle = self._mavsdk.first_autopilot_async(timeout_s, on_result)
-        try:
-            async with asyncio.timeout(timeout_s + 1.0):
-                return await fut
-        except TimeoutError:
-            return None
-        finally:
-            with contextlib.suppress(Exception):
-                self._mavsdk.cancel_first_autopilot(handle)
-
-    async def _autopilot_with_id(self, system_id: int, timeout_s: float) -> Any:
-        """Only the autopilot of ``link.system_id``: others on the link (a second vehicle, a
-        ground station forwarded to us) are named in the error if it never answers."""
+    async def _autopilot(self, timeout_s: float) -> Any:
+        """The autopilot to fly (``link.system_id``, or with ``auto`` the only one heard); None on
+        timeout. With ``auto`` a second autopilot heard refuses (LinkError listing them), now or
+        while the daemon gets ready (:meth:`check_autopilots`)."""
         deadline = time.monotonic() + timeout_s
-        seen: dict[int, bool] = {}
+        wanted = self.cfg.system_id
         while time.monotonic() < deadline:
-            systems = await self.call(self._mavsdk.get_systems, what="listing the systems on the link")
-            for system in systems:
-                sid, autopilot = system.get_system_id(), system.has_autopilot()
-                seen[sid] = seen.get(sid, False) or autopilot
-                if sid == system_id and autopilot:
-                    return system
+            systems = await self._listen()
+            self.heard.check()
+            sid = self.heard.choice()
+            if sid is not None:
+                chosen = next(s for s in systems if s.get_system_id() == sid)
+                self.system_id = sid
+                self.log("link.autopilot", system_id=sid, link_system_id=wanted or "auto", systems=self.heard.named())
+                return chosen
             await asyncio.sleep(0.1)
-        ids = ", ".join(f"{sid}{' (autopilot)' if ap else ''}" for sid, ap in sorted(seen.items())) or "none"
+        if wanted is None:
+            return None
         raise LinkError(
-            f"no autopilot with system id {system_id} (link.system_id) answered on {self.cfg.url} within "
-            f"{timeout_s:g} s; system ids seen: {ids}"
+            f"no autopilot with system id {wanted} (link.system_id) answered on {self.cfg.url} within "
+            f"{timeout_s:g} s; system ids seen: {self.heard.named()}"
         )
+
+    async def check_autopilots(self, listen_s: float = 0.0) -> None:
+        """Listen until ``listen_s`` after the first autopilot was heard, naming every new id;
+        with ``link.system_id: auto`` raise :class:`LinkError` once a second autopilot answers."""
+        while True:
+            await self._listen()
+            self.heard.check()
+            if self.heard.listened_s() >= listen_s:
+                return
+            await asyncio.sleep(0.1)
+
+    async def settle_discovery(self) -> None:
+        """Before the daemon is ready: heard the link long enough for any other autopilot's heartbeat."""
+        await self.check_autopilots(LISTEN_S)
 
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK, never waiting more than about 2 s in all."""
@@ -655,8 +666,10 @@ class MavsdkLink:
 
     async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None:
         deadline = time.monotonic() + timeout_s
-        why = "no health report from the autopilot yet"
+        who = f"autopilot system id {self.system_id}"
+        why = f"no health report from {who} yet"
         while time.monotonic() < deadline:
+            await self.check_autopilots()  # a second autopilot on the link refuses (link.system_id: auto)
             try:
                 h = await self.call(self.telemetry.health, what="reading health")
             except LinkTimeout:
@@ -671,7 +684,7 @@ class MavsdkLink:
                 failing = [name for name, ok in checks.items() if not ok]
                 if not failing:
                     return
-                why = ", ".join(failing) + " not OK"
+                why = f"{who}: " + ", ".join(failing) + " not OK"
             if on_wait is not None:
                 on_wait(why)
             await asyncio.sleep(0.2)
@@ -751,6 +764,7 @@ class MavsdkLink:
         wait_mode_s: float | None = None,
         ours: tuple[str, ...] = ("OFFBOARD",),
         switched_s: float | None = None,
+        switched_to: str = "OFFBOARD",
     ) -> str:
         """Command Hold only while PX4 is (freshly known to be) in a mode we put it in —
         OFFBOARD, or TAKEOFF while our take-off climbs; say what was done.
@@ -758,7 +772,7 @@ class MavsdkLink:
         A vehicle in Land, Return or any mode PX4 or a pilot chose is left alone, and no
         command goes out on a belief older than the last outage: the autopilot has the last word.
         ``switched_s``: when PX4 acknowledged our switch to OFFBOARD; a mode heard before then
-        is the one PX4 has left, so OFFBOARD is believed instead.
+        is the one PX4 has left, so OFFBOARD (``switched_to``: TAKEOFF after our take-off) is believed instead.
         """
         deadline = time.monotonic() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
         snap = self.snapshot()
@@ -771,7 +785,7 @@ class MavsdkLink:
             return "not sent: link down"
         mode = snap.flight_mode
         if switched_s is not None and snap.mode_t_s <= switched_s:
-            mode = "OFFBOARD"
+            mode = switched_to
         if mode not in ours:
             self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=mode)
             return f"not sent: PX4 in {mode}"

@@ -217,7 +217,7 @@ _KEYS = {
     "mission.lambda": {"cmd", "lambda"},
     "mission.abort": {"cmd"},
     "status": {"cmd"},
-    "gripper": {"cmd", "action"},
+    "gripper": {"cmd", "action", "force"},
 }
 
 
@@ -308,8 +308,9 @@ async def handle_request(
         action = req.get("action")
         if not isinstance(action, str) or action not in ("grab", "release", "status"):
             raise RequestError(f"'action' must be grab, release or status, got {_show(action)}")
+        force = _flag(req, "force")  # a release in flight drops the payload: refused without it
         await ready(changes=action != "status")
-        return {"ok": True, **(await daemon.gripper_command(action))}
+        return {"ok": True, **(await daemon.gripper_command(action, force=force))}
     except _ClientGone:
         log(
             "control.dropped",

@@ -56,6 +56,7 @@ from rtdpd.mission import (
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, judge, predict_mission
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
+from rtdpd.service import admission, payload_gone
 from rtdpd.service.ground import tee
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
@@ -204,6 +205,7 @@ class Daemon:
         deadline = time.monotonic() + 3.0
         while not self.link.snapshot().mode_trusted and time.monotonic() < deadline:
             await asyncio.sleep(0.05)  # a heartbeat's flight mode, at most a second away
+        await self.link.settle_discovery()  # every autopilot on the link heard; more than one with auto refuses
         snap = self.link.snapshot()
         if snap.in_air:
             # Never resume an old mission (PX4 would go back to OFFBOARD by itself), and never
@@ -404,10 +406,22 @@ class Daemon:
         else:
             self.log("link.px4_gains", **got)
 
+    def _view(self) -> admission.MissionView:
+        """What the command rules (rtdpd.service.admission) need to know of the mission now."""
+        run, state = self.run, self.sm.state
+        if run is None or not self.sm.active:
+            return admission.MissionView(state)
+        m = run.mission
+        return admission.MissionView(
+            state, run.leg.name if run.leg is not None else None, run.request.return_home,
+            run.pending_goal is not None, run.closed_for, m.remaining_m if m is not None else math.nan,
+        )  # fmt: skip
+
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
         run = self.run
-        if run is None or run.mission is None or self.sm.state not in (State.TRANSPORT, State.FINAL, State.AT_GOAL):
-            raise MissionRefused(f"no transport in flight ({self.sm.state.value})")
+        refusal = admission.refuse_goal(self._view())
+        if refusal is not None or run is None or run.mission is None:
+            raise MissionRefused(refusal or f"no transport in flight ({self.sm.state.value})")
         if not all(math.isfinite(g) for g in goal_ne_m):
             raise MissionRefused(f"goal must be finite metres north, east; got {goal_ne_m!r}")
         m = run.mission
@@ -431,8 +445,9 @@ class Daemon:
 
     def set_lambda(self, lam: float) -> None:
         run = self.run
-        if run is None or run.mission is None or self.sm.state not in (State.TRANSPORT, State.FINAL):
-            raise MissionRefused(f"no transport in flight ({self.sm.state.value})")
+        refusal = admission.refuse_lambda(self._view())
+        if refusal is not None or run is None or run.mission is None:
+            raise MissionRefused(refusal or f"no transport in flight ({self.sm.state.value})")
         if not (math.isfinite(lam) and 0.0 <= lam <= 1.0):
             raise MissionRefused(f"lambda must be within [0, 1], got {lam!r}")
         run.pending_lambda = lam
@@ -451,12 +466,23 @@ class Daemon:
         await self.end_mission("abort", reason)
         return f"aborted ({self.sm.state.value}: {self.sm.reason})"
 
-    async def gripper_command(self, action: str) -> dict[str, Any]:
-        """``grab``, ``release`` or ``status`` on the configured gripper (GripperError on failure)."""
+    async def gripper_command(self, action: str, force: bool = False) -> dict[str, Any]:
+        """``grab``, ``release`` or ``status`` on the configured gripper (GripperError on failure).
+        A release in flight (take-off, transport, hand-back) is refused unless ``force``; a
+        confirmed release during a mission is the mission's too (rtdpd.service.payload_gone)."""
         if self.gripper is None:
             raise MissionRefused("the daemon is not connected yet: no gripper")
         if action not in ("grab", "release", "status"):
             raise MissionRefused(f"unknown gripper action {action!r}")
+        view = self._view()
+        refusal = admission.refuse_gripper(view, action, force)
+        if refusal is not None:
+            self.log("gripper.refused", level="warning", action=action, state=view.state.value, reason=refusal)
+            raise MissionRefused(refusal)
+        in_flight = action == "release" and admission.release_in_flight(view)
+        if in_flight:
+            self.log("gripper.forced_release", level="warning", state=view.state.value,
+                     remaining_m=_rounded(view.remaining_m, 1), note="--force: it drops in flight")  # fmt: skip
         backend = self.cfg.gripper.backend
         try:
             async with asyncio.timeout(self.cfg.gripper.reply_timeout_s + 2.0):
@@ -471,6 +497,8 @@ class Daemon:
             "gripper.command", action=action, backend=backend, state=result.state.value, reply=result.reply,
             settle_s=result.settle_s, in_air=self.link.snapshot().in_air,
         )  # fmt: skip
+        if action == "release" and self.run is not None and self.sm.active:
+            payload_gone.released(self, self.run, in_flight=in_flight)
         return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
@@ -569,7 +597,15 @@ class Daemon:
             landing = await self._battery_action(run, reason)
         elif kind == "abort" and not link_down:
             try:
-                await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"), switched_s=run.offboard_acked_s)
+                if run.takeoff_sent_s is not None and run.offboard_acked_s is None:
+                    # Aborted during our take-off: only a heartbeat heard after PX4 acknowledged it tells
+                    # its mode (before: TAKEOFF is believed); Hold over PX4's own Hold is harmless.
+                    acked = run.takeoff_acked_s if run.takeoff_acked_s is not None else time.monotonic()
+                    await self.link.hold_if_offboard(reason, ours=("TAKEOFF", "HOLD"), switched_s=acked,
+                                                     switched_to="TAKEOFF")  # fmt: skip
+                else:
+                    await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"),
+                                                     switched_s=run.offboard_acked_s)  # fmt: skip
             except LinkError as exc:
                 self.log("vehicle.hold_failed", level="error", reason=reason, error=str(exc))
         self.setpoint = None
@@ -738,18 +774,22 @@ class Daemon:
                 await worker
             finally:
                 worker.cancel()
-            await self._at_goal(run, "B")
-            holding = asyncio.create_task(self._hold_at_goal(run), name="hold-at-goal")
-            back: TransportMission | None = None
-            try:
-                if not await self._release(run, req):
-                    return
-                await self._settle(run)
-                if req.return_home:
-                    back = await self._prepare_return(run, req)
-            finally:
-                holding.cancel()
-            await asyncio.wait({holding})  # no step of the outbound mission after this
+            while True:  # a goal changed while hovering at B is flown: the outbound leg goes on
+                await self._at_goal(run, "B")
+                holding = asyncio.create_task(self._hold_at_goal(run), name="hold-at-goal")
+                back: TransportMission | None = None
+                try:
+                    if not await self._release(run, req):
+                        return
+                    await self._settle(run)
+                    if req.return_home and run.pending_goal is None:
+                        back = await self._prepare_return(run, req)
+                finally:
+                    holding.cancel()
+                await asyncio.wait({holding})  # no step of the outbound mission after this
+                if run.pending_goal is None:
+                    break
+            run.closed_for = "the return leg to A is starting" if back is not None else "the mission is ending at B"
             if back is not None:
                 await self._fly_return(run, back)
             self._end_leg(run)
@@ -784,12 +824,13 @@ class Daemon:
         self.log("mission.takeoff", altitude_m=altitude_m)
         await link.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
         await link.command("arm", act.arm, done=lambda s: s.armed)
-        t0 = time.monotonic()
+        t0 = run.takeoff_sent_s = time.monotonic()
         await link.command(
             "take-off",
             act.takeoff,
             done=lambda s: s.reports("TAKEOFF", t0) or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
         )
+        run.takeoff_acked_s = time.monotonic()
         deadline = time.monotonic() + 30.0 + 2.0 * altitude_m
         while True:
             snap = link.snapshot()
@@ -847,7 +888,9 @@ class Daemon:
         mission was ended instead: a failed release without ``--return`` holds at B; with it the
         vehicle comes home with the payload (and its model), and says so."""
         cfg = self.cfg
-        if not req.release_at_goal:
+        if not req.release_at_goal or run.released is True:
+            if run.released is True:
+                self.log("gripper.release_skipped", reason=f"the payload was released {run.released_where}")
             return True
         leg = run.leg
         self.sm.to(State.RELEASING, "release at goal")
@@ -872,7 +915,7 @@ class Daemon:
                      error=why, remaining_m=_rounded(run.mission.remaining_m))  # fmt: skip
             self._request_end("abort", f"arrived, not released: {why}")
             return False
-        run.released = True
+        run.released, run.released_where = True, "at B"
         if leg is not None:
             leg.released = True
         self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
@@ -887,6 +930,8 @@ class Daemon:
         mission: TransportMission = run.mission
         t0 = time.monotonic()
         while not mission.handback_ready and time.monotonic() - t0 < self.cfg.mission.handback_settle_max_s:
+            if run.pending_goal is not None:
+                return  # a new goal: flown from here, no hand-back
             await asyncio.sleep(0.1)
         drift = mission.lead.handback_drift_m() if mission.lead is not None else 0.0
         self.log(
@@ -908,6 +953,8 @@ class Daemon:
             planner = Planner.from_config(leg_cfg)
         assert planner is not None and out.start_ned is not None
         lam = req.lambda_return if req.lambda_return is not None else out.lam
+        if run.pending_lambda is not None:  # asked while hovering at B: the return leg's λ
+            lam, run.pending_lambda = run.pending_lambda, None
         here = out.guard.last_good or self.link.sample
         home_ne = (0.0, 0.0)  # B → A
         if here is not None:
@@ -981,6 +1028,8 @@ class Daemon:
         mission: TransportMission = run.mission
         stale = self.cfg.mission.stale_after_s
         while True:
+            if run.pending_mission is not None:  # a release in flight: the rest of the leg without the payload
+                mission = payload_gone.adopt(self, run)
             goal = run.pending_goal
             if goal is not None:
                 run.pending_goal = None

@@ -202,6 +202,11 @@ class MissionRun:
     battery: Any = None  # the ReserveWatch of the battery check (rtdpd.mission.energy_budget), if it ran
     summary: dict[str, Any] | None = None
     legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
+    released_where: str | None = None  # "at B", or where a forced release dropped it in flight
+    pending_mission: Any = None  # the leg's mission replanned payload-free after a release in flight
+    closed_for: str | None = None  # why goal changes are over (rtdpd.service.admission)
+    takeoff_sent_s: float | None = None  # our take-off command went out (monotonic)
+    takeoff_acked_s: float | None = None  # PX4 acknowledged it (or showed it carried out)
 
     @property
     def leg(self) -> Leg | None:
@@ -252,6 +257,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "outcome": run.outcome or "unknown",
         "arrived": run.arrived,
         "released": run.released,
+        "released_where": run.released_where,
         "time_s": round(t, 3),
         "mission_s": round(now - run.accepted_s, 3),
         "lambda": first.lam if first is not None else req.lam,

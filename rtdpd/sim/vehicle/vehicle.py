@@ -269,6 +269,7 @@ class TestVehicle:
         record_track: bool = False,
         headwind_mps: float | None = None,
         wind_estimate: bool = False,
+        system_id: int = 1,
     ) -> None:
         """``headwind_mps`` replaces ``environment.wind_speed_mps`` for this vehicle alone (the
         wind near the ground, from ``wind_from_deg``; negative: from the opposite side), so
@@ -279,6 +280,7 @@ class TestVehicle:
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
         self.cfg = cfg
+        self.system_id = system_id  # MAV_SYS_ID: a second vehicle on the same link has another
         self.speed_factor = speed_factor
         self.warmup_s = vc.warmup_s if warmup_s is None else warmup_s
         self.report_current = vc.report_current if report_current is None else report_current
@@ -286,9 +288,9 @@ class TestVehicle:
             serial = parse_serial_address(address)
         self.link: Link
         if serial is not None:
-            self.link = SerialLink(serial, seed=seed)
+            self.link = SerialLink(serial, system_id, seed=seed)
         else:
-            self.link = OfflineLink() if address is None else VehicleLink(address, seed=seed)
+            self.link = OfflineLink() if address is None else VehicleLink(address, system_id, seed=seed)
         self.gcs_link: VehicleLink | None = None
         rates = DEFAULT_RATES_HZ | ({mavlink.MAVLINK_MSG_ID_WIND_COV: WIND_COV_HZ} if wind_estimate else {})
         self._ports = [_Port("offboard", self.link, rates)]
@@ -582,7 +584,7 @@ class TestVehicle:
         """PX4's MAVLink forwarding: what is not addressed to this autopilot (1/1) goes to the other links."""
         if len(self._ports) < 2:
             return
-        if getattr(msg, "target_system", 0) == 1 and getattr(msg, "target_component", 0) == 1:
+        if getattr(msg, "target_system", 0) == self.system_id and getattr(msg, "target_component", 0) == 1:
             return
         buf = msg.get_msgbuf()
         for port in self._ports:
@@ -754,7 +756,7 @@ class TestVehicle:
             handler(msg, now)
 
     def _on_setpoint(self, msg: Any, now: float) -> None:
-        if self.faults.ignore_setpoints or msg.target_system not in (0, 1):
+        if self.faults.ignore_setpoints or msg.target_system not in (0, self.system_id):
             return
         if msg.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
             return
@@ -774,7 +776,7 @@ class TestVehicle:
         self._reply.link.send(ack)
 
     def _on_command(self, msg: Any, now: float) -> None:
-        if msg.target_system not in (0, 1) or msg.target_component not in (0, 1):
+        if msg.target_system not in (0, self.system_id) or msg.target_component not in (0, 1):
             return
         cmd = msg.command
         handler = {
