@@ -26,7 +26,7 @@ OUT, BACK = "outbound", "return"
 @pytest.mark.parametrize(
     ("view", "goal", "lam"),
     [
-        (MissionView(State.IDLE), "no mission in flight (idle)", "no mission in flight (idle)"),
+        (MissionView(State.IDLE), "no transport in flight (idle)", "no transport in flight (idle)"),
         (MissionView(State.TAKEOFF), "still taking off", "still taking off"),
         (MissionView(State.STARTING), None, None),
         (MissionView(State.TRANSPORT, OUT, remaining_m=40.0), None, None),
@@ -46,7 +46,7 @@ OUT, BACK = "outbound", "return"
         (MissionView(State.HANDBACK, OUT), "handing the vehicle back", "handing the vehicle back"),
     ],
 )  # fmt: skip
-def test_goal_and_lambda_are_taken_only_where_they_are_flown(view: MissionView, goal: str | None, lam: str | None) -> None:
+def test_goal_and_lambda_are_taken_only_where_flown(view: MissionView, goal: str | None, lam: str | None) -> None:
     for rule, want in ((refuse_goal, goal), (refuse_lambda, lam)):
         got = rule(view)
         assert (got is None) == (want is None), (rule.__name__, view, got)
@@ -193,7 +193,7 @@ class _System:
         return self.autopilot
 
 
-async def test_the_link_names_every_id_and_refuses_a_second_autopilot_while_waiting_for_health() -> None:
+async def test_the_link_names_every_id_and_refuses_a_second_autopilot() -> None:
     from rtdpd.config import LinkConfig
     from rtdpd.io.link import MavsdkLink
 

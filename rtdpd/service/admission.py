@@ -52,7 +52,7 @@ def refuse_goal(v: MissionView) -> str | None:
     """None if a new goal is flown in this state, else why not."""
     s = v.state
     if s not in ACTIVE:
-        return f"no mission in flight ({s.value})"
+        return f"no transport in flight ({s.value})"
     if s is State.TAKEOFF:
         return "the vehicle is still taking off: change the goal once the transport has begun"
     if s is State.HANDBACK:
@@ -71,7 +71,7 @@ def refuse_lambda(v: MissionView) -> str | None:
     """None if a new λ is flown (this leg's, or the return leg's still to come), else why not."""
     s = v.state
     if s not in ACTIVE:
-        return f"no mission in flight ({s.value})"
+        return f"no transport in flight ({s.value})"
     if s is State.TAKEOFF:
         return "the vehicle is still taking off: change λ once the transport has begun"
     if s is State.HANDBACK:
