@@ -237,7 +237,6 @@ async def _two_autopilots(tmp: Path, *, healthy_2: bool, system_id: int | None) 
         v2.stop()
     named = sorted({f["system_id"] for f in log.named("link.system_heard")})
     flown = daemon.link.system_id
-    health = [f for f in log.named("mission.state") if "waiting for health" in str(f.get("reason"))]
     what = "id 2 unhealthy, heard first" if not healthy_2 else "two healthy PX4s"
     if system_id is None:
         passed = error is not None and "system ids 1, 2" in error and named == [1, 2]
@@ -247,7 +246,7 @@ async def _two_autopilots(tmp: Path, *, healthy_2: bool, system_id: int | None) 
         expected = f"flies id {system_id}, the other named in the journal"
     return FaultResult(
         f"{what} on one link, link.system_id {system_id or 'auto'}", expected,
-        f"error {error!r}; bound to {flown}; ids named in the journal {named}; health waits {len(health)}",
+        f"error {error!r}; bound to {flown}; ids named in the journal {named}",
         "system ids named", ",".join(map(str, named)) or None, passed,
     )  # fmt: skip
 

@@ -14,8 +14,10 @@ from dataclasses import dataclass, field
 from rtdpd.errors import LinkError
 
 #: How long after the first autopilot is heard the link is listened to for others before the
-#: daemon is ready: PX4 sends HEARTBEAT at 1 Hz, so two periods and some.
-LISTEN_S = 2.5
+#: daemon is ready: every autopilot sends HEARTBEAT at 1 Hz, so any 1 s holds one, plus latency.
+LISTEN_S = 1.5
+#: Once ready, the link's systems are looked at this often: a system that appears later is named too.
+WATCH_S = 2.0
 
 
 @dataclass

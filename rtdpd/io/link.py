@@ -42,7 +42,7 @@ from typing import Any
 from rtdpd.config import LinkConfig, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
 from rtdpd.io.calls import DaemonThreadPool, bounded
-from rtdpd.io.discovery import LISTEN_S, Heard
+from rtdpd.io.discovery import LISTEN_S, WATCH_S, Heard
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -599,8 +599,9 @@ class MavsdkLink:
         for system in systems:
             sid, autopilot = system.get_system_id(), system.has_autopilot()
             if self.heard.add(sid, autopilot):
-                flies = self.heard.wanted is None or sid == self.heard.wanted
-                self.log("link.system_heard", level="info" if flies else "warning", system_id=sid, autopilot=autopilot,
+                chosen = self.system_id if self.system_id is not None else self.heard.wanted
+                other = autopilot and chosen is not None and sid != chosen  # an autopilot we do not fly
+                self.log("link.system_heard", level="warning" if other else "info", system_id=sid, autopilot=autopilot,
                          systems=self.heard.named(), link_system_id=self.heard.wanted or "auto")  # fmt: skip
         return list(systems)
 
@@ -640,6 +641,14 @@ class MavsdkLink:
     async def settle_discovery(self) -> None:
         """Before the daemon is ready: heard the link long enough for any other autopilot's heartbeat."""
         await self.check_autopilots(LISTEN_S)
+
+    async def watch_systems(self) -> None:
+        """While the daemon runs: name every system id that appears later (a warning; nothing
+        changes in flight, the autopilot flown stays the one chosen at start)."""
+        while True:
+            await asyncio.sleep(WATCH_S)
+            with contextlib.suppress(Exception):
+                await self._listen()
 
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK, never waiting more than about 2 s in all."""

@@ -206,6 +206,7 @@ class Daemon:
         while not self.link.snapshot().mode_trusted and time.monotonic() < deadline:
             await asyncio.sleep(0.05)  # a heartbeat's flight mode, at most a second away
         await self.link.settle_discovery()  # every autopilot on the link heard; more than one with auto refuses
+        self._tasks.append(asyncio.create_task(self.link.watch_systems(), name="link-systems"))
         snap = self.link.snapshot()
         if snap.in_air:
             # Never resume an old mission (PX4 would go back to OFFBOARD by itself), and never
@@ -498,7 +499,11 @@ class Daemon:
             settle_s=result.settle_s, in_air=self.link.snapshot().in_air,
         )  # fmt: skip
         if action == "release" and self.run is not None and self.sm.active:
-            payload_gone.released(self, self.run, in_flight=in_flight)
+            if result.confirmed:
+                payload_gone.released(self, self.run, in_flight=in_flight)
+            else:  # MAVLink's IN_PROGRESS: sent, not known to be done
+                self.log("payload.release_unconfirmed", level="warning", reply=result.reply,
+                         note="the mission keeps the payload's model")  # fmt: skip
         return {"gripper": result.state.value, "reply": result.reply, "settle_s": result.settle_s}
 
     def status(self) -> dict[str, Any]:
