@@ -846,12 +846,12 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "gripper",
         help="grab or release the payload through the daemon",
         description="Command the gripper (gripper.backend) through the running daemon.",
-        epilog="examples:\n  rtdpd gripper status\n  rtdpd gripper release --json",
+        epilog="examples:\n  rtdpd gripper status\n  rtdpd gripper release --json\n  rtdpd gripper release --force",
     )
     g.add_argument("action", choices=("grab", "release", "status"), help="what the gripper is to do (or report)")
     g.add_argument("--force", action="store_true",
                    help="release even in flight (take-off, transport, hand-back): the payload drops; logged as a "
-                   "warning, and the mission flies on without it")  # fmt: skip
+                   "warning, and the mission flies on without it (default: refused in flight)")  # fmt: skip
     _add_client_options(g)
     g.set_defaults(run=_run_gripper)
 

@@ -225,3 +225,17 @@ async def test_the_link_names_every_id_and_refuses_a_second_autopilot() -> None:
     heard = [kw for e, kw in events if e == "link.system_heard"]
     assert [h["system_id"] for h in heard] == [2, 1]
     await link.close()
+
+
+def test_the_cli_sends_force_only_when_asked(monkeypatch: pytest.MonkeyPatch) -> None:
+    from rtdpd import cli
+
+    sent: list[dict[str, Any]] = []
+
+    def ask(args: Any, payload: dict[str, Any]) -> dict[str, Any]:
+        sent.append(payload)
+        return {"ok": True, "gripper": "released", "reply": "RELEASED", "settle_s": 1.2}
+
+    monkeypatch.setattr(cli, "_ask", ask)
+    assert cli.main(["gripper", "release", "--force"]) == 0 and cli.main(["gripper", "release"]) == 0
+    assert sent == [{"cmd": "gripper", "action": "release", "force": True}, {"cmd": "gripper", "action": "release"}]
