@@ -412,6 +412,7 @@ class MavsdkLink:
         self._handle: Any = None  # MAVSDK's handle of the link.url connection
         self._forwarding: Any = None
         self.heard = Heard(cfg.url, cfg.system_id)  # every system id heard on the link
+        self._systems_seen = 0  # MAVSDK's system count at the last look
 
     def vanished_port(self) -> str | None:
         """The serial device of ``link.url`` if its node is gone (USB unplugged), else None; a
@@ -595,15 +596,20 @@ class MavsdkLink:
 
     async def _listen(self) -> list[Any]:
         """MAVSDK's systems now; every id not heard before is named in the journal."""
-        systems = await self.call(self._mavsdk.get_systems, what="listing the systems on the link")
-        for system in systems:
-            sid, autopilot = system.get_system_id(), system.has_autopilot()
+        mavsdk = self._mavsdk
+
+        def systems_now() -> list[tuple[Any, int, bool]]:  # C calls: on the link's threads, not the loop
+            return [(s, s.get_system_id(), s.has_autopilot()) for s in mavsdk.get_systems()]
+
+        found = await self.call(systems_now, what="listing the systems on the link")
+        self._systems_seen = len(found)
+        for _, sid, autopilot in found:
             if self.heard.add(sid, autopilot):
                 chosen = self.system_id if self.system_id is not None else self.heard.wanted
                 other = autopilot and chosen is not None and sid != chosen  # an autopilot we do not fly
                 self.log("link.system_heard", level="warning" if other else "info", system_id=sid, autopilot=autopilot,
                          systems=self.heard.named(), link_system_id=self.heard.wanted or "auto")  # fmt: skip
-        return list(systems)
+        return [s for s, _, _ in found]
 
     async def _autopilot(self, timeout_s: float) -> Any:
         """The autopilot to fly (``link.system_id``, or with ``auto`` the only one heard); None on
@@ -648,7 +654,9 @@ class MavsdkLink:
         while True:
             await asyncio.sleep(WATCH_S)
             with contextlib.suppress(Exception):
-                await self._listen()
+                count = await self.call(self._mavsdk.system_count, what="counting the systems on the link")
+                if count != self._systems_seen:  # a new one (or one known as an autopilot only now: rare)
+                    await self._listen()
 
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK, never waiting more than about 2 s in all."""
