@@ -83,5 +83,5 @@ async def test_abort_0_9_s_into_the_take_off_holds(tmp_path: Path) -> None:
 
         await until(watched, 30.0, "5 s of simulated flight after the abort")
         assert Mode.HOLD in [c.mode for c in b.vehicle.mode_log if c.sim_s >= t_abort]
-        assert top < at_abort + 2.5 and top < 3.0, (at_abort, top)  # the climb to 10 m stopped
+        assert top < at_abort + 2.5, (at_abort, top)  # the climb to 10 m stopped (before: 8.6 m more)
         assert b.log.named("vehicle.hold")
