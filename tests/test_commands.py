@@ -239,3 +239,10 @@ def test_the_cli_sends_force_only_when_asked(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(cli, "_ask", ask)
     assert cli.main(["gripper", "release", "--force"]) == 0 and cli.main(["gripper", "release"]) == 0
     assert sent == [{"cmd": "gripper", "action": "release", "force": True}, {"cmd": "gripper", "action": "release"}]
+
+
+def test_the_ground_station_hears_where_the_payload_went() -> None:
+    from rtdpd.service.ground import mission_text
+
+    text = mission_text("payload.released", {"where": "mid-transport (transport, 24.9 m before B)"})
+    assert text == "rtdpd: payload released mid-transport (transport, 24.9 m before B)"

@@ -64,6 +64,8 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         return _short(f"lambda {_num(fields.get('lam'))}")
     if event == "gripper.released":
         return _short("payload released")
+    if event == "payload.released":  # the operator's release during a mission (in flight: --force)
+        return _short(f"payload released {fields.get('where', '')}")
     if event == "mission.failed":
         return _short(f"mission failed: {fields.get('error', '')}")
     if event == "watchdog.fired":
