@@ -244,5 +244,6 @@ def test_the_cli_sends_force_only_when_asked(monkeypatch: pytest.MonkeyPatch) ->
 def test_the_ground_station_hears_where_the_payload_went() -> None:
     from rtdpd.service.ground import mission_text
 
-    text = mission_text("payload.released", {"where": "mid-transport (transport, 24.9 m before B)"})
-    assert text == "rtdpd: payload released mid-transport (transport, 24.9 m before B)"
+    text = mission_text("payload.released", {"where": "mid-transport (transport, 24.9 m to B)", "remaining_m": 24.9})
+    assert text == "rtdpd: payload released in flight, 24.9 m to go"
+    assert mission_text("payload.released", {"where": "at B (operator)"}) == "rtdpd: payload released"

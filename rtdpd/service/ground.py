@@ -65,7 +65,9 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
     if event == "gripper.released":
         return _short("payload released")
     if event == "payload.released":  # the operator's release during a mission (in flight: --force)
-        return _short(f"payload released {fields.get('where', '')}")
+        if not str(fields.get("where", "")).startswith("mid-transport"):
+            return _short("payload released")
+        return _short(f"payload released in flight, {_num(fields.get('remaining_m'))} m to go")
     if event == "mission.failed":
         return _short(f"mission failed: {fields.get('error', '')}")
     if event == "watchdog.fired":
