@@ -247,3 +247,17 @@ def test_the_ground_station_hears_where_the_payload_went() -> None:
     text = mission_text("payload.released", {"where": "mid-transport (transport, 24.9 m to B)", "remaining_m": 24.9})
     assert text == "rtdpd: payload released in flight, 24.9 m to go"
     assert mission_text("payload.released", {"where": "at B (operator)"}) == "rtdpd: payload released"
+
+
+def test_a_mission_start_is_refused_once_a_second_autopilot_was_heard() -> None:
+    from rtdpd.config import Config
+    from rtdpd.errors import MissionRefused
+    from rtdpd.service.daemon import Daemon
+    from rtdpd.service.summary import MissionRequest
+
+    daemon = Daemon(Config())
+    daemon.sm.state = State.IDLE  # started (the link's part is what is tested)
+    daemon.link.heard.add(1, True, now=0.0)
+    daemon.link.heard.add(2, True, now=5.0)  # appeared after start: the watch named it
+    with pytest.raises(MissionRefused, match=r"2 autopilots answer on .*system ids 1, 2"):
+        daemon.start_mission(MissionRequest(lam=0.5, goal_ne_m=(20.0, 0.0), takeoff=True))

@@ -15,7 +15,8 @@ from rtdpd.errors import LinkError
 
 #: How long after the first autopilot is heard the link is listened to for others before the
 #: daemon is ready: every autopilot sends HEARTBEAT at 1 Hz, so any 1 s holds one, plus latency.
-LISTEN_S = 1.5
+#: One lost on a lossy radio is caught by the watch (WATCH_S) and refuses the next mission start.
+LISTEN_S = 1.2
 #: Once ready, the link's systems are looked at this often: a system that appears later is named too.
 WATCH_S = 2.0
 

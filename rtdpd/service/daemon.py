@@ -280,6 +280,10 @@ class Daemon:
         cfg = self.cfg
         if self.sm.state is State.CONNECTING:
             raise MissionRefused(f"the daemon is not ready yet ({self.sm.reason})")
+        try:
+            self.link.heard.check()  # link.system_id auto: a second autopilot heard since start
+        except LinkError as exc:
+            raise MissionRefused(str(exc)) from None
         if self.sm.state not in READY:
             raise MissionRefused(f"a mission is already running ({self.sm.state.value}); abort it first")
         if not (math.isfinite(req.lam) and 0.0 <= req.lam <= 1.0):
