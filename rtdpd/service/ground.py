@@ -64,6 +64,10 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         return _short(f"lambda {_num(fields.get('lam'))}")
     if event == "gripper.released":
         return _short("payload released")
+    if event == "payload.released":  # the operator's release during a mission (in flight: --force)
+        if not str(fields.get("where", "")).startswith("mid-transport"):
+            return _short("payload released")
+        return _short(f"payload released in flight, {_num(fields.get('remaining_m'))} m to go")
     if event == "mission.failed":
         return _short(f"mission failed: {fields.get('error', '')}")
     if event == "watchdog.fired":
