@@ -194,3 +194,21 @@ battery:                          # will the battery suffice? (README "Will the 
   reserve_pct: 20.0               # % of capacity_wh never planned into (the common 20 % field rule)
   check_margin: 1.1               # the prediction is multiplied by this before it is compared (model error)
   action: land                    # when the reserve would break in flight: hold, land or return (PX4 RTL)
+
+envelope:                         # the flight envelope of a leg (README "The flight envelope"); PX4's units
+  enabled: true                   # false: no envelope checks (the telemetry guard and PX4's failsafes remain)
+  alt_err_max_m: 3.0              # height off the commanded one (m) ...
+  alt_err_time_s: 0.5             # ... for this long (s): brake and Hold
+  vz_err_max_mps: 1.5             # sink beyond the commanded descent (m/s): Land; climb beyond the climb: Hold
+  vz_err_time_s: 1.0              # ... for this long (s); PX4's vertical loop corrects a sink well within it
+  ground_time_s: 0.3              # PX4 reports not in air this long during a leg (s): Land
+  overspeed_mps: 3.0              # ground speed above the highest set-point of speed_window_s (m/s) ...
+  overspeed_time_s: 1.0           # ... for this long (s): brake and Hold
+  speed_window_s: 3.0             # (s) PX4 lags its set-points and brakes at its own rate
+  recede_m: 2.0                   # distance to B above its least since the goal was set, plus braking (m) ...
+  recede_time_s: 3.0              # ... for this long (s): brake and Hold
+  progress_m: 1.0                 # progress towards B that counts (m; half the distance left when less) ...
+  progress_timeout_s: 15.0        # ... none for this long (s; plus braking after a goal change): brake and Hold
+  wind_tilt_fraction: 0.9         # tilted towards B at this share of MPC_TILTMAX_AIR ...
+  wind_min_speed_mps: 0.5         # ... slower towards B than this (m/s) ...
+  wind_time_s: 2.0                # ... for this long (s): a wind beyond the airframe's reach: Land

@@ -422,6 +422,30 @@ class BatteryConfig:
 
 
 @dataclass(frozen=True)
+class EnvelopeConfig:
+    """The flight envelope of a leg (rtdpd.mission.envelope): bounds beyond which the vehicle is
+    not flying what the plan commands, each with the time it must persist. Units as PX4's
+    (m, m/s, s); the tilt limit and braking are PX4's own (MPC_TILTMAX_AIR, MPC_ACC_HOR)."""
+
+    enabled: bool = True
+    alt_err_max_m: float = _num(3.0, 0.5, 100.0, unit="m")
+    alt_err_time_s: float = _num(0.5, 0.0, 30.0, unit="s")
+    vz_err_max_mps: float = _num(1.5, 0.3, 20.0, unit="m/s")
+    vz_err_time_s: float = _num(1.0, 0.1, 30.0, unit="s")
+    ground_time_s: float = _num(0.3, 0.0, 10.0, unit="s")
+    overspeed_mps: float = _num(3.0, 0.5, 40.0, unit="m/s")
+    overspeed_time_s: float = _num(1.0, 0.1, 30.0, unit="s")
+    speed_window_s: float = _num(3.0, 0.5, 30.0, unit="s")
+    recede_m: float = _num(2.0, 0.5, 1000.0, unit="m")
+    recede_time_s: float = _num(3.0, 0.5, 60.0, unit="s")
+    progress_m: float = _num(1.0, 0.1, 100.0, unit="m")
+    progress_timeout_s: float = _num(15.0, 2.0, 600.0, unit="s")
+    wind_tilt_fraction: float = _num(0.9, 0.5, 1.0)
+    wind_min_speed_mps: float = _num(0.5, 0.0, 10.0, unit="m/s")
+    wind_time_s: float = _num(2.0, 0.5, 60.0, unit="s")
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The PX4-like test vehicle (``rtdpd sim-vehicle``, the tests, ``rtdpd demo``)."""
 
@@ -451,6 +475,7 @@ class Config:
     service: ServiceConfig = field(default_factory=ServiceConfig)
     power: PowerConfig = field(default_factory=PowerConfig)
     battery: BatteryConfig = field(default_factory=BatteryConfig)
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
 
     @property
     def total_mass_kg(self) -> float:

@@ -56,6 +56,7 @@ from rtdpd.mission import (
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, judge, predict_mission
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
+from rtdpd.service.envelope_watch import END_HOLD, END_LAND, EnvelopeWatch, end_kind, land_if_offboard
 from rtdpd.service.ground import tee
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
@@ -144,6 +145,7 @@ class Daemon:
         self._landing_task: asyncio.Task[None] | None = None
         self._vertical = VerticalSpeeds.from_config(cfg)  # PX4's climb/descent speeds, read at start
         self._budget: tuple[MissionRequest, ReserveWatch] | None = None  # the last start's battery check
+        self._envelope = EnvelopeWatch(cfg)  # the flight envelope of the leg being flown
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
@@ -559,7 +561,7 @@ class Daemon:
             done, _ = await asyncio.wait({task}, timeout=2.0)
             if not done:  # a bug of ours: say where it hangs, and end the mission anyway
                 self.log("mission.task_stuck", level="error", stack=repr(task.get_stack(limit=3)))
-        if kind == "battery" and not link_down:
+        if kind in ("battery", END_HOLD) and not link_down:
             await self._brake(run)  # still streaming the stop set-point: PX4's own limits brake
         end_state = State.HANDED_OVER if kind == "handover" else State.ABORTED
         run.outcome = f"{end_state.value}: {reason}"
@@ -567,7 +569,9 @@ class Daemon:
         landing = False
         if kind == "battery" and not link_down:
             landing = await self._battery_action(run, reason)
-        elif kind == "abort" and not link_down:
+        elif kind == END_LAND and not link_down:
+            landing = await land_if_offboard(self.link, self.log, reason, run.offboard_acked_s)
+        elif kind in ("abort", END_HOLD) and not link_down:
             try:
                 await self.link.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"), switched_s=run.offboard_acked_s)
             except LinkError as exc:
@@ -1098,6 +1102,8 @@ class Daemon:
         state = self.sm.state
         if state in STREAMING and run.mission is not None and run.outcome is None:
             self._check_telemetry(run, snap, now)
+            if run.offboard_acked_s is not None:
+                self._check_envelope(run, snap)
         latest = self._power.fresh(now) if self._power is not None else None
         if state in _COUNTED:
             if latest is not None:
@@ -1127,6 +1133,14 @@ class Daemon:
             self.log("battery.reserve", level="warning", action=self.cfg.battery.action, battery_pct=snap.battery_pct,
                      remaining_m=_rounded(run.mission.remaining_m, 1), **breach.to_json())  # fmt: skip
             self._request_end("battery", breach.message)
+
+    def _check_envelope(self, run: MissionRun, snap: VehicleSnapshot) -> None:
+        """The vehicle is not flying what the plan commands: end the leg (brake and Hold, or Land)."""
+        fault = self._envelope.check(run.mission, self.setpoint, snap.in_air if snap.alive else None)
+        if fault is not None:
+            self.log("envelope.fault", level="warning", kind=fault.kind, action=fault.action, message=fault.message,
+                     **fault.figures)  # fmt: skip
+            self._request_end(end_kind(fault), f"envelope: {fault}")
 
     def _check_telemetry(self, run: MissionRun, snap: VehicleSnapshot, now: float) -> None:
         """No trustworthy position for ``mission.stale_after_s``: end the mission.

@@ -307,6 +307,11 @@ class Multirotor:
         self.p = params
         self._constants = None
 
+    def cap_thrust(self, fraction: float) -> None:
+        """A fault (a sagging pack, a hot ESC): each rotor gives at most ``fraction`` of its full
+        thrust from now on (ω² capped); 1 is the healthy airframe."""
+        self._w2_max = max(0.0, min(1.0, fraction)) * self.p.omega_max * self.p.omega_max
+
     def apply_wrench(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> None:
         """Command the rotor speeds that produce this total thrust and these body torques.
 

@@ -18,8 +18,10 @@ from rtdpd.config import Config
 from rtdpd.errors import SimulationError
 from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission, WindLearned
 from rtdpd.mission.cruise import CruiseMission
+from rtdpd.mission.envelope import EnvelopeFault, EnvelopeSettings, EnvelopeSupervisor
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim.control import make_control
+from rtdpd.sim.faults import Ending, Ground, SimFaults
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 
 LOG_COLUMNS = (
@@ -62,6 +64,12 @@ class SimResult:
     plan_failures: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     winds_learned: list[tuple[float, float]] = field(default_factory=list)  # (t, head wind) announced
+    arrived: bool = True  # False: ended by the envelope, or (``strict=False``) out of time
+    envelope: EnvelopeFault | None = None  # the fault that ended the leg, with PX4's action flown after it
+    ended_s: float | None = None  # when that action was done (at rest in Hold, on the ground after Land)
+    flown_after_fault_m: float = 0.0  # horizontal distance from the fault to the end
+    ground_contact_s: float | None = None  # first touch of the ground, and its vertical speed
+    ground_contact_mps: float | None = None
 
     def to_json(self) -> dict[str, float | int]:
         return {
@@ -87,6 +95,8 @@ def simulate_transport(
     cruise_mps: float | None = None,
     progress: Callable[[float], None] | None = None,
     world: Config | None = None,
+    faults: SimFaults | None = None,
+    strict: bool = True,
 ) -> SimResult:
     """Fly A → B (B ``distance_m`` north of A) and return time, energy and the flight log.
 
@@ -97,6 +107,12 @@ def simulate_transport(
     With ``cruise_mps`` the vehicle flies the PX4-style constant-speed leg instead of the
     RTDP (``lam`` is then ignored). ``world`` is the config whose environment (wind) the
     vehicle flies in, when it differs from what the mission is told (``cfg``).
+
+    The flight-envelope supervisor (``cfg.envelope``) watches every sample, as in the daemon;
+    a fault raises ``SimulationError`` naming it, or with ``strict=False`` PX4's action (brake
+    and Hold, or Land) is flown and the result says what happened (``envelope``, ``ended_s``);
+    ``strict=False`` also returns a flight out of time instead of raising. ``faults`` injects
+    a thrust cap or a drifting reported height.
     """
     wall = time.perf_counter()
     planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
@@ -133,16 +149,29 @@ def simulate_transport(
     arrived_t: float | None = None
     pending_goal = goal_change
     next_progress = 0.0
+    supervisor = EnvelopeSupervisor(EnvelopeSettings.from_config(cfg, planner.model, env.air_density_kgm3))
+    ground = Ground(world or cfg)
+    ending: Ending | None = None
+    fault_ne = (0.0, 0.0)
 
     for k in range(max_steps + 1):
         t = k * dt
-        if k % mission_every == 0:
+        if faults is not None and t >= faults.t_s:
+            veh.cap_thrust(faults.thrust_fraction)
+        if ending is not None and k % mission_every == 0:
+            pos_sp, setpoint = ending.command(cfg, t, veh.ned_position(), veh.ned_velocity(), ground)
+            if ending.finished(t):
+                break
+        elif k % mission_every == 0:
             if pending_goal is not None and t >= pending_goal.t_s:
                 mission.set_goal(pending_goal.goal_ne_m)
                 pending_goal = None
             # The simulator's frame is x north / y west / z up (see the test vehicle's ATTITUDE).
             attitude = (veh.s[6], -veh.s[7], -veh.s[8])
-            out = mission.step(Sample(t, veh.ned_position(), veh.ned_velocity(), attitude))
+            sample = Sample(t, veh.ned_position(), veh.ned_velocity(), attitude)
+            if faults is not None:
+                sample = faults.reported(sample)
+            out = mission.step(sample)
             setpoint = out.setpoint.velocity_ned_mps
             pos_sp = out.setpoint.position_ned_m or nan3
             yaw_sp = math.radians(out.setpoint.yaw_deg)
@@ -158,6 +187,14 @@ def simulate_transport(
             if mission.phase is Phase.ARRIVED:
                 arrived_t = t
                 break
+            fault = None
+            if mission.guard.last_good is sample:
+                fault = supervisor.update(mission, sample, out.setpoint, in_air=not ground.landed)
+            if fault is not None:
+                if strict:
+                    raise SimulationError(f"envelope at t = {t:.1f} s: {fault}")
+                ending = Ending(fault, t, veh.ned_position()[:2])
+                fault_ne = veh.ned_position()[:2]
             if mission.phase is Phase.FAILED:
                 raise SimulationError(
                     f"the transport stopped {mission.remaining_m:.1f} m before B at t = {t:.1f} s: "
@@ -196,8 +233,9 @@ def simulate_transport(
         if k % att_every == 0:
             ctrl.attitude(veh, att_every * dt)
         veh.step()
+        ground.after_step(veh, t + dt)
 
-    if arrived_t is None:
+    if arrived_t is None and strict:
         raise SimulationError(
             f"the transport did not arrive within sim.timeout_s = {sim.timeout_s:g} s "
             f"({mission.remaining_m:.1f} m short of B)"
@@ -205,9 +243,10 @@ def simulate_transport(
     goal = mission.goal_ned
     assert goal is not None
     n, e, _ = veh.ned_position()
+    end_t = k * dt
     return SimResult(
         lam=lam,
-        time_s=arrived_t,
+        time_s=arrived_t if arrived_t is not None else end_t,
         energy_j=energy,
         max_speed_mps=max_speed,
         replans=mission.replans,
@@ -218,4 +257,10 @@ def simulate_transport(
         plan_failures=failures,
         wall_s=time.perf_counter() - wall,
         winds_learned=winds,
+        arrived=arrived_t is not None,
+        envelope=ending.fault if ending is not None else None,
+        ended_s=end_t if ending is not None else None,
+        flown_after_fault_m=math.hypot(n - fault_ne[0], e - fault_ne[1]) if ending is not None else 0.0,
+        ground_contact_s=ground.contact_t_s,
+        ground_contact_mps=ground.contact_mps,
     )

@@ -168,6 +168,7 @@ class VehicleFaults:
     deny_arming: bool = False
     ignore_setpoints: bool = False
     battery_drain_per_s: float = 0.0  # extra state of charge lost per simulated second (0..1)
+    max_thrust_fraction: float = 1.0  # each rotor gives at most this share of its full thrust (a sagging pack)
 
 
 @dataclass
@@ -526,6 +527,7 @@ class TestVehicle:
 
     def _physics_step(self, dt: float, steps: int) -> None:
         h = self._hex
+        h.cap_thrust(self.faults.max_thrust_fraction)
         if not self.armed:
             h.omega2 = [0.0] * h.rotor_count
             h._constants = None

@@ -1,0 +1,66 @@
+"""The daemon's side of the flight-envelope supervisor (:mod:`rtdpd.mission.envelope`): one
+supervisor per leg, fed from the set-point tick with the guard's newest trustworthy sample, the
+set-point being flown and PX4's ``in_air``; and PX4's Land for the faults holding cannot
+answer, sent only while PX4 is still in OFFBOARD (its own failsafe or a pilot's mode stands).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rtdpd.config import Config
+from rtdpd.errors import LinkError
+from rtdpd.mission.envelope import EnvelopeFault, EnvelopeSettings, EnvelopeSupervisor
+from rtdpd.mission.types import Setpoint
+
+#: ``Daemon._request_end`` kinds for the two actions.
+END_HOLD, END_LAND = "envelope_hold", "envelope_land"
+
+
+class EnvelopeWatch:
+    """The supervisor of the leg being flown; a new leg (another mission object) gets a new one."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self._leg: tuple[Any, EnvelopeSupervisor] | None = None
+
+    def check(self, mission: Any, setpoint: Setpoint | None, in_air: bool | None) -> EnvelopeFault | None:
+        """The leg's first envelope fault (once), from the guard's newest good sample."""
+        if not self.cfg.envelope.enabled or mission is None:
+            return None
+        sample = mission.guard.last_good
+        if sample is None:
+            return None
+        leg = self._leg
+        if leg is None or leg[0] is not mission:
+            env = mission.env
+            settings = EnvelopeSettings.from_config(self.cfg, mission.planner.model, env.air_density_kgm3)
+            leg = self._leg = (mission, EnvelopeSupervisor(settings))
+        supervisor = leg[1]
+        if supervisor.fault is not None:
+            return None  # reported once; the mission is ending
+        return supervisor.update(mission, sample, setpoint, in_air)
+
+
+def end_kind(fault: EnvelopeFault) -> str:
+    return END_LAND if fault.action == "land" else END_HOLD
+
+
+async def land_if_offboard(link: Any, log: Callable[..., None], reason: str, switched_s: float | None) -> bool:
+    """PX4 Land, only while PX4 is (freshly known to be) in OFFBOARD; ``switched_s``: when PX4
+    acknowledged our switch to it (a mode heard before is the one it left). True: it lands."""
+    snap = link.snapshot()
+    believed = snap.mode_trusted and switched_s is not None and snap.mode_t_s <= switched_s
+    if not (snap.in_mode("OFFBOARD") or believed):
+        log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
+        return False
+    log("vehicle.envelope_land", level="warning", reason=reason)
+    t0 = time.monotonic()
+    try:
+        await link.command("land", link.action.land, done=lambda s: s.reports("LAND", t0))
+    except LinkError as exc:
+        log("vehicle.land_failed", level="error", reason=reason, error=str(exc))
+        return False
+    return True
