@@ -52,7 +52,7 @@ class EnvelopeSettings:
     ground_time_s: float = 0.3  # in_air false (or ground contact) this long
     overspeed_mps: float = 3.0  # ground speed above the highest set-point of the last speed_window_s ...
     overspeed_time_s: float = 1.0  # ... for this long
-    speed_window_s: float = 3.0
+    speed_window_s: float = 5.0
     recede_m: float = 2.0  # distance to B above its least since the goal was set (plus braking) ...
     recede_time_s: float = 3.0  # ... for this long
     progress_m: float = 1.0  # progress towards B that counts (half the distance left, when less)
