@@ -25,6 +25,7 @@ class EnvelopeWatch:
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
         self._leg: tuple[Any, EnvelopeSupervisor] | None = None
+        self._seen_in_air = False  # PX4 said "in air" during this leg: its "not in air" then means it
 
     def check(self, mission: Any, setpoint: Setpoint | None, in_air: bool | None) -> EnvelopeFault | None:
         """The leg's first envelope fault (once), from the guard's newest good sample."""
@@ -38,6 +39,10 @@ class EnvelopeWatch:
             env = mission.env
             settings = EnvelopeSettings.from_config(self.cfg, mission.planner.model, env.air_density_kgm3)
             leg = self._leg = (mission, EnvelopeSupervisor(settings))
+            self._seen_in_air = False
+        self._seen_in_air = self._seen_in_air or in_air is True
+        if in_air is False and not self._seen_in_air:
+            in_air = None  # never heard in the air: a link without EXTENDED_SYS_STATE, not a landing
         supervisor = leg[1]
         if supervisor.fault is not None:
             return None  # reported once; the mission is ending
