@@ -436,7 +436,7 @@ class EnvelopeConfig:
     overspeed_mps: float = _num(3.0, 0.5, 40.0, unit="m/s")
     overspeed_time_s: float = _num(1.0, 0.1, 30.0, unit="s")
     speed_window_s: float = _num(5.0, 0.5, 30.0, unit="s")
-    recede_m: float = _num(2.0, 0.5, 1000.0, unit="m")
+    recede_m: float = _num(5.0, 0.5, 1000.0, unit="m")
     recede_time_s: float = _num(3.0, 0.5, 60.0, unit="s")
     progress_m: float = _num(1.0, 0.1, 100.0, unit="m")
     progress_timeout_s: float = _num(15.0, 2.0, 600.0, unit="s")

@@ -206,6 +206,23 @@ def test_a_turn_of_the_goal_and_a_lambda_change_pass() -> None:
     assert f.fly(3.0, (0.0, 8.0, 0.0)) is None
 
 
+def test_overshooting_b_and_coming_back_passes() -> None:
+    leg = Leg(phase=Phase.FINAL, distance_m=40.0, goal=(40.0, 0.0))
+    f = Flight(leg=leg)
+    assert f.fly(4.0, (10.0, 0.0, 0.0)) is None
+    v = 10.0
+    for _ in range(round(16.0 / DT)):  # brakes late: passes B at 6 m/s, 9 m beyond (2 m/s²), comes back
+        rem = leg.goal[0] - f.pos[0]
+        v = max(v - 2.0 * DT, 1.0 * rem) if v > 6.0 or rem < 0 else v
+        assert f.fly(DT, (v, 0.0, 0.0), sp=(1.0 * rem, 0.0, 0.0)) is None
+
+
+def test_set_back_by_a_gust_then_creeping_on_is_progress() -> None:
+    f = Flight()
+    assert f.fly(2.0, (-1.0, 0.0, 0.0), sp=(1.0, 0.0, 0.0)) is None  # blown 2 m behind A
+    assert f.fly(30.0, (0.15, 0.0, 0.0), sp=(0.3, 0.0, 0.0)) is None  # 1 m per 6.7 s
+
+
 def test_a_known_head_wind_below_the_tilt_limit_passes() -> None:
     f = Flight()
     assert f.fly(30.0, (3.0, 0.0, 0.0), pitch_deg=35.0) is None  # 35° is PX4's 45° with margin

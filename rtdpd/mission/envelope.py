@@ -53,7 +53,7 @@ class EnvelopeSettings:
     overspeed_mps: float = 3.0  # ground speed above the highest set-point of the last speed_window_s ...
     overspeed_time_s: float = 1.0  # ... for this long
     speed_window_s: float = 5.0
-    recede_m: float = 2.0  # distance to B above its least since the goal was set (plus braking) ...
+    recede_m: float = 5.0  # distance to B above its least since the goal was set (plus braking) ...
     recede_time_s: float = 3.0  # ... for this long
     progress_m: float = 1.0  # progress towards B that counts (half the distance left, when less)
     progress_timeout_s: float = 15.0  # none for this long (plus braking after a new track)
@@ -124,6 +124,7 @@ class _Track:
     least_m: float
     best_m: float  # the least distance that counted as progress ...
     best_t_s: float  # ... and when
+    overshoot_m: float = 0.0  # braking distance from the speed at the least distance
 
 
 class EnvelopeSupervisor:
@@ -268,9 +269,15 @@ class EnvelopeSupervisor:
     def _distance(self, t: float, sample: Sample, phase: str, track: _Track, dist: float) -> EnvelopeFault | None:
         """Distance to B growing, or no progress towards it, for longer than the bounds."""
         st = self.settings
-        track.least_m = min(track.least_m, dist)
+        if dist < track.least_m:
+            # Passing the least distance (B itself, at the end) at some speed, the vehicle may
+            # overshoot it by its braking distance.
+            speed = math.hypot(*sample.velocity_ned_mps[:2])
+            track.least_m = dist
+            track.overshoot_m = 1.5 * speed * speed / (2.0 * st.accel_mps2)
         grown = dist - track.least_m
-        if self._held("receding", grown > st.recede_m + track.allowance_m, t, st.recede_time_s):
+        allowed = st.recede_m + max(track.allowance_m, track.overshoot_m)
+        if self._held("receding", grown > allowed, t, st.recede_time_s):
             return EnvelopeFault(
                 t, "receding", "hold",
                 f"distance to B grew {grown:.1f} m (to {dist:.1f} m) over {st.recede_time_s:g} s",
@@ -279,9 +286,13 @@ class EnvelopeSupervisor:
         if phase not in _PROGRESSING:
             track.best_m, track.best_t_s = dist, t  # holding B: nothing to progress to
             return None
+        # Progress: closer to B by a step than the farthest point since the last progress (set
+        # back by a gust, coming back counts); the step is half the distance left near B.
         step = min(st.progress_m, 0.5 * (track.best_m - st.arrival_tolerance_m))
         if dist <= track.best_m - max(step, 0.02) or track.best_m <= st.arrival_tolerance_m:
-            track.best_m, track.best_t_s = min(dist, track.best_m), t
+            track.best_m, track.best_t_s = dist, t
+        elif dist > track.best_m:
+            track.best_m = dist
         waited = t - track.best_t_s
         if waited > st.progress_timeout_s + (track.grace_s if track.best_t_s == track.t_s else 0.0):
             return EnvelopeFault(
