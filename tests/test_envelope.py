@@ -211,7 +211,7 @@ def test_overshooting_b_and_coming_back_passes() -> None:
     f = Flight(leg=leg)
     assert f.fly(4.0, (10.0, 0.0, 0.0)) is None
     v = 10.0
-    for _ in range(round(16.0 / DT)):  # brakes late: passes B at 6 m/s, 9 m beyond (2 m/s²), comes back
+    for _ in range(round(16.0 / DT)):  # brakes late: passes B at 10 m/s, 25 m beyond (2 m/s²), comes back
         rem = leg.goal[0] - f.pos[0]
         v = max(v - 2.0 * DT, 1.0 * rem) if v > 6.0 or rem < 0 else v
         assert f.fly(DT, (v, 0.0, 0.0), sp=(1.0 * rem, 0.0, 0.0)) is None
