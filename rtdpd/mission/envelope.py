@@ -162,7 +162,7 @@ class EnvelopeSupervisor:
         dist = math.hypot(goal[0] - sample.position_ned_m[0], goal[1] - sample.position_ned_m[1])
         track = self._new_track(t, mission, sample, dist)
         fault = (
-            self._ground(t, in_air)
+            self._ground(t, in_air, mission, sample, dist)
             or self._vertical(t, mission, sample, setpoint)
             or self._wind(t, mission, sample, phase, track)
             or self._speed(t, sample, setpoint)
@@ -181,10 +181,16 @@ class EnvelopeSupervisor:
         start = self._since.setdefault(name, t)
         return t - start >= needed_s
 
-    def _ground(self, t: float, in_air: bool | None) -> EnvelopeFault | None:
-        if self._held("ground", in_air is False, t, self.settings.ground_time_s):
-            return EnvelopeFault(t, "ground", "land", "on the ground during the transport (PX4 reports not in air)")
-        return None
+    def _ground(self, t: float, in_air: bool | None, mission: Any, sample: Sample, dist: float) -> EnvelopeFault | None:
+        if not self._held("ground", in_air is False, t, self.settings.ground_time_s):
+            return None
+        above = mission.down_hold - sample.position_ned_m[2]
+        return EnvelopeFault(
+            t, "ground", "land",
+            f"on the ground {dist:.1f} m from B (PX4 reports not in air; the reported height is "
+            f"{above:+.1f} m from the commanded one)",
+            {"distance_m": round(dist, 2), "reported_above_m": round(above, 2)},
+        )  # fmt: skip
 
     def _vertical(self, t: float, mission: Any, sample: Sample, sp: Setpoint | None) -> EnvelopeFault | None:
         st = self.settings
