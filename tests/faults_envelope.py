@@ -19,6 +19,10 @@ from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode
 
 
+def _secs(x: float | None) -> str:
+    return "?" if x is None else f"{x:.2f}"
+
+
 def _height(b: Bench) -> float:
     return -b.vehicle.position_ned[2]
 
@@ -57,7 +61,7 @@ async def thrust_cap(tmp: Path, fraction: float = 0.3) -> FaultResult:
         return FaultResult(
             f"thrust capped at {fraction:.0%} mid-transport: the vehicle sinks",
             "the envelope ends the leg with Land (holding cannot work) from OFFBOARD, the reason names the sink",
-            f"{end['reason']}; PX4 {end['mode']} {detect:.2f} s after the cap, {lost:.1f} m lower, "
+            f"{end['reason']}; PX4 {end['mode']} {_secs(detect)} s after the cap, {lost:.1f} m lower, "
             f"{b.north() - n0:.1f} m flown",
             "seconds from the cap to PX4 Land (simulated)",
             None if detect is None else round(detect, 2),
@@ -83,7 +87,7 @@ async def head_wind(tmp: Path, wind_mps: float = 20.0) -> FaultResult:
         return FaultResult(
             f"{wind_mps:g} m/s head wind (not in the plan)",
             "the envelope ends the leg with Land within seconds; the reason names the wind and the speed",
-            f"{end['reason']}; PX4 {end['mode']} {detect} s into the transport, blown back {back:.1f} m",
+            f"{end['reason']}; PX4 {end['mode']} {_secs(detect)} s into the transport, blown back {back:.1f} m",
             "seconds from the transport's start to PX4 Land (simulated)",
             None if detect is None else round(detect, 2),
             passed=end["mode"] == "LAND"
@@ -119,7 +123,7 @@ async def height_drift(tmp: Path, drift_mps: float = 0.4) -> FaultResult:
         return FaultResult(
             f"reported height drifts up {drift_mps:g} m/s (the vehicle descends into the ground)",
             "the leg ends on the ground contact (Land), not 80 s in 'final horizon'",
-            f"{end['reason']}; PX4 {end['mode']} {detect} s after the drift began, "
+            f"{end['reason']}; PX4 {end['mode']} {_secs(detect)} s after the drift began, "
             f"{math.hypot(100.0 - b.north(), b.vehicle.position_ned[1]):.1f} m from B",
             "seconds from the drift's start to PX4's action (simulated)",
             None if detect is None else round(detect, 2),
