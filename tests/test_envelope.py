@@ -314,3 +314,22 @@ def test_sim_normal_flights_are_left_alone(what: str, kw: dict[str, object], env
     cfg = replace_in(Config(), "environment", **env) if env else Config()
     r = simulate_transport(cfg, **kw)  # type: ignore[arg-type]
     assert r.arrived and r.envelope is None, what
+
+
+def test_sim_ending_brakes_then_holds_and_lands_at_px4s_speeds() -> None:
+    from rtdpd.sim.faults import Ending, Ground
+
+    cfg = Config()
+    ground = Ground(cfg)
+    hold = Ending(EnvelopeFault(0.0, "progress", "hold", "test"), 0.0, (5.0, 0.0))
+    pos, vel = hold.command(cfg, 0.1, (5.0, 0.0, -10.0), (4.0, 0.0, 0.0), ground)
+    assert vel == (0.0, 0.0, 0.0) and all(math.isnan(p) for p in pos)  # braking: zero velocity
+    pos, vel = hold.command(cfg, 2.0, (8.0, 0.0, -10.0), (0.1, 0.0, 0.0), ground)
+    assert pos == (8.0, 0.0, -10.0) and all(math.isnan(v) for v in vel)  # at rest: PX4 Hold there
+    assert not hold.finished(2.5) and hold.finished(3.0)
+    land = Ending(EnvelopeFault(0.0, "sink", "land", "test"), 0.0, (5.0, 1.0))
+    # The simulator's NED is from A, at the transport height: 10 m above the ground by default.
+    pos, vel = land.command(cfg, 0.1, (6.0, 1.0, 0.0), (3.0, 0.0, 1.0), ground)
+    assert pos[:2] == (5.0, 1.0) and vel[2] == cfg.px4.MPC_Z_VEL_MAX_DN  # 10 m up: the fast descent
+    _, vel = land.command(cfg, 5.0, (5.0, 1.0, 7.0), (0.0, 0.0, 1.0), ground)  # 3 m up
+    assert vel[2] == cfg.px4.MPC_LAND_SPEED and not land.finished(5.0)
