@@ -44,9 +44,9 @@ class Leg:
         self.origin, self.unit, self.distance_m, self.goal = here, (dn / d, de / d), d, goal
 
 
-def level(pitch_deg: float = 0.0) -> tuple[float, float, float]:
-    """Attitude tilted forward (towards north, B) by ``pitch_deg``."""
-    return (0.0, -math.radians(pitch_deg), 0.0)
+def level(pitch_deg: float = 0.0, roll_deg: float = 0.0) -> tuple[float, float, float]:
+    """Attitude tilted forward (towards north, B) by ``pitch_deg``, right (east) by ``roll_deg``."""
+    return (math.radians(roll_deg), -math.radians(pitch_deg), 0.0)
 
 
 class Flight:
@@ -60,7 +60,7 @@ class Flight:
         self.faults: list[EnvelopeFault] = []
 
     def fly(self, seconds: float, v: tuple[float, float, float], sp: tuple[float, float, float] | None = None,
-            *, accel: tuple[float, float] = (0.0, 0.0), pitch_deg: float = 0.0,
+            *, accel: tuple[float, float] = (0.0, 0.0), pitch_deg: float = 0.0, roll_deg: float = 0.0,
             in_air: bool | None = True) -> EnvelopeFault | None:  # fmt: skip
         vel = list(v)
         for _ in range(round(seconds / DT)):
@@ -69,7 +69,8 @@ class Flight:
             vel[1] += accel[1] * DT
             for i in range(3):
                 self.pos[i] += vel[i] * DT
-            sample = Sample(self.t, (self.pos[0], self.pos[1], self.pos[2]), (vel[0], vel[1], vel[2]), level(pitch_deg))
+            here = (self.pos[0], self.pos[1], self.pos[2])
+            sample = Sample(self.t, here, (vel[0], vel[1], vel[2]), level(pitch_deg, roll_deg))
             cmd = Setpoint(sp if sp is not None else (vel[0], vel[1], 0.0), 0.0, "test")
             fault = self.sup.update(self.leg, sample, cmd, in_air)
             if fault is not None:
@@ -150,9 +151,18 @@ def test_wind_beyond_reach_lands_and_names_the_wind() -> None:
     f = Flight()
     fault = f.fly(10.0, (-6.0, 0.0, 0.0), sp=(8.0, 0.0, 0.0), pitch_deg=44.0)
     assert fault is not None and fault.kind == "wind" and fault.action == "land"
-    assert "head wind about 19.5 m/s" in fault.message and "-6.0 m/s towards B" in fault.message
+    assert "wind about 19.5 m/s from 0 deg" in fault.message and "-6.0 m/s the way full tilt" in fault.message
     # Already 6 m/s away at the leg's start: a third of the braking grace (2 s), then wind_time_s.
     assert fault.t_s == pytest.approx(4.0, abs=0.15)
+
+
+def test_cross_and_tail_winds_beyond_reach_land_too() -> None:
+    f = Flight()  # full tilt west (into a wind from the west), blown east at 5 m/s
+    fault = f.fly(10.0, (3.0, 5.0, 0.0), sp=(8.0, 0.0, 0.0), pitch_deg=0.0, roll_deg=-44.0)
+    assert fault is not None and fault.kind == "wind" and "from 261 deg" in fault.message  # (3, 18.5) m/s
+    f = Flight()  # full tilt back (south) and still running north faster than asked: a tail wind
+    fault = f.fly(10.0, (12.0, 0.0, 0.0), sp=(6.0, 0.0, 0.0), pitch_deg=-44.0)
+    assert fault is not None and fault.kind == "wind" and "from 180 deg" in fault.message
 
 
 def test_a_fault_is_latched_and_disabled_means_nothing() -> None:
@@ -282,6 +292,9 @@ def test_sim_head_wind_beyond_reach_lands() -> None:
     assert f.t_s < 6.0 and f.figures["wind_mps"] > 15.0
     assert r.ground_contact_s is not None and r.ground_contact_mps is not None and r.ground_contact_mps < 2.0
     assert r.log[-1][1] > -100.0  # down within 100 m of A, not 490 m away
+    side = replace_in(world, "environment", wind_from_deg=90.0)  # from the side: blown west
+    f = simulate_transport(cfg, 0.5, 150.0, world=side, strict=False).envelope
+    assert f is not None and f.kind == "wind" and f.action == "land" and 15.0 < f.figures["wind_mps"] < 25.0
 
 
 def test_sim_flown_into_the_ground_lands() -> None:

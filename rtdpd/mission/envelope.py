@@ -138,6 +138,7 @@ class EnvelopeSupervisor:
         self._speeds: deque[tuple[float, float]] = deque()  # (t, commanded horizontal speed)
         self._track: _Track | None = None
         self._last_t: float | None = None
+        self._full_tilt_lost = False  # at full tilt, and not moving the way it pushes
 
     def update(
         self,
@@ -164,7 +165,7 @@ class EnvelopeSupervisor:
         fault = (
             self._ground(t, in_air, mission, sample, dist)
             or self._vertical(t, mission, sample, setpoint)
-            or self._wind(t, mission, sample, phase, track)
+            or self._wind(t, sample, track)
             or self._speed(t, sample, setpoint)
             or self._distance(t, sample, phase, track, dist)
         )
@@ -228,32 +229,44 @@ class EnvelopeSupervisor:
             )  # fmt: skip
         return None
 
-    def _wind(self, t: float, mission: Any, sample: Sample, phase: str, track: _Track) -> EnvelopeFault | None:
-        """At full tilt towards B and not moving towards it: a wind beyond the airframe's reach
-        (not while braking for a new track: that is full tilt towards B while moving away)."""
+    def _wind(self, t: float, sample: Sample, track: _Track) -> EnvelopeFault | None:
+        """At full tilt and not moving the way the thrust pushes: a wind beyond the airframe's
+        reach, from ahead, behind or the side (not while braking for a new track, which is full
+        tilt against the motion)."""
         st = self.settings
         att = sample.attitude_rad
-        unit = _unit_to_goal(mission, sample) if phase == "arrived" else mission.unit
-        saturated = False
-        v_along = sample.velocity_ned_mps[0] * unit[0] + sample.velocity_ned_mps[1] * unit[1]
-        tilt = math.nan
-        if att is not None:
-            fn, fe = specific_force_ne(att, G0)
-            f_along = fn * unit[0] + fe * unit[1]
-            tilt = math.atan2(f_along, G0) if math.isfinite(f_along) else math.nan
-            saturated = tilt >= st.wind_tilt_fraction * st.tilt_max_rad and t >= track.t_s + track.grace_s / 3.0
-        if self._held("wind", saturated and v_along < st.wind_min_speed_mps, t, st.wind_time_s):
-            reach = st.reach_mps
-            wind = reach - v_along
-            text = f"{wind:.1f} m/s" if math.isfinite(wind) else "beyond the airframe's reach"
-            return EnvelopeFault(
-                t, "wind", "land",
-                f"head wind about {text}: {v_along:+.1f} m/s towards B at full tilt ({math.degrees(tilt):.0f} deg); "
-                f"the airframe reaches {reach:.1f} m/s air speed",
-                {"speed_to_b_mps": round(v_along, 2), "tilt_deg": round(math.degrees(tilt), 1),
-                 "reach_mps": round(reach, 2), "wind_mps": round(wind, 2)},
-            )  # fmt: skip
-        return None
+        if att is None:
+            self._since.pop("wind", None)
+            self._full_tilt_lost = False
+            return None
+        fn, fe = specific_force_ne(att, G0)
+        f = math.hypot(fn, fe)
+        if not (math.isfinite(f) and f > 0.0):
+            self._since.pop("wind", None)
+            self._full_tilt_lost = False
+            return None
+        tilt = math.atan2(f, G0)
+        un, ue = fn / f, fe / f
+        vn, ve, _ = sample.velocity_ned_mps
+        v_thrust = vn * un + ve * ue  # the speed made good the way the thrust pushes
+        full = tilt >= st.wind_tilt_fraction * st.tilt_max_rad and v_thrust < st.wind_min_speed_mps
+        self._full_tilt_lost = full  # the speed check leaves this to the wind check
+        saturated = full and t >= track.t_s + track.grace_s / 3.0
+        if not self._held("wind", saturated, t, st.wind_time_s):
+            return None
+        reach = st.reach_mps
+        # Ground velocity = air velocity (the reach, the way the thrust pushes) + wind.
+        wn, we = vn - reach * un, ve - reach * ue
+        wind = math.hypot(wn, we)
+        text = f"{wind:.1f} m/s from {math.degrees(math.atan2(-we, -wn)) % 360.0:.0f} deg" if math.isfinite(wind) \
+            else "beyond the airframe's reach"
+        return EnvelopeFault(
+            t, "wind", "land",
+            f"wind about {text}: {v_thrust:+.1f} m/s the way full tilt ({math.degrees(tilt):.0f} deg) pushes; "
+            f"the airframe reaches {reach:.1f} m/s air speed",
+            {"speed_made_good_mps": round(v_thrust, 2), "tilt_deg": round(math.degrees(tilt), 1),
+             "reach_mps": round(reach, 2), "wind_mps": round(wind, 2)},
+        )  # fmt: skip
 
     def _speed(self, t: float, sample: Sample, sp: Setpoint | None) -> EnvelopeFault | None:
         st = self.settings
@@ -264,7 +277,8 @@ class EnvelopeSupervisor:
             speeds.popleft()
         top = max(v for _, v in speeds)
         speed = math.hypot(*sample.velocity_ned_mps[:2])
-        if self._held("overspeed", speed > top + st.overspeed_mps, t, st.overspeed_time_s):
+        over = speed > top + st.overspeed_mps and not self._full_tilt_lost  # pushed at full tilt: the wind's
+        if self._held("overspeed", over, t, st.overspeed_time_s):
             return EnvelopeFault(
                 t, "overspeed", "hold",
                 f"ground speed {speed:.1f} m/s, {speed - top:.1f} m/s above the commanded {top:.1f} m/s",
@@ -323,10 +337,3 @@ class EnvelopeSupervisor:
         self._since.pop("receding", None)
         return track
 
-
-def _unit_to_goal(mission: Any, sample: Sample) -> tuple[float, float]:
-    """Unit vector from the vehicle to B (the track's, within a metre of it)."""
-    goal = mission.goal_ned
-    dn, de = goal[0] - sample.position_ned_m[0], goal[1] - sample.position_ned_m[1]
-    d = math.hypot(dn, de)
-    return (dn / d, de / d) if d > 1.0 else tuple(mission.unit)
