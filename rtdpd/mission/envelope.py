@@ -258,7 +258,7 @@ class EnvelopeSupervisor:
         # Ground velocity = air velocity (the reach, the way the thrust pushes) + wind.
         wn, we = vn - reach * un, ve - reach * ue
         wind = math.hypot(wn, we)
-        text = f"{wind:.1f} m/s from {math.degrees(math.atan2(-we, -wn)) % 360.0:.0f} deg" if math.isfinite(wind) \
+        text = f"{wind:.1f} m/s from {round(math.degrees(math.atan2(-we, -wn))) % 360} deg" if math.isfinite(wind) \
             else "beyond the airframe's reach"
         return EnvelopeFault(
             t, "wind", "land",
