@@ -152,7 +152,6 @@ def simulate_transport(
     supervisor = EnvelopeSupervisor(EnvelopeSettings.from_config(cfg, planner.model, env.air_density_kgm3))
     ground = Ground(world or cfg)
     ending: Ending | None = None
-    fault_ne = (0.0, 0.0)
 
     for k in range(max_steps + 1):
         t = k * dt
@@ -193,8 +192,8 @@ def simulate_transport(
             if fault is not None:
                 if strict:
                     raise SimulationError(f"envelope at t = {t:.1f} s: {fault}")
-                ending = Ending(fault, t, veh.ned_position()[:2])
-                fault_ne = veh.ned_position()[:2]
+                n, e, _ = veh.ned_position()
+                ending = Ending(fault, t, (n, e))
             if mission.phase is Phase.FAILED:
                 raise SimulationError(
                     f"the transport stopped {mission.remaining_m:.1f} m before B at t = {t:.1f} s: "
@@ -260,7 +259,7 @@ def simulate_transport(
         arrived=arrived_t is not None,
         envelope=ending.fault if ending is not None else None,
         ended_s=end_t if ending is not None else None,
-        flown_after_fault_m=math.hypot(n - fault_ne[0], e - fault_ne[1]) if ending is not None else 0.0,
+        flown_after_fault_m=math.dist((n, e), ending.start_ne) if ending is not None else 0.0,
         ground_contact_s=ground.contact_t_s,
         ground_contact_mps=ground.contact_mps,
     )
