@@ -178,6 +178,7 @@ class VehicleFaults:
     position_step_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ... or steps by this ...
     position_step_every_s: float = 0.0  # ... this often (simulated s)
     estimator_flags: int | None = None  # ESTIMATOR_STATUS flags instead of a healthy EKF2's
+    max_thrust_fraction: float = 1.0  # each rotor gives at most this share of its full thrust (a sagging pack)
 
 
 @dataclass
@@ -539,6 +540,7 @@ class TestVehicle:
 
     def _physics_step(self, dt: float, steps: int) -> None:
         h = self._hex
+        h.cap_thrust(self.faults.max_thrust_fraction)
         if not self.armed:
             h.omega2 = [0.0] * h.rotor_count
             h._constants = None
