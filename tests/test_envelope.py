@@ -298,16 +298,23 @@ def test_sim_head_wind_beyond_reach_lands() -> None:
 
 
 def test_sim_flown_into_the_ground_lands() -> None:
-    """The field's "reported height drifts: flew into the ground at B, stayed 'final horizon' 80 s"."""
+    """The field's "reported height drifts: flew into the ground at B, stayed 'final horizon' 80 s".
+
+    The telemetry windows see the drift first (Hold before the ground); with them blind to it
+    (tolerances wide open) the envelope is the backstop: ground contact ends the leg in Land."""
     cfg = Config()
     drift = SimFaults(t_s=2.0, reported_up_drift_mps=0.4)
-    off = replace_in(replace_in(cfg, "envelope", enabled=False), "sim", timeout_s=80.0)
+    blind = replace_in(cfg, "telemetry", height_tolerance_m=100.0, height_growth_mps=10.0)
+    off = replace_in(replace_in(blind, "envelope", enabled=False), "sim", timeout_s=80.0)
     before = simulate_transport(off, 0.7, 250.0, faults=drift, strict=False)
     assert not before.arrived and before.ground_contact_s is not None
-    r = simulate_transport(cfg, 0.7, 250.0, faults=drift, strict=False)
+    r = simulate_transport(blind, 0.7, 250.0, faults=drift, strict=False)
     f = r.envelope
     assert f is not None and f.kind == "ground" and f.action == "land"
     assert f.t_s - r.ground_contact_s < 1.5  # type: ignore[operator]
+    seen = simulate_transport(cfg, 0.7, 250.0, faults=drift, strict=False)
+    assert seen.envelope is not None and seen.envelope.kind == "telemetry" and seen.envelope.action == "hold"
+    assert seen.ground_contact_s is None and seen.envelope.t_s < 2.0 + 10.0
 
 
 @pytest.mark.parametrize(

@@ -104,7 +104,7 @@ class EnvelopeFault:
     and a message a pilot can act on, naming the figure."""
 
     t_s: float
-    kind: str  # height, sink, climb, ground, overspeed, receding, progress, wind
+    kind: str  # height, sink, climb, ground, overspeed, receding, progress, wind (telemetry: the guard's, in the sim)
     action: str  # "hold" (brake, then Hold) or "land"
     message: str
     figures: dict[str, float] = field(default_factory=dict)

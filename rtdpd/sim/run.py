@@ -113,7 +113,9 @@ def simulate_transport(
     a fault raises ``SimulationError`` naming it, or with ``strict=False`` PX4's action (brake
     and Hold, or Land) is flown and the result says what happened (``envelope``, ``ended_s``);
     ``strict=False`` also returns a flight out of time instead of raising. ``faults`` injects
-    a thrust cap or a drifting reported height.
+    a thrust cap or a drifting reported height. A telemetry fault (no trusted position for
+    ``mission.stale_after_s``) ends the leg in Hold as the daemon's does (``envelope.kind``
+    "telemetry").
     """
     wall = time.perf_counter()
     vehicle_cfg = cfg
@@ -193,6 +195,8 @@ def simulate_transport(
             fault = None
             if mission.guard.last_good is sample:
                 fault = supervisor.update(mission, sample, out.setpoint, in_air=not ground.landed)
+            elif (why := mission.guard.fault(t)) is not None:  # as the daemon: no trusted position, Hold
+                fault = EnvelopeFault(t, "telemetry", "hold", f"telemetry: {why}")
             if fault is not None:
                 if strict:
                     raise SimulationError(f"envelope at t = {t:.1f} s: {fault}")
