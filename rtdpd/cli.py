@@ -22,7 +22,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
-from rtdpd import __version__
+from rtdpd import __version__, files
 from rtdpd.config import Config, bundled_airframes, config_source, load_config, replace_in
 from rtdpd.errors import ConfigError, DaemonRefused, PlanInfeasible, RtdpdError, UsageError
 
@@ -292,6 +292,9 @@ def _planner_config(args: argparse.Namespace) -> Config:
 def _run_plan(args: argparse.Namespace) -> int:
     from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
 
+    for flag, path in (("--plot", args.plot), ("--sweep-plot", args.sweep_plot)):
+        if path:  # refused before any work: a format that cannot be written, a directory, a device
+            setattr(args, flag[2:].replace("-", "_"), str(files.check_output(path, files.PLOT_FORMATS, flag)))
     cfg = _planner_config(args)
     lam = cfg.planner.default_lambda
     planner = Planner.from_config(cfg)
@@ -495,6 +498,9 @@ def _progress_printer(label: str) -> Callable[[float], None] | None:
 def _run_simulate(args: argparse.Namespace) -> int:
     from rtdpd.sim import GoalChange, simulate_transport
 
+    for flag, path, formats in (("--plot", args.plot, files.PLOT_FORMATS), ("--csv", args.csv, (".csv",))):
+        if path:  # refused before the flights are simulated
+            setattr(args, flag[2:], str(files.check_output(path, formats, flag)))
     cfg = _simulate_config(args)
     lams = [lam for group in (args.lams or [[cfg.planner.default_lambda]]) for lam in group]
     if not lams:
@@ -1019,6 +1025,7 @@ def _run_plot(args: argparse.Namespace) -> int:
     from rtdpd.io.flightlog import read_flight_log
     from rtdpd.plots import plot_flight_log
 
+    args.output = str(files.check_output(args.output, files.PLOT_FORMATS, "-o"))  # before any work
     ulog = None
     if args.ulog:
         from rtdpd.io.ulog import read_ulog
@@ -1150,8 +1157,11 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
 
 def _run_calibrate(args: argparse.Namespace) -> int:
     from rtdpd.calibration import fit_airframe, load_flight
-    from rtdpd.calibration.overlay import calibrated_config, overlay_text, write_overlay
+    from rtdpd.calibration.overlay import OVERLAY_FORMATS, calibrated_config, overlay_text, write_overlay
 
+    args.output = str(files.check_output(args.output, OVERLAY_FORMATS, "-o"))  # before any work
+    if args.plot:
+        args.plot = str(files.check_output(args.plot, files.PLOT_FORMATS, "--plot"))
     cfg = _load(args)
     unknown = set(args.no_payload) - set(args.flights)
     if unknown:

@@ -13,7 +13,6 @@ import ipaddress
 import math
 import os
 import reprlib
-import stat
 import types
 import typing
 from collections.abc import Hashable
@@ -28,8 +27,8 @@ from yaml.events import AliasEvent, ScalarEvent
 from yaml.nodes import MappingNode, Node, ScalarNode
 from yaml.resolver import BaseResolver, Resolver
 
-from rtdpd import airframes
-from rtdpd.errors import ConfigError
+from rtdpd import airframes, files
+from rtdpd.errors import ConfigError, FileRefused
 from rtdpd.physics.wind import HELLMAN_EXPONENTS
 
 # --------------------------------------------------------------------------- helpers
@@ -705,77 +704,21 @@ def _with_source(exc: ConfigError, source: str | None) -> ConfigError:
 # --------------------------------------------------------------------------- the file
 
 
-def _not_regular(mode: int) -> str | None:
-    """What a non-regular file is, in words (None for a regular file)."""
-    kinds = (
-        (stat.S_ISDIR, "a directory"),
-        (stat.S_ISFIFO, "a FIFO (named pipe)"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-    )
-    if stat.S_ISREG(mode):
-        return None
-    return next((name for test, name in kinds if test(mode)), "not a regular file")
-
-
-def _too_large(size: str) -> ConfigError:
-    return ConfigError(
-        "(file)", f"is {size}; a config file may be at most {MAX_FILE_BYTES} bytes ({MAX_FILE_BYTES // 1024} KiB)"
-    )
-
-
 def _read_bytes(path: Path) -> bytes:
-    """At most :data:`MAX_FILE_BYTES` of a regular file, without ever blocking.
-
-    ``stat`` first, so a FIFO (whose ``open`` waits for a writer), a device (``/dev/zero``
-    never ends) or a directory is refused by name; ``O_NONBLOCK`` and a second ``fstat``
-    on the descriptor cover a file swapped between the two calls.
-    """
+    """At most :data:`MAX_FILE_BYTES` of a regular file, without ever blocking (the shared
+    guards of :mod:`rtdpd.files`: a FIFO, a device or a directory is refused by name)."""
     try:
-        kind = _not_regular(os.stat(path).st_mode)
-        if kind is not None:
-            raise ConfigError("(file)", f"is {kind}, not a regular file")
-        flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
-        fd = os.open(path, flags)
-        try:
-            info = os.fstat(fd)
-            kind = _not_regular(info.st_mode)
-            if kind is not None:
-                raise ConfigError("(file)", f"is {kind}, not a regular file")
-            if info.st_size > MAX_FILE_BYTES:
-                raise _too_large(f"{info.st_size} bytes")
-            chunks: list[bytes] = []
-            total = 0
-            while total <= MAX_FILE_BYTES:  # st_size may lie (/proc, a file still growing)
-                chunk = os.read(fd, MAX_FILE_BYTES + 1 - total)
-                if not chunk:
-                    break
-                chunks.append(chunk)
-                total += len(chunk)
-            if total > MAX_FILE_BYTES:
-                raise _too_large(f"larger than {MAX_FILE_BYTES} bytes")
-            return b"".join(chunks)
-        finally:
-            os.close(fd)
-    except ConfigError:
-        raise
-    except OSError as exc:
-        raise ConfigError("(file)", f"cannot read: {exc.strerror or exc}") from None
-    except ValueError as exc:  # a path with a NUL byte
-        raise ConfigError("(file)", f"cannot read: {exc}") from None
+        return files.read_bytes(path, MAX_FILE_BYTES, "a config file")
+    except FileRefused as exc:
+        raise ConfigError(exc.where, exc.problem) from None
 
 
 def _decode(data: bytes) -> str:
     """Strict UTF-8, or an error naming the byte (a UTF-16 file says so)."""
-    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
-        raise ConfigError("(file)", "is UTF-16 (it starts with a UTF-16 byte-order mark); save it as UTF-8")
     try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        problem = f"not UTF-8: byte 0x{data[exc.start]:02x} at byte offset {exc.start}; save it as UTF-8"
-        raise ConfigError(f"line {line}", problem) from None
+        return files.decode(data, "")
+    except FileRefused as exc:
+        raise ConfigError(exc.where, exc.problem) from None
 
 
 # --------------------------------------------------------------------------- the YAML loader

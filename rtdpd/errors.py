@@ -6,6 +6,7 @@
     ├── InvalidArgument      a value passed to a function is outside its domain (also a ValueError)
     ├── ConfigError          a configuration value or file; ``path`` names the key (also a ValueError)
     ├── UsageError           a command-line flag
+    │   └── FileRefused      a file named by the user cannot be read or written; names it and why
     ├── PhysicsError         a physics routine got input outside its domain (also a ValueError)
     ├── PlanInfeasible       no velocity profile satisfies the airframe's limits
     ├── SimulationError      the closed-loop simulation did not arrive
@@ -59,6 +60,18 @@ class ConfigError(RtdpdError, ValueError):
 
 class UsageError(RtdpdError):
     """A command-line flag has a value the command cannot use."""
+
+
+class FileRefused(UsageError):
+    """A file the user named cannot be used: not a regular file, too large, a line too long,
+    not UTF-8, or an output whose format or place cannot be written. ``path`` is the file
+    (or the flag and its value), ``where`` a line (``line 3``) or ``(file)``."""
+
+    def __init__(self, path: object, where: str, problem: str) -> None:
+        self.path = str(path)
+        self.where = where
+        self.problem = problem
+        super().__init__(f"{path}: {problem}" if where == "(file)" else f"{path}: {where}: {problem}")
 
 
 class PhysicsError(RtdpdError, ValueError):

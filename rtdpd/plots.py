@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rtdpd import files
 from rtdpd.errors import PlotError
 
 if TYPE_CHECKING:
@@ -33,8 +34,12 @@ def _pyplot() -> Any:
 
 
 def _save(fig: Any, path: str | Path) -> None:
+    """The figure written whole to ``path`` (a temporary file beside it, renamed), or a
+    :class:`PlotError`; the path is checked first (:func:`rtdpd.files.check_output`)."""
     try:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        real = files.check_output(path, files.PLOT_FORMATS, "plot")
+        fmt = real.suffix[1:].lower()
+        files.write_atomically(real, lambda fh: fig.savefig(fh, format=fmt, dpi=120, bbox_inches="tight"))
     except OSError as exc:
         raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from None
     finally:

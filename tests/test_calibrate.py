@@ -19,7 +19,7 @@ from rtdpd.calibration.fit import COEFFICIENT, EXPONENT, FRONTAL, LINEAR, TOP
 from rtdpd.calibration.samples import centred_slope
 from rtdpd.cli import main
 from rtdpd.config import Config, config_from_dict, load_config
-from rtdpd.errors import CalibrationError
+from rtdpd.errors import CalibrationError, FileRefused
 from rtdpd.io.flightlog import COLUMNS
 from rtdpd.planner import environment_from_config, reduced_model
 
@@ -210,7 +210,7 @@ def test_hover_only_flights_cannot_tell_drag_apart(tmp_path: Path) -> None:
 def test_not_a_flight_log(tmp_path: Path) -> None:
     log = tmp_path / "other.csv"
     log.write_text("a,b\n1,2\n")
-    with pytest.raises(CalibrationError, match=r"other\.csv"):
+    with pytest.raises(FileRefused, match=r"other\.csv: line 1: not an rtdpd flight log"):
         load_flight(log, Config())
 
 

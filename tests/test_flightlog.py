@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from rtdpd.errors import FileRefused
 from rtdpd.io.flightlog import COLUMNS, FlightLog, FlightLogError, new_log_name, read_flight_log
 
 
@@ -88,7 +89,7 @@ def test_flight_log_survives_a_torn_last_line(tmp_path: Path) -> None:
     cols = read_flight_log(path)
     assert cols["t_s"] == [1.0]
     (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
-    with pytest.raises(FlightLogError, match="not an rtdpd flight log"):
+    with pytest.raises(FileRefused, match="not an rtdpd flight log"):
         read_flight_log(tmp_path / "bad.csv")
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from rtdpd.cli import main
 from rtdpd.config import Config
-from rtdpd.errors import FlightLogError, PlotError
+from rtdpd.errors import FileRefused, PlotError
 from rtdpd.io.flightlog import COLUMNS, AutopilotClock, FlightLog, read_flight_log, utc_iso
 from rtdpd.mission import Sample
 from rtdpd.planner import Planner, environment_from_config
@@ -169,7 +169,7 @@ def test_plot_overlays_px4s_ulog_lined_up_on_the_autopilot_clock(tmp_path: Path)
     assert {"PX4 battery (px4.ulg)", "PX4 (px4.ulg)"} <= legend_labels(fig)
     speed = next(ln for ln in fig.axes[1].lines if ln.get_label() == "PX4 (px4.ulg)")
     assert speed.get_xdata()[0] == pytest.approx(3.0)  # boot 103 s is mission time 3 s
-    with pytest.raises(FlightLogError, match="not a readable ULog"):
+    with pytest.raises(FileRefused, match="not a readable ULog"):
         read_ulog(flight)
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from rtdpd import files
 from rtdpd.calibration.fit import FitResult
 from rtdpd.config import Config, airframe_overlay, config_from_dict
 from rtdpd.errors import CalibrationError
@@ -70,8 +71,15 @@ def overlay_text(
     return "\n".join(lines) + "\n" + body
 
 
+#: An airframe overlay is YAML: its file names end so (``--airframe`` reads it as YAML).
+OVERLAY_FORMATS = (".yaml", ".yml")
+
+
 def write_overlay(path: str | Path, text: str) -> None:
+    """The overlay written whole (a temporary file beside it, renamed) after the path is
+    checked (:func:`rtdpd.files.check_output`)."""
+    real = files.check_output(path, OVERLAY_FORMATS, "overlay")
     try:
-        Path(path).write_text(text, encoding="utf-8")
+        files.write_atomically(real, lambda fh: fh.write(text.encode("utf-8")))
     except OSError as exc:
         raise CalibrationError(f"cannot write {path}: {exc.strerror or exc}") from None

@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rtdpd import files
 from rtdpd.config import Config
-from rtdpd.errors import CalibrationError, RtdpdError
+from rtdpd.errors import CalibrationError, FileRefused, RtdpdError
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.planner import environment_from_config
 
@@ -99,10 +100,16 @@ def centred_slope(t: NDArray[np.float64], v: NDArray[np.float64], half_window_s:
     return out
 
 
+#: The largest summary read beside a flight log (a summary is a few KB).
+MAX_SUMMARY_BYTES = 1024 * 1024
+
+
 def _summary_next_to(path: Path) -> dict[str, Any] | None:
+    """The summary beside a log, or None when there is none or it cannot be used (not a
+    regular file, too large, not UTF-8 JSON, nested too deep): the phases then tell."""
     try:
-        data = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        data = json.loads(files.decode(files.read_bytes(path.with_suffix(".json"), MAX_SUMMARY_BYTES), path))
+    except (RtdpdError, ValueError, RecursionError):
         return None
     return data if isinstance(data, dict) else None
 
@@ -119,6 +126,8 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     name = str(path)
     try:
         log = read_flight_log(p)
+    except FileRefused:
+        raise  # not a flight log at all: the CLI's usage error (exit 2), naming the file
     except RtdpdError as exc:
         raise CalibrationError(str(exc)) from None
     phase = np.array([v if isinstance(v, str) else "" for v in log["phase"]], dtype=object)

@@ -26,13 +26,15 @@ import json
 import math
 import os
 import queue
+import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from rtdpd.errors import FlightLogError
+from rtdpd import files
+from rtdpd.errors import FileRefused, FlightLogError
 
 COLUMNS: tuple[str, ...] = (
     "t_s",
@@ -411,33 +413,61 @@ def new_log_name(prefix: str = "flight") -> str:
     return time.strftime(f"{prefix}-%Y%m%d-%H%M%S", time.gmtime()) + f"-{os.getpid()}-{n}"
 
 
+#: The largest flight log read back (``plot``, ``calibrate``): a row is about 250 bytes, so
+#: 10 Hz for five hours; a larger file is refused before it is read.
+MAX_LOG_BYTES = 48 * 1024 * 1024
+#: The longest line of a flight log read back; a row is a few hundred bytes.
+MAX_LINE_BYTES = 16 * 1024
+_WHAT = "an rtdpd flight log"
+
+
+def _header(path: str | Path, first: list[str] | None) -> list[str]:
+    if first and first[0].startswith("\ufeff"):  # saved by a spreadsheet: a UTF-8 byte-order mark
+        first = [first[0][1:], *first[1:]]
+    if not first or tuple(first[: len(COLUMNS)]) != COLUMNS[: len(first)]:
+        raise FileRefused(path, "line 1", f"not {_WHAT} (its header is not {COLUMNS[0]},{COLUMNS[1]},...)")
+    if len(set(first)) != len(first):
+        twice = next(h for h in first if first.count(h) > 1)
+        raise FileRefused(path, "line 1", f"column {twice[:40]!r} appears twice in the header")
+    return first
+
+
+def _cell_value(h: str, v: str) -> Any:
+    if v == "":
+        return None
+    if h in _TEXT_COLUMNS:
+        return sys.intern(v) if len(v) < 64 else v  # phases and events repeat: one string each
+    try:
+        return float(v)
+    except ValueError:
+        return v if len(v) < 64 else v[:64]
+
+
 def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
     """A flight CSV as columns (floats where numeric, None where empty); a half-written last
     line (a crash) is skipped. Columns an older log lacks are all None (``utc``, ...); the
-    ``utc`` column stays text."""
+    ``utc`` column stays text. The file is read as it is parsed, through the shared guards of
+    :mod:`rtdpd.files` (regular files only, at most :data:`MAX_LOG_BYTES`, lines of at most
+    :data:`MAX_LINE_BYTES`, strict UTF-8): :class:`~rtdpd.errors.FileRefused` names the file
+    and the line otherwise, and an unreadable file is a :class:`FlightLogError`."""
+    lines = files.read_lines(path, MAX_LOG_BYTES, MAX_LINE_BYTES, _WHAT)
+    reader = csv.reader(lines)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise FlightLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    if not rows or tuple(rows[0][: len(COLUMNS)]) != COLUMNS[: len(rows[0])]:
-        raise FlightLogError(f"{path} is not an rtdpd flight log (unexpected header)")
-    header = rows[0]
-    out: dict[str, list[Any]] = {h: [] for h in header}
-    for line_no, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            if line_no == len(rows):
-                break  # torn last line
-            raise FlightLogError(f"{path}: line {line_no} has {len(row)} fields, expected {len(header)}")
-        for h, v in zip(header, row, strict=True):
-            if v == "":
-                out[h].append(None)
+        header = _header(path, next(reader, None))
+        out: dict[str, list[Any]] = {h: [] for h in header}
+        columns = [out[h] for h in header]
+        torn: int | None = None  # a line with the wrong field count: fine only as the last
+        for row in reader:
+            if torn is not None:
+                raise FileRefused(path, f"line {torn}", f"has the wrong number of fields, expected {len(header)}")
+            if len(row) != len(header):
+                torn = reader.line_num
                 continue
-            try:
-                out[h].append(v if h in _TEXT_COLUMNS else float(v))
-            except ValueError:
-                out[h].append(v)
-    n = len(out[header[0]]) if header else 0
+            for h, col, v in zip(header, columns, row, strict=True):
+                col.append(_cell_value(h, v))
+    except csv.Error as exc:
+        raise FileRefused(path, f"line {reader.line_num}", f"not CSV: {exc}") from None
+    n = len(columns[0])
     for c in COLUMNS:
         out.setdefault(c, [None] * n)
     return out

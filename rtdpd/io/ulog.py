@@ -8,12 +8,21 @@ a flight log without it lines up by its ``utc`` column when the ULog has GPS tim
 
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from rtdpd.errors import FlightLogError
+from rtdpd import files
+from rtdpd.errors import FileRefused, FlightLogError
+
+#: The largest ULog read: PX4's default logging profile writes a few hundred KB per minute, so
+#: hours of flight; a larger file is refused before it is read.
+MAX_ULOG_BYTES = 256 * 1024 * 1024
+_TOPICS = ("battery_status", "vehicle_local_position", "vehicle_gps_position")
 
 
 @dataclass(frozen=True)
@@ -36,12 +45,26 @@ def read_ulog(path: str | Path) -> UlogOverlay:
         from pyulog import ULog
     except ImportError:
         raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from None
+    fh = files.open_regular(path, MAX_ULOG_BYTES, "a ULog")
     try:
-        ulog = ULog(str(path), ["battery_status", "vehicle_local_position", "vehicle_gps_position"])
+        with fh, contextlib.redirect_stdout(io.StringIO()):  # pyulog prints its warnings
+            ulog = ULog(fh, list(_TOPICS))
     except OSError as exc:
-        raise FlightLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except Exception as exc:  # pyulog raises plain exceptions on a file that is not a ULog
-        raise FlightLogError(f"{path} is not a readable ULog: {exc}") from None
+        raise FileRefused(path, "(file)", f"cannot read: {exc.strerror or exc}") from None
+    except Exception as exc:  # pyulog raises plain exceptions (and numpy's) on a file that is not a ULog
+        raise FileRefused(path, "(file)", f"not a readable ULog: {_first_line(exc)}") from None
+    try:
+        return _overlay(path, ulog)
+    except (ValueError, TypeError, KeyError, IndexError) as exc:  # fields of the wrong shape or type
+        raise FileRefused(path, "(file)", f"not a usable ULog: {_first_line(exc)}") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return (text[0] if text else type(exc).__name__)[:200]
+
+
+def _overlay(path: str | Path, ulog: Any) -> UlogOverlay:
     topics = {d.name: d.data for d in ulog.data_list if d.multi_id == 0}
     empty = np.array([], dtype=float)
     power_t, power = empty, empty
@@ -66,5 +89,5 @@ def read_ulog(path: str | Path) -> UlogOverlay:
         if ok.any():
             utc_minus_boot = float(np.median(utc[ok] - np.asarray(gps["timestamp"], dtype=float)[ok])) * 1e-6
     if not power_t.size and not speed_t.size:
-        raise FlightLogError(f"{path} has neither battery_status nor vehicle_local_position to overlay")
+        raise FileRefused(path, "(file)", "has neither battery_status nor vehicle_local_position to overlay")
     return UlogOverlay(power_t, power, speed_t, speed, Path(path).name, utc_minus_boot)
