@@ -205,7 +205,7 @@ def plot_flight_log(
 
     t = col("t_s")
     if t.size == 0:
-        raise PlotError("the flight log has no rows")
+        raise PlotError(f"{source or 'the flight log'}: the flight log has no rows")
     north, east = col("north_m"), col("east_m")
     phases = [p if isinstance(p, str) else "" for p in log.get("phase", [""] * t.size)]
     lam = col("lambda")

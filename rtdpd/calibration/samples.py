@@ -181,7 +181,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     # Acceleration from the whole logged speed trace (take-off rows included), time-ordered.
     order = np.flatnonzero(finite_v)
     order = order[np.argsort(t[order], kind="stable")]
-    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))
+    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))[: order.size]  # no row with a time: none kept
     order = order[keep_t]
     speed = np.hypot(vn, ve)
     accel = np.full(rows, math.nan)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,10 +46,12 @@ def read_ulog(path: str | Path) -> UlogOverlay:
         from pyulog import ULog
     except ImportError:
         raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from None
-    fh = files.open_regular(path, MAX_ULOG_BYTES, "a ULog")
+    fh = _Budget(files.open_regular(path, MAX_ULOG_BYTES, "a ULog"))
     try:
         with fh, contextlib.redirect_stdout(io.StringIO()):  # pyulog prints its warnings
             ulog = ULog(fh, list(_TOPICS))
+    except _Exhausted as exc:
+        raise FileRefused(path, "(file)", f"not a readable ULog: {exc}") from None
     except OSError as exc:
         raise FileRefused(path, "(file)", f"cannot read: {exc.strerror or exc}") from None
     except Exception as exc:  # pyulog raises plain exceptions (and numpy's) on a file that is not a ULog
@@ -57,6 +60,40 @@ def read_ulog(path: str | Path) -> UlogOverlay:
         return _overlay(path, ulog)
     except (ValueError, TypeError, KeyError, IndexError) as exc:  # fields of the wrong shape or type
         raise FileRefused(path, "(file)", f"not a usable ULog: {_first_line(exc)}") from None
+
+
+class _Exhausted(Exception):
+    pass
+
+
+class _Budget:
+    """The ULog file as pyulog reads it, with a budget: on a corrupt file its search for the
+    next sync marker can seek back and read the same bytes over and over. Reading more than
+    four times the file, or in more reads than messages of 16 bytes would need (a file of
+    empty messages), ends the parse, so the time is bounded by the file's size."""
+
+    def __init__(self, fh: Any) -> None:
+        self._fh = fh
+        size = os.fstat(fh.fileno()).st_size
+        self._bytes_left = 4 * size + 1_000_000
+        self._calls_left = size // 8 + 10_000  # two reads a message; PX4's average far above 16 bytes
+
+    def read(self, n: int = -1) -> bytes:
+        self._calls_left -= 1
+        data = self._fh.read(n)
+        self._bytes_left -= len(data)
+        if self._bytes_left < 0 or self._calls_left < 0:
+            raise _Exhausted("corrupt: its messages cannot be read in one pass (empty or repeating)")
+        return data
+
+    def __getattr__(self, name: str) -> Any:  # seek, tell, close, ...
+        return getattr(self._fh, name)
+
+    def __enter__(self) -> _Budget:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._fh.close()
 
 
 def _first_line(exc: BaseException) -> str:
