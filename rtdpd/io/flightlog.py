@@ -26,6 +26,7 @@ import json
 import math
 import os
 import queue
+import stat
 import sys
 import threading
 import time
@@ -169,7 +170,8 @@ class FlightLog:
         self.dir = Path(directory)
         self._on_error = on_error
         self._retry_after_s = retry_after_s
-        self._fh, self.name = self._create(name, opener or open)
+        self._opener = opener or open
+        self._fh, self.name = self._create(name, self._opener)
         self.path = self.dir / f"{self.name}.csv"
         self.summary_path = self.dir / f"{self.name}.json"
         self.rows = 0
@@ -188,6 +190,9 @@ class FlightLog:
         self._retry_at = 0.0
         self._closing = False
         self._abandoned = False  # close() gave up on a stuck writer and counted its rows lost
+        self.removed_at_s: float | None = None  # the row time (t_s) the removal was noticed at
+        self._gone = False  # the file (or its directory) is gone and could not be put back yet
+        self._place_retry_at = 0.0
         self._queue: queue.Queue[Any] = queue.Queue(self.MAX_QUEUED_ROWS + 2)
         self._queue.put_nowait(_HEADER)
         self._thread = threading.Thread(target=self._drain, name=f"flightlog-{self.name}", daemon=True)
@@ -230,6 +235,7 @@ class FlightLog:
                 if item is _HEADER:
                     self._append(b"", is_row=False)
                 else:
+                    self._check_place(item[0])
                     self._append(self._encode([_cell(v) for v in item]), is_row=True)
             except Exception as exc:  # a row that cannot be formatted must not kill the writer
                 self._lost(item is not _HEADER)
@@ -296,6 +302,76 @@ class FlightLog:
         if new_episode:
             self._report(f"{text}{hint}; rows are dropped and counted until it can write again ({lost} lost so far)")
 
+    # ------------------------------------------------------------------ a removed file
+
+    def _check_place(self, t_s: Any = None) -> None:
+        """Before each row: is the file still where it was made? A removed file (or directory)
+        takes writes without an error, and its rows would vanish at close; so it is noticed at
+        the next row (at the log's rate: within a second of flight time), the directory made
+        again and the rows so far copied back from the still-open descriptor, and reported."""
+        try:
+            info = os.fstat(self._fh.fileno())
+        except (AttributeError, OSError, ValueError):
+            return  # a test's file object, or closed
+        if not stat.S_ISREG(info.st_mode):
+            return  # a device or pipe given by a test: nothing to lose
+        try:
+            here = os.stat(self.path)
+            moved = info.st_nlink == 0 or (here.st_ino, here.st_dev) != (info.st_ino, info.st_dev)
+        except OSError:
+            moved = True
+        if not moved:
+            return
+        if self._gone and time.monotonic() < self._place_retry_at:
+            return
+        first = not self._gone
+        if first:
+            self.removed_at_s = t_s if isinstance(t_s, (int, float)) else None
+        try:
+            restored = self._put_back()
+        except OSError as exc:
+            self._gone, self._place_retry_at = True, time.monotonic() + self._retry_after_s
+            text = (
+                f"the flight log {self.path} was removed{_at(self.removed_at_s)} and cannot be made again: "
+                f"{exc.strerror or exc}; rows go on into the removed file and are lost at close unless "
+                f"{self.dir} comes back"
+            )
+            with self._lock:
+                self.error = text
+            if first:
+                self._report(text)
+            return
+        self._gone = False
+        text = (
+            f"the flight log {self.path} was removed{_at(self.removed_at_s)}; made {self.dir} again and "
+            f"{'copied the ' + str(restored) + ' rows so far back' if restored is not None else 'started it afresh'}"
+        )
+        with self._lock:
+            self.error = text
+        self._report(text)
+
+    def _put_back(self) -> int | None:
+        """The directory and the file made again, the old contents copied from the open
+        descriptor; the rows restored (None when they could not be read back: counted lost)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        old = self._fh
+        new = self._opener(self.path, "xb", buffering=0)
+        restored: int | None = self.rows_written
+        try:
+            with open(f"/proc/self/fd/{old.fileno()}", "rb") as src:  # a removed file is still readable here
+                while chunk := src.read(1 << 20):
+                    new.write(chunk)
+        except OSError:
+            restored = None
+            self._good, self._header_done, self._torn = 0, False, False
+            with self._lock:
+                self.rows_lost += self.rows_written
+                self.rows_written = 0
+        self._fh = new
+        with contextlib.suppress(OSError, ValueError):
+            old.close()
+        return restored
+
     def _report(self, message: str) -> None:
         if self._on_error is not None:
             with contextlib.suppress(Exception):  # the callback's trouble must not stop the log
@@ -344,6 +420,16 @@ class FlightLog:
         self.summary_error = self._write_summary(summary)
         return self.summary_error is None
 
+    def figures(self) -> dict[str, Any]:
+        """Rows written and lost, the latest trouble and where the log is: for the journal and
+        status, which must say it even when the summary cannot be written."""
+        with self._lock:
+            out: dict[str, Any] = {"log_rows_written": self.rows_written, "log_rows_lost": self.rows_lost}
+            if self.error is not None:
+                out["log_error"] = self.error
+        out["log_path"] = str(self.path)
+        return out
+
     def _finish(self, timeout_s: float) -> None:
         if self._closing:
             return
@@ -364,6 +450,12 @@ class FlightLog:
             except queue.Empty:
                 break
             self._lost(item is not _HEADER and item is not _STOP)
+        self._place_retry_at = 0.0
+        self._check_place()  # removed after the last row: put back before the summary goes beside it
+        if self._gone:  # still gone: what it holds vanishes with the descriptor
+            with self._lock:
+                self.rows_lost += self.rows_written
+                self.rows_written = 0
         with contextlib.suppress(OSError, ValueError, AttributeError):  # a test's file object, a device
             self._fh.flush()
             os.fsync(self._fh.fileno())
@@ -399,6 +491,10 @@ class FlightLog:
             finally:
                 os.close(fd)
         return None
+
+
+def _at(t_s: float | None) -> str:
+    return f" (noticed at t {t_s:.1f} s)" if t_s is not None and math.isfinite(t_s) else ""
 
 
 _sequence = itertools.count(1)

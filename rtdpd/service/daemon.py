@@ -496,6 +496,8 @@ class Daemon:
             "log_error": self.log_error,
             "gripper_error": self.gripper_error,
         }
+        if run is not None and run.log is not None:  # the open log's rows lost, live
+            out["log_rows_lost"] = run.log.rows_lost
         good = m.guard.last_good if m is not None else s
         if good is not None:
             out["position_ned_m"] = [round(v, 3) for v in good.position_ned_m]
@@ -629,8 +631,7 @@ class Daemon:
         log, run.log = run.log, None
         if log is not None:
             ok = await asyncio.to_thread(log.close, summary)
-            if ok is False:
-                self.log("flightlog.summary_failed", level="error", path=str(log.summary_path))
+            self._log_closed(log, run, ok)
 
     async def _log_landing(self, run: MissionRun, summary: dict[str, Any]) -> None:
         """Rows of phase ``landing`` until PX4 says landed or disarmed (at most 60 s plus 1 s per
@@ -654,8 +655,7 @@ class Daemon:
                 if run.landed_s is not None:
                     summary = {**summary, "landed_s": round(run.landed_s - run.accepted_s, 3)}
                 ok = await asyncio.to_thread(log.close, summary)
-                if ok is False:
-                    self.log("flightlog.summary_failed", level="error", path=str(log.summary_path))
+                self._log_closed(log, run, ok)
 
     # ------------------------------------------------------------------ the flight
 
@@ -671,6 +671,19 @@ class Daemon:
             self.log("flightlog.unavailable", level="error", error=str(exc))
             return
         self.last_log_path = run.log.path
+
+    def _log_closed(self, log: FlightLog, run: MissionRun, ok: bool) -> None:
+        """The log's own figures in the last summary (status) and, when rows were lost or the
+        summary file could not be written, in the journal: never only in a file that is not there."""
+        figures = log.figures()
+        if self.last_summary is not None and self.last_summary is run.summary:
+            self.last_summary = run.summary = {**run.summary, **figures}
+        if not ok:
+            self.log_error = log.summary_error or self.log_error
+            self.log("flightlog.summary_failed", level="error", path=str(log.summary_path), reason=log.summary_error,
+                     **figures)  # fmt: skip
+        elif figures["log_rows_lost"]:
+            self.log("flightlog.rows_lost", level="warning", **figures)
 
     def _log_failed_threadsafe(self, message: str) -> None:
         loop = self._loop
