@@ -195,7 +195,7 @@ def check_output(path: str | Path, formats: Iterable[str], flag: str) -> Path:
     return real
 
 
-def write_atomically(path: str | Path, write: Callable[[IO[bytes]], None]) -> None:
+def write_atomically(path: str | Path, write: Callable[[IO[bytes]], object]) -> None:
     """Call ``write(fh)`` on a temporary file beside ``path`` (same suffix), fsync it and
     rename it onto ``path``: the file is whole or untouched. An ``OSError`` (disk full, ...)
     is raised after the temporary file is removed."""

@@ -26,16 +26,13 @@ import json
 import math
 import os
 import queue
-import stat
-import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from rtdpd import files
-from rtdpd.errors import FileRefused, FlightLogError
+from rtdpd.errors import FlightLogError
 
 COLUMNS: tuple[str, ...] = (
     "t_s",
@@ -302,75 +299,8 @@ class FlightLog:
         if new_episode:
             self._report(f"{text}{hint}; rows are dropped and counted until it can write again ({lost} lost so far)")
 
-    # ------------------------------------------------------------------ a removed file
-
     def _check_place(self, t_s: Any = None) -> None:
-        """Before each row: is the file still where it was made? A removed file (or directory)
-        takes writes without an error, and its rows would vanish at close; so it is noticed at
-        the next row (at the log's rate: within a second of flight time), the directory made
-        again and the rows so far copied back from the still-open descriptor, and reported."""
-        try:
-            info = os.fstat(self._fh.fileno())
-        except (AttributeError, OSError, ValueError):
-            return  # a test's file object, or closed
-        if not stat.S_ISREG(info.st_mode):
-            return  # a device or pipe given by a test: nothing to lose
-        try:
-            here = os.stat(self.path)
-            moved = info.st_nlink == 0 or (here.st_ino, here.st_dev) != (info.st_ino, info.st_dev)
-        except OSError:
-            moved = True
-        if not moved:
-            return
-        if self._gone and time.monotonic() < self._place_retry_at:
-            return
-        first = not self._gone
-        if first:
-            self.removed_at_s = t_s if isinstance(t_s, (int, float)) else None
-        try:
-            restored = self._put_back()
-        except OSError as exc:
-            self._gone, self._place_retry_at = True, time.monotonic() + self._retry_after_s
-            text = (
-                f"the flight log {self.path} was removed{_at(self.removed_at_s)} and cannot be made again: "
-                f"{exc.strerror or exc}; rows go on into the removed file and are lost at close unless "
-                f"{self.dir} comes back"
-            )
-            with self._lock:
-                self.error = text
-            if first:
-                self._report(text)
-            return
-        self._gone = False
-        text = (
-            f"the flight log {self.path} was removed{_at(self.removed_at_s)}; made {self.dir} again and "
-            f"{'copied the ' + str(restored) + ' rows so far back' if restored is not None else 'started it afresh'}"
-        )
-        with self._lock:
-            self.error = text
-        self._report(text)
-
-    def _put_back(self) -> int | None:
-        """The directory and the file made again, the old contents copied from the open
-        descriptor; the rows restored (None when they could not be read back: counted lost)."""
-        self.dir.mkdir(parents=True, exist_ok=True)
-        old = self._fh
-        new = self._opener(self.path, "xb", buffering=0)
-        restored: int | None = self.rows_written
-        try:
-            with open(f"/proc/self/fd/{old.fileno()}", "rb") as src:  # a removed file is still readable here
-                while chunk := src.read(1 << 20):
-                    new.write(chunk)
-        except OSError:
-            restored = None
-            self._good, self._header_done, self._torn = 0, False, False
-            with self._lock:
-                self.rows_lost += self.rows_written
-                self.rows_written = 0
-        self._fh = new
-        with contextlib.suppress(OSError, ValueError):
-            old.close()
-        return restored
+        check_place(self, t_s)  # rtdpd/io/flightlog_place.py: a removed file or directory
 
     def _report(self, message: str) -> None:
         if self._on_error is not None:
@@ -493,10 +423,6 @@ class FlightLog:
         return None
 
 
-def _at(t_s: float | None) -> str:
-    return f" (noticed at t {t_s:.1f} s)" if t_s is not None and math.isfinite(t_s) else ""
-
-
 _sequence = itertools.count(1)
 _sequence_lock = threading.Lock()
 
@@ -509,64 +435,6 @@ def new_log_name(prefix: str = "flight") -> str:
     return time.strftime(f"{prefix}-%Y%m%d-%H%M%S", time.gmtime()) + f"-{os.getpid()}-{n}"
 
 
-#: The largest flight log read back (``plot``, ``calibrate``): a row is about 250 bytes, so
-#: 10 Hz for five hours; a larger file is refused before it is read.
-MAX_LOG_BYTES = 48 * 1024 * 1024
-#: The longest line of a flight log read back; a row is a few hundred bytes.
-MAX_LINE_BYTES = 16 * 1024
-_WHAT = "an rtdpd flight log"
-
-
-def _header(path: str | Path, first: list[str] | None) -> list[str]:
-    if first and first[0].startswith("\ufeff"):  # saved by a spreadsheet: a UTF-8 byte-order mark
-        first = [first[0][1:], *first[1:]]
-    if not first or tuple(first[: len(COLUMNS)]) != COLUMNS[: len(first)]:
-        raise FileRefused(path, "line 1", f"not {_WHAT} (its header is not {COLUMNS[0]},{COLUMNS[1]},...)")
-    if len(set(first)) != len(first):
-        twice = next(h for h in first if first.count(h) > 1)
-        raise FileRefused(path, "line 1", f"column {twice[:40]!r} appears twice in the header")
-    return first
-
-
-def _cell_value(h: str, v: str) -> Any:
-    if v == "":
-        return None
-    if h in _TEXT_COLUMNS:
-        return sys.intern(v) if len(v) < 64 else v  # phases and events repeat: one string each
-    try:
-        return float(v)
-    except ValueError:
-        return v if len(v) < 64 else v[:64]
-
-
-def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
-    """A flight CSV as columns (floats where numeric, None where empty); a half-written last
-    line (a crash) is skipped. Columns an older log lacks are all None (``utc``, ...); the
-    ``utc`` column stays text. The file is read as it is parsed, through the shared guards of
-    :mod:`rtdpd.files` (regular files only, at most :data:`MAX_LOG_BYTES`, lines of at most
-    :data:`MAX_LINE_BYTES`, strict UTF-8): :class:`~rtdpd.errors.FileRefused` names the file
-    and the line otherwise, and an unreadable file is a :class:`FlightLogError`."""
-    lines = files.read_lines(path, MAX_LOG_BYTES, MAX_LINE_BYTES, _WHAT)
-    reader = csv.reader(lines)
-    try:
-        header = _header(path, next(reader, None))
-        out: dict[str, list[Any]] = {h: [] for h in header}
-        columns = [out[h] for h in header]
-        torn: int | None = None  # a line with the wrong field count: fine only as the last
-        for row in reader:
-            if torn is not None:
-                raise FileRefused(path, f"line {torn}", f"has the wrong number of fields, expected {len(header)}")
-            if len(row) != len(header):
-                torn = reader.line_num
-                continue
-            for h, col, v in zip(header, columns, row, strict=True):
-                col.append(_cell_value(h, v))
-    except csv.Error as exc:
-        raise FileRefused(path, f"line {reader.line_num}", f"not CSV: {exc}") from None
-    n = len(columns[0])
-    for c in COLUMNS:
-        out.setdefault(c, [None] * n)
-    return out
-
-
-_TEXT_COLUMNS = frozenset({"phase", "event", "utc", "leg"})
+# The reader and the removed-file check live in modules of their own (re-exported, used above).
+from rtdpd.io.flightlog_place import check_place  # noqa: E402
+from rtdpd.io.flightlog_read import MAX_LINE_BYTES, MAX_LOG_BYTES, read_flight_log  # noqa: E402, F401
