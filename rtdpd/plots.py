@@ -144,6 +144,23 @@ _LAMBDA_RE = re.compile(r"(?:lambda changed to|λ) ([0-9.eE+-]+)")
 _Mark = tuple[float, str, str, tuple[float, float] | None]  # time, kind, label, new goal (N, E of A)
 
 
+#: Goal and λ changes marked at most (a real flight has a handful; a hostile log thousands).
+MAX_MARKS = 40
+#: Rows a flight plot draws at most (hours of the daemon's 10 Hz log); more are thinned.
+MAX_PLOT_ROWS = 20_000
+
+
+def _thinned(log: dict[str, list[Any]], max_rows: int) -> dict[str, list[Any]]:
+    """Every k-th row, and every row with an event or a new phase, of a log longer than ``max_rows``."""
+    n = max((len(v) for v in log.values()), default=0)
+    if n <= max_rows:
+        return log
+    step = -(-n // max_rows)
+    events, phases = log.get("event") or [None] * n, log.get("phase") or [None] * n
+    keep = [i for i in range(n) if i % step == 0 or events[i] is not None or (i and phases[i] != phases[i - 1])]
+    return {k: [v[i] for i in keep] if len(v) == n else v for k, v in log.items()}
+
+
 def _marks(log: dict[str, list[Any]], t: np.ndarray) -> tuple[list[_Mark], tuple[float, float] | None]:
     """Goal and λ changes, and the first goal (north, east of A) from the acceptance event,
     all from the event column."""
@@ -162,7 +179,7 @@ def _marks(log: dict[str, list[Any]], t: np.ndarray) -> tuple[list[_Mark], tuple
         elif ev.startswith("lambda changed"):
             lam = _LAMBDA_RE.search(ev)
             marks.append((float(t[i]), "lambda", f"λ → {lam.group(1)}" if lam else "λ changed", None))
-    return marks, first_goal
+    return marks[:MAX_MARKS], first_goal
 
 
 def _along_track(north: np.ndarray, east: np.ndarray, a: np.ndarray, goals: list[tuple[int, np.ndarray]]) -> np.ndarray:
@@ -197,8 +214,11 @@ def plot_flight_log(
     progress with the replans by sweep kind. Goal and λ changes are marked on the time panels;
     legend entries exist only for what is drawn, and a note says when the current is unknown.
     ``source`` (the log's file) goes in small print; ``ulog`` overlays PX4's own battery power
-    and speed. Returns the (closed) Figure, whose artists tests may inspect."""
+    and speed. Returns the (closed) Figure, whose artists tests may inspect. A log of more
+    than :data:`MAX_PLOT_ROWS` rows is thinned (every event row kept) so that time and memory
+    stay bounded."""
     plt = _pyplot()
+    log = _thinned(log, MAX_PLOT_ROWS)
 
     def col(name: str) -> np.ndarray:
         return np.array([np.nan if v is None or isinstance(v, str) else v for v in log.get(name, [])], dtype=float)
@@ -299,12 +319,13 @@ def plot_flight_log(
         s = np.hypot(north - north[ok[0]], east - east[ok[0]]) if ok.size else np.full(t.shape, np.nan)
         ax.plot(t, s, color="grey", label="distance from the first position")
         ax.set_ylabel("distance (m)")
-    kinds = {"tab:blue": False, "tab:red": False}
+    kinds: dict[str, list[int]] = {"tab:blue": [], "tab:red": []}
     for i, ev in enumerate(log.get("event", [])):
         if isinstance(ev, str) and ev.startswith("replan") and np.isfinite(s[i]):
-            colour = "tab:red" if phases[i] == "final horizon" else "tab:blue"
-            kinds[colour] = True
-            ax.plot(t[i], s[i], "o", ms=3, color=colour)
+            kinds["tab:red" if phases[i] == "final horizon" else "tab:blue"].append(i)
+    for colour, rows in kinds.items():  # one artist per kind, however many replans
+        if rows:
+            ax.plot(t[rows], s[rows], "o", ms=3, color=colour, ls="none")
     if kinds["tab:blue"]:
         ax.plot([], [], "o", color="tab:blue", label="replan: sweep with terminal cost")
     if kinds["tab:red"]:

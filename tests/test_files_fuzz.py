@@ -49,14 +49,19 @@ def _alarm(seconds: int) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
-def run_case(case: Case) -> Outcome:
+def run_case(case: Case, *, quick_fit: bool = False) -> Outcome:
+    """``main(argv)`` in this process. ``quick_fit``: calibrate with ``--power-lag 0`` (the lag
+    search refits a dozen times; tools/fuzz_files.py runs it)."""
+    argv = list(case.argv)
+    if quick_fit and argv[0] == "calibrate":
+        argv += ["--power-lag", "0"]
     out, err = io.StringIO(), io.StringIO()
     code: int | None = None
     crash = None
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             with _alarm(60):
-                code = main(list(case.argv))
+                code = main(argv)
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else 2
         except BaseException:
@@ -85,7 +90,7 @@ def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeyp
     failures = {}
     codes: dict[int | None, int] = {}
     for case in cases:
-        o = run_case(case)
+        o = run_case(case, quick_fit=True)
         codes[o.code] = codes.get(o.code, 0) + 1
         bad = problems(case, o)
         if bad:

@@ -38,6 +38,14 @@ ACCEL_HALF_WINDOW_S = 0.5
 #: Seconds of ``releasing payload`` skipped after the release command (the EPM lets go, the
 #: vehicle settles), on top of ``gripper.release_s``.
 RELEASE_SETTLE_S = 1.0
+#: Beyond these a logged row is not a flight condition the model can be fitted to (a corrupt
+#: or hand-edited log): skipped and counted, never handed to the trim solver.
+MAX_SPEED_MPS = 60.0
+MAX_ACCEL_MPS2 = 30.0
+MAX_POWER_W = 100_000.0
+_IMPLAUSIBLE = (
+    f"implausible (speed > {MAX_SPEED_MPS:g} m/s, |accel| > {MAX_ACCEL_MPS2:g} m/s², power > {MAX_POWER_W:g} W)"
+)
 
 
 @dataclass
@@ -159,6 +167,8 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     modelled = np.isin(phase, list(MODEL_PHASES)) | (in_release & ~transient)
 
     finite_v = np.isfinite(t) & np.isfinite(vn) & np.isfinite(ve)
+    wild = finite_v & ~(np.hypot(vn, ve) <= MAX_SPEED_MPS)
+    finite_v &= ~wild
     has_current = np.isfinite(current) & (current >= 0) & np.isfinite(power)
     skipped: Counter[str] = Counter()
     skipped["phase outside the model (take-off, landing, ...)"] = int((~modelled & ~transient).sum())
@@ -187,8 +197,12 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     accel = np.full(rows, math.nan)
     accel[order] = centred_slope(t[order], speed[order], ACCEL_HALF_WINDOW_S)
 
-    use = modelled & finite_v & has_current & np.isfinite(accel)
+    sane = (np.abs(accel) <= MAX_ACCEL_MPS2) & (power <= MAX_POWER_W)
+    use = modelled & finite_v & has_current & np.isfinite(accel) & sane
     skipped["velocity or time NaN/empty"] += int((modelled & finite_v & has_current & ~np.isfinite(accel)).sum())
+    skipped[_IMPLAUSIBLE] = int((modelled & wild).sum()) + int(
+        (modelled & finite_v & has_current & np.isfinite(accel) & ~sane).sum()
+    )
     n_used = int(use.sum())
     if n_used < MIN_SAMPLES:
         why = "; ".join(f"{k}: {v}" for k, v in skipped.items() if v) or "nothing skipped"

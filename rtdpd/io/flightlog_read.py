@@ -12,9 +12,9 @@ from rtdpd import files
 from rtdpd.errors import FileRefused
 from rtdpd.io.flightlog import COLUMNS
 
-#: The largest flight log read back (``plot``, ``calibrate``): a row is about 250 bytes, so
-#: 10 Hz for five hours; a larger file is refused before it is read.
-MAX_LOG_BYTES = 48 * 1024 * 1024
+#: The largest flight log read back (``plot``, ``calibrate``): the daemon's rows are about
+#: 150-250 bytes, so 10 Hz for two to three hours; a larger file is refused before it is read.
+MAX_LOG_BYTES = 16 * 1024 * 1024
 #: The longest line of a flight log read back; a row is a few hundred bytes.
 MAX_LINE_BYTES = 16 * 1024
 _WHAT = "an rtdpd flight log"
