@@ -118,6 +118,9 @@ def read_bytes(path: str | Path, max_bytes: int, what: str = "a file") -> bytes:
     return data
 
 
+_UTF16 = "is UTF-16 (it starts with a UTF-16 byte-order mark); save it as UTF-8"
+
+
 def _utf16(data: bytes) -> bool:
     return data.startswith((b"\xff\xfe", b"\xfe\xff"))
 
@@ -126,7 +129,7 @@ def decode(data: bytes, path: str | Path, first_line: int = 1, offset: int = 0) 
     """Strict UTF-8, or :class:`FileRefused` naming the line and byte (a UTF-16 file says so).
     ``first_line``/``offset``: where ``data`` starts in the file (for a file read by lines)."""
     if offset == 0 and _utf16(data):
-        raise FileRefused(path, "(file)", "is UTF-16 (it starts with a UTF-16 byte-order mark); save it as UTF-8")
+        raise FileRefused(path, "(file)", _UTF16)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -154,8 +157,10 @@ def read_lines(path: str | Path, max_bytes: int, max_line_bytes: int, what: str 
             line_no += 1
             if len(raw) > max_line_bytes:
                 raise FileRefused(path, f"line {line_no}", f"is longer than {max_line_bytes} bytes; is this {what}?")
+            if line_no == 1 and _utf16(raw):
+                raise FileRefused(path, "(file)", _UTF16)
             if b"\x00" in raw:
-                problem = f"a NUL byte at byte offset {total + raw.index(0)}: a binary file, not {what}"
+                problem = f"a NUL byte at byte offset {total + raw.index(0)}: a binary (or UTF-16) file, not {what}"
                 raise FileRefused(path, f"line {line_no}", problem)
             text = decode(raw, path, line_no, total)
             total += len(raw)
@@ -174,17 +179,17 @@ def check_output(path: str | Path, formats: Iterable[str], flag: str) -> Path:
     shown = f"{flag} {path}"
     if not str(path) or str(path).endswith(os.sep) or p.name in ("", ".", ".."):
         raise FileRefused(shown, "(file)", "names a directory; give a file name")
-    if p.suffix.lower() not in allowed:
-        problem = f"format {p.suffix or '(no suffix)'!s} is not supported; use one of {', '.join(allowed)}"
-        raise FileRefused(shown, "(file)", problem)
     try:
         real = Path(os.path.realpath(p))
         try:
             kind = kind_of(os.stat(real).st_mode)
         except FileNotFoundError:
             kind = None
-        if kind is not None:
+        if kind is not None:  # a device or directory first: more to the point than its suffix
             raise FileRefused(shown, "(file)", f"is {kind}; give a regular file to write")
+        if p.suffix.lower() not in allowed:
+            problem = f"format {p.suffix or '(no suffix)'!s} is not supported; use one of {', '.join(allowed)}"
+            raise FileRefused(shown, "(file)", problem)
         parent = real.parent
         if not parent.is_dir():
             raise FileRefused(shown, "(file)", f"directory {parent} does not exist")

@@ -65,4 +65,4 @@ def test_plot_cli_draws_a_flight_log(tmp_path: Path) -> None:
     out = tmp_path / "f.png"
     assert main(["plot", str(tmp_path / "f.csv"), "-o", str(out)]) == 0
     assert out.read_bytes()[:4] == b"\x89PNG"
-    assert main(["plot", str(tmp_path / "missing.csv"), "-o", str(out)]) == 1
+    assert main(["plot", str(tmp_path / "missing.csv"), "-o", str(out)]) == 2  # a file that cannot be read: usage

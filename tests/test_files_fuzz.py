@@ -99,3 +99,42 @@ def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeyp
     assert not failures, "\n".join(f"{k}: {v}" for k, v in failures.items())
     assert growth < MAX_GROWTH_KB, f"peak memory grew {growth / 1024:.0f} MB over the cases"
     assert codes.get(2, 0) > 250 and codes.get(0, 0) >= 4  # refused by name; the good ones still work
+
+
+def test_the_rows_of_the_issue_each_refused_in_one_line_naming_what_is_wrong(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import os
+
+    from hostile_files import good_rows, write_good_log
+
+    good = str(write_good_log(tmp_path, "good", good_rows(__import__("random").Random(1))))
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    (tmp_path / "u16.csv").write_bytes("t_s,phase\n1,transport\n".encode("utf-16"))
+    (tmp_path / "line.csv").write_bytes(b"a" * (10 * 1024 * 1024))
+    with open(tmp_path / "big.csv", "wb") as fh:
+        fh.truncate(200 * 1024 * 1024)
+    (tmp_path / "bin.csv").write_bytes(bytes(range(256)) * 100)
+    t = str(tmp_path)
+    expected = {
+        ("plot", str(fifo), "-o", f"{t}/a.png"): "fifo.csv: is a FIFO (named pipe), not a regular file",
+        ("calibrate", "/dev/zero", "-o", f"{t}/a.yaml"): "/dev/zero: is a character device",
+        ("plot", f"{t}/u16.csv", "-o", f"{t}/a.png"): "u16.csv: is UTF-16",
+        ("calibrate", f"{t}/line.csv", "-o", f"{t}/a.yaml"): "line.csv: line 1: is longer than 16384 bytes",
+        ("plot", f"{t}/big.csv", "-o", f"{t}/a.png"): "big.csv: is 200 MiB; an rtdpd flight log may be at most",
+        ("plot", f"{t}/bin.csv", "-o", f"{t}/a.png"): "bin.csv: line 1: a NUL byte at byte offset 0",
+        ("plot", good, "-o", f"{t}/x.txt"): f"-o {t}/x.txt: format .txt is not supported; use one of .png, .pdf, .svg",
+        ("plot", good, "-o", "/dev/full"): "-o /dev/full: is a character device; give a regular file to write",
+        ("plot", good, "-o", f"{t}/"): "names a directory; give a file name",
+        ("plot", good, "-o", t): "is a directory; give a regular file to write",
+        ("calibrate", good, "-o", f"{t}/fit.txt"): "use one of .yaml, .yml",
+        ("plot", "--ulog", f"{t}/bin.csv", good, "-o", f"{t}/a.png"): "bin.csv: not a readable ULog",
+    }  # fmt: skip
+    for argv, message in expected.items():
+        assert main(list(argv)) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err, (argv, err)
+    assert not (tmp_path / "x.txt").exists() and not (tmp_path / "fit.txt").exists()
+    assert main(["plot", good, "-o", str(tmp_path / "ok.png")]) == 0
+    assert capsys.readouterr().out.strip() == f"plot -> {(tmp_path / 'ok.png').resolve()}"

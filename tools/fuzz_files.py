@@ -45,7 +45,7 @@ def _generate(root: Path) -> list[Case]:
     return [Case(**{**c, "argv": tuple(c["argv"]), "exit": tuple(c["exit"])}) for c in json.loads(out)]
 
 
-def run(case: Case, env: dict[str, str], timeout_s: float, limit_mb: float) -> dict[str, Any]:
+def run(case: Case, env: dict[str, str], timeout_s: float, limit_mb: float, cwd: Path) -> dict[str, Any]:
     """One case as ``python -m rtdpd ARGV``: its outcome and its own resource use. The child's
     data segment is capped at ``limit_mb`` (an old build once took 6 GB on /dev/zero)."""
 
@@ -60,6 +60,7 @@ def run(case: Case, env: dict[str, str], timeout_s: float, limit_mb: float) -> d
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         env=env,
+        cwd=cwd,  # not the checkout: ``-m`` puts the working directory first on sys.path (--pythonpath)
         preexec_fn=cap,  # the parent has no other thread running here
     )
     killed = threading.Event()
@@ -124,7 +125,7 @@ def main() -> int:
         cases = [c for c in _generate(Path(tmp) / "cases") if args.only in c.name][:: args.every]
         results = []
         for i, case in enumerate(cases):
-            results.append(run(case, env, args.timeout_s, args.limit_mb))
+            results.append(run(case, env, args.timeout_s, args.limit_mb, Path(tmp)))
             if not args.json:
                 r = results[-1]
                 flag = "FAIL" if r["problems"] else "ok"
