@@ -71,6 +71,21 @@ def problems(case: Case, o: Outcome) -> list[str]:
     return bad
 
 
+def hostile_paths(cases: list[Case]) -> set[str]:
+    """The files (and output paths) the cases are about: every input, and the outputs that are
+    refused (a good output's own name is not a hostile file)."""
+    out: set[str] = set()
+    for c in cases:
+        args = list(c.argv)
+        for i, a in enumerate(args[1:], start=1):
+            if args[i - 1] in ("-o", "--plot"):
+                if c.exit == (2,):
+                    out.add(a)
+            elif not a.startswith("-") and not a.endswith("/good.csv"):
+                out.add(a)
+    return out
+
+
 # --------------------------------------------------------------------------- good bases
 
 
@@ -147,7 +162,7 @@ _ODD_CELLS = [
 ]  # fmt: skip
 
 
-def _texts(rng: random.Random, good: str) -> dict[str, bytes]:
+def _texts(rng: random.Random, good: str, heavy: float = 1.0) -> dict[str, bytes]:
     """Hostile contents for a flight-log reader, by name."""
     from rtdpd.io.flightlog import COLUMNS
 
@@ -199,24 +214,29 @@ def _texts(rng: random.Random, good: str) -> dict[str, bytes]:
         "all-nan": (header + "".join(_replace_cells(rng, x, ["nan"], 1.0) for x in body)).encode(),
         "all-inf": (header + "".join(_replace_cells(rng, x, ["inf", "-inf"], 1.0) for x in body)).encode(),
     }  # fmt: skip
-    for k in range(20):
+    for k in range(20 + round(20 * (1 - heavy))):
         out[f"binary-{k}"] = bytes(rng.randrange(256) for _ in range(rng.choice((1, 17, 4096, 65_536, 300_000))))
-    for k in range(30):
+    for k in range(30 + round(30 * (1 - heavy))):
         at = rng.randrange(len(u))
         out[f"stray-byte-{k}"] = u[:at] + bytes([rng.choice((0x80, 0xC3, 0xFF, 0xFE, 0xED))]) + u[at:]
         out[f"nul-{k}"] = u[:at] + b"\x00" + u[at:]
-    for k in range(12):
+    for k in range(_n(12, heavy)):
         out[f"truncated-{k}"] = u[: rng.randrange(1, len(u))]
-    for k in range(15):
+    for k in range(_n(15, heavy)):
         out[f"byte-flips-{k}"] = _flip(rng, u, rng.choice((1, 3, 30, 300)))
-    for k in range(8):
+    for k in range(_n(8, heavy)):
         kept = [x for x in body if rng.random() > 0.3]
         rng.shuffle(kept) if k % 2 else None
         out[f"lines-shuffled-{k}"] = (header + "".join(kept)).encode()
-    for k in range(40):
+    for k in range(_n(40, heavy)):
         share = rng.choice((0.01, 0.1, 0.5))
         out[f"odd-cells-{k}"] = (header + "".join(_replace_cells(rng, x, _ODD_CELLS, share) for x in body)).encode()
     return out
+
+
+def _n(count: int, heavy: float) -> int:
+    """How many of a family whose files mostly parse (and so are fitted or plotted)."""
+    return max(2, round(count * heavy))
 
 
 def _replace_cells(rng: random.Random, line: str, cells: list[str], share: float) -> str:
@@ -229,7 +249,7 @@ def _set_cells(line: str, cells: dict[int, str]) -> str:
     return ",".join(cells.get(i, p) for i, p in enumerate(parts)) + "\n"
 
 
-def _ulogs(rng: random.Random) -> dict[str, bytes]:
+def _ulogs(rng: random.Random, heavy: float = 1.0) -> dict[str, bytes]:
     """Hostile contents for the ULog reader."""
     good = good_ulog()
     header = good[:16]
@@ -261,9 +281,9 @@ def _ulogs(rng: random.Random) -> dict[str, bytes]:
         "ulog-timestamp-type": header + _msg("B", bytes(40)) + _msg("F", b"battery_status:float timestamp;float current_a;float voltage_v;")
         + _msg("A", struct.pack("<BH", 0, 0) + b"battery_status") + _msg("D", struct.pack("<Hfff", 0, 1.0, 2.0, 3.0)),
     }  # fmt: skip
-    for k in range(15):
+    for k in range(_n(15, heavy)):
         out[f"ulog-truncated-{k}"] = good[: rng.randrange(1, len(good))]
-    for k in range(40):
+    for k in range(_n(40, heavy)):
         out[f"ulog-flips-{k}"] = _flip(rng, good, rng.choice((1, 2, 5, 20, 200)))
     return out
 
@@ -335,8 +355,11 @@ def _summaries(root: Path, good: bytes) -> dict[str, str]:
 # --------------------------------------------------------------------------- the cases
 
 
-def make_cases(root: Path, seed: int = SEED) -> list[Case]:
-    """Write every hostile file under ``root`` and return the CLI runs on them (several hundred)."""
+def make_cases(root: Path, seed: int = SEED, heavy: float = 1.0) -> list[Case]:
+    """Write every hostile file under ``root`` and return the CLI runs on them (several hundred).
+    ``heavy`` < 1 makes fewer of the mutated logs that still parse (each one fitted or plotted,
+    the slow part) and more of the ones refused at once: the suite's quick set, still over 300
+    files."""
     rng = random.Random(seed)
     root.mkdir(parents=True, exist_ok=True)
     inputs = root / "in"
@@ -360,13 +383,13 @@ def make_cases(root: Path, seed: int = SEED) -> list[Case]:
 
     for name, path in _specials(inputs).items():
         reader_cases(name, path, special=True)
-    for name, data in _texts(rng, good_text).items():
+    for name, data in _texts(rng, good_text, heavy).items():
         p = inputs / f"{name}.csv"
         p.write_bytes(data)
         reader_cases(name, str(p), special=False)
     for name, path in _summaries(inputs, good.read_bytes()).items():
         cases.append(Case(f"calibrate {name}", ("calibrate", path, "-o", str(outs / f"{name}.yaml"))))
-    for name, data in _ulogs(rng).items():
+    for name, data in _ulogs(rng, heavy).items():
         p = inputs / f"{name}.ulg"
         p.write_bytes(data)
         cases.append(Case(f"ulog {name}", ("plot", "--ulog", str(p), str(good), "-o", str(outs / f"{name}.png")),

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hostile_files import Case, Outcome, make_cases, problems
+from hostile_files import Case, Outcome, hostile_paths, make_cases, problems
 
 from rtdpd.cli import main
 
@@ -70,22 +70,21 @@ def run_case(case: Case, *, quick_fit: bool = False) -> Outcome:
 
 
 def lay_out_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Figures laid out and drawn (every artist, its ticks and text: where odd values raise)
-    but not rasterised, so the suite's few dozen plots stay fast; tools/fuzz_files.py renders
+    """Figures built (every artist with its data and limits: where odd values raise) but not
+    drawn, so the suite's few dozen plots stay fast; tools/fuzz_files.py draws and renders
     them for real."""
     from matplotlib.figure import Figure
 
     def draw(self: Figure, fh: Any, **_: Any) -> None:
-        self.draw_without_rendering()
-        fh.write(b"laid out")
+        fh.write(b"built, not drawn")
 
     monkeypatch.setattr(Figure, "savefig", draw)
 
 
 def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     lay_out_only(monkeypatch)
-    cases = make_cases(tmp_path)
-    assert len(cases) >= 300
+    cases = make_cases(tmp_path, heavy=0.3)
+    assert len(hostile_paths(cases)) >= 300
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     failures = {}
     codes: dict[int | None, int] = {}
