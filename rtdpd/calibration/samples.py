@@ -38,6 +38,8 @@ ACCEL_HALF_WINDOW_S = 0.5
 #: Seconds of ``releasing payload`` skipped after the release command (the EPM lets go, the
 #: vehicle settles), on top of ``gripper.release_s``.
 RELEASE_SETTLE_S = 1.0
+#: Most samples one flight gives the fit (5 minutes at 10 Hz): a longer log is thinned evenly.
+MAX_SAMPLES = 3000
 #: Beyond these a logged row is not a flight condition the model can be fitted to (a corrupt
 #: or hand-edited log): skipped and counted, never handed to the trim solver.
 MAX_SPEED_MPS = 60.0
@@ -222,6 +224,10 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     env = environment_from_config(cfg, track_deg)
     idx = np.flatnonzero(use)
     idx = idx[np.argsort(t[idx], kind="stable")]
+    if idx.size > MAX_SAMPLES:  # hours of log: evenly thinned, so the fit's time stays bounded
+        kept = idx[np.linspace(0, idx.size - 1, MAX_SAMPLES).round().astype(int)]
+        skipped[f"thinned to {MAX_SAMPLES} samples"] = int(idx.size - kept.size)
+        idx = kept
     return FlightSamples(
         path=name,
         t_s=t[idx],
