@@ -66,7 +66,7 @@ async def log_dir_removed(tmp: Path) -> FaultResult:
             f"{summary.get('log_rows_lost')} lost",
             "warning latency (s, flight time)",
             round(latency, 3),
-            passed=0.0 <= latency <= 1.0
+            passed=-0.5 <= latency <= 1.0  # a row stamped just before the removal may be the one that notices it
             and "was removed" in str(status.get("log_error"))
             and summary.get("log_rows_lost") == 0
             and rows_in_file == summary.get("log_rows_written")
@@ -98,7 +98,7 @@ async def log_dir_gone(tmp: Path) -> FaultResult:
             f"{failed.get('log_rows_lost')} rows lost; status last_flight: {last.get('log_rows_lost')}",
             "rows lost (journal)",
             failed.get("log_rows_lost"),
-            passed=0.0 <= latency <= 1.0
+            passed=-0.5 <= latency <= 1.0  # a row stamped just before the removal may be the one that notices it
             and "cannot be made again" in str(status.get("log_error"))
             and (failed.get("log_rows_lost") or 0) > 0
             and last.get("log_rows_lost") == failed.get("log_rows_lost")
