@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rtdpd import files
 from rtdpd.config import Config
-from rtdpd.errors import CalibrationError, RtdpdError
+from rtdpd.errors import CalibrationError, FileRefused, RtdpdError
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.planner import environment_from_config
 
@@ -37,6 +38,16 @@ ACCEL_HALF_WINDOW_S = 0.5
 #: Seconds of ``releasing payload`` skipped after the release command (the EPM lets go, the
 #: vehicle settles), on top of ``gripper.release_s``.
 RELEASE_SETTLE_S = 1.0
+#: Most samples one flight gives the fit (5 minutes at 10 Hz): a longer log is thinned evenly.
+MAX_SAMPLES = 3000
+#: Beyond these a logged row is not a flight condition the model can be fitted to (a corrupt
+#: or hand-edited log): skipped and counted, never handed to the trim solver.
+MAX_SPEED_MPS = 60.0
+MAX_ACCEL_MPS2 = 30.0
+MAX_POWER_W = 100_000.0
+_IMPLAUSIBLE = (
+    f"implausible (speed > {MAX_SPEED_MPS:g} m/s, |accel| > {MAX_ACCEL_MPS2:g} m/s², power > {MAX_POWER_W:g} W)"
+)
 
 
 @dataclass
@@ -99,10 +110,16 @@ def centred_slope(t: NDArray[np.float64], v: NDArray[np.float64], half_window_s:
     return out
 
 
+#: The largest summary read beside a flight log (a summary is a few KB).
+MAX_SUMMARY_BYTES = 1024 * 1024
+
+
 def _summary_next_to(path: Path) -> dict[str, Any] | None:
+    """The summary beside a log, or None when there is none or it cannot be used (not a
+    regular file, too large, not UTF-8 JSON, nested too deep): the phases then tell."""
     try:
-        data = json.loads(path.with_suffix(".json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        data = json.loads(files.decode(files.read_bytes(path.with_suffix(".json"), MAX_SUMMARY_BYTES), path))
+    except (RtdpdError, ValueError, RecursionError):
         return None
     return data if isinstance(data, dict) else None
 
@@ -119,6 +136,8 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     name = str(path)
     try:
         log = read_flight_log(p)
+    except FileRefused:
+        raise  # not a flight log at all: the CLI's usage error (exit 2), naming the file
     except RtdpdError as exc:
         raise CalibrationError(str(exc)) from None
     phase = np.array([v if isinstance(v, str) else "" for v in log["phase"]], dtype=object)
@@ -150,6 +169,8 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     modelled = np.isin(phase, list(MODEL_PHASES)) | (in_release & ~transient)
 
     finite_v = np.isfinite(t) & np.isfinite(vn) & np.isfinite(ve)
+    wild = finite_v & ~(np.hypot(vn, ve) <= MAX_SPEED_MPS)
+    finite_v &= ~wild
     has_current = np.isfinite(current) & (current >= 0) & np.isfinite(power)
     skipped: Counter[str] = Counter()
     skipped["phase outside the model (take-off, landing, ...)"] = int((~modelled & ~transient).sum())
@@ -172,14 +193,18 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     # Acceleration from the whole logged speed trace (take-off rows included), time-ordered.
     order = np.flatnonzero(finite_v)
     order = order[np.argsort(t[order], kind="stable")]
-    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))
+    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))[: order.size]  # no row with a time: none kept
     order = order[keep_t]
     speed = np.hypot(vn, ve)
     accel = np.full(rows, math.nan)
     accel[order] = centred_slope(t[order], speed[order], ACCEL_HALF_WINDOW_S)
 
-    use = modelled & finite_v & has_current & np.isfinite(accel)
+    sane = (np.abs(accel) <= MAX_ACCEL_MPS2) & (power <= MAX_POWER_W)
+    use = modelled & finite_v & has_current & np.isfinite(accel) & sane
     skipped["velocity or time NaN/empty"] += int((modelled & finite_v & has_current & ~np.isfinite(accel)).sum())
+    skipped[_IMPLAUSIBLE] = int((modelled & wild).sum()) + int(
+        (modelled & finite_v & has_current & np.isfinite(accel) & ~sane).sum()
+    )
     n_used = int(use.sum())
     if n_used < MIN_SAMPLES:
         why = "; ".join(f"{k}: {v}" for k, v in skipped.items() if v) or "nothing skipped"
@@ -199,6 +224,10 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     env = environment_from_config(cfg, track_deg)
     idx = np.flatnonzero(use)
     idx = idx[np.argsort(t[idx], kind="stable")]
+    if idx.size > MAX_SAMPLES:  # hours of log: evenly thinned, so the fit's time stays bounded
+        kept = idx[np.linspace(0, idx.size - 1, MAX_SAMPLES).round().astype(int)]
+        skipped[f"thinned to {MAX_SAMPLES} samples"] = int(idx.size - kept.size)
+        idx = kept
     return FlightSamples(
         path=name,
         t_s=t[idx],

@@ -167,7 +167,8 @@ class FlightLog:
         self.dir = Path(directory)
         self._on_error = on_error
         self._retry_after_s = retry_after_s
-        self._fh, self.name = self._create(name, opener or open)
+        self._opener = opener or open
+        self._fh, self.name = self._create(name, self._opener)
         self.path = self.dir / f"{self.name}.csv"
         self.summary_path = self.dir / f"{self.name}.json"
         self.rows = 0
@@ -186,6 +187,9 @@ class FlightLog:
         self._retry_at = 0.0
         self._closing = False
         self._abandoned = False  # close() gave up on a stuck writer and counted its rows lost
+        self.removed_at_s: float | None = None  # the row time (t_s) the removal was noticed at
+        self._gone = False  # the file (or its directory) is gone and could not be put back yet
+        self._place_retry_at = 0.0
         self._queue: queue.Queue[Any] = queue.Queue(self.MAX_QUEUED_ROWS + 2)
         self._queue.put_nowait(_HEADER)
         self._thread = threading.Thread(target=self._drain, name=f"flightlog-{self.name}", daemon=True)
@@ -228,6 +232,7 @@ class FlightLog:
                 if item is _HEADER:
                     self._append(b"", is_row=False)
                 else:
+                    self._check_place(item[0])
                     self._append(self._encode([_cell(v) for v in item]), is_row=True)
             except Exception as exc:  # a row that cannot be formatted must not kill the writer
                 self._lost(item is not _HEADER)
@@ -294,6 +299,9 @@ class FlightLog:
         if new_episode:
             self._report(f"{text}{hint}; rows are dropped and counted until it can write again ({lost} lost so far)")
 
+    def _check_place(self, t_s: Any = None) -> None:
+        check_place(self, t_s)  # rtdpd/io/flightlog_place.py: a removed file or directory
+
     def _report(self, message: str) -> None:
         if self._on_error is not None:
             with contextlib.suppress(Exception):  # the callback's trouble must not stop the log
@@ -342,6 +350,16 @@ class FlightLog:
         self.summary_error = self._write_summary(summary)
         return self.summary_error is None
 
+    def figures(self) -> dict[str, Any]:
+        """Rows written and lost, the latest trouble and where the log is: for the journal and
+        status, which must say it even when the summary cannot be written."""
+        with self._lock:
+            out: dict[str, Any] = {"log_rows_written": self.rows_written, "log_rows_lost": self.rows_lost}
+            if self.error is not None:
+                out["log_error"] = self.error
+        out["log_path"] = str(self.path)
+        return out
+
     def _finish(self, timeout_s: float) -> None:
         if self._closing:
             return
@@ -362,6 +380,12 @@ class FlightLog:
             except queue.Empty:
                 break
             self._lost(item is not _HEADER and item is not _STOP)
+        self._place_retry_at = 0.0
+        self._check_place()  # removed after the last row: put back before the summary goes beside it
+        if self._gone:  # still gone: what it holds vanishes with the descriptor
+            with self._lock:
+                self.rows_lost += self.rows_written
+                self.rows_written = 0
         with contextlib.suppress(OSError, ValueError, AttributeError):  # a test's file object, a device
             self._fh.flush()
             os.fsync(self._fh.fileno())
@@ -411,36 +435,6 @@ def new_log_name(prefix: str = "flight") -> str:
     return time.strftime(f"{prefix}-%Y%m%d-%H%M%S", time.gmtime()) + f"-{os.getpid()}-{n}"
 
 
-def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
-    """A flight CSV as columns (floats where numeric, None where empty); a half-written last
-    line (a crash) is skipped. Columns an older log lacks are all None (``utc``, ...); the
-    ``utc`` column stays text."""
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise FlightLogError(f"cannot read {path}: {exc.strerror or exc}") from None
-    if not rows or tuple(rows[0][: len(COLUMNS)]) != COLUMNS[: len(rows[0])]:
-        raise FlightLogError(f"{path} is not an rtdpd flight log (unexpected header)")
-    header = rows[0]
-    out: dict[str, list[Any]] = {h: [] for h in header}
-    for line_no, row in enumerate(rows[1:], start=2):
-        if len(row) != len(header):
-            if line_no == len(rows):
-                break  # torn last line
-            raise FlightLogError(f"{path}: line {line_no} has {len(row)} fields, expected {len(header)}")
-        for h, v in zip(header, row, strict=True):
-            if v == "":
-                out[h].append(None)
-                continue
-            try:
-                out[h].append(v if h in _TEXT_COLUMNS else float(v))
-            except ValueError:
-                out[h].append(v)
-    n = len(out[header[0]]) if header else 0
-    for c in COLUMNS:
-        out.setdefault(c, [None] * n)
-    return out
-
-
-_TEXT_COLUMNS = frozenset({"phase", "event", "utc", "leg"})
+# The reader and the removed-file check live in modules of their own (re-exported, used above).
+from rtdpd.io.flightlog_place import check_place  # noqa: E402
+from rtdpd.io.flightlog_read import MAX_LINE_BYTES, MAX_LOG_BYTES, read_flight_log  # noqa: E402, F401
