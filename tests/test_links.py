@@ -164,9 +164,11 @@ async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path:
         assert b.log.named("link.port_back")[-1]["port"] == str(tty)
         assert b.daemon.status()["connected"] is True
         after = [(c.mode, c.reason) for c in b.vehicle.mode_log if c.wall_s > unplugged]
-        # Land, and (if it has touched down by now) the vehicle's own Hold once disarmed: nothing of ours.
+        # Land, and (if it has touched down by now) PX4's OFFBOARD once disarmed, which the daemon
+        # switches to Hold on the ground: nothing of ours in the air.
         assert after[0] == (Mode.LAND, "offboard loss, COM_OBL_RC_ACT=4")
-        assert after[1:] in ([], [(Mode.HOLD, "landed and disarmed")]), after
+        down = [(Mode.OFFBOARD, "disarmed (landed)")]
+        assert after[1:] in ([], down, [*down, (Mode.HOLD, "commanded")]), after
         assert not b.log.named("vehicle.hold")  # telemetry from before the unplug proved nothing
 
 

@@ -57,6 +57,7 @@ from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpe
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service.ground import tee
+from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
 from rtdpd.service.summary import (
     ENERGY_KEYS,
@@ -128,6 +129,8 @@ class Daemon:
         self._fly_task: asyncio.Task[None] | None = None
         self._end_task: asyncio.Task[None] | None = None
         self._aux_task: asyncio.Task[Any] | None = None
+        self._ground_mode = GroundModeReset()  # PX4's OFFBOARD after disarming on the ground -> Hold
+        self._ground_task: asyncio.Task[Any] | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._beat_s = time.monotonic()
@@ -251,7 +254,8 @@ class Daemon:
         elif self._end_task is not None and not self._end_task.done():
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(asyncio.shield(self._end_task), budget_s)
-        for task in (*self._tasks, self._fly_task, self._aux_task, self._reopen_task, self._landing_task):
+        tasks = (self._fly_task, self._aux_task, self._reopen_task, self._landing_task, self._ground_task)
+        for task in (*self._tasks, *tasks):
             if task is not None and not task.done():
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -307,6 +311,10 @@ class Daemon:
             raise MissionRefused("the vehicle is already in the air: start without --takeoff")
         if not req.takeoff and not snap.in_air:
             raise MissionRefused("the vehicle is on the ground: take off first or pass --takeoff")
+        if offboard_on_ground(snap):
+            raise MissionRefused(
+                "PX4 still shows OFFBOARD from its last landing; the daemon is switching it to Hold: try again"
+            )
         if snap.flight_mode not in _START_MODES:
             raise MissionRefused(
                 f"PX4 is in {snap.flight_mode}: a mission would override what PX4 or the pilot is doing; "
@@ -1093,6 +1101,9 @@ class Daemon:
         self._watch_link(snap)
         run = self.run
         if run is None or not self.sm.active:
+            if self._ground_mode.due(snap, now) and (self._ground_task is None or self._ground_task.done()):
+                reset = self._ground_mode.reset(self.link, self.log)
+                self._ground_task = asyncio.create_task(reset, name="ground-mode")
             return
         self._watch_mode(run, snap)
         state = self.sm.state

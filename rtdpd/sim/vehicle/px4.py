@@ -84,6 +84,10 @@ class Mode(enum.Enum):
         return None
 
 
+#: Navigation states whose requirements prevent arming (commander's mode_requirements.cpp): a
+#: user's switch to one of them does not change the mode PX4 returns to on disarming.
+PREVENTS_ARMING = frozenset({Mode.RTL, Mode.LAND, Mode.TERMINATION})
+
 #: COM_OBL_RC_ACT → the mode PX4 falls back to on offboard loss (7 = disarm is handled apart).
 OFFBOARD_LOSS_ACTION = {
     0: Mode.POSCTL,

@@ -316,6 +316,9 @@ class TestVehicle:
         self._running = threading.Event()
         # Flight state.
         self.mode = Mode.HOLD
+        #: PX4's UserModeIntention: the last mode a user chose that does not prevent arming is
+        #: the mode PX4 shows once disarmed (OFFBOARD after an offboard mission ended by Land).
+        self.mode_after_disarm = Mode.HOLD
         self.armed = False
         self.landed = True
         self.sim_s = 0.0
@@ -561,6 +564,8 @@ class TestVehicle:
         if user:
             self._offboard.lost = False
             self._battery_fs.stand_down()
+            if mode not in px4.PREVENTS_ARMING:
+                self.mode_after_disarm = mode
         if mode is self.mode:
             return
         n, e, d = self._hex.ned_position()
@@ -623,7 +628,6 @@ class TestVehicle:
             since = self._landed_since
             if self.landed and since is not None and self.sim_s - since >= float(p["COM_DISARM_LAND"].value):
                 self._disarm("landed")
-                self._set_mode(Mode.HOLD, "landed and disarmed")
         elif self.mode is Mode.RTL:
             # Home at MPC_XY_CRUISE, level (Return's climb is not modelled).
             dist = math.hypot(n, e)
@@ -732,11 +736,17 @@ class TestVehicle:
         self._status("Failsafe activated", severity=mavlink.MAV_SEVERITY_CRITICAL)
         self._set_mode(wanted, reason)
 
+    def _no_offboard_signal(self) -> bool:
+        loss_t = float(self.params["COM_OF_LOSS_T"].value)
+        return self.mode is Mode.OFFBOARD and self.sim_s - self._offboard.last_setpoint_sim > loss_t
+
     def _disarm(self, reason: str) -> None:
         if self.armed:
             self.armed = False
             self._battery_fs.stand_down()
             self._status(f"Disarmed: {reason}")
+            if self.mode is not Mode.TERMINATION:
+                self._set_mode(self.mode_after_disarm, f"disarmed ({reason})")
 
     # ------------------------------------------------------------------ incoming
 
@@ -810,8 +820,7 @@ class TestVehicle:
             if self.faults.deny_arming or not self.healthy:
                 self._status("Arming denied: Resolve system health failures first", severity=3)
                 return px4.TEMPORARILY_REJECTED
-            loss_t = float(self.params["COM_OF_LOSS_T"].value)
-            if self.mode is Mode.OFFBOARD and self.sim_s - self._offboard.last_setpoint_sim > loss_t:
+            if self._no_offboard_signal():
                 self._status("Arming denied: No offboard signal", severity=3)
                 return px4.TEMPORARILY_REJECTED
         self.armed = True
@@ -1002,8 +1011,8 @@ class TestVehicle:
             )  # fmt: skip
         elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             health = px4.SENSORS_HEALTHY if self.healthy else px4.SENSORS_HEALTHY & ~(px4.SENSOR_GPS | px4.SENSOR_AHRS)
-            if self.healthy and not self.faults.deny_arming:
-                health |= px4.PREARM_CHECK
+            if self.healthy and not self.faults.deny_arming and not self._no_offboard_signal():
+                health |= px4.PREARM_CHECK  # PX4: not armable in OFFBOARD without a set-point stream
             enabled = px4.SENSORS_PRESENT | px4.SENSOR_RC
             current = int(self._battery.current_a * 100) if self.report_current else -1
             mav_msg = mav.sys_status_encode(

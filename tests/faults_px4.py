@@ -1,0 +1,116 @@
+"""Fault rows of PX4's own behaviour (issue 16, item 10): flown against the test vehicle, which
+reproduces what a real PX4 v1.15 SITL does.
+
+- ``px4_offboard_after_land``: a ``--land`` mission ends, PX4 disarms on the ground and shows
+  OFFBOARD again (its UserModeIntention); the daemon switches it to Hold while disarmed on the
+  ground, and the next mission starts without a ground station.
+- ``px4_wind_estimate_biased``: PX4's WIND_COV reads a 6 m/s head wind in still air (EKF2's drag
+  fusion with the wrong coefficients); the daemon's own tilt estimate disagrees, so nothing
+  above 1 m/s is adopted and the transport keeps its speed (the check itself: unit tests of
+  ``rtdpd.mission.wind``).
+- ``px4_stop_at_b``: the stop at B of a 150 m λ 0.7 transport: past B, the 2-D time to within
+  0.3 m of B against the simulator's, and the hand-back well inside the hold's cap.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from fault_scenarios import Bench, FaultResult, Scenario, until
+
+from rtdpd.mission.arrival import arrival
+from rtdpd.service.state import State
+from rtdpd.sim.vehicle import Mode
+
+
+async def offboard_after_land(tmp: Path) -> FaultResult:
+    async with Bench(tmp) as b:
+        v = b.vehicle
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [6.0, 0.0], "takeoff": True,
+                                 "land": True})  # fmt: skip
+        assert reply.get("ok"), reply
+        await until(lambda: not b.daemon.sm.active, 60.0, "the first mission to end")
+        t_end = time.monotonic()
+        await until(lambda: not v.armed, 60.0, "PX4 to land and disarm")
+        await until(lambda: any(c.reason.startswith("disarmed") for c in v.mode_log if c.wall_s >= t_end), 5.0,
+                    "the mode PX4 shows once disarmed")  # fmt: skip
+        disarmed = next(c for c in v.mode_log if c.reason.startswith("disarmed"))
+        after = disarmed.mode
+        await until(lambda: v.mode is Mode.HOLD, 10.0, "the daemon to switch PX4 to Hold on the ground")
+        hold = next(c for c in v.mode_log if c.wall_s >= disarmed.wall_s and c.mode is Mode.HOLD)
+        reset = b.log.named("vehicle.ready_on_ground")
+        await until(lambda: b.daemon.link.snapshot().in_mode("HOLD"), 5.0, "PX4's heartbeat to say HOLD")
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [6.0, 0.0], "takeoff": True})
+        ok = bool(reply.get("ok"))
+        if ok:
+            await until(lambda: b.daemon.state in (State.TRANSPORT, State.FINAL) or not b.daemon.sm.active, 40.0,
+                        "the second mission's transport")  # fmt: skip
+        flew = b.daemon.state in (State.TRANSPORT, State.FINAL, State.AT_GOAL)
+        return FaultResult(
+            "a second mission after a --land mission (PX4 shows OFFBOARD once disarmed on the ground)",
+            "PX4's OFFBOARD after disarming is recognised and switched to Hold on the ground; the next start flies",
+            f"after disarming PX4 showed {after.name}; daemon resets {len(reset)}; second start "
+            f"{'accepted' if ok else reply.get('error')}; state {b.daemon.state.value}",
+            "seconds (simulated) from disarming to Hold",
+            round(hold.sim_s - disarmed.sim_s, 2),
+            passed=after is Mode.OFFBOARD and len(reset) == 1 and ok and flew and hold.sim_s - disarmed.sim_s < 3.0,
+        )
+
+
+async def biased_wind_estimate(tmp: Path) -> FaultResult:
+    """PX4's WIND_COV says 6 m/s of head wind in still air; the daemon must not fly into it."""
+    overrides = {"mission": {"learn_wind": True}}
+    async with Bench(tmp, overrides=overrides, vehicle_kw={"wind_estimate": True}) as b:
+        v = b.vehicle
+        v.faults.wind_estimate_bias_ne = (-6.0, 0.0)  # air moving south: a head wind on a northward leg
+        await b.start((120.0, 0.0), lam=0.5)
+        await until(lambda: b.north() > 100.0 or not b.daemon.sm.active, 90.0, "100 m flown")
+        learned = b.log.named("wind.learned")
+        rejected = b.log.named("wind.autopilot_rejected")
+        top = max((abs(e["headwind_mps"]) for e in learned), default=0.0)
+        status = b.daemon.status().get("wind") or {}
+        texts = [t for t in b.daemon.link.status_texts_sent if "wind" in t] if hasattr(
+            b.daemon.link, "status_texts_sent") else []  # fmt: skip
+        return FaultResult(
+            "PX4's WIND_COV reads 6 m/s of head wind in still air (EKF2_DRAG_CTRL with wrong coefficients)",
+            "checked against the daemon's own tilt estimate: no wind above 1 m/s adopted; the rejection in status",
+            f"{len(learned)} winds adopted (largest {top:.1f} m/s), {len(rejected)} rejections logged; "
+            f"status wind {status}; {len(texts)} ground-station texts",
+            "largest adopted head wind (m/s)",
+            round(top, 2),
+            passed=top <= 1.0 and bool(rejected) and bool(status),
+        )
+
+
+async def stop_at_b(tmp: Path) -> FaultResult:
+    """150 m at λ 0.7: past B, 2-D time to within 0.3 m of B, hand-back time at B."""
+    async with Bench(tmp) as b:
+        v = b.vehicle
+        await b.start((150.0, 0.0), lam=0.7)
+        t0 = next(t[0] for t in (v.track or []) if t[7] == "OFFBOARD")
+        await until(lambda: not b.daemon.sm.active, 120.0, "the mission to end")
+        track = [t for t in (v.track or []) if t[0] >= t0]
+        n0, e0 = track[0][1], track[0][2]
+        a = arrival([t[0] for t in track], [(t[1], t[2]) for t in track], [(t[4], t[5]) for t in track],
+                    (n0, e0), (n0 + 150.0, e0))  # fmt: skip
+        side = max(abs(t[2] - e0) for t in track if t[1] > n0 + 140.0)
+        held = b.log.named("mission.hold_at_b")
+        hold_s = held[-1].get("held_s") if held else None
+        return FaultResult(
+            "the stop at B (150 m, λ 0.7)",
+            "past B ≤ 0.5 m, sideways ≤ 0.3 m at the stop, hand-back well inside the hold's cap",
+            f"past B {a.overshoot_m:.2f} m, sideways {side:.2f} m, within 0.3 m after {a.first_within_s - t0:.1f} s"
+            f" (sim), hold {hold_s} s",
+            "past B (m)",
+            round(a.overshoot_m, 2),
+            passed=a.overshoot_m <= 0.5 and side <= 0.3 and math.isfinite(a.first_within_s),
+        )
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "px4_offboard_after_land": offboard_after_land,
+}
+
+SIMULATED_IN_SUITE: dict[str, str] = {}
