@@ -90,12 +90,66 @@ def test_implausible_winds_are_rejected_and_the_estimate_capped() -> None:
     assert steady(est, 11.5, 2.0, 10.0) == [10.0]
 
 
-def test_the_autopilots_wind_is_used_without_attitude() -> None:
-    est = estimator()
-    for k in range(300):  # PX4 says the air moves south at 4 m/s: a 4 m/s head wind flying north
+def fly_with_autopilot(est: WindEstimator, true_wind: float, px4_wind: float, speed: float, seconds: float,
+                       *, attitude: bool = True) -> list[float]:
+    """Fly north at ``speed`` in ``true_wind`` (the tilt says so) while PX4's WIND_COV says ``px4_wind``."""
+    pitch = float(MODEL.pitch(0.0, speed + true_wind, RHO))
+    out = []
+    for k in range(round(seconds * 30)):
         t = k / 30
-        est.update(Sample(t, (8.0 * t, 0.0, -10.0), (8.0, 0.0, 0.0), wind_ne_mps=(-4.0, 0.0)), NORTH)
-    assert est.announced_mps == 4.0
+        att = (0.0, -pitch, 0.0) if attitude else None
+        got = est.update(Sample(t, (speed * t, 0.0, -10.0), (speed, 0.0, 0.0), att, wind_ne_mps=(-px4_wind, 0.0)),
+                         NORTH)  # fmt: skip
+        if got is not None:
+            out.append(got)
+    return out
+
+
+def test_the_autopilots_wind_is_used_where_the_tilt_agrees() -> None:
+    est = estimator()
+    # The tilt's 4.0 until PX4's can be checked against a tau of steady flight, then PX4's.
+    assert fly_with_autopilot(est, 4.0, 4.5, 8.0, 10.0) == [4.0, 4.5]
+    assert est.source == "autopilot" and est.autopilot_rejected is None and est.notes == []
+
+
+def test_the_autopilots_wind_is_not_taken_unchecked() -> None:
+    est = estimator()  # no attitude: nothing to check PX4's figure against
+    assert fly_with_autopilot(est, 0.0, 4.0, 8.0, 10.0, attitude=False) == []
+    assert est.announced_mps == 0.0 and "not used yet" in str(est.autopilot_rejected)
+
+
+def test_px4s_biased_wind_in_still_air_is_refused() -> None:
+    """Real PX4 v1.15.4 SIH, EKF2_DRAG_CTRL 1, still air: WIND_COV read 5.2-5.6 m/s. The tilt says 0."""
+    est = estimator()
+    learned = fly_with_autopilot(est, 0.0, 5.5, 6.0, 60.0)
+    assert learned == [] and est.announced_mps == 0.0 and abs(est.estimate_mps or 0.0) < 0.5
+    assert est.source == "tilt" and "disagrees with the tilt's +0.0 m/s" in str(est.autopilot_rejected)
+    notes = est.notes
+    assert len(notes) == 1 and not notes[0].used and notes[0].autopilot_mps == pytest.approx(5.5)
+    report = est.report()
+    assert report["autopilot_mps"] == 5.5 and report["headwind_mps"] == 0.0 and report["source"] == "tilt"
+    # Peaks of 8.3 m/s change nothing either.
+    assert fly_with_autopilot(est, 0.0, 8.3, 6.0, 5.0) == []
+
+
+def test_an_unflyable_autopilot_wind_is_refused_and_every_estimate_capped() -> None:
+    est = estimator()
+    assert est.flyable_mps == pytest.approx(float(AirspeedFromTilt(MODEL, RHO)(MODEL.gravity_mps2 * math.tan(
+        math.radians(est.settings.max_tilt_deg)))))  # fmt: skip
+    fly_with_autopilot(est, 0.0, est.flyable_mps + 3.0, 2.0, 10.0)
+    assert "beyond the" in str(est.autopilot_rejected) and est.announced_mps == 0.0
+    capped = estimator(max_mps=40.0, max_tilt_deg=10.0)
+    steady(capped, 0.9 * capped.flyable_mps, 0.5, 20.0)
+    assert abs(capped.estimate_mps or 0.0) <= capped.flyable_mps + 1e-9
+
+
+def test_the_verdict_is_announced_once_per_change() -> None:
+    est = estimator()
+    fly_with_autopilot(est, 0.0, 5.0, 6.0, 20.0)
+    assert [n.used for n in est.notes] == [False]
+    est.notes.clear()
+    fly_with_autopilot(est, 0.0, 0.5, 6.0, 20.0)  # PX4's estimate converged: taken again
+    assert [n.used for n in est.notes] == [True] and est.source == "autopilot"
 
 
 def test_settings_are_checked() -> None:

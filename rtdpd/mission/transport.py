@@ -26,7 +26,7 @@ from rtdpd.errors import InvalidArgument, PlanInfeasible
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
-from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings
+from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindRejected, WindSettings
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
 
 
@@ -89,7 +89,7 @@ class WindLearned:
     source: str = "tilt"  # "tilt" (attitude against the model) or "autopilot" (PX4's WIND_COV)
 
 
-Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned
+Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned | WindRejected
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,8 @@ class MissionSettings:
         kind = cfg.sim.controller if controller is None else controller
         px4 = None
         m = cfg.mission
-        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps) if m.learn_wind else None
+        tilt = cfg.px4.MPC_TILTMAX_AIR  # PX4 tilts no further in OFFBOARD: the most head wind it flies against
+        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps, tilt) if m.learn_wind else None
         if kind == "px4":
             px4 = Px4VelocityGains(
                 p=cfg.px4.MPC_XY_VEL_P_ACC,
@@ -284,6 +285,8 @@ class TransportMission:
             self._rebase(sample, events)
         if self.wind is not None and self.phase is not Phase.IDLE:
             learned = self.wind.update(sample, self.unit)
+            events.extend(self.wind.notes)  # PX4's wind estimate taken or refused, and why
+            self.wind.notes.clear()
             if learned is not None:
                 env = Environment(self.env.interval_m, self.env.air_density_kgm3, learned)
                 step = self.wind.settings.step_mps

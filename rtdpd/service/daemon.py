@@ -54,6 +54,7 @@ from rtdpd.mission import (
     WindLearned,
 )
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, judge, predict_mission
+from rtdpd.mission.wind import WindRejected
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service.ground import tee
@@ -521,6 +522,8 @@ class Daemon:
             out["eta_s"] = round(m.remaining_m / speed, 1) if moving else None
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
+        if m is not None and m.wind is not None:
+            out["wind"] = m.wind.report()  # what is flown, PX4's and the tilt's estimates, why PX4's is not used
         if run is not None and run.leg is not None and self.sm.active:
             out["leg"] = run.leg.name
         if run is not None and run.battery is not None and self.sm.active:
@@ -1040,6 +1043,11 @@ class Daemon:
                              count=run.rejected_samples)  # fmt: skip
             elif isinstance(ev, WindLearned):
                 self._wind_learned(run, ev)
+            elif isinstance(ev, WindRejected):  # PX4's wind estimate refused (or taken again), and why
+                self.log("wind.autopilot", level="info" if ev.used else "warning", used=ev.used, reason=ev.reason,
+                         autopilot_mps=round(ev.autopilot_mps, 2),
+                         tilt_mps=None if ev.tilt_mps is None else round(ev.tilt_mps, 2))  # fmt: skip
+                self._log_row(f"wind: {ev.reason}")
             elif isinstance(ev, PlanFailed):
                 self.log("mission.plan_failed", level="warning", error=ev.message)
                 self._log_row(f"plan failed: {ev.message}")

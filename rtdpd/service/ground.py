@@ -62,6 +62,11 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         return _short(f"goal {_goal(fields.get('goal_ne_m'))}")
     if event == "mission.lambda":
         return _short(f"lambda {_num(fields.get('lam'))}")
+    if event == "wind.learned":
+        return _short(f"wind {_num(fields.get('headwind_mps'))} m/s head ({fields.get('source', '?')})")
+    if event == "wind.autopilot":
+        ap, tilt = _num(fields.get("autopilot_mps")), _num(fields.get("tilt_mps"))
+        return _short(f"PX4 wind {ap} m/s {'used' if fields.get('used') else 'refused'}, tilt says {tilt}")
     if event == "gripper.released":
         return _short("payload released")
     if event == "mission.failed":

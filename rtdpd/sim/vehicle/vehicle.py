@@ -168,6 +168,7 @@ class VehicleFaults:
     deny_arming: bool = False
     ignore_setpoints: bool = False
     battery_drain_per_s: float = 0.0  # extra state of charge lost per simulated second (0..1)
+    wind_bias_ne_mps: tuple[float, float] = (0.0, 0.0)  # added to WIND_COV (EKF2 drag fusion mis-tuned)
 
 
 @dataclass
@@ -1057,7 +1058,8 @@ class TestVehicle:
                 return None  # PX4's wind estimate exists in flight only
             _, wx, wy = h.env.at(h.s[2])  # x north, y west
             alt = self.cfg.environment.altitude_m + h.s[2]
-            mav_msg = mav.wind_cov_encode(int(self.sim_s * 1e6), wx, -wy, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
+            bn, be = self.faults.wind_bias_ne_mps
+            mav_msg = mav.wind_cov_encode(int(self.sim_s * 1e6), wx + bn, -wy + be, 0.0, 0.0, 0.0, alt, 0.0, 0.0)
         elif msg_id in _POSITION_MESSAGES:
             pos = self._telemetry_position()
             if pos is None:
