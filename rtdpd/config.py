@@ -278,6 +278,9 @@ class MissionConfig:
     frozen_after_m: float = _num(0.5, 0.05, 50.0, unit="m")
     max_goal_distance_m: float = _num(5000.0, 1.0, 100_000.0, unit="m")
     min_battery_percent: float = _num(20.0, 0.0, 100.0, unit="%")
+    #: Hand PX4 the vehicle at B once it has stayed within arrival_tolerance_m and below
+    #: arrival_speed_mps this long, even while the integrator copy still predicts some drift.
+    handback_dwell_s: float = _num(2.0, 0.1, 60.0, unit="s")
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ def fly(cfg: Config, lam: float, distance_m: float) -> dict[str, float]:
     sim = simulate_transport(cfg, lam, distance_m)
     fig["simulate_s"] = sim.time_s
     fig["time_vs_simulate"] = fig["transport_s"] / sim.time_s
+    fig["within_vs_simulate"] = fig["within_s"] / sim.time_s  # first within 0.3 m of B (2-D)
     return fig
 
 
@@ -64,13 +65,15 @@ def main(argv: list[str] | None = None) -> int:
                     print(
                         f"{name:>10} λ {lam:.1f} {dist:5.0f} m: overshoot {row['overshoot_m']:.2f} m, "
                         f"settle {row['settle_s']:.2f} s, transport {row['transport_s']:.1f} s = "
-                        f"{row['time_vs_simulate']:.3f} × simulate ({row['simulate_s']:.1f} s)",
+                        f"{row['time_vs_simulate']:.3f} × simulate ({row['simulate_s']:.1f} s); within 0.3 m "
+                        f"{row['within_vs_simulate']:.3f} × simulate, sideways {row['side_m']:.2f} m, hold "
+                        f"{row['hold_s']:.1f} s, hand-back {row['handback_m']:.2f} m from B",
                         flush=True,
                     )
     # A flight that never settled (NaN) is the worst there is, and stays NaN.
     worst = {
         k: max((f[k] for f in flights), key=lambda x: math.inf if math.isnan(x) else x)
-        for k in ("overshoot_m", "settle_s", "time_vs_simulate")
+        for k in ("overshoot_m", "settle_s", "time_vs_simulate", "within_vs_simulate", "side_m", "hold_s", "handback_m")
     }
     if args.json:
         clean = json.loads(json.dumps({"flights": flights, "worst": worst}).replace("NaN", "null"))

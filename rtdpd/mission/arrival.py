@@ -53,3 +53,25 @@ def arrival(
         elif not math.isnan(settled):
             settled = math.nan  # left the tolerance again: not settled yet
     return Arrival(over, first, settled)
+
+
+class SettledAtB:
+    """How long the vehicle has stayed at B without a break: within ``tolerance_m`` of it and
+    below ``speed_mps``, sample after sample (the hold at B's own evidence that PX4 can have the
+    vehicle back, whatever a model of PX4's integrator still predicts). Pure; fed samples."""
+
+    def __init__(self, tolerance_m: float, speed_mps: float) -> None:
+        self.tolerance_m = tolerance_m
+        self.speed_mps = speed_mps
+        self._since: float | None = None
+        self.held_s = 0.0
+
+    def update(self, t_s: float, distance_m: float, speed_mps: float) -> float:
+        """Seconds settled at B up to this sample (0 when it is not)."""
+        if distance_m <= self.tolerance_m and speed_mps <= self.speed_mps and math.isfinite(distance_m):
+            if self._since is None:
+                self._since = t_s
+            self.held_s = t_s - self._since
+        else:
+            self._since, self.held_s = None, 0.0
+        return self.held_s

@@ -23,6 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.arrival import SettledAtB
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -110,6 +111,7 @@ class MissionSettings:
     approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
     handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
     wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
+    handback_dwell_s: float = 2.0  # ... or once it has stayed settled at B this long
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -148,6 +150,7 @@ class MissionSettings:
             approach_kp=cfg.mission.approach_kp,
             handback_drift_m=cfg.mission.handback_drift_m,
             wind=wind,
+            handback_dwell_s=cfg.mission.handback_dwell_s,
         )
 
 
@@ -213,6 +216,7 @@ class TransportMission:
             airspeed = AirspeedFromTilt(planner.model, env.air_density_kgm3)
             self.wind = WindEstimator(settings.wind, airspeed, env.headwind_mps)
         self._pending_env: Environment | None = None
+        self.settled = SettledAtB(settings.arrival_tolerance_m, settings.arrival_speed_mps)
 
     # ------------------------------------------------------------------ commands
 
@@ -256,7 +260,12 @@ class TransportMission:
         not drift more than ``handback_drift_m``. Holding B keeps bleeding it (τ = K_p / K_i)."""
         if self.lead is None:
             return True
-        return self.lead.handback_drift_m() <= self.settings.handback_drift_m
+        drift = self.lead.handback_drift_m()
+        if self.settled.held_s >= self.settings.handback_dwell_s:
+            # Settled at B for the dwell: PX4's noise keeps the copy's figure from the last
+            # centimetres; half the arrival tolerance of drift is then good enough.
+            return drift <= max(self.settings.handback_drift_m, 0.5 * self.settings.arrival_tolerance_m)
+        return drift <= self.settings.handback_drift_m
 
     @property
     def predicted_power_w(self) -> float:
@@ -499,6 +508,8 @@ class TransportMission:
             ve = along * u[1] + v_cross * u[0]
         if self.phase is Phase.BRAKING and along <= 0.0 and abs(self._along_speed(sample)) <= st.arrival_speed_mps:
             self._stopped_after_failure(sample, events)
+        if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
+            self.settled.update(sample.t_s, self.remaining_m, math.hypot(*sample.velocity_ned_mps[:2]))
         if self.phase in (Phase.FINAL, Phase.ARRIVING):
             err = self.remaining_m
             speed = math.hypot(*sample.velocity_ned_mps[:2])
@@ -556,7 +567,8 @@ class TransportMission:
             along, a_ref, reason = self._along_reference(s, v_along)
         vn_, ve_, _ = sample.velocity_ned_mps
         v_cross = -vn_ * u[1] + ve_ * u[0]
-        kc = st.approach_kp if self.phase in (Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
+        # At the stop (the final horizon and the hold at B) cross-track is held as tightly as along-track.
+        kc = st.approach_kp if self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
         c_ref = -kc * cross
         a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
