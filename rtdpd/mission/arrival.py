@@ -75,3 +75,39 @@ class SettledAtB:
         else:
             self._since, self.held_s = None, 0.0
         return self.held_s
+
+
+#: Gain (1/s²) and limit (m/s) of :class:`StopIntegral`.
+STOP_KI = 0.3
+STOP_I_MAX_MPS = 0.8
+#: Longest sample gap (s) integrated as one step.
+STOP_MAX_DT_S = 0.2
+
+
+class StopIntegral:
+    """The integral part of the hold at B (m/s per axis: along the track towards B, and to the
+    right of it). A velocity estimate that disagrees with the position (PX4 SIH: 0.3–0.6 m/s
+    for seconds) leaves a proportional hold off B by bias / K_p: PX4 holds its *estimated*
+    velocity at the set-point while the position walks. The integral of the position error
+    takes the bias up, so the stop ends on B in both axes. Cross-track it runs through the
+    final horizon and the hold; along the track only once arrived (before that the along-track
+    error is the approach itself). Clamped; no I/O, no clock."""
+
+    def __init__(self, ki: float = STOP_KI, limit_mps: float = STOP_I_MAX_MPS) -> None:
+        self.ki = ki
+        self.limit_mps = limit_mps
+        self.along_mps = 0.0
+        self.cross_mps = 0.0
+        self._t: float | None = None
+
+    def update(self, t_s: float, along_err_m: float, cross_err_m: float, *, along: bool) -> tuple[float, float]:
+        """Errors (m) towards B along and to the right of the track; returns (along, cross) terms."""
+        dt = 0.0 if self._t is None else t_s - self._t
+        self._t = t_s
+        if not (0.0 < dt <= STOP_MAX_DT_S) or not (math.isfinite(along_err_m) and math.isfinite(cross_err_m)):
+            return self.along_mps, self.cross_mps
+        lim = self.limit_mps
+        self.cross_mps = max(-lim, min(lim, self.cross_mps + self.ki * cross_err_m * dt))
+        if along:
+            self.along_mps = max(-lim, min(lim, self.along_mps + self.ki * along_err_m * dt))
+        return self.along_mps, self.cross_mps

@@ -23,7 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
-from rtdpd.mission.arrival import SettledAtB
+from rtdpd.mission.arrival import SettledAtB, StopIntegral
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -217,6 +217,7 @@ class TransportMission:
             self.wind = WindEstimator(settings.wind, airspeed, env.headwind_mps)
         self._pending_env: Environment | None = None
         self.settled = SettledAtB(settings.arrival_tolerance_m, settings.arrival_speed_mps)
+        self.stop_integral = StopIntegral()  # the hold at B's integral part (PX4 lead only)
 
     # ------------------------------------------------------------------ commands
 
@@ -570,6 +571,10 @@ class TransportMission:
         # At the stop (the final horizon and the hold at B) cross-track is held as tightly as along-track.
         kc = st.approach_kp if self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
         c_ref = -kc * cross
+        if self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED):
+            arrived = self.phase is Phase.ARRIVED
+            i_along, i_cross = self.stop_integral.update(sample.t_s, self.distance_m - s, -cross, along=arrived)
+            along, c_ref = along + i_along, c_ref + i_cross
         a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps
