@@ -14,15 +14,15 @@ reproduces what a real PX4 v1.15 SITL does.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
 from fault_scenarios import Bench, FaultResult, Scenario, until
 
-from rtdpd.mission.arrival import arrival
 from rtdpd.service.state import State
+from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode
+from rtdpd.sim.vehicle.track import transport_figures
 
 
 async def offboard_after_land(tmp: Path) -> FaultResult:
@@ -86,35 +86,40 @@ async def biased_wind_estimate(tmp: Path) -> FaultResult:
 
 
 async def stop_at_b(tmp: Path) -> FaultResult:
-    """150 m at λ 0.7: past B, 2-D time to within 0.3 m of B, hand-back time at B."""
+    """150 m at λ 0.7 (--land): past B, 2-D time to within 0.3 m of B against simulate's, the
+    sideways excursion at the stop, the hold's length against its cap, the hand-back's distance."""
     async with Bench(tmp) as b:
-        v = b.vehicle
-        await b.start((150.0, 0.0), lam=0.7)
-        t0 = next(t[0] for t in (v.track or []) if t[7] == "OFFBOARD")
-        await until(lambda: not b.daemon.sm.active, 120.0, "the mission to end")
-        track = [t for t in (v.track or []) if t[0] >= t0]
-        n0, e0 = track[0][1], track[0][2]
-        a = arrival([t[0] for t in track], [(t[1], t[2]) for t in track], [(t[4], t[5]) for t in track],
-                    (n0, e0), (n0 + 150.0, e0))  # fmt: skip
-        side = max(abs(t[2] - e0) for t in track if t[1] > n0 + 140.0)
-        held = b.log.named("mission.hold_at_b")
-        hold_s = held[-1].get("held_s") if held else None
+        reply = await b.request({"cmd": "mission.start", "lambda": 0.7, "goal": [150.0, 0.0], "takeoff": True,
+                                 "land": True})  # fmt: skip
+        assert reply.get("ok"), reply
+        await until(lambda: not b.daemon.sm.active, 150.0, "the mission to end")
+        await until(lambda: not b.vehicle.armed, 60.0, "the landing")
+        fig = transport_figures(b.vehicle.track, (150.0, 0.0))
+        sim = simulate_transport(b.cfg, 0.7, 150.0).time_s
+        cap = b.cfg.mission.handback_settle_max_s
+        within = fig["within_s"] / sim
         return FaultResult(
             "the stop at B (150 m, λ 0.7)",
-            "past B ≤ 0.5 m, sideways ≤ 0.3 m at the stop, hand-back well inside the hold's cap",
-            f"past B {a.overshoot_m:.2f} m, sideways {side:.2f} m, within 0.3 m after {a.first_within_s - t0:.1f} s"
-            f" (sim), hold {hold_s} s",
+            "past B <= 0.5 m, within 0.3 m of B (2-D) <= 1.10 x simulate, sideways <= 0.3 m, hand-back well "
+            "inside the hold's cap",
+            f"past B {fig['overshoot_m']:.2f} m, within 0.3 m at {within:.3f} x simulate, sideways "
+            f"{fig['side_m']:.2f} m, hold {fig['hold_s']:.1f} s (cap {cap:g} s), hand-back {fig['handback_m']:.2f} m "
+            "from B",
             "past B (m)",
-            round(a.overshoot_m, 2),
-            passed=a.overshoot_m <= 0.5 and side <= 0.3 and math.isfinite(a.first_within_s),
+            round(fig["overshoot_m"], 2),
+            passed=fig["overshoot_m"] <= 0.5 and within <= 1.10 and fig["side_m"] <= 0.3
+            and fig["hold_s"] <= 0.8 * cap + 2.0,
+            details={k: round(v, 3) for k, v in fig.items()},
         )
 
 
 SCENARIOS: dict[str, Scenario] = {
     "px4_offboard_after_land": offboard_after_land,
     "px4_wind_estimate_biased": biased_wind_estimate,
+    "px4_stop_at_b": stop_at_b,
 }
 
 SIMULATED_IN_SUITE: dict[str, str] = {
     "px4_wind_estimate_biased": "test_wind.py::test_px4s_biased_wind_in_still_air_is_refused",
+    "px4_stop_at_b": "test_px4_behaviour.py::test_the_stop_integral_removes_the_offset_a_biased_velocity_leaves",
 }

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from rtdpd.config import Config, replace_in
 from rtdpd.io.link import VehicleSnapshot
 from rtdpd.mission import MissionSettings, Phase, Sample, TransportMission
-from rtdpd.mission.arrival import SettledAtB
+from rtdpd.mission.arrival import SettledAtB, StopIntegral
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
 from rtdpd.sim.vehicle import Mode, TestVehicle
@@ -98,3 +100,24 @@ def test_the_hand_back_at_b_comes_after_the_dwell_not_at_the_cap() -> None:
             break
     assert ready_at is not None and 2.0 <= ready_at < 4.5, ready_at
     assert lead.handback_drift_m() <= 0.15 + 1e-9
+
+
+def _hold(integral: StopIntegral | None, bias_mps: float, seconds: float = 30.0) -> float:
+    """A proportional hold (K_p 1/s) on a vehicle whose velocity estimate reads ``bias_mps`` too
+    high and whose velocity loop lags 1.1 s (PX4 SIH): the cross-track offset left (m)."""
+    x, v_est, dt = 0.5, 0.0, 1 / 30
+    for k in range(round(seconds / dt)):
+        err = -x
+        sp = 1.0 * err + (integral.update(k * dt, 0.0, err, along=False)[1] if integral else 0.0)
+        v_est += dt / 1.1 * (sp - v_est)
+        x += (v_est - bias_mps) * dt
+    return x
+
+
+def test_the_stop_integral_removes_the_offset_a_biased_velocity_leaves() -> None:
+    assert abs(_hold(None, 0.45)) == pytest.approx(0.45, abs=0.02)  # bias / K_p: the SITL's 0.5 m beside B
+    assert abs(_hold(StopIntegral(), 0.45)) < 0.05
+    assert abs(_hold(StopIntegral(), 0.0)) < 0.02  # and it leaves an unbiased hold alone
+    clamp = StopIntegral(limit_mps=0.2)
+    _hold(clamp, 0.45)
+    assert clamp.cross_mps == pytest.approx(0.2)
