@@ -11,7 +11,7 @@ import pytest
 from rtdpd.config import Config, replace_in
 from rtdpd.io.link import VehicleSnapshot
 from rtdpd.mission import MissionSettings, Phase, Sample, TransportMission
-from rtdpd.mission.arrival import SettledAtB, StopIntegral
+from rtdpd.mission.arrival import SettledAtB, StopIntegral, VelocityBias
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
 from rtdpd.sim.vehicle import Mode, TestVehicle
@@ -121,3 +121,35 @@ def test_the_stop_integral_removes_the_offset_a_biased_velocity_leaves() -> None
     clamp = StopIntegral(limit_mps=0.2)
     _hold(clamp, 0.45)
     assert clamp.cross_mps == pytest.approx(0.2)
+
+
+def test_the_velocity_bias_is_the_velocity_the_position_does_not_show() -> None:
+    b = VelocityBias(window_s=2.0)
+    for k in range(120):  # flying north at 3 m/s by the position, reported 3.4 north and 0.5 east
+        t = k / 30
+        got = b.update(t, (3.0 * t, 0.0), (3.4, 0.5))
+    assert got == pytest.approx((0.4, 0.5), abs=1e-6)
+    assert b.update(10.0, (0.0, 0.0), (0.0, 0.0)) == (0.0, 0.0)  # after a gap: too little window yet
+    clamp = VelocityBias(limit_mps=0.3)
+    for k in range(120):
+        clamp.update(k / 30, (0.0, 0.0), (2.0, -2.0))
+    assert clamp.bias_ne == pytest.approx((0.3, -0.3))
+
+
+def _hold_with_bias(bias_mps: float, correct: bool, seconds: float = 20.0) -> float:
+    """The stop's cross-track law on a vehicle whose velocity estimate reads ``bias_mps`` high
+    (lag 1.1 s): with the bias taken out of damping and added to the set-point, or not."""
+    est = VelocityBias()
+    x, v_est, dt = 0.5, 0.0, 1 / 30
+    for k in range(round(seconds / dt)):
+        b = est.update(k * dt, (0.0, x), (0.0, v_est))[1] if correct else 0.0
+        sp = -1.0 * x + b
+        v_est += dt / 1.1 * (sp - v_est)
+        x += (v_est - bias_mps) * dt
+    return x
+
+
+def test_flying_the_positions_velocity_holds_b_despite_the_bias() -> None:
+    assert abs(_hold_with_bias(0.45, False)) == pytest.approx(0.45, abs=0.02)
+    assert abs(_hold_with_bias(0.45, True)) < 0.05
+    assert abs(_hold_with_bias(0.0, True)) < 0.02

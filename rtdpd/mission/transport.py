@@ -23,7 +23,7 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
-from rtdpd.mission.arrival import SettledAtB, StopIntegral
+from rtdpd.mission.arrival import TRANSPORT_KI, SettledAtB, StopIntegral, VelocityBias
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
@@ -217,7 +217,8 @@ class TransportMission:
             self.wind = WindEstimator(settings.wind, airspeed, env.headwind_mps)
         self._pending_env: Environment | None = None
         self.settled = SettledAtB(settings.arrival_tolerance_m, settings.arrival_speed_mps)
-        self.stop_integral = StopIntegral()  # the hold at B's integral part (PX4 lead only)
+        self.stop_integral = StopIntegral()  # cross-track integral of the transport (PX4 lead only)
+        self.velocity_bias = VelocityBias()  # reported velocity less the position's (PX4 lead only)
 
     # ------------------------------------------------------------------ commands
 
@@ -326,6 +327,7 @@ class TransportMission:
     def _rebase(self, sample: Sample, events: list[Event]) -> None:
         """Start a track at the current position towards the goal and plan from here."""
         self._rebase_pending = False
+        self.stop_integral = StopIntegral()  # a new track: the old one's cross-track integral means nothing here
         goal = self.goal_ned
         assert goal is not None
         n, e, _ = sample.position_ned_m
@@ -568,13 +570,22 @@ class TransportMission:
             along, a_ref, reason = self._along_reference(s, v_along)
         vn_, ve_, _ = sample.velocity_ned_mps
         v_cross = -vn_ * u[1] + ve_ * u[0]
+        bn, be = self.velocity_bias.update(sample.t_s, sample.position_ned_m[:2], (vn_, ve_))
         # At the stop (the final horizon and the hold at B) cross-track is held as tightly as along-track.
-        kc = st.approach_kp if self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
+        stop = self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED)
+        kc = st.approach_kp if stop else st.position_kp
         c_ref = -kc * cross
-        if self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED):
-            arrived = self.phase is Phase.ARRIVED
-            i_along, i_cross = self.stop_integral.update(sample.t_s, self.distance_m - s, -cross, along=arrived)
-            along, c_ref = along + i_along, c_ref + i_cross
+        if self.phase is Phase.TRANSPORT:
+            c_ref += self.stop_integral.update(sample.t_s, 0.0, -cross, along=False, cross_ki=TRANSPORT_KI)[1]
+        elif stop:
+            # Fly the position's velocity: PX4 holds its estimate at the set-point, so the set-point
+            # carries the estimate's bias and the damping uses the velocity the position shows.
+            b_along, b_cross = bn * u[0] + be * u[1], -bn * u[1] + be * u[0]
+            v_cross -= b_cross
+            c_ref += b_cross
+            if self.phase is not Phase.FINAL:
+                along += b_along
+                a_ref = -st.approach_kp * (v_along - b_along)
         a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps)
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps
