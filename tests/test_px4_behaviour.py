@@ -80,8 +80,8 @@ def test_settled_at_b_counts_unbroken_time_only() -> None:
 
 
 def test_the_hand_back_at_b_comes_after_the_dwell_not_at_the_cap() -> None:
-    """At B with PX4's integrator still holding 0.3 m of drift: the copy's own criterion (0.1 m)
-    would wait ln 3 x K_p/K_i = 4.9 s; settled for the dwell, half the tolerance is enough."""
+    """At B with PX4's integrator still holding 0.5 m of drift: the copy's own criterion (0.1 m)
+    would wait ln 5 x K_p/K_i = 7.2 s; settled for the dwell, the arrival tolerance is enough."""
     cfg = replace_in(CFG, "mission", handback_dwell_s=2.0)
     planner = Planner.from_config(cfg)
     mission = TransportMission(planner, environment_from_config(cfg), MissionSettings.from_config(cfg, "px4"), 0.5,
@@ -90,7 +90,7 @@ def test_the_hand_back_at_b_comes_after_the_dwell_not_at_the_cap() -> None:
     lead = mission.lead
     assert lead is not None and mission.phase in (Phase.ARRIVING, Phase.ARRIVED)
     g = lead.gains
-    lead.integral_ne = [0.3 * g.xy_p * g.p, 0.0]
+    lead.integral_ne = [0.5 * g.xy_p * g.p, 0.0]
     ready_at = None
     for k in range(1, 30 * 8):
         t = k / 30
@@ -98,8 +98,8 @@ def test_the_hand_back_at_b_comes_after_the_dwell_not_at_the_cap() -> None:
         if mission.handback_ready:
             ready_at = t
             break
-    assert ready_at is not None and 2.0 <= ready_at < 4.5, ready_at
-    assert lead.handback_drift_m() <= 0.15 + 1e-9
+    assert ready_at is not None and 2.0 <= ready_at < 4.0, ready_at
+    assert 0.1 < lead.handback_drift_m() <= 0.3 + 1e-9
 
 
 def _hold(integral: StopIntegral | None, bias_mps: float, seconds: float = 30.0) -> float:

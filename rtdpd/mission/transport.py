@@ -264,9 +264,10 @@ class TransportMission:
             return True
         drift = self.lead.handback_drift_m()
         if self.settled.held_s >= self.settings.handback_dwell_s:
-            # Settled at B for the dwell: PX4's noise keeps the copy's figure from the last
-            # centimetres; half the arrival tolerance of drift is then good enough.
-            return drift <= max(self.settings.handback_drift_m, 0.5 * self.settings.arrival_tolerance_m)
+            # Settled at B for the dwell: the integrator bleeds with K_p/K_i (4.5 s; SIH's linear drag
+            # leaves ~6 m/s² of it at cruise), so waiting for the last centimetres would run into the
+            # cap; a drift within the arrival tolerance is then good enough.
+            return drift <= max(self.settings.handback_drift_m, self.settings.arrival_tolerance_m)
         return drift <= self.settings.handback_drift_m
 
     @property
@@ -512,7 +513,9 @@ class TransportMission:
         if self.phase is Phase.BRAKING and along <= 0.0 and abs(self._along_speed(sample)) <= st.arrival_speed_mps:
             self._stopped_after_failure(sample, events)
         if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
-            self.settled.update(sample.t_s, self.remaining_m, math.hypot(*sample.velocity_ned_mps[:2]))
+            bn, be = self.velocity_bias.bias_ne  # at rest by the position, not by a biased estimate
+            v_n, v_e = sample.velocity_ned_mps[0] - bn, sample.velocity_ned_mps[1] - be
+            self.settled.update(sample.t_s, self.remaining_m, math.hypot(v_n, v_e))
         if self.phase in (Phase.FINAL, Phase.ARRIVING):
             err = self.remaining_m
             speed = math.hypot(*sample.velocity_ned_mps[:2])
