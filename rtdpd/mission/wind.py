@@ -121,6 +121,7 @@ class WindEstimator:
         self.autopilot_rejected: str | None = None  # why the autopilot's is not used now (None: used or absent)
         self.notes: list[WindRejected] = []  # verdict changes not yet taken by the mission
         self._verdict: str | None = None  # kind of the last verdict on the autopilot's wind (None: used)
+        # (status always has the newest reason; the journal hears refused <-> used only)
         self._prev: tuple[float, float] | None = None  # (t, along speed) of the previous sample
         self._accel: float | None = None  # low-passed along-track acceleration (m/s²)
 
@@ -181,7 +182,7 @@ class WindEstimator:
             kind = "disagrees"
             why = f"PX4's wind {ap:+.1f} m/s disagrees with the tilt's {tilt:+.1f} m/s (by > {AGREE_MPS:g} m/s)"
         if kind != "unchecked":  # the first seconds of every flight are no news
-            if kind != self._verdict:
+            if (kind is None) != (self._verdict is None):  # refused <-> used: one note each way
                 self.notes.append(WindRejected(t_s, ap, tilt, why, used=kind is None))
             self._verdict = kind
         self.autopilot_rejected = None if kind is None else why
