@@ -153,3 +153,22 @@ def test_flying_the_positions_velocity_holds_b_despite_the_bias() -> None:
     assert abs(_hold_with_bias(0.45, False)) == pytest.approx(0.45, abs=0.02)
     assert abs(_hold_with_bias(0.45, True)) < 0.05
     assert abs(_hold_with_bias(0.0, True)) < 0.02
+
+
+def test_status_says_which_wind_is_flown_and_why_px4s_is_refused() -> None:
+    from rtdpd.service.status_text import format_status
+
+    status = {"state": "transport", "reason": "horizon sweep", "lambda": 0.5, "goal_ne_m": [250.0, 0.0],
+              "wind": {"headwind_mps": 0.0, "source": "tilt", "autopilot_rejected":
+                       "PX4's wind +5.5 m/s disagrees with the tilt's +0.1 m/s (by > 1.5 m/s)"}}  # fmt: skip
+    text = format_status(status)
+    assert "wind 0.0 m/s head (tilt)" in text and "PX4's wind +5.5 m/s disagrees" in text
+
+
+def test_the_ground_station_hears_the_wind_verdicts() -> None:
+    from rtdpd.service.ground import MAX_TEXT, mission_text
+
+    refused = mission_text("wind.autopilot", {"used": False, "autopilot_mps": 5.5, "tilt_mps": 0.1})
+    learned = mission_text("wind.learned", {"headwind_mps": 2.0, "source": "tilt"})
+    assert refused == "rtdpd: PX4 wind 5.5 m/s refused, tilt says 0.1" and len(refused) <= MAX_TEXT
+    assert learned == "rtdpd: wind 2 m/s head (tilt)"

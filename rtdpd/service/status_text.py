@@ -122,6 +122,14 @@ def battery_check_text(check: Mapping[str, Any]) -> str:
     return line
 
 
+def wind_text(wind: Mapping[str, Any]) -> str:
+    """The head wind flown and where it came from; why PX4's estimate is refused, when it is."""
+    text = f"wind {number(wind.get('headwind_mps'), 'm/s')} head ({_text(wind.get('source'))})"
+    if wind.get("autopilot_rejected"):
+        text += f"{_SEP}{wind['autopilot_rejected']}"
+    return text
+
+
 def format_status(status: Mapping[str, Any]) -> str:
     """A few lines: the phase and why, the link and vehicle, the transport (while one flies) or
     the last flight's summary (when none does), and any device trouble."""
@@ -155,6 +163,9 @@ def format_status(status: Mapping[str, Any]) -> str:
         check = status.get("battery_check")
         if isinstance(check, Mapping):
             lines.append(battery_check_text(check))
+        wind = status.get("wind")
+        if isinstance(wind, Mapping):
+            lines.append(wind_text(wind))
     else:
         last = status.get("last_flight")
         if isinstance(last, Mapping):
