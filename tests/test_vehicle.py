@@ -214,7 +214,8 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
             await _until(lambda: not vehicle.armed, 15.0, "landing and disarm")
             assert vehicle.setpoints[-1].sim_s > land.sim_s  # the companion never stopped
         collector.cancel()
-    assert _changes_since(vehicle, hold) == [Mode.HOLD, Mode.RTL, Mode.LAND, Mode.HOLD]  # HOLD: disarmed
+    # Disarmed: PX4 shows the last mode a user chose (OFFBOARD), not the failsafe's.
+    assert _changes_since(vehicle, hold) == [Mode.HOLD, Mode.RTL, Mode.LAND, Mode.OFFBOARD]
     wanted = [
         "Low battery level, return advised",
         "Critical battery level: switching to Return",
