@@ -586,7 +586,8 @@ async def sigkill_restart(tmp: Path) -> FaultResult:
         async with _process(config_file) as second:
             await _wait_idle(cfg.service.socket_path, second)
             await until(lambda: not v.armed, 40.0, "PX4 to land and disarm")
-            modes = [c.mode for c in v.mode_log if c.wall_s > killed_wall]
+            # (PX4's own switch on disarming, back to the last user mode, is not the daemon's doing)
+            modes = [c.mode for c in v.mode_log if c.wall_s > killed_wall and not c.reason.startswith("disarmed")]
         logs = list(Path(cfg.service.log_dir).glob("*.csv"))
         rows = len(read_flight_log(logs[0])["t_s"]) if logs else 0
     return FaultResult(
