@@ -23,13 +23,14 @@ import numpy as np
 
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.mission.arrival import TRANSPORT_KI, SettledAtB, StopIntegral, VelocityBias
 from rtdpd.mission.consistency import consistency_settings
 from rtdpd.mission.limits import max_descent_mps
 from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
-from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindSettings
+from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindRejected, WindSettings
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
 
 
@@ -92,7 +93,7 @@ class WindLearned:
     source: str = "tilt"  # "tilt" (attitude against the model) or "autopilot" (PX4's WIND_COV)
 
 
-Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned
+Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned | WindRejected
 
 
 @dataclass(frozen=True)
@@ -114,6 +115,7 @@ class MissionSettings:
     handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
     wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
     max_descent_mps: float | None = None  # the altitude hold's descent cap (None: max_climb_mps); PX4 MPC_Z_VEL_MAX_DN
+    handback_dwell_s: float = 2.0  # ... or once it has stayed settled at B this long
 
     @classmethod
     def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
@@ -122,7 +124,8 @@ class MissionSettings:
         kind = cfg.sim.controller if controller is None else controller
         px4 = None
         m = cfg.mission
-        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps) if m.learn_wind else None
+        tilt = cfg.px4.MPC_TILTMAX_AIR  # PX4 tilts no further in OFFBOARD: the most head wind it flies against
+        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps, tilt) if m.learn_wind else None
         if kind == "px4":
             px4 = Px4VelocityGains(
                 p=cfg.px4.MPC_XY_VEL_P_ACC,
@@ -153,6 +156,7 @@ class MissionSettings:
             handback_drift_m=cfg.mission.handback_drift_m,
             wind=wind,
             max_descent_mps=max_descent_mps(cfg) if kind == "px4" else None,  # PX4 clamps descent; the paper not
+            handback_dwell_s=cfg.mission.handback_dwell_s,
         )
 
 
@@ -220,6 +224,9 @@ class TransportMission:
             airspeed = AirspeedFromTilt(planner.model, env.air_density_kgm3)
             self.wind = WindEstimator(settings.wind, airspeed, env.headwind_mps)
         self._pending_env: Environment | None = None
+        self.settled = SettledAtB(settings.arrival_tolerance_m, settings.arrival_speed_mps)
+        self.stop_integral = StopIntegral()  # cross-track integral of the transport (PX4 lead only)
+        self.velocity_bias = VelocityBias()  # reported velocity less the position's (PX4 lead only)
 
     # ------------------------------------------------------------------ commands
 
@@ -263,7 +270,13 @@ class TransportMission:
         not drift more than ``handback_drift_m``. Holding B keeps bleeding it (τ = K_p / K_i)."""
         if self.lead is None:
             return True
-        return self.lead.handback_drift_m() <= self.settings.handback_drift_m
+        drift = self.lead.handback_drift_m()
+        if self.settled.held_s >= self.settings.handback_dwell_s:
+            # Settled at B for the dwell: the integrator bleeds with K_p/K_i (4.5 s; SIH's linear drag
+            # leaves ~6 m/s² of it at cruise), so waiting for the last centimetres would run into the
+            # cap; a drift within the arrival tolerance is then good enough.
+            return drift <= max(self.settings.handback_drift_m, self.settings.arrival_tolerance_m)
+        return drift <= self.settings.handback_drift_m
 
     @property
     def predicted_power_w(self) -> float:
@@ -292,6 +305,8 @@ class TransportMission:
             self._rebase(sample, events)
         if self.wind is not None and self.phase is not Phase.IDLE:
             learned = self.wind.update(sample, self.unit)
+            events.extend(self.wind.notes)  # PX4's wind estimate taken or refused, and why
+            self.wind.notes.clear()
             if learned is not None:
                 env = Environment(self.env.interval_m, self.env.air_density_kgm3, learned)
                 step = self.wind.settings.step_mps
@@ -321,6 +336,7 @@ class TransportMission:
     def _rebase(self, sample: Sample, events: list[Event]) -> None:
         """Start a track at the current position towards the goal and plan from here."""
         self._rebase_pending = False
+        self.stop_integral = StopIntegral()  # a new track: the old one's cross-track integral means nothing here
         goal = self.goal_ned
         assert goal is not None
         n, e, _ = sample.position_ned_m
@@ -504,6 +520,10 @@ class TransportMission:
             ve = along * u[1] + v_cross * u[0]
         if self.phase is Phase.BRAKING and along <= 0.0 and abs(self._along_speed(sample)) <= st.arrival_speed_mps:
             self._stopped_after_failure(sample, events)
+        if self.phase in (Phase.ARRIVING, Phase.ARRIVED):
+            bn, be = self.velocity_bias.bias_ne  # at rest by the position, not by a biased estimate
+            v_n, v_e = sample.velocity_ned_mps[0] - bn, sample.velocity_ned_mps[1] - be
+            self.settled.update(sample.t_s, self.remaining_m, math.hypot(v_n, v_e))
         if self.phase in (Phase.FINAL, Phase.ARRIVING):
             err = self.remaining_m
             speed = math.hypot(*sample.velocity_ned_mps[:2])
@@ -567,8 +587,22 @@ class TransportMission:
             offset, a_ref = self._smooth.update(sample.t_s, along, a_ref, replanned)
         vn_, ve_, _ = sample.velocity_ned_mps
         v_cross = -vn_ * u[1] + ve_ * u[0]
-        kc = st.approach_kp if self.phase in (Phase.ARRIVING, Phase.ARRIVED) else st.position_kp
+        bn, be = self.velocity_bias.update(sample.t_s, sample.position_ned_m[:2], (vn_, ve_))
+        # At the stop (the final horizon and the hold at B) cross-track is held as tightly as along-track.
+        stop = self.phase in (Phase.FINAL, Phase.ARRIVING, Phase.ARRIVED)
+        kc = st.approach_kp if stop else st.position_kp
         c_ref = -kc * cross
+        if self.phase is Phase.TRANSPORT:
+            c_ref += self.stop_integral.update(sample.t_s, 0.0, -cross, along=False, cross_ki=TRANSPORT_KI)[1]
+        elif stop:
+            # Fly the position's velocity: PX4 holds its estimate at the set-point, so the set-point
+            # carries the estimate's bias and the damping uses the velocity the position shows.
+            b_along, b_cross = bn * u[0] + be * u[1], -bn * u[1] + be * u[0]
+            v_cross -= b_cross
+            c_ref += b_cross
+            if self.phase is not Phase.FINAL:
+                along += b_along
+                a_ref = -st.approach_kp * (v_along - b_along)
         a_cmd = lead.command(along, a_ref, lead.along(u), self.env.headwind_mps) + offset
         c_cmd = lead.command(c_ref, -kc * v_cross, lead.across(u))
         vmax = st.max_speed_mps

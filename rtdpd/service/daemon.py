@@ -54,11 +54,13 @@ from rtdpd.mission import (
     WindLearned,
 )
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, energy_used, judge, predict_mission
+from rtdpd.mission.wind import WindRejected
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
 from rtdpd.service import admission, payload_gone
 from rtdpd.service.envelope_watch import END_HOLD, END_LAND, EnvelopeWatch, end_kind, land_if_offboard
 from rtdpd.service.ground import tee
+from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
 from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.px4_limits import LimitsReading, read_px4_limits
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
@@ -133,6 +135,8 @@ class Daemon:
         self._fly_task: asyncio.Task[None] | None = None
         self._end_task: asyncio.Task[None] | None = None
         self._aux_task: asyncio.Task[Any] | None = None
+        self._ground_mode = GroundModeReset()  # PX4's OFFBOARD after disarming on the ground -> Hold
+        self._ground_task: asyncio.Task[Any] | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._loop: asyncio.AbstractEventLoop | None = None
         self._beat_s = time.monotonic()
@@ -264,7 +268,8 @@ class Daemon:
         elif self._end_task is not None and not self._end_task.done():
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(asyncio.shield(self._end_task), budget_s)
-        for task in (*self._tasks, self._fly_task, self._aux_task, self._reopen_task, self._landing_task):
+        tasks = (self._fly_task, self._aux_task, self._reopen_task, self._landing_task, self._ground_task)
+        for task in (*self._tasks, *tasks):
             if task is not None and not task.done():
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -324,6 +329,10 @@ class Daemon:
             raise MissionRefused("the vehicle is already in the air: start without --takeoff")
         if not req.takeoff and not snap.in_air:
             raise MissionRefused("the vehicle is on the ground: take off first or pass --takeoff")
+        if offboard_on_ground(snap):
+            raise MissionRefused(
+                "PX4 still shows OFFBOARD from its last landing; the daemon is switching it to Hold: try again"
+            )
         if snap.flight_mode not in _START_MODES:
             raise MissionRefused(
                 f"PX4 is in {snap.flight_mode}: a mission would override what PX4 or the pilot is doing; "
@@ -605,6 +614,8 @@ class Daemon:
             out["eta_s"] = round(m.remaining_m / speed, 1) if moving else None
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
+        if m is not None and m.wind is not None:
+            out["wind"] = m.wind.report()  # what is flown, PX4's and the tilt's estimates, why PX4's is not used
         if run is not None and run.leg is not None and self.sm.active:
             out["leg"] = run.leg.name
         if run is not None and run.battery is not None and self.sm.active:
@@ -1160,6 +1171,11 @@ class Daemon:
                              count=run.rejected_samples)  # fmt: skip
             elif isinstance(ev, WindLearned):
                 self._wind_learned(run, ev)
+            elif isinstance(ev, WindRejected):  # PX4's wind estimate refused (or taken again), and why
+                self.log("wind.autopilot", level="info" if ev.used else "warning", used=ev.used, reason=ev.reason,
+                         autopilot_mps=round(ev.autopilot_mps, 2),
+                         tilt_mps=None if ev.tilt_mps is None else round(ev.tilt_mps, 2))  # fmt: skip
+                self._log_row(f"wind: {ev.reason}")
             elif isinstance(ev, PlanFailed):
                 self.log("mission.plan_failed", level="warning", error=ev.message)
                 self._log_row(f"plan failed: {ev.message}")
@@ -1222,6 +1238,9 @@ class Daemon:
         latest = self._tick_power(now, snap)  # the power sensor's reading, if plausible and fresh
         run = self.run
         if run is None or not self.sm.active:
+            if self._ground_mode.due(snap, now) and (self._ground_task is None or self._ground_task.done()):
+                reset = self._ground_mode.reset(self.link, self.log)
+                self._ground_task = asyncio.create_task(reset, name="ground-mode")
             return
         self._watch_mode(run, snap)
         state = self.sm.state
