@@ -179,6 +179,9 @@ service:                          # rtdpd serve
   log_rate_hz: 10.0               # flight-log rows per second
   max_connections: 64             # control-socket connections at once, at most 900 (the oldest idle one makes room)
   idle_timeout_s: 5.0             # a control connection that sends no request this long is closed
+  setpoint_sched_policy: rr       # the set-point sender thread alone: rr or fifo (real-time, needs the unit's LimitRTPRIO), none
+  setpoint_sched_priority: 20     # its real-time priority, 1-99 (at most the unit's LimitRTPRIO)
+  setpoint_nice: -10              # its nice value where no real-time policy is allowed (-20 to 19)
 
 power:                            # battery / power sensor (rtdpd.io.power)
   backend: mavlink                # mavlink (BATTERY_STATUS via MAVSDK), serial, virtual (tests) or none

@@ -392,6 +392,10 @@ class ServiceConfig:
     log_rate_hz: float = _num(10.0, 1.0, 100.0, unit="Hz")
     max_connections: int = _num(64, 1, 900)  # pyserial uses select(), which fails on fds >= 1024
     idle_timeout_s: float = _num(5.0, 0.1, 3600.0, unit="s")
+    # The set-point sender thread (rtdpd.io.realtime): a real-time policy for it alone, else a nice value.
+    setpoint_sched_policy: str = _choice("rr", ("rr", "fifo", "none"))
+    setpoint_sched_priority: int = _num(20, 1, 99)
+    setpoint_nice: int = _num(-10, -20, 19)
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from typing import Any
 from rtdpd.config import LinkConfig, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
 from rtdpd.io.calls import DaemonThreadPool, bounded
+from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -207,13 +208,36 @@ class OffboardStream:
     plugin, which ends MAVSDK's 20 Hz re-send of the last set-point, and stops the thread.
     """
 
-    def __init__(self, system: Any, name: str = "rtdpd-setpoints") -> None:
-        from mavsdk.plugins.offboard import Offboard
+    def __init__(
+        self,
+        system: Any,
+        name: str = "rtdpd-setpoints",
+        *,
+        sender: SenderSettings | None = None,
+        log: Log | None = None,
+        plugin: Any = None,
+        clock: Callable[[], float] = time.monotonic,
+        wait: Callable[[threading.Condition, float | None], object] | None = None,
+    ) -> None:
+        """``sender``: its rate, priority and repeat bound (:mod:`rtdpd.io.realtime`); ``plugin``,
+        ``clock`` and ``wait`` (how the thread waits on its condition) are for tests."""
+        if plugin is None:
+            from mavsdk.plugins.offboard import Offboard
 
-        self._plugin: Any = Offboard(system)
+            plugin = Offboard(system)
+        self._plugin: Any = plugin
         self._cond = threading.Condition()
         self._pending: tuple[tuple[float, float, float], float] | None = None
         self._silenced = False
+        self._sender = sender or SenderSettings()
+        self._log = log or _quiet
+        self._clock = clock
+        self._wait = wait or (lambda cond, timeout: cond.wait(timeout))
+        self._sched = SenderClock(self._sender.period_s, self._sender.repeat_for_s)
+        self._newest: tuple[tuple[float, float, float], float] | None = None  # the last one handed over
+        self.priority: Priority | None = None  # what the sender thread got, once it runs
+        self.post_times: list[float] = []  # the loop's posts (fresh set-points), monotonic
+        self.repeats = 0  # sends that repeated the newest set-point while the loop was late
         self.send_times: list[float] = []  # completed sends (monotonic), appended by the sender thread
         self.last_send_s: float | None = None
         self.errors = 0
@@ -232,27 +256,49 @@ class OffboardStream:
             if self._silenced:
                 return
             self._pending = (velocity_ned, yaw_deg)
+            now = self._clock()
+            self._sched.posted(now)
+            self.post_times.append(now)
             self._cond.notify()
+
+    def _next(self) -> tuple[tuple[tuple[float, float, float], float], bool] | None:
+        """Wait (holding the condition) for what to send next and whether it is fresh; None: silenced."""
+        while not self._silenced:
+            wait = self._sched.wait_s(self._clock(), self._pending is not None)
+            if wait is not None and wait <= 0.0:
+                fresh = self._pending is not None
+                item = self._pending if fresh else self._newest
+                self._pending = None
+                if item is not None:
+                    self._newest = item
+                    return item, fresh
+                wait = None
+            self._wait(self._cond, wait)
+        return None
 
     def _run(self) -> None:
         from mavsdk.plugins.offboard import VelocityNedYaw
 
+        # Once, before the first send: the priority this thread may have, and the log line saying so.
+        self.priority = raise_this_thread(self._sender)
+        self._log("setpoints.sender", level="info" if self.priority.refused is None else "warning",
+                  priority=self.priority.got, refused=self.priority.refused)  # fmt: skip
         while True:
             with self._cond:
-                while self._pending is None and not self._silenced:
-                    self._cond.wait()
-                if self._silenced:
+                nxt = self._next()
+                if nxt is None:
                     return
-                (vn, ve, vd), yaw = self._pending  # type: ignore[misc]
-                self._pending = None
                 plugin = self._plugin
+                ((vn, ve, vd), yaw), fresh = nxt
+                self._sched.sent(self._clock(), fresh)  # the grid follows send attempts, failed ones too
             try:
                 plugin.set_velocity_ned(VelocityNedYaw(vn, ve, vd, yaw))
             except Exception as exc:  # a MAVSDK error or a destroyed plugin: counted, never fatal here
                 self.errors += 1
                 self.last_error = str(exc)
                 continue
-            now = time.monotonic()
+            now = self._clock()
+            self.repeats += not fresh
             self.last_send_s = now
             self.send_times.append(now)
             self._first_sent.set()
@@ -739,10 +785,10 @@ class MavsdkLink:
         """BATTERY_STATUS for the ``mavlink`` power backend, on this link's bounded threads."""
         return _BatterySource(self)
 
-    def open_stream(self) -> OffboardStream:
+    def open_stream(self, sender: SenderSettings | None = None) -> OffboardStream:
         if self.system is None:
             raise LinkError("not connected to the autopilot")
-        return OffboardStream(self.system)
+        return OffboardStream(self.system, sender=sender, log=self.log)
 
     async def hold_if_offboard(
         self,

@@ -40,6 +40,7 @@ from rtdpd.io.flightlog import AutopilotClock, FlightLog, new_log_name, utc_iso
 from rtdpd.io.gripper import open_gripper
 from rtdpd.io.link import MavsdkLink, VehicleSnapshot, check_link_free
 from rtdpd.io.power import open_power
+from rtdpd.io.realtime import sender_settings
 from rtdpd.mission import (
     MissionSettings,
     Phase,
@@ -709,7 +710,7 @@ class Daemon:
             first = await self._step(run, sample)
             if mission.guard.last_good is None:
                 raise LinkError(f"position telemetry cannot be trusted: {mission.guard.last_rejection}")
-            run.stream = stream = self.link.open_stream()
+            run.stream = stream = self.link.open_stream(sender_settings(self.cfg))
             self.setpoint = first.setpoint
             stream.post(first.setpoint.velocity_ned_mps, first.setpoint.yaw_deg)
             await stream.wait_first_send(2.0)

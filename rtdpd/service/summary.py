@@ -46,6 +46,20 @@ def gap_stats(times: list[float]) -> dict[str, float]:
     }
 
 
+def _loop_posts(stream: Any) -> dict[str, Any]:
+    """The set-point loop's own posts (fresh set-points) beside the sends: how many sends only
+    repeated the newest set-point because the loop was late, and the loop's largest gap."""
+    if stream is None:
+        return {}
+    posts = gap_stats(stream.post_times)
+    return {
+        "repeats": stream.repeats,
+        "loop_gap_ms_max": posts.get("gap_ms_max"),
+        "loop_gap_ms_p99": posts.get("gap_ms_p99"),
+        "sender_priority": getattr(stream.priority, "got", None),
+    }
+
+
 class ModelEnergy:
     """The planner's power model (Algorithm 1's pitch, Eq. 20 with the thrust ratio) at the speed
     and acceleration the vehicle really flies, integrated (trapezoid) over the same ticks and
@@ -266,7 +280,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "battery_start_pct": run.battery_start_pct,
         "battery_end_pct": battery_pct,
         "telemetry_rejected": run.rejected_samples,
-        "setpoints": gap_stats(sends),
+        "setpoints": gap_stats(sends) | _loop_posts(run.stream),
         "replan_latency_ms_max": round(max(run.replan_latency_ms), 2) if run.replan_latency_ms else None,
         "log_error": log_error,
         "battery": run.battery.to_json() if run.battery is not None else None,
