@@ -154,6 +154,7 @@ def test_priority_falls_back_to_nice_with_the_reason(monkeypatch: pytest.MonkeyP
 
     niced: list[tuple[int, int]] = []
     monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda pid: os.SCHED_OTHER)
     monkeypatch.setattr(os, "getpriority", lambda which, who: 0)
     monkeypatch.setattr(os, "setpriority", lambda which, who, n: niced.append((who, n)))
     got = raise_this_thread(SenderSettings(policy="rr", priority=20, nice=-5))
@@ -166,6 +167,11 @@ def test_priority_falls_back_to_nice_with_the_reason(monkeypatch: pytest.MonkeyP
     # Already at the unit's Nice=-10: never made worse by a milder fallback.
     monkeypatch.setattr(os, "getpriority", lambda which, who: -10)
     assert raise_this_thread(SenderSettings(policy="none", nice=-5)) == realtime.Priority("nice -10")
+    # The unit's process-wide SCHED_RR 10, inherited: kept when the raise to 20 is refused.
+    monkeypatch.setattr(os, "sched_getscheduler", lambda pid: os.SCHED_RR)
+    monkeypatch.setattr(os, "sched_getparam", lambda pid: os.sched_param(10))
+    got = raise_this_thread(SenderSettings(policy="rr", priority=20))
+    assert got.got == "SCHED_RR 10 (inherited)" and got.refused is not None and "SCHED_RR 20 refused" in got.refused
 
 
 def test_the_refusal_is_logged_once_as_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:

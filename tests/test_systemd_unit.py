@@ -116,22 +116,26 @@ def test_start_waits_for_px4_not_for_the_network() -> None:
     assert int(timeout[0]) >= serve.EXTEND_BY_S and serve.EXTEND_EVERY_S < serve.EXTEND_BY_S / 2
 
 
-def test_setpoint_sender_may_take_real_time_and_nothing_else() -> None:
-    # The whole daemon at a negative nice (its GIL holders are not starved by CPU-bound
-    # processes), its policy ordinary (the planner's table builds never run real-time), and the
-    # set-point sender thread's own SCHED_RR request within what the unit allows.
+def test_the_daemon_runs_real_time_and_its_sender_above_it() -> None:
+    # Every Python thread shares the GIL, so the whole daemon runs SCHED_RR (a preempted GIL
+    # holder stalls the set-point sender too); the sender raises itself above the rest, within
+    # what the unit allows.
     from rtdpd.config import Config
 
     svc = Config().service
-    nice = settings("Nice")
-    assert len(nice) == 1 and -20 <= int(nice[0]) < 0, nice
-    assert settings("CPUSchedulingPolicy") == ["other"], "a real-time policy would cover the planner too"
-    assert not settings("CPUSchedulingResetOnFork") or settings("CPUSchedulingResetOnFork") == ["no"]
+    assert settings("CPUSchedulingPolicy") == ["rr"]
+    prio = settings("CPUSchedulingPriority")
     rtprio = settings("LimitRTPRIO")
-    assert len(rtprio) == 1 and svc.setpoint_sched_priority <= int(rtprio[0]) <= 50, rtprio
-    assert settings("RestrictRealtime") == ["no"], "RestrictRealtime=yes refuses the sender's SCHED_RR"
+    assert len(prio) == 1 and len(rtprio) == 1, (prio, rtprio)
+    assert 1 <= int(prio[0]) < svc.setpoint_sched_priority <= int(rtprio[0]) <= 50, (prio, rtprio)
+    assert settings("CPUSchedulingResetOnFork") in ([], ["no"]), "the kernel would reset new threads too"
+    assert settings("RestrictRealtime") == ["no"], "RestrictRealtime=yes refuses the sender's own SCHED_RR"
     filters = settings("SystemCallFilter")
     denied = filters.index("~@privileged @resources")
     allowed_after = " ".join(f for f in filters[denied + 1 :] if not f.startswith("~")).split()
     assert {"sched_setscheduler", "setpriority"} <= set(allowed_after), filters
     assert svc.setpoint_sched_policy in ("rr", "fifo")
+    nice = settings("Nice")
+    assert len(nice) == 1 and -20 <= int(nice[0]) < 0, nice
+    env = " ".join(settings("Environment")).split()
+    assert "OPENBLAS_NUM_THREADS=1" in env, "a spinning BLAS pool would spin at real-time priority"

@@ -9,7 +9,8 @@ repeats of the newest set-point included) and, separately, the set-point loop's 
 set-points. ``--hogs N`` starts N busy-loop processes (nice 0, in the bench's session, each
 ending by itself after ``--hog-limit`` s even if the bench dies) before the first flight and
 stops them after the last. ``--daemon-nice`` sets the daemon's process nice as the unit's
-``Nice=`` does (threads created after it inherit it; the hogs are started before).
+``Nice=`` does, ``--daemon-policy`` its scheduling policy (threads created after inherit both;
+the hogs are started before, the vehicle sets its own: ``--vehicle-nice``, ``--vehicle-policy``).
 
 Per flight and overall: set-point gap max / p99 / median (ms) on the daemon's side and on the
 vehicle's, the loop's largest gap, repeats, the sender thread's priority, and the outcome
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import itertools
 import json
 import math
@@ -70,13 +70,32 @@ def _free_port() -> int:
 # --------------------------------------------------------------------------- the vehicle's process
 
 
-def vehicle_child(port: int, out: str, nice: int | None) -> int:
+def set_policy(spec: str | None, nice: int | None) -> str:
+    """This thread's (and so its later threads' and children's) policy ``other`` or ``rr:PRIO``
+    and nice; what it got."""
+    got = []
+    if spec is not None:
+        name, _, prio = spec.partition(":")
+        policy = os.SCHED_RR if name == "rr" else os.SCHED_FIFO if name == "fifo" else os.SCHED_OTHER
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(int(prio or 0) if policy != os.SCHED_OTHER else 0))
+            got.append(spec)
+        except OSError as exc:
+            got.append(f"{spec} refused ({exc.strerror})")
+    if nice is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+            got.append(f"nice {nice}")
+        except OSError as exc:
+            got.append(f"nice {nice} refused ({exc.strerror})")
+    return ", ".join(got) or "unchanged"
+
+
+def vehicle_child(port: int, out: str, nice: int | None, policy: str | None) -> int:
     """The test vehicle on ``port`` until SIGTERM; then the set-points' arrival times into ``out``."""
     from rtdpd.sim.vehicle import TestVehicle
 
-    if nice is not None:
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, 0, nice)
+    set_policy(policy or "other", nice)  # never the daemon's policy, inherited by fork: only what was asked
     done = False
 
     def stop(*_: Any) -> None:
@@ -99,7 +118,7 @@ def vehicle_child(port: int, out: str, nice: int | None) -> int:
 # --------------------------------------------------------------------------- one flight
 
 
-async def fly(cfg: Config, lam: float, distance_m: float, tmp: Path, vehicle_nice: int | None) -> dict[str, Any]:
+async def fly(cfg: Config, lam: float, distance_m: float, tmp: Path, vehicle: list[str]) -> dict[str, Any]:
     from rtdpd.service.control import ControlServer, handle_request
     from rtdpd.service.daemon import Daemon, State
     from rtdpd.service.state import READY
@@ -107,7 +126,7 @@ async def fly(cfg: Config, lam: float, distance_m: float, tmp: Path, vehicle_nic
     port = _free_port()
     out = tmp / f"vehicle-{port}.json"
     cmd = [sys.executable, __file__, "--vehicle-child", str(port), str(out)]
-    child = subprocess.Popen([*cmd, *(["--vehicle-nice", str(vehicle_nice)] if vehicle_nice is not None else [])])
+    child = subprocess.Popen([*cmd, *vehicle])
     cfg = replace_in(cfg, "link", url=f"udpin://127.0.0.1:{port}", health_timeout_s=30.0)
     cfg = replace_in(cfg, "service", socket_path=str(tmp / f"rtdpd-{port}.sock"), log_dir=str(tmp))
     daemon = Daemon(cfg, log=lambda *a, **k: None)
@@ -194,12 +213,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     load0 = os.getloadavg()
     hogs = Hogs(args.hogs, args.hog_limit)
     flights: list[dict[str, Any]] = []
+    vehicle = [*(["--vehicle-nice", str(args.vehicle_nice)] if args.vehicle_nice is not None else []),
+               *(["--vehicle-policy", args.vehicle_policy] if args.vehicle_policy else [])]  # fmt: skip
     try:
-        if args.daemon_nice is not None:
-            os.setpriority(os.PRIO_PROCESS, 0, args.daemon_nice)  # before the daemon's threads exist
+        daemon_sched = set_policy(args.daemon_policy, args.daemon_nice)  # before the daemon's threads exist
         with tempfile.TemporaryDirectory(prefix="rtdpd-bench-") as tmp:
             for _ in range(args.flights):
-                flights.append(asyncio.run(fly(Config(), args.lam, args.distance, Path(tmp), args.vehicle_nice)))
+                flights.append(asyncio.run(fly(Config(), args.lam, args.distance, Path(tmp), vehicle)))
                 flights[-1]["loadavg_1min"] = round(os.getloadavg()[0], 2)
     finally:
         hogs.stop()
@@ -212,8 +232,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "hogs": args.hogs,
         "flights": len(flights),
         "aborts": sum(f["aborted"] for f in flights),
-        "daemon_nice": args.daemon_nice,
-        "vehicle_nice": args.vehicle_nice,
+        "daemon_sched": daemon_sched,
+        "vehicle_sched": " ".join(vehicle) or "unchanged",
         "setpoint_gap_ms_max": overall["daemon"]["gap_ms_max"],
         "setpoint_gap_ms_p99": overall["daemon"]["gap_ms_p99"],
         "setpoint_gap_ms_median": overall["daemon"]["gap_ms_median"],
@@ -236,11 +256,13 @@ def main() -> int:
     ap.add_argument("--flights", type=int, default=1)
     ap.add_argument("--hog-limit", type=float, default=None, help="s each hog lives at most (default: 150 s/flight)")
     ap.add_argument("--daemon-nice", type=int, default=None, help="the daemon's nice, as the unit's Nice=")
+    ap.add_argument("--daemon-policy", help="the daemon's process policy: other, rr:PRIO or fifo:PRIO")
     ap.add_argument("--vehicle-nice", type=int, default=None, help="the test vehicle's nice (it stands for PX4)")
+    ap.add_argument("--vehicle-policy", help="the test vehicle's policy (other, rr:PRIO): PX4 has hardware of its own")
     ap.add_argument("--vehicle-child", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.vehicle_child:
-        return vehicle_child(int(args.vehicle_child[0]), args.vehicle_child[1], args.vehicle_nice)
+        return vehicle_child(int(args.vehicle_child[0]), args.vehicle_child[1], args.vehicle_nice, args.vehicle_policy)
     if not (0 <= args.hogs <= 64 and 1 <= args.flights <= 100):
         ap.error("--hogs must be 0..64 and --flights 1..100")
     if args.hog_limit is None:

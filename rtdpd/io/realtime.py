@@ -1,13 +1,14 @@
 """The set-point sender's share of a busy computer: its thread's priority and its clock.
 
-The sender thread (:class:`rtdpd.io.link.OffboardStream`) needs the CPU for well under a
-millisecond per set-point, but it must get it on time even when CPU-bound processes load every
-core. :func:`raise_this_thread` asks the kernel for a real-time policy (``SCHED_RR`` or
-``SCHED_FIFO``) for the calling thread alone — never the whole process, so the planner's table
-builds and replans stay ordinary work — and falls back to a lower nice value for the thread,
-saying why, where that is not permitted (no ``CAP_SYS_NICE``, ``RLIMIT_RTPRIO`` 0, a seccomp
-filter or ``RestrictRealtime=``). The systemd unit grants the limit (``LimitRTPRIO=``) and sets
-the whole daemon's ``Nice=``, so the threads it takes the GIL from are not starved either.
+Every Python thread of the daemon needs the GIL, so a thread preempted while it holds the GIL
+stalls all the others, the set-point sender included, however high the sender's own priority:
+with 4 CPU-bound processes on 2 cores a real-time sender alone still saw gaps of 0.4 s. So the
+systemd unit runs the whole daemon ``SCHED_RR`` (``CPUSchedulingPolicy=rr``, priority 10) and
+the sender thread raises itself above the rest: :func:`raise_this_thread` asks the kernel for
+``service.setpoint_sched_policy`` at ``service.setpoint_sched_priority`` for the calling thread
+alone (within the unit's ``LimitRTPRIO``) and, where that is refused (no ``CAP_SYS_NICE``,
+``RLIMIT_RTPRIO`` too low, a seccomp filter or ``RestrictRealtime=``), keeps the policy it
+inherited or takes ``service.setpoint_nice``, saying why.
 
 :class:`SenderClock` is when the thread sends: a new set-point from the mission logic at once;
 without one, the newest set-point again one period after the last send, so a loop held up by
@@ -85,6 +86,9 @@ def raise_this_thread(settings: SenderSettings) -> Priority:
 
 
 def _nice_fallback(nice: int, why: str | None) -> Priority:
+    inherited = _real_time_now()
+    if inherited is not None:  # the unit's process-wide policy: nice means nothing to it
+        return Priority(inherited, why)
     tid = threading.get_native_id()
     try:
         current = os.getpriority(os.PRIO_PROCESS, tid)
@@ -97,6 +101,17 @@ def _nice_fallback(nice: int, why: str | None) -> Priority:
     except OSError as exc:
         return Priority(f"nice {current}", _joined(why, f"nice {nice} refused ({exc.strerror or exc})"))
     return Priority(f"nice {nice}", why)
+
+
+def _real_time_now() -> str | None:
+    """This thread's real-time policy and priority, if it has one (inherited from the process)."""
+    try:
+        policy = os.sched_getscheduler(0)
+        prio = os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return None
+    names = {getattr(os, n): n for n in ("SCHED_RR", "SCHED_FIFO") if hasattr(os, n)}
+    return f"{names[policy]} {prio} (inherited)" if policy in names else None
 
 
 def _joined(a: str | None, b: str) -> str:
