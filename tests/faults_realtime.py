@@ -22,7 +22,7 @@ from typing import Any
 from fault_scenarios import FaultResult, Scenario
 
 BENCH = Path(__file__).resolve().parents[1] / "tools" / "bench_daemon.py"
-DISTANCE_M = 100.0
+DISTANCE_M = 250.0
 GAP_MAX_MS = 100.0
 GAP_P99_MS = 60.0
 
@@ -58,11 +58,11 @@ def _why(result: dict[str, Any]) -> str:
 
 
 async def cpu_hogs(tmp: Path) -> list[FaultResult]:
-    """4 and then 6 CPU-bound processes on the computer while the daemon flies 100 m missions."""
+    """4 and then 6 CPU-bound processes on the computer while the daemon flies 250 m missions."""
     four = await _bench(4, 1)
     six = await _bench(6, 1)
     gap_max, gap_p99 = four["setpoint_gap_ms_max"], four["setpoint_gap_ms_p99"]
-    load = f"load average {four['loadavg_after'][0]:.1f}"
+    load = f"load average {four['loadavg_after'][0]:.1f}, CPU steal {four.get('cpu_steal_percent')} %"
     return [
         FaultResult(
             "4 CPU-bound processes on the computer during a mission",

@@ -14,7 +14,8 @@ the hogs are started before, the vehicle sets its own: ``--vehicle-nice``, ``--v
 
 Per flight and overall: set-point gap max / p99 / median (ms) on the daemon's side and on the
 vehicle's, the loop's largest gap, repeats, the sender thread's priority, and the outcome
-(``aborted`` is every flight that did not end "arrived"), plus the load average seen.
+(``aborted`` is every flight that did not end "arrived"), plus the load average seen and the
+CPU time a hypervisor stole from this machine meanwhile.
 """
 
 from __future__ import annotations
@@ -209,8 +210,19 @@ class Hogs:
                 p.kill()
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs from /proc/stat: time a hypervisor gave this VM's CPUs
+    to others is lost to every priority inside it; (0, 0) where unknown."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     load0 = os.getloadavg()
+    steal0, total0 = cpu_ticks()
     hogs = Hogs(args.hogs, args.hog_limit)
     flights: list[dict[str, Any]] = []
     vehicle = [*(["--vehicle-nice", str(args.vehicle_nice)] if args.vehicle_nice is not None else []),
@@ -228,6 +240,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     }
     for f in flights:
         del f["_gaps"]
+    steal1, total1 = cpu_ticks()
+    steal = round(100.0 * (steal1 - steal0) / (total1 - total0), 1) if total1 > total0 else None
     return {
         "hogs": args.hogs,
         "flights": len(flights),
@@ -243,6 +257,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "loop_gap_ms_p99": overall["loop"]["gap_ms_p99"],
         "loadavg_before": [round(x, 2) for x in load0],
         "loadavg_after": [round(x, 2) for x in os.getloadavg()],
+        "cpu_steal_percent": steal,
         "per_flight": flights,
     }
 
