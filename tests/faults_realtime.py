@@ -2,8 +2,8 @@
 
 Flown by ``tools/fault_matrix.py`` through the daemon benchmark itself (``tools/bench_daemon.py``
 in a process of its own, so its hogs and its nice never touch the caller): the test vehicle in a
-process of its own, the daemon scheduled as the unit does (``SCHED_RR`` 10, ``Nice=-10``) where
-this user may set it. The suite
+process of its own, the daemon scheduled as the unit schedules it (``SCHED_RR`` 10, ``Nice=-10``)
+where this user may set it (the result names what it got). The suite
 covers the row in simulated time instead (the sender thread keeps sending while the loop is
 blocked): flying it costs a minute per flight of a loaded machine.
 """
@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -27,22 +25,9 @@ GAP_MAX_MS = 100.0
 GAP_P99_MS = 60.0
 
 
-def _unit_sched() -> list[str]:
-    """The unit's scheduling for the daemon (SCHED_RR 10, Nice=-10), where this user may set it."""
-    rtprio, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
-    nice, _ = resource.getrlimit(resource.RLIMIT_NICE)
-    unlimited = resource.RLIM_INFINITY
-    out = []
-    if os.geteuid() == 0 or rtprio == unlimited or rtprio >= 20:
-        out += ["--daemon-policy", "rr:10"]
-    if os.geteuid() == 0 or nice == unlimited or nice >= 30:  # RLIMIT_NICE: nice ≥ 20 - limit
-        out += ["--daemon-nice", "-10"]
-    return out
-
-
 async def _bench(hogs: int, flights: int) -> dict[str, Any]:
     cmd = [sys.executable, str(BENCH), "--json", "--hogs", str(hogs), "--flights", str(flights),
-           "--distance", str(DISTANCE_M), *_unit_sched()]  # fmt: skip
+           "--distance", str(DISTANCE_M)]  # fmt: skip
     proc = await asyncio.to_thread(
         subprocess.run, cmd, capture_output=True, text=True, timeout=200.0 * flights, check=False
     )

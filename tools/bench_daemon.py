@@ -8,9 +8,11 @@ that is what PX4 sees). On the daemon's side the figures are its own sends (the 
 repeats of the newest set-point included) and, separately, the set-point loop's posts of fresh
 set-points. ``--hogs N`` starts N busy-loop processes (nice 0, in the bench's session, each
 ending by itself after ``--hog-limit`` s even if the bench dies) before the first flight and
-stops them after the last. ``--daemon-nice`` sets the daemon's process nice as the unit's
-``Nice=`` does, ``--daemon-policy`` its scheduling policy (threads created after inherit both;
-the hogs are started before, the vehicle sets its own: ``--vehicle-nice``, ``--vehicle-policy``).
+stops them after the last. The daemon is scheduled as systemd/rtdpd.service schedules it
+(``CPUSchedulingPolicy``/``Priority``, ``Nice``; where this user may), or by ``--daemon-policy``
+and ``--daemon-nice``, or left as launched (``--as-launched``, how the daemon ran before the unit
+set a policy). Threads created after inherit it; the hogs are started before, and the vehicle
+sets its own (``--vehicle-nice``, ``--vehicle-policy``).
 
 Per flight and overall: set-point gap max / p99 / median (ms) on the daemon's side and on the
 vehicle's, the loop's largest gap, repeats, the sender thread's priority, and the outcome
@@ -90,6 +92,23 @@ def set_policy(spec: str | None, nice: int | None) -> str:
         except OSError as exc:
             got.append(f"nice {nice} refused ({exc.strerror})")
     return ", ".join(got) or "unchanged"
+
+
+UNIT = Path(__file__).resolve().parents[1] / "systemd" / "rtdpd.service"
+
+
+def unit_scheduling() -> tuple[str | None, int | None]:
+    """The unit's CPUSchedulingPolicy/Priority (as ``rr:10``) and Nice=, as systemd would apply them."""
+    values: dict[str, str] = {}
+    for raw in UNIT.read_text().splitlines():
+        key, sep, value = raw.strip().partition("=")
+        if sep and not raw.lstrip().startswith("#"):
+            values[key.strip()] = value.strip()
+    policy = values.get("CPUSchedulingPolicy")
+    if policy in ("rr", "fifo"):
+        policy = f"{policy}:{values.get('CPUSchedulingPriority', '1')}"
+    nice = values.get("Nice")
+    return policy, int(nice) if nice else None
 
 
 def vehicle_child(port: int, out: str, nice: int | None, policy: str | None) -> int:
@@ -270,8 +289,10 @@ def main() -> int:
     ap.add_argument("--hogs", type=int, default=0, help="CPU-bound busy-loop processes during the flights")
     ap.add_argument("--flights", type=int, default=1)
     ap.add_argument("--hog-limit", type=float, default=None, help="s each hog lives at most (default: 150 s/flight)")
-    ap.add_argument("--daemon-nice", type=int, default=None, help="the daemon's nice, as the unit's Nice=")
-    ap.add_argument("--daemon-policy", help="the daemon's process policy: other, rr:PRIO or fifo:PRIO")
+    ap.add_argument("--daemon-nice", type=int, default=None, help="the daemon's nice (default: the unit's Nice=)")
+    ap.add_argument("--daemon-policy", help="the daemon's process policy: other, rr:PRIO or fifo:PRIO (default: "
+                    "the unit's CPUSchedulingPolicy/Priority)")
+    ap.add_argument("--as-launched", action="store_true", help="leave the daemon's scheduling as this process has it")
     ap.add_argument("--vehicle-nice", type=int, default=None, help="the test vehicle's nice (it stands for PX4)")
     ap.add_argument("--vehicle-policy", help="the test vehicle's policy (other, rr:PRIO): PX4 has hardware of its own")
     ap.add_argument("--vehicle-child", nargs=2, metavar=("PORT", "OUT"), help=argparse.SUPPRESS)
@@ -280,6 +301,10 @@ def main() -> int:
         return vehicle_child(int(args.vehicle_child[0]), args.vehicle_child[1], args.vehicle_nice, args.vehicle_policy)
     if not (0 <= args.hogs <= 64 and 1 <= args.flights <= 100):
         ap.error("--hogs must be 0..64 and --flights 1..100")
+    if not args.as_launched:  # schedule the daemon as systemd/rtdpd.service does, unless told otherwise
+        policy, nice = unit_scheduling()
+        args.daemon_policy = args.daemon_policy or policy
+        args.daemon_nice = nice if args.daemon_nice is None else args.daemon_nice
     if args.hog_limit is None:
         args.hog_limit = 150.0 * args.flights
     result = run(args)
