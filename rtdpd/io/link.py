@@ -204,8 +204,10 @@ class OffboardStream:
 
     :meth:`post` never blocks: the newest set-point wins and a sender thread of its own hands
     it to MAVSDK, so a slow serial port or a stuck MAVSDK call delays only that thread (the
-    watchdog sees its :attr:`last_send_s` age). :meth:`silence` destroys the MAVSDK Offboard
-    plugin, which ends MAVSDK's 20 Hz re-send of the last set-point, and stops the thread.
+    watchdog sees its :attr:`last_send_s` age). While the loop is late the thread repeats the
+    newest set-point on its own clock, at a priority of its own (:mod:`rtdpd.io.realtime`).
+    :meth:`silence` destroys the MAVSDK Offboard plugin, which ends MAVSDK's 20 Hz re-send of
+    the last set-point, and stops the thread.
     """
 
     def __init__(
