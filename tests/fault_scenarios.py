@@ -386,7 +386,9 @@ async def takeovers(tmp: Path) -> list[FaultResult]:
     """A ground station switches PX4 to Hold; PX4's battery failsafe takes over: the daemon
     hands over at once and sends nothing more."""
     results = []
-    async with Bench(tmp) as b:
+    # The daemon's own battery reserve would race PX4's failsafe on this 15 %/s drain (both end the
+    # transport within a tick of each other); this row is about PX4's, so the reserve stays out of it.
+    async with Bench(tmp, overrides={"battery": {"enabled": False}}) as b:
         v = b.vehicle
         await b.start((80.0, 0.0), lam=0.5)
         await until(lambda: b.north() > 15.0, 30.0, "15 m flown")
