@@ -842,8 +842,9 @@ async def config_files(tmp: Path) -> FaultResult:
     )
 
 
-class _FullDisk:
-    """A flight-log file on a disk that fills after ``room`` bytes (ENOSPC from then on)."""
+class FullDisk:
+    """A flight-log file on a disk that fills after ``room`` bytes (ENOSPC from then on): a small
+    file system (24 KB) or one that fills mid-flight; shared by the rows and tests that need one."""
 
     def __init__(self, path: str, room: int) -> None:
         self._fh = open(path, "xb", buffering=0)  # noqa: SIM115 - owned by the flight log
@@ -867,7 +868,7 @@ async def disk_full_and_failed_release(tmp: Path) -> list[FaultResult]:
     real = daemon_module.FlightLog
 
     def small_disk(directory: Any, name: str, **kw: Any) -> FlightLog:
-        return real(directory, name, opener=lambda p, mode, buffering=0: _FullDisk(p, 4000), **kw)
+        return real(directory, name, opener=lambda p, mode, buffering=0: FullDisk(p, 4000), **kw)
 
     daemon_module.FlightLog = small_disk  # type: ignore[misc,assignment]
     try:

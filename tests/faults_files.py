@@ -15,14 +15,13 @@ and hostile files for every reader.
 from __future__ import annotations
 
 import asyncio
-import errno
 import json
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, FaultResult, until
+from fault_scenarios import Bench, FaultResult, FullDisk, until
 
 GOAL = (40.0, 0.0)
 _VIRTUAL = {"gripper": {"backend": "virtual"}}
@@ -106,30 +105,13 @@ async def log_dir_gone(tmp: Path) -> FaultResult:
         )
 
 
-class _SmallDisk:
-    """A flight-log file on a 24 KB file system: ENOSPC once the room is used."""
-
-    def __init__(self, path: str, room: int) -> None:
-        self._fh = open(path, "xb", buffering=0)  # noqa: SIM115 - owned by the flight log
-        self._room = room
-
-    def write(self, data: bytes) -> int:
-        if len(data) > self._room:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        self._room -= len(data)
-        return self._fh.write(data)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._fh, name)
-
-
 async def log_disk_24k(tmp: Path) -> FaultResult:
     import rtdpd.service.daemon as daemon_module
 
     real = daemon_module.FlightLog
 
     def small_disk(directory: Any, name: str, **kw: Any) -> Any:
-        return real(directory, name, opener=lambda p, mode, buffering=0: _SmallDisk(p, 24 * 1024), **kw)
+        return real(directory, name, opener=lambda p, mode, buffering=0: FullDisk(p, 24 * 1024), **kw)
 
     daemon_module.FlightLog = small_disk  # type: ignore[misc,assignment]
     try:

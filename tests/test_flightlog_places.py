@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from fault_scenarios import FullDisk
+
 from rtdpd.io.flightlog import FlightLog, read_flight_log
 
 RATE_HZ = 10.0
@@ -108,23 +110,6 @@ def test_the_daemon_says_rows_lost_in_the_journal_and_status_when_the_summary_fa
 
 
 
-class _SmallDisk:
-    """A file on a 24 KB file system: ENOSPC once ``room`` bytes are used."""
-
-    def __init__(self, path: Path, room: int) -> None:
-        self._fh = open(path, "xb", buffering=0)  # noqa: SIM115 - owned by the flight log
-        self.room = room
-
-    def write(self, data: bytes) -> int:
-        if len(data) > self.room:
-            raise OSError(28, "No space left on device")
-        self.room -= len(data)
-        return self._fh.write(data)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._fh, name)
-
-
 def test_a_full_disk_whose_summary_cannot_be_written_still_says_the_rows_lost(tmp_path: Path) -> None:
     from rtdpd.service.daemon import Daemon
 
@@ -132,7 +117,7 @@ def test_a_full_disk_whose_summary_cannot_be_written_still_says_the_rows_lost(tm
     stand = type("Stand", (), {"log_error": None, "last_summary": None})()
     stand.log = lambda event, level="info", **fields: events.append((event, level, fields))
     errors: list[str] = []
-    log = FlightLog(tmp_path, "full", on_error=errors.append, opener=lambda p, m, buffering=0: _SmallDisk(p, 24_000))
+    log = FlightLog(tmp_path, "full", on_error=errors.append, opener=lambda p, m, buffering=0: FullDisk(p, 24_000))
     _fly(log, 0.0, 60.0)
     assert len(errors) == 1 and "No space left on device" in errors[0]
     lost_in_flight = log.rows_lost
