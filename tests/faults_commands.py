@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from fault_scenarios import Bench, EventLog, FaultResult, Scenario, bench_config
 
 from rtdpd.config import replace_in
 from rtdpd.errors import RtdpdError
+from rtdpd.service import control
 from rtdpd.service.daemon import Daemon
 from rtdpd.service.state import State
 from rtdpd.sim.epm import SimulatedEpm
@@ -124,14 +126,21 @@ async def epm_wrong_reply(tmp: Path) -> list[FaultResult]:
 
 async def _goal_at_b(tmp: Path, back: bool) -> FaultResult:
     tmp.mkdir(parents=True, exist_ok=True)
-    b = Bench(tmp)
+    # A 20 m leg barely winds up PX4's velocity integrator, so the hover at B can end within the
+    # tick it began: a 1 cm hand-back drift keeps it there for the 2 s dwell (mission.handback_dwell_s).
+    b = Bench(tmp, overrides={"mission": {"handback_drift_m": 0.01}})
     async with b:
         await b.start((20.0, 0.0), 0.7, **({"return": True} if back else {}))
-        await until(lambda: b.daemon.state is State.AT_GOAL or not b.daemon.sm.active, 40.0, "hover at B")
+        # The hover at B may last well under a second now that the hand-back judges PX4's own hold:
+        # the request goes through the control socket's handler on the daemon's loop the moment the
+        # state is AT_GOAL (a round trip through a client thread could arrive after the hand-back).
+        await until(lambda: b.daemon.state is State.AT_GOAL or not b.daemon.sm.active, 40.0, "hover at B", 0.002)
         run = b.daemon.run
         assert run is not None and run.mission is not None and run.mission.start_ned is not None
         a = run.mission.start_ned
-        reply = await b.request({"cmd": "mission.goal", "goal": [32.0, 0.0]})
+        reply = await control.handle_request(
+            b.daemon, json.dumps({"cmd": "mission.goal", "goal": [32.0, 0.0]}).encode()
+        )
         closest = math.inf
 
         def near_new_goal() -> bool:

@@ -101,8 +101,11 @@ async def head_wind(tmp: Path, wind_mps: float = 20.0) -> FaultResult:
 
 async def height_drift(tmp: Path, drift_mps: float = 0.4) -> FaultResult:
     """The reported height drifts up 0.4 m/s: the mission descends into the ground near B. The
-    drift itself is the telemetry guard's to see; the envelope ends the leg on the ground."""
-    async with Bench(tmp) as b:
+    drift itself is the telemetry windows' to see (row ``telemetry_altitude_drift``: Hold within
+    4 s); here they are blinded to it, so the envelope is the backstop that ends the leg on the
+    ground."""
+    blind = {"telemetry": {"height_tolerance_m": 100.0, "height_growth_mps": 10.0}}
+    async with Bench(tmp, overrides=blind) as b:
         v = b.vehicle
         real = v._telemetry_position
         start: dict[str, float] = {}
@@ -121,7 +124,7 @@ async def height_drift(tmp: Path, drift_mps: float = 0.4) -> FaultResult:
         v._telemetry_position = real  # type: ignore[method-assign]
         detect = None if end["mode_sim_s"] is None else end["mode_sim_s"] - start["t"]
         return FaultResult(
-            f"reported height drifts up {drift_mps:g} m/s (the vehicle descends into the ground)",
+            f"reported height drifts up {drift_mps:g} m/s, unseen by the telemetry windows (into the ground)",
             "the leg ends on the ground contact (Land), not 80 s in 'final horizon'",
             f"{end['reason']}; PX4 {end['mode']} {_secs(detect)} s after the drift began, "
             f"{math.hypot(100.0 - b.north(), b.vehicle.position_ned[1]):.1f} m from B",

@@ -14,7 +14,6 @@ and hostile files for every reader.
 
 from __future__ import annotations
 
-import asyncio
 import json
 import shutil
 import time
@@ -150,7 +149,7 @@ async def hostile_inputs(tmp: Path) -> FaultResult:
     from test_files_fuzz import run_case
 
     cases = make_cases(tmp / "cases")
-    outcomes = await asyncio.to_thread(lambda: [(c, run_case(c)) for c in cases])
+    outcomes = [(c, run_case(c)) for c in cases]  # on the main thread: run_case bounds each with SIGALRM
     crashes = sum(o.crash is not None for _, o in outcomes)
     wrong = [c.name for c, o in outcomes if problems(c, o)]
     return FaultResult(
