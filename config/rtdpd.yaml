@@ -213,7 +213,7 @@ telemetry:                        # window checks: reported position against the
   knee_s: 12.0                    #   up to 3.0 m in 5 s and 4.9 m in 10 s: GPS corrections move the position only)
   drift_mps: 0.1                  # ... and this per second beyond knee_s
   height_tolerance_m: 1.0         # vertical (and against PX4's relative altitude) ...
-  height_growth_mps: 0.1          # ... plus this per second of window length
+  height_growth_mps: 0.15         # ... plus this per second of window length
   confirm_s: 0.3                  # a disagreement must last this long (an estimator reset is announced just after it)
 envelope:                         # the flight envelope of a leg (README "The flight envelope"); PX4's units
   enabled: true                   # false: no envelope checks (the telemetry guard and PX4's failsafes remain)

@@ -480,7 +480,7 @@ class TelemetryConfig:
     knee_s: float = _num(12.0, 0.0, 300.0, unit="s")
     drift_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")
     height_tolerance_m: float = _num(1.0, 0.1, 100.0, unit="m")
-    height_growth_mps: float = _num(0.1, 0.0, 10.0, unit="m/s")
+    height_growth_mps: float = _num(0.15, 0.0, 10.0, unit="m/s")
     confirm_s: float = _num(0.3, 0.0, 5.0, unit="s")
 
 

@@ -22,34 +22,33 @@ if TYPE_CHECKING:
     from rtdpd.sim import SimResult
 
 
-def _pyplot() -> Any:
+def new_figure(**kwargs: Any) -> Any:
+    """A matplotlib Figure of its own: no pyplot, so no global figure registry to leak into and
+    no GUI backend to pick. Laid out by the constrained engine unless ``layout`` says otherwise
+    (the flight plot's margins are fixed: measuring every label costs more than drawing)."""
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise PlotError("plotting needs matplotlib: pip install 'rtdpd[plot]'") from None
-    return plt
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise PlotError("plotting needs matplotlib: pip install 'rtdpd[plot]'") from exc
+    kwargs.setdefault("layout", "constrained")
+    return Figure(**kwargs)
 
 
-def _save(fig: Any, path: str | Path) -> None:
+def save_figure(fig: Any, path: str | Path) -> None:
     """The figure written whole to ``path`` (a temporary file beside it, renamed), or a
     :class:`PlotError`; the path is checked first (:func:`rtdpd.files.check_output`)."""
     try:
         real = files.check_output(path, files.PLOT_FORMATS, "plot")
         fmt = real.suffix[1:].lower()
-        files.write_atomically(real, lambda fh: fig.savefig(fh, format=fmt, dpi=120, bbox_inches="tight"))
+        files.write_atomically(real, lambda fh: fig.savefig(fh, format=fmt, dpi=120))
     except OSError as exc:
-        raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from None
-    finally:
-        _pyplot().close(fig)
+        raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
 def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> None:
     """Speed over distance and over time for one or more λ."""
-    plt = _pyplot()
-    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(11, 4))
+    fig = new_figure(figsize=(11, 4))
+    ax_s, ax_t = fig.subplots(1, 2)
     for j in journeys:
         label = f"λ = {j.lam:g}: {j.time_s:.1f} s, {j.energy_j / 1000:.1f} kJ"
         ax_s.plot(j.s_m, j.v_mps, label=label)
@@ -62,7 +61,7 @@ def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str
     ax_s.legend()
     if title:
         fig.suptitle(title)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> None:
@@ -73,7 +72,6 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
     from rtdpd.planner.sweep import cost_to_arrive, sweep
     from rtdpd.planner.tables import start_row
 
-    plt = _pyplot()
     result = sweep(v0_mps, stage_tables, lam, final=True)
     costs = cost_to_arrive(v0_mps, stage_tables, lam, final=True)
     speeds = stage_tables[0].speeds
@@ -97,7 +95,8 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
             values.append(total[i, j])
     vals = np.asarray(values)
     norm = (vals - vals.min()) / max(np.ptp(vals), 1e-12)
-    fig, ax = plt.subplots(figsize=(9, 5))
+    fig = new_figure(figsize=(9, 5))
+    ax = fig.subplots()
     lines = LineCollection(segments, array=norm, cmap="coolwarm", linewidths=0.3 + 2.5 * norm, alpha=0.6)
     ax.add_collection(lines)
     ax.plot(x, result.policy_mps, color="black", lw=2.5, marker="o", label=f"optimal policy, cost {result.cost:.3f}")
@@ -108,13 +107,13 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
     ax.set_title(f"DP search space, λ = {lam:g}, Δv = {stage_tables[0].grid.dv_mps:g} m/s, final state 0 m/s")
     fig.colorbar(lines, ax=ax, label="normalised cumulative cost")
     ax.legend(loc="upper right")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = "") -> None:
     """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(5, 1, figsize=(9, 13), sharex=True)
+    fig = new_figure(figsize=(9, 13))
+    axes = fig.subplots(5, 1, sharex=True)
     panels = (
         ("north_m", "position along track (m)", 1.0),
         ("v_north_mps", "velocity (m/s)", 1.0),
@@ -134,7 +133,7 @@ def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = ""
     axes[-1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 _GOAL_RE = re.compile(r"goal (?:changed to )?(-?[0-9.eE+-]+) N (-?[0-9.eE+-]+) E")
@@ -217,7 +216,8 @@ def plot_flight_log(
     and speed. Returns the (closed) Figure, whose artists tests may inspect. A log of more
     than :data:`MAX_PLOT_ROWS` rows is thinned (every event row kept) so that time and memory
     stay bounded."""
-    plt = _pyplot()
+    fig = new_figure(figsize=(13, 9), layout=None)  # first: no matplotlib, no work on the log
+    fig.subplots_adjust(left=0.055, right=0.945, bottom=0.06, top=0.93, wspace=0.24, hspace=0.2)
     log = _thinned(log, MAX_PLOT_ROWS)
 
     def col(name: str) -> np.ndarray:
@@ -234,7 +234,7 @@ def plot_flight_log(
     i_a = next((i for i in transport if np.isfinite(north[i])), None)
     a = np.array([north[i_a], east[i_a]]) if i_a is not None else None
 
-    fig, axes = plt.subplots(2, 2, figsize=(13, 9), layout="constrained")
+    axes = fig.subplots(2, 2)
     # (a) trajectory
     ax = axes[0, 0]
     ax.plot(east, north, color="tab:blue", lw=1.2, label="flown")
@@ -371,7 +371,7 @@ def plot_flight_log(
     fig.suptitle(title or _flight_title(log, lam, goals, a))
     if source:
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
-    _save(fig, path)
+    save_figure(fig, path)
     return fig
 
 

@@ -93,6 +93,16 @@ def test_flight_log_survives_a_torn_last_line(tmp_path: Path) -> None:
         read_flight_log(tmp_path / "bad.csv")
 
 
+def test_rows_out_of_time_order_are_refused_naming_the_line(tmp_path: Path) -> None:
+    # One writer appends in time order; a log whose time runs back (rows shuffled or spliced) is
+    # no flight, and drawing it would cost seconds of zig-zags.
+    row = [""] * (len(COLUMNS) - 1)
+    path = tmp_path / "shuffled.csv"
+    path.write_text(",".join(COLUMNS) + "\n" + "".join(",".join([t, *row]) + "\n" for t in ("1", "2", "2", "1.5", "3")))
+    with pytest.raises(FileRefused, match=r"line 5.*t_s 1.5 s is earlier than an earlier row's 2 s"):
+        read_flight_log(path)
+
+
 def test_rows_are_on_disk_before_close(tmp_path: Path) -> None:
     log = FlightLog(tmp_path, "live")
     for i in range(5):

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rtdpd.config import Config, replace_in
+from rtdpd.config import Config, load_config, replace_in
 from rtdpd.mission.arrival import arrival
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
 from rtdpd.sim import simulate_transport
@@ -69,6 +69,36 @@ def test_the_bias_absorbs_a_wrong_drag_model_and_a_wrong_start() -> None:
     lead = Px4VelocityLead(Px4VelocityGains(), DragTable(lambda v: 0.2 * v, 20.0), initial_ne=(1.5, 0.0))
     led = _px4_1d(lead, hold, drag_k=0.35, i0=0.0)  # 75 % more drag than modelled, integrator 1.5 off
     assert abs(led[-1] - 5.0) < 0.05
+
+
+def test_a_wrong_drag_coefficient_is_learned_as_a_scale_in_steady_flight() -> None:
+    # Quadratic drag 2.5 x the model's: the lead learns the scale while cruising, and the bias then
+    # stands only for what the scale does not explain (an additive bias would still push at rest).
+    model = DragTable(lambda v: 0.01 * v * abs(v), 20.0)
+    lead = Px4VelocityLead(Px4VelocityGains(), model)
+    ramp = [min(8.0, 2.0 * 0.02 * k) for k in range(1500)]
+    g, dt, v, integ = Px4VelocityGains(), 0.02, 0.0, 0.0
+    for k, vr in enumerate(ramp):
+        lead.observe(k * dt, (v, 0.0))
+        ar = (ramp[min(k + 1, len(ramp) - 1)] - vr) / dt
+        sp = lead.command(vr, ar, lead.along((1.0, 0.0)))
+        lead.sent((sp, 0.0))
+        for _ in range(4):
+            integ += g.i * (sp - v) * dt / 4
+            v += (g.p * (sp - v) + integ - 0.025 * v * abs(v)) * dt / 4
+    assert lead.drag_scale == pytest.approx(2.5, rel=0.05)
+    assert abs(lead.bias_ne[0]) < 0.1 * lead.drag(8.0)
+    assert lead.drag(4.0) == pytest.approx(2.5 * 0.01 * 16.0, rel=0.05)
+
+
+def test_a_wrong_airframe_model_still_stops_at_b() -> None:
+    # The default F550 model planning and leading PX4 SIH's quadrotor (2.5 x its drag per kilogram):
+    # 0.81 m past B with a drag bias alone, 0.11 m with the scale learned.
+    sih = load_config(None, airframe="sih_quadx")
+    r = simulate_transport(load_config(None), 0.7, 150.0, vehicle=sih)
+    t, n, vn = r.column("t_s"), r.column("north_m"), r.column("v_north_mps")
+    a = arrival(t, [(x, 0.0) for x in n], [(v, 0.0) for v in vn], (0.0, 0.0), (150.0, 0.0))
+    assert a.overshoot_m <= 0.4
 
 
 def test_arrival_figures() -> None:

@@ -72,7 +72,7 @@ def test_altitude_drifting_down_or_up_is_flagged_within_seconds() -> None:
     down = _first_fault(lambda f: (0.0, 0.0, 0.5 * f))  # reported height falls 0.5 m/s
     up = _first_fault(lambda f: (0.0, 0.0, -0.4 * f))  # ... rises 0.4 m/s
     assert "height fell" in down[2] and down[0] <= 3.5 and abs(down[1][2]) <= 1.7
-    assert "height rose" in up[2] and up[0] <= 4.5 and abs(up[1][2]) <= 1.7
+    assert "height rose" in up[2] and up[0] <= 5.0 and abs(up[1][2]) <= 2.0  # PX4's 0.15 m/s cruise bias passes
 
 
 def test_an_announced_estimator_reset_is_not_a_fault() -> None:

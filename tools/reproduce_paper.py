@@ -20,7 +20,7 @@ from rtdpd.config import Config, replace_in
 from rtdpd.physics import air_density, thrust_ratio
 from rtdpd.physics.atmosphere import G0
 from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
-from rtdpd.plots import _pyplot, _save, plot_flights
+from rtdpd.plots import new_figure, plot_flights, save_figure
 from rtdpd.sim import GoalChange, simulate_transport
 
 LAMS = (0.2, 0.5, 0.7)
@@ -81,13 +81,13 @@ def reproduce_tables(cfg: Config, lines: list[str]) -> dict[tuple[float, float],
 
 
 def figure_6(path: Path) -> None:
-    plt = _pyplot()
     cfg = Config()
     rho = float(air_density(cfg.environment.altitude_m))
     v = np.linspace(0.0, 12.0, 121)
     beta = np.radians(np.linspace(0.0, 40.0, 81))
     ratio = thrust_ratio(v[None, :], beta[:, None], cfg.airframe.mass_kg * G0 / 6, rho, cfg.airframe.disc_area_m2)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig = new_figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     mesh = ax.pcolormesh(v, np.degrees(beta), ratio, cmap="viridis", shading="auto")
     cs = ax.contour(v, np.degrees(beta), ratio, levels=[0.8, 0.9, 1.0, 1.1, 1.2, 1.4], colors="white", linewidths=0.8)
     ax.clabel(cs, fmt="%.1f")
@@ -95,15 +95,15 @@ def figure_6(path: Path) -> None:
     ax.set_xlabel("forward air speed v_α (m/s)")
     ax.set_ylabel("pitch β (deg)")
     ax.set_title("Figure 6: thrust ratio in forward flight (F550 rotor at hover thrust)")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def goal_change_figure(cfg: Config, path: Path) -> object:
     c = with_planner(cfg, 0.1, 0.1)
     moved = simulate_transport(c, 0.7, 2.5, goal_change=GoalChange(3.5, (5.0, 0.0)))
     fixed = simulate_transport(c, 0.7, 2.5)
-    plt = _pyplot()
-    fig, (a, b) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig = new_figure(figsize=(8, 6))
+    a, b = fig.subplots(2, 1, sharex=True)
     for r, label in ((fixed, "goal 2.5 m"), (moved, "goal 2.5 m, changed to 5 m at 3.5 s")):
         a.plot(r.column("t_s"), r.column("north_m"), label=label)
         b.plot(r.column("t_s"), r.column("v_north_mps"), label=label)
@@ -115,7 +115,7 @@ def goal_change_figure(cfg: Config, path: Path) -> object:
     b.set_xlabel("time (s)")
     a.legend()
     fig.suptitle("Section 5.3: goal change mid-flight (Δx = 0.1 m, λ = 0.7)")
-    _save(fig, path)
+    save_figure(fig, path)
     return moved
 
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 from rtdpd.calibration.fit import FitResult
 from rtdpd.calibration.samples import FlightSamples
-from rtdpd.plots import _pyplot, _save
+from rtdpd.plots import new_figure, save_figure
 
 
 def plot_fit(flights: Sequence[FlightSamples], fit: FitResult, path: str | Path) -> None:
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(flights), 1, figsize=(10, 3.2 * len(flights)), squeeze=False)
+    fig = new_figure(figsize=(10, 3.2 * len(flights)))
+    axes = fig.subplots(len(flights), 1, squeeze=False)
     for ax, f, before, after in zip(axes[:, 0], flights, fit.predicted_before_w, fit.predicted_after_w, strict=True):
         ax.plot(f.t_s, f.power_w, ".", ms=2, color="k", label="measured (V·I)")
         ax.plot(f.t_s, before, ".", ms=2, color="tab:red", label=f"model before (RMS {fit.rms_before_w:.0f} W, all)")
@@ -23,6 +23,4 @@ def plot_fit(flights: Sequence[FlightSamples], fit: FitResult, path: str | Path)
         ax.legend(fontsize=8, markerscale=4, loc="best")
     axes[-1, 0].set_xlabel("time since the mission's acceptance (s)")
     fig.suptitle("rtdpd calibrate: measured and model power", fontsize=10)
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -4,6 +4,7 @@ through the shared guards of :mod:`rtdpd.files`, as columns."""
 from __future__ import annotations
 
 import csv
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,7 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
     line (a crash) is skipped. Columns an older log lacks are all None (``utc``, ...); the
     ``utc`` column stays text. The file is read as it is parsed, through the shared guards of
     :mod:`rtdpd.files` (regular files only, at most :data:`MAX_LOG_BYTES`, lines of at most
-    :data:`MAX_LINE_BYTES`, strict UTF-8): :class:`~rtdpd.errors.FileRefused` names the file
+    :data:`MAX_LINE_BYTES`, strict UTF-8, rows in time order): :class:`~rtdpd.errors.FileRefused` names the file
     and the line otherwise, and an unreadable file is a :class:`FlightLogError`."""
     lines = files.read_lines(path, MAX_LOG_BYTES, MAX_LINE_BYTES, _WHAT)
     reader = csv.reader(lines)
@@ -56,6 +57,8 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
         out: dict[str, list[Any]] = {h: [] for h in header}
         columns = [out[h] for h in header]
         torn: int | None = None  # a line with the wrong field count: fine only as the last
+        times = out.get("t_s")
+        last_t = -math.inf
         for row in reader:
             if torn is not None:
                 raise FileRefused(path, f"line {torn}", f"has the wrong number of fields, expected {len(header)}")
@@ -64,6 +67,12 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
                 continue
             for h, col, v in zip(header, columns, row, strict=True):
                 col.append(_cell_value(h, v))
+            if times is not None and isinstance(t := times[-1], float) and math.isfinite(t):
+                if t < last_t:  # one writer appends in time order: rows out of it are no flight
+                    raise FileRefused(
+                        path, f"line {reader.line_num}", f"t_s {t:g} s is earlier than an earlier row's {last_t:g} s"
+                    )
+                last_t = t
     except csv.Error as exc:
         raise FileRefused(path, f"line {reader.line_num}", f"not CSV: {exc}") from None
     n = len(columns[0])

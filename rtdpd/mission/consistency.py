@@ -14,9 +14,12 @@ must last ``confirm_s`` (an estimator reset's announcement may come a message af
 The bounds are set by real PX4: on PX4 v1.15.4 SIH (tests/data) EKF2's position and velocity
 disagree by up to 0.7 m in 1 s, 3.0 m in 5 s, 4.9 m in 10 s and 6.3 m in 30 s horizontally
 (GPS corrections move the position, not the velocity) and 1.0 / 1.3 / 1.4 m vertically; the
-defaults keep that trace 19 % below every window's bound. A sideways walk of 0.5 m/s is therefore
-seen after about 14 s, one slower than about 0.25 m/s not within ``window_s``; a vertical one
-slower than ``height_growth_mps`` (0.1 m/s) not at all.
+defaults keep that trace 19 % below every window's bound. Live PX4 v1.15 SIH flights add the
+vertical velocity's own bias: 0.15 m/s in cruise with EKF2_DRAG_CTRL = 1 (3.1 m in 20.5 s) and
+0.3 m/s for minutes after boot (1.7 m in 5.6 s, PX4's own "vertical velocity unstable"), which
+``height_growth_mps`` (0.15 m/s) lets pass. A sideways walk of 0.5 m/s is therefore seen after
+about 14 s, one slower than about 0.25 m/s not within ``window_s``; a vertical one of 0.4 m/s in
+about 4 s, one slower than ``height_growth_mps`` not at all.
 
 Also checked:
 
@@ -84,7 +87,7 @@ class ConsistencySettings:
     knee_s: float = 12.0
     drift_mps: float = 0.1  # ... and this much per second beyond
     height_tolerance_m: float = 1.0  # vertical (and the second height source) ...
-    height_growth_mps: float = 0.1  # ... plus this much per second of window length
+    height_growth_mps: float = 0.15  # ... plus this much per second of window length
     confirm_s: float = 0.3  # a breach must last this long to count
     estimator_confirm_s: float = 2.0  # PX4's estimator must report a fault this long (one innovation flickers)
     anchor_every_s: float = 0.25  # residuals kept this often (the windows' start points)

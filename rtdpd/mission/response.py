@@ -24,6 +24,13 @@ predicted: with PX4's PID known, the measured acceleration gives ``I − D/m`` d
 ``(1 + K_d) a − K_p (v_sp − v)``. The bias makes the lead robust to a wrong wind, a wrong
 drag coefficient and a wrong start; the copy keeps it fast.
 
+A wrong drag coefficient is also learned as what it is, a scale on the model's drag: an
+additive bias learned in cruise would still be there when the vehicle brakes for B, where
+the drag it stood for has gone with the speed (the default F550 model flying PX4 SIH's quad:
+0.8 m past B in the simulator, 1.07 m on PX4). While the model's drag is large enough to
+say something, ``I − (what the vehicle did)`` against the model's drag gives the scale; the
+bias then keeps only what the scale does not explain.
+
 No I/O and no clock: the mission calls :meth:`observe` with every sample and
 :meth:`sent` with the set-point it sends.
 """
@@ -43,6 +50,13 @@ MAX_STEP_S = 0.2
 BIAS_TAU_S = 2.0
 #: Time constant of the measured acceleration's low pass (s): telemetry velocity is noisy.
 ACCEL_TAU_S = 0.3
+#: Time constant (s) and range of the drag scale learned in flight; the model's drag (m/s²)
+#: below which a sample says too little about it, and the acceleration (m/s²) above which the
+#: filtered acceleration trails the real one too far (a speed change) to learn from.
+DRAG_SCALE_TAU_S = 3.0
+DRAG_SCALE_RANGE = (0.25, 4.0)
+DRAG_SCALE_MIN_MPS2 = 0.4
+DRAG_SCALE_STEADY_MPS2 = 0.5
 
 
 @dataclass(frozen=True)
@@ -82,7 +96,8 @@ class Px4VelocityLead:
 
     def __init__(self, gains: Px4VelocityGains, drag: DragTable, initial_ne: tuple[float, float] = (0.0, 0.0)) -> None:
         self.gains = gains
-        self.drag = drag
+        self._table = drag
+        self.drag_scale = 1.0  # the airframe's drag against the model's, learned in cruise
         self.integral_ne = list(initial_ne)  # m/s², NED north and east
         self.bias_ne = [0.0, 0.0]  # (I − D/m) measured minus predicted, m/s²
         self.headwind_ne = (0.0, 0.0)  # the wind the drag model is evaluated in (air coming from)
@@ -100,18 +115,35 @@ class Px4VelocityLead:
                 g = self.gains
                 ka = dt / (ACCEL_TAU_S + dt)
                 kb = dt / (BIAS_TAU_S + dt)
+                pushed = [0.0, 0.0]  # I − (what the vehicle did): the airframe's real drag
+                drags = [self._drag_axis(velocity_ne, 0), self._drag_axis(velocity_ne, 1)]
                 for i in (0, 1):
                     e = self._sent[i] - 0.5 * (velocity_ne[i] + self._v[i])
                     self.integral_ne[i] += g.i * e * dt
                     self._accel_ne[i] += ka * ((velocity_ne[i] - self._v[i]) / dt - self._accel_ne[i])
                     measured = (1.0 + g.d) * self._accel_ne[i] - g.p * (self._sent[i] - velocity_ne[i])
-                    drag = self._drag_axis(velocity_ne, i)
-                    self.bias_ne[i] += kb * (measured - (self.integral_ne[i] - drag) - self.bias_ne[i])
+                    pushed[i] = self.integral_ne[i] - measured
+                    self.bias_ne[i] += kb * (measured - (self.integral_ne[i] - drags[i]) - self.bias_ne[i])
+                self._learn_scale(pushed, drags, dt)
         self._t = t_s
         self._v = velocity_ne
 
+    def drag(self, airspeed_mps: float) -> float:
+        """Drag deceleration (m/s², signed as the airspeed) at this airspeed: the model's, scaled."""
+        return self.drag_scale * self._table(airspeed_mps)
+
+    def _learn_scale(self, pushed: list[float], drags: list[float], dt: float) -> None:
+        """Move the drag scale towards what this sample shows, while the drag is large and the speed steady."""
+        unscaled2 = (drags[0] ** 2 + drags[1] ** 2) / (self.drag_scale**2)
+        if unscaled2 < DRAG_SCALE_MIN_MPS2**2 or math.hypot(*self._accel_ne) > DRAG_SCALE_STEADY_MPS2:
+            return
+        seen = (pushed[0] * drags[0] + pushed[1] * drags[1]) / (self.drag_scale * unscaled2)
+        lo, hi = DRAG_SCALE_RANGE
+        ks = dt / (DRAG_SCALE_TAU_S + dt)
+        self.drag_scale = max(lo, min(hi, self.drag_scale + ks * (max(lo, min(hi, seen)) - self.drag_scale)))
+
     def _drag_axis(self, velocity_ne: tuple[float, float], i: int) -> float:
-        """Component ``i`` of the model's drag deceleration vector at this ground velocity."""
+        """Component ``i`` of the (scaled) drag deceleration vector at this ground velocity."""
         ax, ay = velocity_ne[0] + self.headwind_ne[0], velocity_ne[1] + self.headwind_ne[1]
         speed = math.hypot(ax, ay)
         if speed < 1e-9:

@@ -75,6 +75,7 @@ async def _replan_without(daemon: Any, run: Any) -> None:
     if new.lead is not None and old.lead is not None:
         new.lead.integral_ne = list(old.lead.integral_ne)  # PX4's integrator flies on
         new.lead.bias_ne = list(old.lead.bias_ne)
+        new.lead.drag_scale = old.lead.drag_scale
     run.pending_mission = (old, new)
 
 

@@ -98,6 +98,7 @@ def simulate_transport(
     world: Config | None = None,
     faults: SimFaults | None = None,
     strict: bool = True,
+    vehicle: Config | None = None,
 ) -> SimResult:
     """Fly A → B (B ``distance_m`` north of A) and return time, energy and the flight log.
 
@@ -112,13 +113,15 @@ def simulate_transport(
     The flight-envelope supervisor (``cfg.envelope``) watches every sample, as in the daemon;
     a fault raises ``SimulationError`` naming it, or with ``strict=False`` PX4's action (brake
     and Hold, or Land) is flown and the result says what happened (``envelope``, ``ended_s``);
-    ``strict=False`` also returns a flight out of time instead of raising. ``faults`` injects
+    ``strict=False`` also returns a flight out of time instead of raising. ``vehicle`` is the
+    config whose airframe and PX4 gains the simulated vehicle really has, when the mission's
+    model is another (a wrong airframe model: the F550 defaults flying PX4 SIH's quad). ``faults`` injects
     a thrust cap or a drifting reported height. A telemetry fault (no trusted position for
     ``mission.stale_after_s``) ends the leg in Hold as the daemon's does (``envelope.kind``
     "telemetry").
     """
     wall = time.perf_counter()
-    vehicle_cfg = cfg
+    vehicle_cfg = cfg if vehicle is None else vehicle
     if cfg.sim.controller == "px4":  # plan and command within the PX4 limits the vehicle flies with
         cfg, _ = bound_config(cfg, Px4Limits.from_config(cfg.px4))
     planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
