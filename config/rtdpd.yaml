@@ -22,7 +22,8 @@ airframe:
   inertia_kgm2: [0.037, 0.037, 0.05]   # Table 1: I_x, I_y, I_z (kg m²)
   motor_time_constant_s: 0.0      # first-order lag of each rotor's thrust (0: the paper's instant rotors)
   frame_drag:                     # frame, gear, battery and rotors' edgewise drag lumped; not in the paper
-    coefficient: 1.1              # (see docs/results.md for the parameter study behind the areas)
+                                  # (see docs/results.md for the parameter study behind the areas)
+    coefficient: 1.1              # drag coefficient C_D of the frame areas below
     frontal_area_m2: 0.075        # seen from ahead when level
     top_area_m2: 0.15             # seen from above; pitching forward turns it into the wind
     linear_n_per_mps: 0.0         # extra drag F = -k V (N per m/s of air speed), as PX4's SIH models it
@@ -42,7 +43,7 @@ controller:                       # Section 3.1 with Table 1 gains (simulator; p
   max_tilt_deg: 45.0              # PX4 MPC_TILTMAX_AIR
   max_speed_mps: 12.0             # PX4 MPC_XY_VEL_MAX
   max_climb_mps: 3.0              # PX4 MPC_Z_VEL_MAX_UP
-  drag_feedforward: true          # add the tilt that balances drag at the set-point speed (see README)
+  drag_feedforward: true          # add the tilt that balances drag at the set-point speed (see docs/model.md)
 
 sim:                              # the 6-DOF simulator (rtdpd simulate, the test vehicle)
   dt_s: 0.002                     # fixed RK4 step (at most 2 ms)
@@ -57,8 +58,10 @@ sim:                              # the 6-DOF simulator (rtdpd simulate, the tes
                                   # (what a PX4 flies); paper: Section 3.1's cascade with the controller section
 
 px4:                              # PX4 v1.15 parameters (PX4's names, defaults and ranges): the test vehicle serves
-  MPC_XY_P: 0.95                  # and flies them, `rtdpd simulate` flies them, the mission leads the velocity loop
-  MPC_XY_VEL_P_ACC: 1.8           # with the three MPC_XY_VEL_*_ACC (the daemon reads them from the autopilot)
+                                  # and flies them, `rtdpd simulate` flies them, the mission leads the velocity loop
+                                  # with the three MPC_XY_VEL_*_ACC (the daemon reads them from the autopilot)
+  MPC_XY_P: 0.95
+  MPC_XY_VEL_P_ACC: 1.8
   MPC_XY_VEL_I_ACC: 0.4
   MPC_XY_VEL_D_ACC: 0.2
   MPC_Z_P: 1.0
@@ -89,7 +92,7 @@ px4:                              # PX4 v1.15 parameters (PX4's names, defaults 
 
 mission:                          # the transport logic (simulator and daemon alike)
   setpoint_lead_s: 1.0            # paper controller: command the planned speed this far ahead (its loop's lag)
-  px4_lag_s: 0.2                  # PX4: read the plan this far ahead (attitude and motor lag; see README)
+  px4_lag_s: 0.2                  # PX4: read the plan this far ahead (attitude and motor lag; see docs/model.md)
   approach_kp: 1.0                # PX4: speed per metre left where that is below the planned stop (1/s)
   handback_drift_m: 0.1           # PX4: hold B until PX4's own hold would drift less than this (its integrator bleeds) ...
   handback_settle_max_s: 15.0     # ... but at most this long, then hand back anyway
@@ -122,7 +125,7 @@ planner:                          # Section 2
   v_max_mps: 12.0                 # largest planned speed (<= airframe.max_velocity_mps)
   default_lambda: 0.5             # λ of Eq. 7: 1 = least energy, 0 = least time
   terminal_cost_factor: 10.0      # g(x_N) = factor × last transition cost (Section 2.1.3)
-  energy_norm_j: auto             # Eₙ; auto: see README "Normalisers"
+  energy_norm_j: auto             # Eₙ; auto: see docs/model.md "Normalisers"
   time_norm_s: auto               # Tₙ
 
 environment:
@@ -189,7 +192,7 @@ power:                            # battery / power sensor (rtdpd.io.power)
   baudrate: 115200
   line_format: "{voltage},{current}"   # one reading per line, volts and amperes
   battery_rate_hz: 10.0           # BATTERY_STATUS rate asked of PX4 (it may ignore it)
-  # Plausibility of every reading (README "Power readings you can trust"): rejected readings are
+  # Plausibility of every reading (docs/safety.md "Power readings you can trust"): rejected readings are
   # named in the journal and status, marked in the flight log, and never counted.
   stale_after_s: 5.0              # no reading this long: the sensor is lost (a warning)
   max_power_factor: 1.5           # above this x the airframe's full-thrust power: implausible
@@ -198,7 +201,7 @@ power:                            # battery / power sensor (rtdpd.io.power)
   px4_current_tolerance_pct: 30.0 #   apart by more than both of these ...
   disagree_after_s: 2.0           #   ... for this long: implausible
 
-battery:                          # will the battery suffice? (README "Will the battery suffice?")
+battery:                          # will the battery suffice? (docs/safety.md "Will the battery suffice?")
   enabled: true                   # false: no check at mission start nor in flight; needed when PX4 reports
                                   #   no remaining charge (-1), since a daemon that cannot tell refuses
   capacity_wh: 74.0               # the pack's energy when full: mAh x cells x 3.7 V / 1000 (5000 mAh 4S: 74)
@@ -215,7 +218,7 @@ telemetry:                        # window checks: reported position against the
   height_tolerance_m: 1.0         # vertical (and against PX4's relative altitude) ...
   height_growth_mps: 0.15         # ... plus this per second of window length
   confirm_s: 0.3                  # a disagreement must last this long (an estimator reset is announced just after it)
-envelope:                         # the flight envelope of a leg (README "The flight envelope"); PX4's units
+envelope:                         # the flight envelope of a leg (docs/safety.md "The flight envelope"); PX4's units
   enabled: true                   # false: no envelope checks (the telemetry guard and PX4's failsafes remain)
   alt_err_max_m: 3.0              # height off the commanded one (m) ...
   alt_err_time_s: 0.5             # ... for this long (s): brake and Hold

@@ -315,12 +315,12 @@ def main() -> int:
         f"tilt limit {a.max_tilt_deg:g}°, acceleration limit {a.max_accel_mps2:g} m/s², rise time "
         f"{a.velocity_rise_time_s:g} s, "
         f"terminal cost {cfg.planner.terminal_cost} × {cfg.planner.terminal_cost_factor:g}, "
-        f"normalisers: ratio = hover power (README), set-point lead {cfg.mission.setpoint_lead_s:g} s, "
+        f"normalisers: ratio = hover power (docs/model.md), set-point lead {cfg.mission.setpoint_lead_s:g} s, "
         f"velocity loop Table 1 PID plus drag feed-forward.",
         "",
         "Choices the paper leaves open: the frame drag area, the normalisers, the terminal multiple, "
         "the acceleration limit. The frame area comes from the study below (the value that keeps all "
-        "three λ of Table 3 within its band, not a fit to one row); the others are explained in the README.",
+        "three λ of Table 3 within its band, not a fit to one row); the others are explained in docs/model.md.",
         "",
     ]
     runs = reproduce_tables(cfg, lines)
