@@ -184,3 +184,44 @@ def test_docs_pages_exist() -> None:
         "development.md",
     ):
         assert page in names
+
+
+# --------------------------------------------------------------------------- the README's layer map
+
+
+def _layer_map() -> list[str]:
+    text = _readme()
+    section = text[text.index("## Architecture") :]
+    block = section[section.index("```") + 3 :]
+    block = block[: block.index("```")]
+    return [m.group(1) for m in re.finditer(r"^rtdpd/([A-Za-z_]+)(?:\.py|/)", block, flags=re.M)]
+
+
+def _rtdpd_imports(path: Path) -> set[str]:
+    import ast
+
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return {name for name in out if name.startswith("rtdpd.")}
+
+
+def test_readme_layer_map_is_true() -> None:
+    order = _layer_map()
+    package = ROOT / "rtdpd"
+    top = sorted(p.name for p in package.iterdir() if p.is_dir() and (p / "__init__.py").exists())
+    missing = [name for name in top if name not in order]
+    assert missing == [], f"add these packages to the README's layer map: {missing}"
+    wrong = []
+    for path in sorted(package.rglob("*.py")):
+        own = path.relative_to(package).parts[0].removesuffix(".py")
+        if own not in order:
+            continue
+        for name in sorted(_rtdpd_imports(path)):
+            target = name.split(".")[1]
+            if target in order and order.index(target) > order.index(own):
+                wrong.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert wrong == [], "a lower layer imports a higher one: " + "; ".join(wrong)
