@@ -60,35 +60,35 @@ sim:                              # the 6-DOF simulator (rtdpd simulate, the tes
 px4:                              # PX4 v1.15 parameters (PX4's names, defaults and ranges): the test vehicle serves
                                   # and flies them, `rtdpd simulate` flies them, the mission leads the velocity loop
                                   # with the three MPC_XY_VEL_*_ACC (the daemon reads them from the autopilot)
-  MPC_XY_P: 0.95
-  MPC_XY_VEL_P_ACC: 1.8
-  MPC_XY_VEL_I_ACC: 0.4
-  MPC_XY_VEL_D_ACC: 0.2
-  MPC_Z_P: 1.0
-  MPC_Z_VEL_P_ACC: 4.0
-  MPC_Z_VEL_I_ACC: 2.0
-  MPC_Z_VEL_D_ACC: 0.0
-  MPC_XY_VEL_MAX: 12.0
-  MPC_Z_VEL_MAX_UP: 3.0
-  MPC_Z_VEL_MAX_DN: 1.5
-  MPC_TILTMAX_AIR: 45.0
-  MPC_THR_HOVER: 0.5
+  MPC_XY_P: 0.95                  # horizontal position P gain (1/s)
+  MPC_XY_VEL_P_ACC: 1.8           # horizontal velocity P gain (m/s² per m/s)
+  MPC_XY_VEL_I_ACC: 0.4           # horizontal velocity I gain: slowly takes up drag (PX4 has no drag feed-forward)
+  MPC_XY_VEL_D_ACC: 0.2           # horizontal velocity D gain, on the measured acceleration
+  MPC_Z_P: 1.0                    # vertical position P gain (1/s)
+  MPC_Z_VEL_P_ACC: 4.0            # vertical velocity P gain
+  MPC_Z_VEL_I_ACC: 2.0            # vertical velocity I gain
+  MPC_Z_VEL_D_ACC: 0.0            # vertical velocity D gain
+  MPC_XY_VEL_MAX: 12.0            # horizontal speed limit; clamps OFFBOARD set-points (the daemon plans within it)
+  MPC_Z_VEL_MAX_UP: 3.0           # climb speed limit (m/s)
+  MPC_Z_VEL_MAX_DN: 1.5           # descent speed limit (m/s); Land descends at it above 10 m
+  MPC_TILTMAX_AIR: 45.0           # tilt limit in the air (deg)
+  MPC_THR_HOVER: 0.5              # hover thrust (0-1)
   MPC_USE_HTE: 1                  # 1: the hover thrust estimator's converged value replaces MPC_THR_HOVER
-  MPC_THR_MIN: 0.12
-  MPC_THR_MAX: 1.0
-  MPC_THR_XY_MARG: 0.3
-  MPC_VEL_LP: 0.0
-  MPC_VELD_LP: 5.0
-  MPC_ACC_HOR: 3.0
-  MPC_XY_CRUISE: 5.0
-  MPC_TKO_SPEED: 1.5
-  MPC_LAND_SPEED: 0.7
-  MC_ROLL_P: 6.5
-  MC_PITCH_P: 6.5
-  MC_YAW_P: 2.8
-  MC_ROLLRATE_MAX: 220.0
-  MC_PITCHRATE_MAX: 220.0
-  MC_YAWRATE_MAX: 200.0
+  MPC_THR_MIN: 0.12               # least collective thrust in the air (0-1)
+  MPC_THR_MAX: 1.0                # most collective thrust (0-1)
+  MPC_THR_XY_MARG: 0.3            # thrust kept for horizontal control when vertical needs it all (0-1)
+  MPC_VEL_LP: 0.0                 # velocity low-pass (Hz; 0: off)
+  MPC_VELD_LP: 5.0                # low-pass of the velocity derivative the D term uses (Hz)
+  MPC_ACC_HOR: 3.0                # horizontal acceleration of PX4's own Auto set-points; the planner keeps to it too
+  MPC_XY_CRUISE: 5.0              # horizontal speed of the Auto modes (Mission, Return) (m/s)
+  MPC_TKO_SPEED: 1.5              # take-off climb speed (m/s)
+  MPC_LAND_SPEED: 0.7             # landing descent speed below 5 m (m/s)
+  MC_ROLL_P: 6.5                  # roll angle P gain (1/s)
+  MC_PITCH_P: 6.5                 # pitch angle P gain (1/s)
+  MC_YAW_P: 2.8                   # yaw angle P gain (1/s)
+  MC_ROLLRATE_MAX: 220.0          # roll rate limit (deg/s)
+  MC_PITCHRATE_MAX: 220.0         # pitch rate limit (deg/s)
+  MC_YAWRATE_MAX: 200.0           # yaw rate limit (deg/s)
 
 mission:                          # the transport logic (simulator and daemon alike)
   setpoint_lead_s: 1.0            # paper controller: command the planned speed this far ahead (its loop's lag)
