@@ -4,7 +4,7 @@
 # error that names the key. Units are SI unless the key says otherwise.
 
 airframe:
-  name: DJI F550
+  name: DJI F550                  # shown in logs and summaries
   mass_kg: 3.4                    # Table 1: UAV mass (battery included)
   arm_length_m: 0.27              # Table 1
   rotor_count: 6                  # 4, 6 or 8 (the layouts the simulator has)
@@ -12,7 +12,7 @@ airframe:
   thrust_coefficient: 9.85e-6     # k_b in T = k_b ω²  (N s²/rad²), Section 2.2.2
   torque_coefficient: 1.6e-7      # k_t (N m s²/rad²); not given in the paper, typical of 9-10" props
   power_coefficient: 2.0e-8       # Eq. 20: P = 2e-8 ω^3.3659 per rotor (W)
-  power_exponent: 3.3659
+  power_exponent: 3.3659          # Eq. 20's exponent on the rotor speed
   propeller_diameter_in: 9.4      # DJI 9450 propellers (disc area for Eqs. 28-30)
   max_velocity_mps: 12.0          # Table 1
   max_tilt_deg: 35.0              # tilt limit used for feasibility (PX4 MPC_TILTMAX_AIR is 45 by default)
@@ -124,6 +124,7 @@ planner:                          # Section 2
   dv_mps: 0.1                     # Δv, velocity interval of the state grid
   v_max_mps: 12.0                 # largest planned speed (<= airframe.max_velocity_mps)
   default_lambda: 0.5             # λ of Eq. 7: 1 = least energy, 0 = least time
+  terminal_cost: transition       # g(x_N) of Section 2.1.3: transition (the last transition's cost) or hold (holding the final speed)
   terminal_cost_factor: 10.0      # g(x_N) = factor × last transition cost (Section 2.1.3)
   energy_norm_j: auto             # Eₙ; auto: see docs/model.md "Normalisers"
   time_norm_s: auto               # Tₙ
@@ -140,20 +141,20 @@ vehicle:                          # the PX4-like test vehicle (rtdpd sim-vehicle
   warmup_s: 5.0                   # estimator warm-up before position, home and arming are available
   report_current: false           # PX4 SITL reports current as unknown (-1); true reports the model's
   home_lat_deg: 47.397742         # PX4 SITL's default home
-  home_lon_deg: 8.545594
+  home_lon_deg: 8.545594          # (deg)
   battery_cells: 4
   battery_capacity_mah: 5000.0
 
 gripper:                          # the payload gripper (rtdpd.io.gripper)
   backend: none                   # serial (EPM on an Arduino), mavlink (MAV_CMD_DO_GRIPPER), virtual (tests) or none
   port: ""                        # serial device, e.g. /dev/ttyACM0
-  baudrate: 115200
+  baudrate: 115200                # the EPM Arduino's serial baud
   grab_command: "GRAB\n"           # sent as is ("\n": newline)
-  release_command: "RELEASE\n"
-  status_command: "STATUS\n"
+  release_command: "RELEASE\n"    # sent to release
+  status_command: "STATUS\n"      # sent to ask grabbed or released
   ok_prefix: OK                   # a reply starting with this succeeded ...
   error_prefix: ERR               # ... with this failed; anything else is an error too
-  reply_timeout_s: 1.0
+  reply_timeout_s: 1.0            # no reply this long: the command failed
   reopen_interval_s: 1.0          # after an unplug, try the port again this often
   magnetise_s: 0.75               # EPM settle times: wait this long before trusting the payload held ...
   release_s: 1.2                  # ... or gone
@@ -161,7 +162,7 @@ gripper:                          # the payload gripper (rtdpd.io.gripper)
 
 link:                             # the daemon's connection to PX4 (MAVSDK)
   url: udpin://0.0.0.0:14540      # SITL; on the drone e.g. serial:///dev/ttyACM0:921600 (udpin, udpout, tcpin, tcpout, serial, serial_flowcontrol)
-  connect_timeout_s: 30.0
+  connect_timeout_s: 30.0         # no autopilot answers on url this long: serve gives up (exit 1)
   health_timeout_s: 90.0          # waiting for local/global/home position and armable
   max_offboard_loss_s: 2.0        # refuse to fly if PX4's COM_OF_LOSS_T is longer (or missing)
   safe_offboard_loss_actions: [3, 4]   # COM_OBL_RC_ACT values accepted; only ones that end the flight: 3 Return, 4 Land, 6 Terminate, 7 Disarm
@@ -176,8 +177,8 @@ link:                             # the daemon's connection to PX4 (MAVSDK)
 service:                          # rtdpd serve
   setpoint_rate_hz: 20.0          # offboard set-point rate (10-50 Hz), on a deadline clock
   watchdog_s: 0.5                 # loop, planner or telemetry stalled this long: the daemon commands Hold
-  socket_path: /run/rtdpd/rtdpd.sock
-  log_dir: /var/lib/rtdpd/flights
+  socket_path: /run/rtdpd/rtdpd.sock   # the control socket (mission, status, gripper talk to it)
+  log_dir: /var/lib/rtdpd/flights      # flight logs (flight-*.csv) and their summaries (flight-*.json)
   takeoff_altitude_m: 10.0        # transport altitude when a mission asks for a take-off
   log_rate_hz: 10.0               # flight-log rows per second
   max_connections: 64             # control-socket connections at once, at most 900 (the oldest idle one makes room)
@@ -189,7 +190,7 @@ service:                          # rtdpd serve
 power:                            # battery / power sensor (rtdpd.io.power)
   backend: mavlink                # mavlink (BATTERY_STATUS via MAVSDK), serial, virtual (tests) or none
   port: ""                        # serial sensor device, e.g. /dev/ttyUSB0
-  baudrate: 115200
+  baudrate: 115200                # the serial sensor's baud
   line_format: "{voltage},{current}"   # one reading per line, volts and amperes
   battery_rate_hz: 10.0           # BATTERY_STATUS rate asked of PX4 (it may ignore it)
   # Plausibility of every reading (docs/safety.md "Power readings you can trust"): rejected readings are
