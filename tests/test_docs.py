@@ -35,6 +35,11 @@ def test_generated_references_match_the_code() -> None:
     assert gen_docs.stale() == [], "run tools/gen_docs.py and commit docs/configuration.md and docs/cli.md"
 
 
+def test_check_command_passes_in_process(capsys: pytest.CaptureFixture[str]) -> None:
+    assert gen_docs.main(["--check"]) == 0
+    assert capsys.readouterr().err == ""
+
+
 def test_check_flag_fails_on_a_drifted_page(tmp_path: Path) -> None:
     for page, text in gen_docs.render().items():
         (tmp_path / page).parent.mkdir(parents=True, exist_ok=True)
