@@ -230,3 +230,17 @@ def test_readme_layer_map_is_true() -> None:
             if target in order and order.index(target) > order.index(own):
                 wrong.append(f"{path.relative_to(ROOT)} imports {name}")
     assert wrong == [], "a lower layer imports a higher one: " + "; ".join(wrong)
+
+
+def test_type_names_cover_what_new_keys_may_use() -> None:
+    import typing
+
+    name = gen_docs._type_name
+    assert name(float) == "number" and name(bool) == "boolean"
+    assert name(int | None) == "integer or auto"
+    assert name(tuple[int, ...]) == "list of integer"
+    assert name(tuple[float, float]) == "list of 2 numbers"
+    assert name(dict[str, float]) == "mapping of string to number"
+    assert name(typing.Literal["a", "b"]) == 'one of "a", "b"'
+    assert gen_docs._value({"COM_OBL_RC_ACT": 4}) == "{COM_OBL_RC_ACT: 4}"
+    assert gen_docs._value(None) == "auto" and gen_docs._value((3, 4)) == "[3, 4]"

@@ -147,6 +147,12 @@ def _type_name(hint: Any) -> str:
         names = [_type_name(a) for a in args if a is not type(None)]
         text = " or ".join(names)
         return f"{text} or auto" if type(None) in args else text
+    if origin in (list, set, frozenset) and args:
+        return f"list of {_type_name(args[0])}"
+    if origin is dict and len(args) == 2:
+        return f"mapping of {_type_name(args[0])} to {_type_name(args[1])}"
+    if origin is typing.Literal:
+        return "one of " + ", ".join(_value(a) for a in args)
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
             return f"list of {_type_name(args[0])}"
@@ -162,7 +168,9 @@ def _value(value: Any) -> str:
         return "true" if value else "false"
     if isinstance(value, str):
         return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, tuple | list):
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, tuple | list | set | frozenset):
         return "[" + ", ".join(_value(v) for v in value) + "]"
     return repr(value)
 
