@@ -239,6 +239,10 @@ def render_configuration() -> str:
         "with comments. An unknown key, a wrong type or a value out of range is an error naming the key path "
         "(exit 2). Units are SI unless the unit column says otherwise; `auto` is written as `auto` in YAML.",
         "",
+        "```",
+        "rtdpd: config error: my.yaml: planner.horizon_stagse: unknown key; allowed here: interval_m, ...",
+        "```",
+        "",
     ]
     bundled = getattr(config_module, "bundled_airframes", None)
     if callable(bundled):
