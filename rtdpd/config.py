@@ -485,6 +485,15 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class GcsConfig:
+    """Mission commands from a ground station (MAV_CMD_USER_1..4 through PX4's forwarding; rtdpd.service.gcs)."""
+
+    enabled: bool = True
+    component_id: int = _num(191, 2, 255)  # MAV_COMP_ID_ONBOARD_COMPUTER; 0 is broadcast, 1 PX4's own
+    ground_stations: tuple[int, ...] = field(default=(255,), metadata={"lo": 1, "hi": 255})  # MAVLink system ids
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole rtdpd configuration."""
 
@@ -504,6 +513,7 @@ class Config:
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+    gcs: GcsConfig = field(default_factory=GcsConfig)
 
     @property
     def total_mass_kg(self) -> float:

@@ -518,6 +518,11 @@ class MavsdkLink:
         except ConnectionError as exc:
             raise LinkError(f"cannot reopen {self.cfg.url} (link.url): {exc}") from None
 
+    @property
+    def mavsdk(self) -> Any:
+        """MAVSDK itself once connected (None before and after): its server components for rtdpd.io.gcs_link."""
+        return self._mavsdk
+
     def status_text(self, text: str, level: str = "info") -> None:
         """A STATUSTEXT for the ground station, from any thread, never blocking (dropped when not connected)."""
         if self.texts is not None:

@@ -252,8 +252,13 @@ async def handle_request(
     log: Log | None = None,
     client_alive: Callable[[], bool] | None = None,
     before_execute: Hook | None = None,
+    origin: str = "the control socket",
+    on_error: Callable[[BaseException], None] | None = None,
 ) -> dict[str, Any]:
     """Validate and carry out one request; never raises, always returns a reply.
+
+    ``origin`` names who asked in an abort's reason; ``on_error(exc)`` hears the exception behind
+    a refusal (the ground-station commands tell a bad parameter from a refusal in this state).
 
     ``client_alive`` is asked right before a command that changes something; when it says the
     client has gone the command is skipped and logged (``mission.abort`` runs regardless).
@@ -303,7 +308,7 @@ async def handle_request(
             return {"ok": True}
         if cmd == "mission.abort":
             await ready(changes=False)  # an abort is carried out even for a client that has gone
-            said = await daemon.abort("abort requested over the control socket")
+            said = await daemon.abort(f"abort requested over {origin}")
             return {"ok": True, "state": daemon.state.value, **({"result": said} if isinstance(said, str) else {})}
         action = req.get("action")
         if not isinstance(action, str) or action not in ("grab", "release", "status"):
@@ -320,9 +325,13 @@ async def handle_request(
         )
         return {"ok": False, "error": f"{cmd} not carried out: the client closed its connection first"}
     except (RtdpdError, ValueError) as exc:  # RequestError, MissionRefused, GripperError, InvalidArgument
+        if on_error is not None:
+            on_error(exc)
         log("control.refused", level="warning", cmd=cmd, error=str(exc)[:300])
         return {"ok": False, "error": str(exc)}
     except Exception as exc:  # any bug anywhere below: one reply, one log line, the socket keeps serving
+        if on_error is not None:
+            on_error(exc)
         frame = traceback.extract_tb(exc.__traceback__)[-1]
         where = f"{Path(frame.filename).name}:{frame.lineno} in {frame.name}"
         log(

@@ -24,6 +24,7 @@ from rtdpd.config import Config
 from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
+from rtdpd.service.gcs import GroundStationCommands
 
 #: How often, and by how much, a start that is still waiting extends systemd's start timeout.
 EXTEND_EVERY_S = 5.0
@@ -38,6 +39,7 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
             loop.add_signal_handler(sig, stop.set)
     notifier = SystemdNotifier()
     daemon = Daemon(cfg, log=log)
+    gcs: GroundStationCommands | None = None
     server = ControlServer(daemon, cfg.service.socket_path, log=log)
     try:
         await server.start()
@@ -52,6 +54,9 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
             return
         stopping.cancel()
         starting.result()  # a refusal to start (link, health, PX4 parameters) ends serve here
+        if cfg.gcs.enabled:  # mission commands from QGroundControl (MAV_CMD_USER_1..4)
+            gcs = GroundStationCommands(daemon, cfg.gcs, log)
+            await gcs.start()
         log("service.ready", socket=str(server.path))
         notifier.notify(READY=1, STATUS="ready: idle")
         ping = 1.0 if notifier.watchdog_interval_s is None else min(1.0, notifier.watchdog_interval_s)
@@ -64,6 +69,8 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
         log("service.stopping", state=daemon.state.value)
     finally:
         notifier.notify(STOPPING=1)
+        if gcs is not None:
+            await gcs.close()
         await daemon.close()
         await server.close()
         notifier.close()
