@@ -35,6 +35,7 @@ from rtdpd.service.gcs import (
     request_for,
     verdict_for,
 )
+from rtdpd.sim.vehicle.routing import Routes
 
 N = None
 
@@ -58,6 +59,8 @@ def test_mavsdk_fields_become_a_command_with_nan_as_none() -> None:
     )
     i = parse_command("COMMAND_INT", (255, 190), json.dumps({"command": GOAL, "x": 12, "y": "7", "z": 3.5}))
     assert i is not None and i.params[4:] == (12.0, None, 3.5) and i.target == (0, 0)
+    typed = parse_command("COMMAND_LONG", (255, 190), json.dumps({"command": LAMBDA, "param1": 0.8999999761581421}))
+    assert typed is not None and typed.params[0] == 0.9  # float32 on the wire, the value as typed in the log
     for bad in ("{", "[]", json.dumps({"command": "31010"}), json.dumps({"param1": 1})):
         assert parse_command("COMMAND_LONG", (255, 190), bad) is None
 
@@ -236,3 +239,13 @@ def test_gcs_config_keys_are_checked() -> None:
         with pytest.raises(ConfigError) as err:
             config_from_dict({"gcs": data})
         assert err.value.path == path
+
+
+def test_the_test_vehicle_forwards_to_a_component_only_where_it_was_heard() -> None:
+    r = Routes()
+    assert r.reaches("offboard", 0, 0)  # STATUSTEXT, HEARTBEAT: every link
+    assert not r.reaches("offboard", 1, 191)  # the companion's component has not spoken yet
+    r.heard("offboard", 1, 195)
+    assert r.reaches("offboard", 1, 0) and not r.reaches("offboard", 1, 191)
+    r.heard("offboard", 1, 191)
+    assert r.reaches("offboard", 1, 191) and not r.reaches("gcs", 1, 191) and not r.reaches("gcs", 255, 190)

@@ -69,6 +69,9 @@ async def test_a_ground_station_starts_changes_and_aborts_a_mission(tmp_path: Pa
             await until(lambda: bool(log.named("service.ready")) or task.done(), 60.0, "the daemon ready")
             assert not task.done(), task.exception()
             await until(lambda: bool(gcs.of("HEARTBEAT", 1, 1)), 5.0, "PX4's heartbeat at the GCS")
+            # PX4 forwards a command only to a link where its target component was heard: ours beats.
+            await until(lambda: bool(gcs.of("HEARTBEAT", 1, 191)), 5.0, "the daemon's heartbeat as component 191")
+            print("heartbeats", {(m.get_srcComponent(), m.type, m.autopilot) for m in gcs.of("HEARTBEAT")})
             sock = cfg.service.socket_path
 
             # A start without a goal is refused by parameter, with the reason as text.

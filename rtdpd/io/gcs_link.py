@@ -35,10 +35,11 @@ class ReceivedCommand:
 
 
 def _param(value: Any) -> float | None:
+    """A float32 parameter as the number that was typed (0.9, not 0.8999999761581421); NaN: None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
     v = float(value)
-    return v if math.isfinite(v) else None
+    return float(f"{v:.7g}") if math.isfinite(v) else None
 
 
 def parse_command(kind: str, source: tuple[int, int], fields_json: str) -> ReceivedCommand | None:

@@ -14,7 +14,8 @@ Models (PX4 v1.15, from its source and the behaviour in shared/notes):
   pseudo-terminal at a baud rate, see :class:`SerialLink`) and optionally a GCS link (UDP, as PX4's
   14550), each with its own stream rates, SET_MESSAGE_INTERVAL and replies; HEARTBEAT and STATUSTEXT on
   all; commands from any link are honoured; with MAVLink forwarding (PX4's ``-f``, MAV_HB_FORW_EN 1) a
-  message one link receives that is not addressed to the autopilot (1/1) goes out on the others;
+  message one link receives that is not addressed to the autopilot (1/1) goes out on the others
+  (one addressed to a component only where that component was heard: :mod:`.routing`);
 - telemetry on the offboard link at PX4's rates (the GCS link at lower ones), each settable with SET_MESSAGE_INTERVAL:
   SYS_STATUS (present 0x0220002D, healthy incl. accel, PREARM_CHECK once armable),
   GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE, ALTITUDE,
@@ -78,6 +79,7 @@ from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.estimator import EstimatorModel
 from rtdpd.sim.vehicle.link import OfflineLink, SerialEndpoint, SerialLink, VehicleLink, mavlink, parse_serial_address
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
+from rtdpd.sim.vehicle.routing import Routes
 
 #: Default telemetry rates of PX4's onboard link (Hz), by message id.
 DEFAULT_RATES_HZ = {
@@ -314,6 +316,7 @@ class TestVehicle:
                 raise
             self._ports.append(_Port("gcs", self.gcs_link, GCS_RATES_HZ))
         self._reply = self._ports[0]  # the port the message being handled came from
+        self._routes = Routes()  # who was heard on which link, for forwarding (rtdpd.sim.vehicle.routing)
         self.faults = VehicleFaults()
         self.estimator = EstimatorModel()  # the position estimate PX4 reports and flies
         self.params = px4.default_params(cfg.px4)
@@ -603,11 +606,13 @@ class TestVehicle:
         """PX4's MAVLink forwarding: what is not addressed to this autopilot (1/1) goes to the other links."""
         if len(self._ports) < 2:
             return
-        if getattr(msg, "target_system", 0) == self.system_id and getattr(msg, "target_component", 0) == 1:
+        self._routes.heard(source.name, msg.get_srcSystem(), msg.get_srcComponent())
+        target = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+        if target == (self.system_id, 1):
             return
         buf = msg.get_msgbuf()
         for port in self._ports:
-            if port is not source:
+            if port is not source and self._routes.reaches(port.name, *target):  # PX4's component_was_seen
                 port.link.send_raw(buf)
 
     def _control(self, dt: float) -> None:
