@@ -232,3 +232,7 @@ envelope:                         # the flight envelope of a leg (README "The fl
   wind_tilt_fraction: 0.9         # tilted towards B at this share of MPC_TILTMAX_AIR ...
   wind_min_speed_mps: 0.5         # ... slower towards B than this (m/s) ...
   wind_time_s: 2.0                # ... for this long (s): a wind beyond the airframe's reach: Land
+gcs:                              # mission commands from QGroundControl (MAV_CMD_USER_1..4; docs: ground station)
+  enabled: true                   # false: serve does not answer ground-station commands
+  component_id: 191               # the daemon's MAVLink component (MAV_COMP_ID_ONBOARD_COMPUTER); 1 is PX4
+  ground_stations: [255]          # system ids allowed to command (QGroundControl, Mission Planner: 255)

@@ -249,3 +249,20 @@ def test_the_test_vehicle_forwards_to_a_component_only_where_it_was_heard() -> N
     assert r.reaches("offboard", 1, 0) and not r.reaches("offboard", 1, 191)
     r.heard("offboard", 1, 191)
     assert r.reaches("offboard", 1, 191) and not r.reaches("gcs", 1, 191) and not r.reaches("gcs", 255, 190)
+
+
+def test_the_shipped_qgroundcontrol_actions_are_commands_the_daemon_carries_out() -> None:
+    path = Path(__file__).resolve().parents[1] / "config" / "qgc" / "rtdpd-mavlink-actions.json"
+    data = json.loads(path.read_text())
+    assert data["fileType"] == "MavlinkActions" and data["version"] == 1
+    seen = set()
+    for action in data["actions"]:
+        assert action["compId"] == GcsConfig().component_id, action["label"]
+        # QGroundControl sends 0.0 for every parameter an action leaves out.
+        params = tuple(float(action.get(f"param{i}", 0.0)) for i in range(1, 8))
+        req = request_for(ReceivedCommand("COMMAND_LONG", action["mavCmd"], params, 0, (255, 190), (1, 191)))
+        assert isinstance(req, dict), (action["label"], req)
+        if req["cmd"] == "mission.start":
+            assert "lambda" in req and req["takeoff"], action["label"]  # never λ 0 by omission
+        seen.add(req["cmd"])
+    assert seen == {"mission.start", "mission.goal", "mission.lambda", "mission.abort"}
