@@ -180,7 +180,8 @@ async def test_a_daemon_not_connected_refuses_with_the_sockets_reason(tmp_path: 
     assert v is not None and (v.result, v.reason) == (TEMPORARILY_REJECTED, REFUSED_NOW)
     assert link.acks == [(START, TEMPORARILY_REJECTED, REFUSED_NOW)]
     assert link.texts and link.texts[0][0].startswith("rtdpd: ") and link.texts[0][1] == 4  # WARNING
-    assert [e for e, _ in events] == ["gcs.refused", "gcs.command"]
+    assert [e for e, _ in events] == ["gcs.command"]  # one journal line per command, the reason in it
+    assert events[0][1]["reason"] == link.texts[0][0].removeprefix("rtdpd: ")
     # Abort with nothing to abort: accepted, and said so.
     v = await s.handle(command(ABORT))
     assert v == Verdict(ACCEPTED, 0, "nothing to abort: no mission is running")
@@ -266,3 +267,17 @@ def test_the_shipped_qgroundcontrol_actions_are_commands_the_daemon_carries_out(
             assert "lambda" in req and req["takeoff"], action["label"]  # never λ 0 by omission
         seen.add(req["cmd"])
     assert seen == {"mission.start", "mission.goal", "mission.lambda", "mission.abort"}
+
+
+async def test_a_bug_below_is_failed_with_an_error_text_and_logged_once(tmp_path: Path) -> None:
+    s, link, events = service(tmp_path)
+
+    def broken(lam: float) -> None:
+        raise KeyError("boom")
+
+    s.daemon.set_lambda = broken  # type: ignore[method-assign]
+    v = await s.handle(command(LAMBDA, 0.3))
+    assert v is not None and (v.result, v.reason) == (FAILED, INTERNAL_ERROR)
+    assert link.acks == [(LAMBDA, FAILED, INTERNAL_ERROR)] and link.texts[0][1] == 3  # MAV_SEVERITY_ERROR
+    assert [e for e, _ in events] == ["gcs.internal_error", "gcs.command"]
+    assert "KeyError" in events[0][1]["error"] and events[0][1]["source"] == [255, 190]

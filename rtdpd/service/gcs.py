@@ -269,8 +269,9 @@ class GroundStationCommands:
             return req
         errors: list[BaseException] = []
 
-        def log(event: str, **fields: Any) -> None:
-            self.log(event.replace("control.", "gcs.", 1), source=list(cmd.source), **fields)
+        def log(event: str, **fields: Any) -> None:  # a refusal is in gcs.command; a bug is logged here
+            if event == "control.internal_error":
+                self.log("gcs.internal_error", source=list(cmd.source), **fields)
 
         raw = json.dumps(req).encode()
         reply = await handle_request(self.daemon, raw, log=log, origin="the ground station", on_error=errors.append)
