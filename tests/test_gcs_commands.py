@@ -70,10 +70,11 @@ def test_start_maps_every_parameter_to_the_sockets_request() -> None:
     req = request_for(command(START, 0.7, -200.0, 0.0, 15.0, 15.0, 0.9))
     assert req == {"cmd": "mission.start", "goal": [-200.0, 0.0], "lambda": 0.7, "takeoff": True, "land": True,
                    "return": True, "release_at_goal": True, "alt": 15.0, "lambda_return": 0.9}  # fmt: skip
-    # NaN λ and altitude: the config's defaults (the socket's, by leaving the keys out); p6 0 without return ignored.
+    # NaN λ and altitude: the config's defaults (the socket's, by leaving the keys out); p6 0: the outbound λ.
     req = request_for(command(START, N, 10.0, -5.0, 1.0, N, 0.0))
     assert req == {"cmd": "mission.start", "goal": [10.0, -5.0], "takeoff": True, "land": False, "return": False,
                    "release_at_goal": False}  # fmt: skip
+    assert "lambda_return" not in request_for(command(START, 0.5, 10.0, 0.0, 5.0, 0.0, 0.0))  # type: ignore[operator]
     # A return λ without the return flag goes to the socket, which refuses it (its rule, not ours).
     req = request_for(command(START, 0.5, 10.0, 0.0, 0.0, 0.0, 0.3))
     assert isinstance(req, dict) and req["lambda_return"] == 0.3 and req["return"] is False
@@ -264,7 +265,7 @@ def test_the_shipped_qgroundcontrol_actions_are_commands_the_daemon_carries_out(
         req = request_for(ReceivedCommand("COMMAND_LONG", action["mavCmd"], params, 0, (255, 190), (1, 191)))
         assert isinstance(req, dict), (action["label"], req)
         if req["cmd"] == "mission.start":
-            assert "lambda" in req and req["takeoff"], action["label"]  # never λ 0 by omission
+            assert "param1" in action and req["takeoff"], action["label"]  # never λ 0 by omission
         seen.add(req["cmd"])
     assert seen == {"mission.start", "mission.goal", "mission.lambda", "mission.abort"}
 
@@ -281,3 +282,11 @@ async def test_a_bug_below_is_failed_with_an_error_text_and_logged_once(tmp_path
     assert link.acks == [(LAMBDA, FAILED, INTERNAL_ERROR)] and link.texts[0][1] == 3  # MAV_SEVERITY_ERROR
     assert [e for e, _ in events] == ["gcs.internal_error", "gcs.command"]
     assert "KeyError" in events[0][1]["error"] and events[0][1]["source"] == [255, 190]
+
+
+async def test_without_a_link_serve_goes_on_without_ground_station_commands(tmp_path: Path) -> None:
+    s, _, events = service(tmp_path)
+    assert await s.start() is False  # the daemon never connected: no MAVSDK to be a component of
+    assert events[0][0] == "gcs.unavailable" and events[0][1]["level"] == "warning"
+    assert "not connected" in events[0][1]["error"]
+    await s.close()

@@ -7,7 +7,7 @@ send through PX4's MAVLink forwarding (see :mod:`rtdpd.io.gcs_link`)::
     MAV_CMD_USER_1 (31010) start   p1 λ (NaN: planner.default_lambda)  p2 goal north m  p3 goal east m
                                    p4 flags: 1 take off, 2 land at the end, 4 return to A, 8 release at B
                                    p5 altitude m (NaN or 0: service.takeoff_altitude_m)
-                                   p6 the return leg's λ (with flag 4; NaN: the outbound λ)   p7 0
+                                   p6 the return leg's λ (with flag 4; 0 or NaN: the outbound λ)  p7 0
     MAV_CMD_USER_2 (31011) goal    p1 north m  p2 east m (from A, as ``rtdpd mission goal``)
     MAV_CMD_USER_3 (31012) λ       p1 λ in [0, 1]
     MAV_CMD_USER_4 (31013) abort   (Hold where PX4 is in OFFBOARD, as ``rtdpd mission abort``)
@@ -122,7 +122,7 @@ def _start_request(p: tuple[float | None, ...]) -> dict[str, Any] | Verdict:
     req |= {"return": bool(bits & FLAG_RETURN), "release_at_goal": bool(bits & FLAG_RELEASE)}
     if p[4] not in (None, 0.0):
         req["alt"] = p[4]
-    if p[5] is not None and (bits & FLAG_RETURN or p[5] != 0.0):
+    if p[5] not in (None, 0.0):  # 0 as NaN: QGroundControl's actions send 0 for a parameter left out
         req["lambda_return"] = p[5]
     return _unused(p, 6) or req
 
@@ -210,17 +210,27 @@ class GroundStationCommands:
         self._last: tuple[tuple[Any, ...], float, Verdict] | None = None
         self._text_id = 0
 
-    async def start(self) -> None:
-        """Become component ``gcs.component_id`` on the autopilot link (after the daemon connected)."""
+    async def start(self) -> bool:
+        """Become component ``gcs.component_id`` on the autopilot link (after the daemon connected).
+
+        False, with a warning, if MAVSDK cannot give us that component: the daemon serves on
+        without ground-station commands (the control socket still works)."""
         mavsdk = self.daemon.link.mavsdk
-        if mavsdk is None:
-            raise RuntimeError("the daemon has no MAVSDK link yet")
         self._loop = asyncio.get_running_loop()
-        self.link = await asyncio.wait_for(
-            asyncio.to_thread(GcsLink, mavsdk, self.cfg.component_id, COMMANDS, self._from_mavsdk), 5.0
-        )
+        try:
+            if mavsdk is None:
+                raise RuntimeError("the daemon is not connected to the autopilot")
+            self.link = await asyncio.wait_for(
+                asyncio.to_thread(GcsLink, mavsdk, self.cfg.component_id, COMMANDS, self._from_mavsdk), 5.0
+            )
+        except Exception as exc:
+            error = f"{type(exc).__name__}: {exc}"[:300]
+            self.log("gcs.unavailable", level="warning", component_id=self.cfg.component_id, error=error,
+                     note="no ground-station commands; the control socket works")  # fmt: skip
+            return False
         self._task = asyncio.create_task(self._work(), name="gcs-commands")
         self.log("gcs.listening", component_id=self.cfg.component_id, ground_stations=list(self.cfg.ground_stations))
+        return True
 
     def _from_mavsdk(self, cmd: ReceivedCommand) -> None:
         loop = self._loop
