@@ -26,6 +26,7 @@ from rtdpd.service.gcs import (
     NOT_A_GCS,
     REFUSED_NOW,
     START,
+    STATUS,
     TEMPORARILY_REJECTED,
     UNSUPPORTED,
     UNSUPPORTED_COMMAND,
@@ -102,7 +103,7 @@ def test_missing_or_stray_parameters_are_denied_by_name(cmd: ReceivedCommand, fr
 
 
 def test_other_commands_and_command_int_are_unsupported() -> None:
-    for cmd in (command(31014), command(START, 0.5, 1.0, 1.0, kind="COMMAND_INT")):
+    for cmd in (command(31015), command(START, 0.5, 1.0, 1.0, kind="COMMAND_INT")):
         v = request_for(cmd)
         assert isinstance(v, Verdict) and (v.result, v.reason) == (UNSUPPORTED, UNSUPPORTED_COMMAND)
     assert request_for(command(GOAL, -50.0, 0.0)) == {"cmd": "mission.goal", "goal": [-50.0, 0.0]}
@@ -267,7 +268,7 @@ def test_the_shipped_qgroundcontrol_actions_are_commands_the_daemon_carries_out(
         if req["cmd"] == "mission.start":
             assert "param1" in action and req["takeoff"], action["label"]  # never λ 0 by omission
         seen.add(req["cmd"])
-    assert seen == {"mission.start", "mission.goal", "mission.lambda", "mission.abort"}
+    assert seen == {"mission.start", "mission.goal", "mission.lambda", "mission.abort", "status"}
 
 
 async def test_a_bug_below_is_failed_with_an_error_text_and_logged_once(tmp_path: Path) -> None:
@@ -290,3 +291,11 @@ async def test_without_a_link_serve_goes_on_without_ground_station_commands(tmp_
     assert events[0][0] == "gcs.unavailable" and events[0][1]["level"] == "warning"
     assert "not connected" in events[0][1]["error"]
     await s.close()
+
+
+async def test_status_is_an_info_text_of_the_state_and_its_reason(tmp_path: Path) -> None:
+    s, link, _ = service(tmp_path)
+    assert request_for(command(STATUS)) == {"cmd": "status"}
+    v = await s.handle(command(STATUS))
+    assert v is not None and v.result == ACCEPTED and v.text == f"{s.daemon.state.value}: {s.daemon.reason}"
+    assert link.texts[-1][1] == 6 and link.texts[-1][0] == "rtdpd: connecting: starting"

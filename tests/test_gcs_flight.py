@@ -25,6 +25,7 @@ from rtdpd.service.gcs import (
     NOT_A_GCS,
     REFUSED_NOW,
     START,
+    STATUS,
     TEMPORARILY_REJECTED,
 )
 from rtdpd.service.serve import serve
@@ -92,6 +93,10 @@ async def test_a_ground_station_starts_changes_and_aborts_a_mission(tmp_path: Pa
             assert (a.result, a.result_param2) == (TEMPORARILY_REJECTED, REFUSED_NOW)
             await until(lambda: any("already running" in t for _, t in gcs.texts()), 5.0, "why it was refused")
 
+            send(gcs, STATUS)
+            assert (await ack(gcs, STATUS, 1)).result == ACCEPTED
+            await until(lambda: any(t.startswith("rtdpd: transport") and ":" in t[7:] for _, t in gcs.texts()), 5.0,
+                        "the status text")  # fmt: skip
             send(gcs, GOAL, -80.0, 5.0)
             assert (await ack(gcs, GOAL, 1)).result == ACCEPTED
             await until(lambda: any(e.get("goal_ne_m") == [-80.0, 5.0] for e in log.named("mission.goal")), 5.0, "goal")

@@ -1,7 +1,7 @@
-"""Mission commands from a ground station: MAV_CMD_USER_1..4 in, COMMAND_ACK and STATUSTEXT out.
+"""Mission commands from a ground station: MAV_CMD_USER_1..5 in, COMMAND_ACK and STATUSTEXT out.
 
 The daemon answers, as component ``gcs.component_id`` (191, MAV_COMP_ID_ONBOARD_COMPUTER) of the
-vehicle's system, four COMMAND_LONG commands that QGroundControl, Mission Planner or pymavlink can
+vehicle's system, five COMMAND_LONG commands that QGroundControl, Mission Planner or pymavlink can
 send through PX4's MAVLink forwarding (see :mod:`rtdpd.io.gcs_link`)::
 
     MAV_CMD_USER_1 (31010) start   p1 λ (NaN: planner.default_lambda)  p2 goal north m  p3 goal east m
@@ -11,6 +11,7 @@ send through PX4's MAVLink forwarding (see :mod:`rtdpd.io.gcs_link`)::
     MAV_CMD_USER_2 (31011) goal    p1 north m  p2 east m (from A, as ``rtdpd mission goal``)
     MAV_CMD_USER_3 (31012) λ       p1 λ in [0, 1]
     MAV_CMD_USER_4 (31013) abort   (Hold where PX4 is in OFFBOARD, as ``rtdpd mission abort``)
+    MAV_CMD_USER_5 (31014) status  the daemon's state and its reason, as an INFO STATUSTEXT
 
 Each is turned into the control socket's request and carried out by
 :func:`rtdpd.service.control.handle_request`, so the checks and refusals are the socket's own
@@ -56,8 +57,8 @@ if TYPE_CHECKING:
     from rtdpd.config import GcsConfig
     from rtdpd.service.daemon import Daemon
 
-START, GOAL, LAMBDA, ABORT = 31010, 31011, 31012, 31013  # MAV_CMD_USER_1 .. 4
-COMMANDS = {START: "start", GOAL: "goal", LAMBDA: "lambda", ABORT: "abort"}
+START, GOAL, LAMBDA, ABORT, STATUS = 31010, 31011, 31012, 31013, 31014  # MAV_CMD_USER_1 .. 5
+COMMANDS = {START: "start", GOAL: "goal", LAMBDA: "lambda", ABORT: "abort", STATUS: "status"}
 FLAG_TAKEOFF, FLAG_LAND, FLAG_RETURN, FLAG_RELEASE = 1, 2, 4, 8
 _ALL_FLAGS = FLAG_TAKEOFF | FLAG_LAND | FLAG_RETURN | FLAG_RELEASE
 
@@ -144,6 +145,8 @@ def request_for(cmd: ReceivedCommand) -> dict[str, Any] | Verdict:
         if p[0] is None:
             return Verdict(DENIED, BAD_PARAMETER, "param1 (lambda, 0 to 1) is required")
         return _unused(p, 1) or {"cmd": "mission.lambda", "lambda": p[0]}
+    if cmd.command == STATUS:
+        return _unused(p, 0) or {"cmd": "status"}
     return _unused(p, 0) or {"cmd": "mission.abort"}
 
 
@@ -156,6 +159,9 @@ def _as_params(command: int, error: str) -> str:
 def verdict_for(command: int, reply: dict[str, Any], error: BaseException | None) -> Verdict:
     """The answer for the control socket's ``reply`` (``error``: the exception behind a refusal)."""
     if reply.get("ok"):
+        status = reply.get("status")
+        if isinstance(status, dict):  # MAV_CMD_USER_5: the state and why, as `rtdpd status` heads it
+            return Verdict(ACCEPTED, OK, f"{status.get('state', '?')}: {status.get('reason', '')}")
         said = reply.get("result")
         text = said if isinstance(said, str) and said.startswith("nothing to abort") else None
         return Verdict(ACCEPTED, OK, text)
