@@ -209,7 +209,6 @@ class GroundStationCommands:
         self.cfg = cfg
         self.log = log
         self.link: GcsLink | None = None
-        self.answered: list[tuple[ReceivedCommand, Verdict]] = []  # the last few, for status and tests
         self._queue: asyncio.Queue[ReceivedCommand] = asyncio.Queue(maxsize=16)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
@@ -270,7 +269,6 @@ class GroundStationCommands:
             return last[2]
         verdict = refuse_source(cmd, self.cfg.ground_stations) or await self._carry_out(cmd)
         self._last = (key, loop.time(), verdict)
-        self.answered = [*self.answered, (cmd, verdict)][-16:]
         level = "info" if verdict.result == ACCEPTED else "warning"
         self.log("gcs.command", level=level, command=COMMANDS.get(cmd.command, cmd.command), source=list(cmd.source),
                  params=[v for v in cmd.params], result=verdict.result, reason=verdict.text)  # fmt: skip
