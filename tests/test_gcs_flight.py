@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import EventLog, bench_config, free_udp_port, new_vehicle, until
+from fault_scenarios import Bench, EventLog, bench_config, free_udp_port, new_vehicle, until
 from test_links import Listener, listening
 
 from rtdpd.service import control
@@ -27,6 +27,7 @@ from rtdpd.service.gcs import (
     START,
     STATUS,
     TEMPORARILY_REJECTED,
+    GroundStationCommands,
 )
 from rtdpd.service.serve import serve
 from rtdpd.sim.vehicle import Mode
@@ -138,3 +139,25 @@ async def test_a_ground_station_starts_changes_and_aborts_a_mission(tmp_path: Pa
 
                     loop.remove_signal_handler(getattr(signal, sig))
             vehicle.stop()
+
+
+async def test_a_ground_station_on_link_forward_url_commands_the_daemon_directly(tmp_path: Path) -> None:
+    """QGroundControl sharing the autopilot link through the daemon (link.forward_url): MAVSDK hands
+    its commands for 191 to the daemon without PX4 in between; the answers go back the same way."""
+    fwd_port = free_udp_port()
+    overrides = {"link": {"forward_url": f"udpout://127.0.0.1:{fwd_port}"}}
+    with listening(fwd_port) as qgc:
+        async with Bench(tmp_path, overrides=overrides) as b:
+            g = GroundStationCommands(b.daemon, b.cfg.gcs, b.log)
+            assert await g.start()
+            try:
+                await until(lambda: bool(qgc.of("HEARTBEAT", 1, 191)), 10.0, "the daemon's heartbeat on the forward")
+                send(qgc, STATUS)
+                assert (await ack(qgc, STATUS, 1)).result == ACCEPTED
+                await until(lambda: ("rtdpd: idle: ready") in [t for _, t in qgc.texts()], 5.0, "the status text")
+                send(qgc, LAMBDA, 0.5)  # no mission: the socket's refusal
+                a = await ack(qgc, LAMBDA, 1)
+                assert (a.result, a.result_param2) == (TEMPORARILY_REJECTED, REFUSED_NOW)
+                assert not [m for m in qgc.of("COMMAND_ACK", 1, 1) if m.command in (STATUS, LAMBDA)]  # PX4 kept out
+            finally:
+                await g.close()
