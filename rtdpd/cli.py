@@ -1233,25 +1233,38 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    args: argparse.Namespace | None = None
     try:
         args = parser.parse_args(argv)
         if getattr(args, "run", None) is None:
             raise UsageError("a command is required (try: rtdpd plan --lambda 0.7 --distance 250)")
         return int(args.run(args))
     except UsageError as exc:
-        print(f"rtdpd: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _fatal("usage", exc, argv, args)
     except ConfigError as exc:
-        print(f"rtdpd: config error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _fatal("config", exc, argv, args)
     except PlanInfeasible as exc:
-        print(f"rtdpd: cannot plan: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        return _fatal("plan", exc, argv, args)
     except RtdpdError as exc:
-        print(f"rtdpd: error: {exc}", file=sys.stderr)
-        return EXIT_FAILED
+        return _fatal("failed", exc, argv, args)
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # e.g. `rtdpd plan | head`
         sys.stderr.close()
         return EXIT_OK
+    except Exception as exc:  # a bug: still one line (JSON with its traceback in service mode)
+        import os
+
+        if os.environ.get("RTDPD_TRACEBACK"):
+            raise
+        return _fatal("bug", exc, argv, args, f"{type(exc).__name__}: {exc}")
+
+
+def _fatal(
+    kind: str, exc: BaseException, argv: Sequence[str] | None, args: argparse.Namespace | None, text: str | None = None
+) -> int:
+    """One line on stderr (a JSON log line in service mode: rtdpd.service.fatal); the exit status."""
+    from rtdpd.service.fatal import report, service_mode
+
+    service = service_mode(argv, getattr(args, "json_logs", None))
+    return report(kind, text or str(exc), service=service, command=getattr(args, "command", None), exc=exc)

@@ -44,6 +44,7 @@ from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, Un
 from rtdpd.io import stamps
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.discovery import LISTEN_S, WATCH_S, Heard
+from rtdpd.io.link_open import check_link_open, no_autopilot, open_failed, port_in_use
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
 from rtdpd.mission import Sample
 
@@ -382,10 +383,7 @@ def check_link_free(url: str) -> None:
             s.bind((host or "0.0.0.0", port))
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise DaemonConflict(
-                    f"UDP port {port} of the autopilot link {url} is already in use: another rtdpd serve "
-                    "(or another MAVLink program) owns the link; stop it first"
-                ) from None
+                raise DaemonConflict(port_in_use(url, "link.url", port)) from None
 
 
 #: Our log levels as MAVSDK's StatusTextType names (MAVSDK sends MAV_SEVERITY_ERROR 3, WARNING 4, INFO 6).
@@ -512,10 +510,12 @@ class MavsdkLink:
                     mavsdk.remove_connection(old)
             return mavsdk.add_any_connection_with_handle_and_forwarding(self.cfg.url, forwarding)
 
+        from mavsdk.exceptions import MavsdkError  # type: ignore[import-untyped]
+
         self._handle = None
         try:
             self._handle = await self.call(reopen, what=f"reopening {self.cfg.url}")
-        except ConnectionError as exc:
+        except (ConnectionError, MavsdkError) as exc:
             raise LinkError(f"cannot reopen {self.cfg.url} (link.url): {exc}") from None
 
     def status_text(self, text: str, level: str = "info") -> None:
@@ -617,6 +617,7 @@ class MavsdkLink:
     async def connect(self) -> None:
         from mavsdk.component_type import ComponentType
         from mavsdk.enums import ForwardingOption
+        from mavsdk.exceptions import MavsdkError  # type: ignore[import-untyped]
         from mavsdk.mavsdk import Configuration, Mavsdk
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.param import Param
@@ -633,20 +634,18 @@ class MavsdkLink:
         for key, url in (("link.url", cfg.url), ("link.forward_url", cfg.forward_url)):
             if not url:
                 continue
+            check_link_open(url, key)  # a missing device, no permission, a busy port: one line naming the fix
             try:
                 handle = await self.call(
                     self._mavsdk.add_any_connection_with_handle_and_forwarding, url, forwarding, what=f"opening {url}"
                 )
-            except ConnectionError as exc:
-                raise LinkError(f"cannot open {url} ({key}): {exc}") from None
+            except (ConnectionError, MavsdkError) as exc:
+                raise open_failed(url, key, exc) from exc
             if key == "link.url":
                 self._handle = handle
         system = await self._autopilot(cfg.connect_timeout_s)
         if system is None:
-            raise LinkError(
-                f"no autopilot answered on {cfg.url} within {cfg.connect_timeout_s:g} s "
-                "(link.url, link.connect_timeout_s): check the cable or that PX4 is running"
-            )
+            raise LinkError(no_autopilot(cfg.url, cfg.connect_timeout_s, self.heard.named()))
         self.system = system
         self.texts = StatusTexts(system, lambda: self.cache.snapshot().alive)
         self.telemetry = Telemetry(system)
