@@ -23,6 +23,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 from rtdpd import __version__, files
+from rtdpd.cli_names import print_names_as_typed, refuse_empty_names
 from rtdpd.config import Config, bundled_airframes, config_source, load_config, replace_in
 from rtdpd.errors import ConfigError, DaemonRefused, PlanInfeasible, RtdpdError, UsageError
 
@@ -1234,8 +1235,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args: argparse.Namespace | None = None
+    print_names_as_typed()
     try:
         args = parser.parse_args(argv)
+        refuse_empty_names(parser, args)  # --plot "" is a mistake, not "no plot"
         if getattr(args, "run", None) is None:
             raise UsageError("a command is required (try: rtdpd plan --lambda 0.7 --distance 250)")
         return int(args.run(args))

@@ -35,17 +35,25 @@ class SimulatedEpm:
     ) -> None:
         self.path = Path(path)
         self.cfg = cfg if cfg is not None else GripperConfig()
-        if self.path.exists() and not self.path.is_symlink():
-            raise InvalidArgument(f"{self.path} exists and is not a symlink: choose a free name for the EPM's port")
+        try:
+            if self.path.exists() and not self.path.is_symlink():
+                raise InvalidArgument(f"{self.path} exists and is not a symlink: choose a free name for the EPM's port")
+        except OSError as exc:  # a name too long, a directory that cannot be searched
+            raise InvalidArgument(f"cannot open a pseudo-terminal at {self.path}: {exc.strerror or exc}") from exc
         self.held = held
         self.on_release = on_release
         self.lines: list[str] = []  # every command line received, in order
         self._refusals: collections.deque[str] = collections.deque()
         self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        with contextlib.suppress(FileNotFoundError):
-            self.path.unlink()
-        self.path.symlink_to(os.ttyname(self._slave))
+        try:
+            tty.setraw(self._slave)
+            with contextlib.suppress(FileNotFoundError):
+                self.path.unlink()
+            self.path.symlink_to(os.ttyname(self._slave))
+        except OSError as exc:  # e.g. its directory does not exist
+            os.close(self._master)
+            os.close(self._slave)
+            raise InvalidArgument(f"cannot open a pseudo-terminal at {self.path}: {exc.strerror or exc}") from exc
         self._thread = threading.Thread(target=self._serve, name="rtdpd-sim-epm", daemon=True)
         self._thread.start()
 

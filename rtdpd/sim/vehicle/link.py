@@ -172,9 +172,11 @@ class SerialLink:
         self.endpoint = endpoint
         self.path = Path(endpoint.path)
         self.bytes_per_s = endpoint.baud / 10.0
-        if self.path.exists() and not self.path.is_symlink():
-            raise VehicleLinkError(f"{self.path} exists and is not a symlink: choose a free name for the serial port")
         try:
+            if self.path.exists() and not self.path.is_symlink():
+                raise VehicleLinkError(
+                    f"{self.path} exists and is not a symlink: choose a free name for the serial port"
+                )
             self._master, self._slave = os.openpty()
             tty.setraw(self._slave)
             os.set_blocking(self._master, False)
