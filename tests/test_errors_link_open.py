@@ -133,6 +133,25 @@ def test_a_port_another_process_holds_is_named_but_not_its_pty_server(tmp_path: 
         server.wait(10)
 
 
+def test_a_port_locked_by_a_holder_proc_does_not_show_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    port = tmp_path / "ttyACM0"
+    server = _child(
+        "import fcntl, os, sys, time\n"
+        "m, s = os.openpty(); os.symlink(os.ttyname(s), sys.argv[1]); fcntl.flock(s, fcntl.LOCK_EX)\n"
+        "print('ready', flush=True); time.sleep(60)",
+        str(port),
+    )
+    try:
+        monkeypatch.setattr(link_open, "holders", lambda *_a, **_k: [])  # another user's, under ProtectProc
+        with pytest.raises(LinkError, match=rf"{port} is locked by another program \(MAVProxy"):
+            check_link_open(f"serial://{port}:921600")
+    finally:
+        server.kill()
+        server.wait(10)
+
+
 def test_holder_hints_for_the_usual_suspects() -> None:
     assert "raspi-config" in link_open._hint([(612, "agetty")])
     assert "ModemManager" in link_open._hint([(7, "ModemManager")])

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import glob
 import grp
 import os
@@ -170,17 +171,24 @@ def check_serial(url: LinkUrl, raw: str, key: str = "link.url") -> None:
         raise _open_error(path, where, exc) from exc
     try:
         termios.tcgetattr(fd)
+        real = os.path.realpath(path)
+        procs = holders({real, path}, skip_pty_servers=real.startswith("/dev/pts/"))
+        if procs:
+            raise LinkError(
+                f"{where}: {path} is in use by {_named(procs)}: two programs on one serial port each get part of "
+                f"the bytes; {_hint(procs)}"
+            )
+        try:  # a holder /proc does not show (another user's, under ProtectProc) may still lock it
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LinkError(
+                f"{where}: {path} is locked by another program (MAVProxy, QGroundControl, another rtdpd?); "
+                "stop it first"
+            ) from None
     except termios.error:
         raise LinkError(f"{where}: {path} is a device but not a serial port") from None
     finally:
-        os.close(fd)
-    real = os.path.realpath(path)
-    procs = holders({real, path}, skip_pty_servers=real.startswith("/dev/pts/"))
-    if procs:
-        raise LinkError(
-            f"{where}: {path} is in use by {_named(procs)}: two programs on one serial port each get part of the "
-            f"bytes; {_hint(procs)}"
-        )
+        os.close(fd)  # the lock goes with it: MAVSDK opens the port next
 
 
 # --------------------------------------------------------------------------- UDP and TCP
