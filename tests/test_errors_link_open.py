@@ -7,13 +7,15 @@ for whom every permission check passes.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import socket
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -208,6 +210,77 @@ def test_a_silent_serial_link_names_the_baud_and_px4s_parameter(tmp_path: Path) 
     usb = no_autopilot("serial:///dev/ttyACM0:921600", 5.0, "255")
     assert "USB ignores the baud" in usb and usb.endswith("; systems heard: 255")
     assert no_autopilot("udpin://0.0.0.0:14540", 3.0, "none").startswith("no autopilot answered on udpin://")
+
+
+class _Talker:
+    """Bytes into a pseudo-terminal's master every 20 ms, as a flight controller would send them."""
+
+    def __init__(self, master: int, chunk: Callable[[], bytes]) -> None:
+        self.master, self.chunk = master, chunk
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.wait(0.02):
+            with contextlib.suppress(OSError):
+                os.write(self.master, self.chunk())
+
+    def __enter__(self) -> _Talker:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+
+
+def _heartbeat() -> Callable[[], bytes]:
+    from pymavlink.dialects.v20 import common  # type: ignore[import-untyped]
+
+    mav = common.MAVLink(None, srcSystem=255, srcComponent=190)  # a ground station, no autopilot
+    return lambda: mav.heartbeat_encode(common.MAV_TYPE_GCS, common.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav)
+
+
+def test_a_silent_uart_a_wrong_baud_and_a_non_autopilot_are_told_apart(tmp_path: Path) -> None:
+    master, slave = os.openpty()
+    uart = tmp_path / "ttyAMA0"  # a UART: the baud matters
+    uart.symlink_to(os.ttyname(slave))
+    url = f"serial://{uart}:57600"
+    try:
+        silent = no_autopilot(url, 5.0, "none", sniff_s=0.3)
+        assert silent.startswith(f"no MAVLink heard on {uart} at 57600 baud in 5 s (link.url, link.connect_timeout_s)")
+        assert ": nothing arrives: check the wiring (TX to RX, RX to TX, GND), MAV_1_CONFIG = TELEM 2" in silent
+        with _Talker(master, lambda: b"\x55\xaa\x0f" * 40):  # what 921600 baud looks like read at 57600
+            garbled = no_autopilot(url, 5.0, "none", sniff_s=0.3)
+        assert "bytes arrived in 0.3 s but none is MAVLink, so the baud is wrong" in garbled
+        assert "PX4's SER_TEL2_BAUD" in garbled
+        with _Talker(master, _heartbeat()):
+            other = no_autopilot(url, 5.0, "255", sniff_s=0.3)
+        assert other.startswith(f"MAVLink arrives on {uart} at 57600 baud (") and "no autopilot answered" in other
+        assert other.endswith("systems heard: 255")
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_connect_on_a_wrong_baud_says_so(tmp_path: Path) -> None:
+    """Through MAVSDK: it hears garbage for link.connect_timeout_s, and the port is listened to
+    once more to say why, with no MAVSDK error line (MAVSDK keeps the port until it is destroyed)."""
+    import asyncio
+
+    master, slave = os.openpty()
+    uart = tmp_path / "ttyTHS1"
+    uart.symlink_to(os.ttyname(slave))
+    link = MavsdkLink(LinkConfig(url=f"serial://{uart}:115200", connect_timeout_s=1.0))
+    try:
+        with _Talker(master, lambda: b"\x55\xaa\x0f" * 40), pytest.raises(LinkError) as err:
+            asyncio.run(link.connect())
+        text = _one_line(err)
+        assert text.startswith(f"no MAVLink heard on {uart} at 115200 baud in 1 s") and "the baud is wrong" in text
+    finally:
+        asyncio.run(link.close())
+        os.close(master)
+        os.close(slave)
 
 
 def test_the_link_checks_before_mavsdk_opens_anything(tmp_path: Path) -> None:

@@ -644,8 +644,8 @@ class MavsdkLink:
             if key == "link.url":
                 self._handle = handle
         system = await self._autopilot(cfg.connect_timeout_s)
-        if system is None:
-            raise LinkError(no_autopilot(cfg.url, cfg.connect_timeout_s, self.heard.named()))
+        if system is None:  # a serial link is listened to once more (1.5 s) to say why
+            raise LinkError(await asyncio.to_thread(no_autopilot, cfg.url, cfg.connect_timeout_s, self.heard.named()))
         self.system = system
         self.texts = StatusTexts(system, lambda: self.cache.snapshot().alive)
         self.telemetry = Telemetry(system)

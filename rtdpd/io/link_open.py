@@ -18,9 +18,11 @@ import fcntl
 import glob
 import grp
 import os
+import select
 import socket
 import stat
 import termios
+import time
 
 from rtdpd.config import LinkUrl, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError
@@ -280,26 +282,88 @@ def open_failed(raw: str, key: str, exc: BaseException) -> LinkError:
     return LinkError(f"{_where(raw, key)}: MAVSDK cannot open it ({exc}); {fix}")
 
 
-def no_autopilot(raw: str, timeout_s: float, heard: str) -> str:
-    """Why no autopilot answered in ``timeout_s``, for the link kind: a serial link names the baud."""
+#: How long a silent serial link is listened to, to tell a wrong baud from no signal.
+SNIFF_S = 1.5
+_SNIFF_MAX_BYTES = 65536
+
+
+def sniff_serial(path: str, baud: int, seconds: float = SNIFF_S) -> tuple[int, int]:
+    """(bytes received, MAVLink messages decoded) on ``path`` at ``baud`` within ``seconds``;
+    (-1, 0) when it cannot be opened. Bounded in time and in bytes."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError:
+        return -1, 0
+    got = bytearray()
+    try:
+        with contextlib.suppress(termios.error, AttributeError):
+            attrs = termios.tcgetattr(fd)
+            attrs[0] = attrs[1] = attrs[3] = 0  # raw: no line discipline between the bytes and us
+            attrs[2] = (attrs[2] & ~termios.CSIZE) | termios.CS8 | termios.CREAD | termios.CLOCAL
+            attrs[4] = attrs[5] = getattr(termios, f"B{baud}")
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0 and len(got) < _SNIFF_MAX_BYTES:
+            ready, _, _ = select.select([fd], [], [], left)
+            if ready:
+                try:
+                    got += os.read(fd, 4096)
+                except BlockingIOError:
+                    continue
+                except OSError:
+                    break
+    finally:
+        os.close(fd)
+    return len(got), _mavlink_messages(bytes(got))
+
+
+def _mavlink_messages(data: bytes) -> int:
+    """How many whole MAVLink (v1 or v2) messages with a valid checksum ``data`` holds."""
+    from pymavlink.dialects.v20 import common  # type: ignore[import-untyped]
+
+    parser = common.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        messages = parser.parse_buffer(data) or []
+    except Exception:  # pymavlink raises its own MAVError on what robust parsing still cannot take
+        return 0
+    return sum(1 for m in messages if m.get_type() != "BAD_DATA")
+
+
+def no_autopilot(raw: str, timeout_s: float, heard: str, sniff_s: float = SNIFF_S) -> str:
+    """Why no autopilot answered in ``timeout_s``. A serial link is listened to for ``sniff_s``
+    beside MAVSDK, which still reads it (a share of the bytes tells; removing MAVSDK's connection
+    first would make it log a spurious read error): nothing at all, bytes that are no MAVLink
+    (the baud), or MAVLink from something that is no autopilot."""
     try:
         url = parse_link_url("link.url", raw)
     except ConfigError:
         url = None
     seen = f"; systems heard: {heard}" if heard != "none" else ""
-    if url is not None and url.serial:
-        usb = os.path.basename(os.path.realpath(url.path)).startswith("ttyACM")
-        check = (
-            "check that PX4 has booted and this is its USB port (USB ignores the baud)"
-            if usb
-            else f"check the baud (PX4 SER_TEL2_BAUD = {url.baud} for TELEM2), MAV_1_CONFIG = TELEM 2, "
-            "and the wiring (TX to RX, RX to TX, GND)"
-        )
+    if url is None or not url.serial:
         return (
-            f"no MAVLink heard on {url.path} at {url.baud} baud in {timeout_s:g} s (link.url, "
-            f"link.connect_timeout_s): {check}{seen}"
+            f"no autopilot answered on {raw} within {timeout_s:g} s (link.url, link.connect_timeout_s): "
+            f"check the cable or that PX4 is running{seen}"
         )
-    return (
-        f"no autopilot answered on {raw} within {timeout_s:g} s (link.url, link.connect_timeout_s): "
-        f"check the cable or that PX4 is running{seen}"
+    head = f"no MAVLink heard on {url.path} at {url.baud} baud in {timeout_s:g} s (link.url, link.connect_timeout_s)"
+    usb = os.path.basename(os.path.realpath(url.path)).startswith("ttyACM")
+    wiring = (
+        "check that PX4 has booted and this is its USB port (USB ignores the baud)"
+        if usb
+        else f"check the wiring (TX to RX, RX to TX, GND), MAV_1_CONFIG = TELEM 2 and SER_TEL2_BAUD = {url.baud}"
     )
+    count, messages = sniff_serial(url.path, url.baud, sniff_s) if sniff_s > 0 else (-1, 0)
+    if count == 0:
+        return f"{head}: nothing arrives: {wiring}{seen}"
+    if count > 0 and messages == 0:
+        return (
+            f"{head}: {count} bytes arrived in {sniff_s:g} s but none is MAVLink, so the baud is wrong: set "
+            f"link.url's baud to PX4's SER_TEL2_BAUD (57600 and 921600 are usual){seen}"
+        )
+    if messages > 0:
+        return (
+            f"MAVLink arrives on {url.path} at {url.baud} baud ({messages} messages in {sniff_s:g} s) but no "
+            f"autopilot answered in {timeout_s:g} s (link.connect_timeout_s): is this the flight controller's "
+            f"port, not a radio's or another computer's?{seen}"
+        )
+    return f"{head}: {wiring}{seen}"
