@@ -294,6 +294,29 @@ def test_the_link_checks_before_mavsdk_opens_anything(tmp_path: Path) -> None:
     asyncio.run(link.close())
 
 
+def test_mavsdks_own_refusal_is_our_error_chained_from_it(pty_port: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A refusal only MAVSDK sees (its serial code cannot set this baud on this adapter, say):
+    mavsdk.exceptions.ConnectionError is no builtin ConnectionError, and escaped as a traceback."""
+    import asyncio
+
+    import mavsdk.mavsdk
+    from mavsdk.exceptions import ConnectionError as MavsdkConnectionError  # type: ignore[import-untyped]
+
+    def refuse(*_a: object) -> None:
+        raise MavsdkConnectionError("Connection failed: CONNECTION_ERROR")
+
+    monkeypatch.setattr(mavsdk.mavsdk.Mavsdk, "add_any_connection_with_handle_and_forwarding", refuse)
+    link = MavsdkLink(LinkConfig(url=f"serial://{pty_port}:3000000", connect_timeout_s=1.0))
+    with pytest.raises(LinkError) as err:
+        asyncio.run(link.connect())
+    asyncio.run(link.close())
+    assert isinstance(err.value.__cause__, MavsdkConnectionError)
+    assert _one_line(err) == (
+        f"serial://{pty_port}:3000000 (link.url): MAVSDK cannot open it (Connection failed: CONNECTION_ERROR); "
+        "the device may not take 3000000 baud; try 57600 or 921600 (PX4's SER_TEL2_BAUD)"
+    )
+
+
 def test_serve_on_a_wrong_device_exits_1_with_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
