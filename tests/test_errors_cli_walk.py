@@ -36,7 +36,11 @@ class Live(BaseException):
 
 def _values(tmp: Path) -> list[str]:
     (tmp / "adir").mkdir(exist_ok=True)
-    paths = [tmp / "adir", tmp / "absent.yaml", tmp / "nodir" / "x"]  # a directory, a missing file, a missing directory
+    (tmp / "text").write_text("not what any option wants\n")
+    if not (tmp / "fifo").exists():
+        os.mkfifo(tmp / "fifo")  # opened blindly, it would block for ever
+    # a directory, a missing file, a missing directory, a text file, a FIFO
+    paths = [tmp / "adir", tmp / "absent.yaml", tmp / "nodir" / "x", tmp / "text", tmp / "fifo"]
     latin1 = [os.fsdecode(b"\xff\xfe") + ".yaml", os.fsdecode(b"\xe4") + ".png"]  # not UTF-8: surrogateescape
     return ["", " ", "nan", "inf", "-1", "1e999", "x", "9" * 5000, *map(str, paths), *latin1]
 
