@@ -1161,12 +1161,20 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
     _file_arg(
         p.add_argument("--plot", metavar="PNG", help="draw measured and model power before/after (default: none)")
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write the overlay even when a check refuses the fit (each reason then printed as a warning; "
+        "default: a refused fit exits 1 and writes no overlay)",
+    )
     p.set_defaults(run=_run_calibrate)
 
 
 def _run_calibrate(args: argparse.Namespace) -> int:
     from rtdpd.calibration import fit_airframe, load_flight
+    from rtdpd.calibration.checks import assess
     from rtdpd.calibration.overlay import OVERLAY_FORMATS, calibrated_config, overlay_text, write_overlay
+    from rtdpd.calibration.report import json_report, refusal, text_report
 
     args.output = str(files.check_output(args.output, OVERLAY_FORMATS, "-o"))  # before any work
     if args.plot:
@@ -1178,34 +1186,31 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     flights = [load_flight(f, cfg, payload_at_start=False if f in args.no_payload else None) for f in args.flights]
     fit = fit_airframe(flights, cfg, drag_mode=args.drag, fit_exponent=args.fit_exponent, power_lag_s=args.power_lag)
     _validated(calibrated_config(cfg, fit), "the calibrated airframe")  # refused before anything is written
-    write_overlay(args.output, overlay_text(fit, args.flights, base=args.config, airframe=args.airframe))
-    _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
+    verdict = assess(flights, fit, cfg, lag_estimated=args.power_lag is None)
+    refused = bool(verdict.failed) and not args.force
+    if not refused:
+        warnings = verdict.reasons
+        text = overlay_text(fit, args.flights, base=args.config, airframe=args.airframe, warnings=warnings)
+        write_overlay(args.output, text)
+        _validated(load_config(args.config, airframe=args.output), config_source(args.config, args.output))
     if args.plot:
         from rtdpd.calibration.plot import plot_fit
 
         plot_fit(flights, fit, args.plot)
+    overlay = None if refused else args.output
     if args.json:
-        print(json.dumps({**fit.to_json(), "overlay": args.output, "plot": args.plot}))
-        return EXIT_OK
-    skipped = sum(sum(f.skipped.values()) for f in flights)
-    print(f"calibrated from {len(flights)} flights: {fit.samples} samples used, {skipped} skipped")
-    for f in flights:
-        why = ", ".join(f"{k} {v}" for k, v in f.skipped.items()) or "none"
-        print(f"  {f.path}: {f.used} of {f.rows} rows used; skipped: {why}")
-    width = max(len(p.key) for p in fit.parameters)
-    print(f"{'parameter':<{width}}  {'before':>11}  {'after':>11}  {'±1σ':>9}")
-    for p in fit.parameters:
-        print(f"{p.key:<{width}}  {p.before:11.5g}  {p.after:11.5g}  {p.sigma:9.2g}")
-    print(
-        f"RMS power residual: {fit.rms_before_w:.1f} W before, {fit.rms_after_w:.1f} W after; weighted as fitted "
-        f"{fit.rms_weighted_before_w:.1f} W -> {fit.rms_weighted_after_w:.1f} W (mean power {fit.mean_power_w:.0f} W)"
-    )
-    print(f"power lags the velocity by {fit.power_lag_s:.2f} s")
-    for note in fit.notes:
-        print(f"note: {note}")
-    print(f"airframe overlay -> {args.output} (use: rtdpd plan|simulate|serve --airframe {args.output})")
-    if args.plot:
-        print(f"plot -> {args.plot}")
+        print(json.dumps(json_report(fit, verdict, overlay=overlay, plot=args.plot, forced=args.force)))
+    else:
+        print("\n".join(text_report(flights, fit, verdict)))
+        if overlay is not None:
+            print(f"airframe overlay -> {overlay} (use: rtdpd plan|simulate|serve --airframe {overlay})")
+        if args.plot:
+            print(f"plot -> {args.plot}")
+    if refused:  # one line, as every refusal (the reasons are in the output, one line each)
+        print(f"rtdpd: error: {refusal(verdict, args.flights, args.output, json=args.json)}", file=sys.stderr)
+        return EXIT_FAILED
+    for reason in verdict.reasons:
+        print(f"rtdpd: warning: {reason}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -53,7 +53,12 @@ def calibrated_config(cfg: Config, fit: FitResult) -> Config:
 
 
 def overlay_text(
-    fit: FitResult, sources: Sequence[str], *, base: str | None = None, airframe: str | Path | None = None
+    fit: FitResult,
+    sources: Sequence[str],
+    *,
+    base: str | None = None,
+    airframe: str | Path | None = None,
+    warnings: Sequence[str] = (),
 ) -> str:
     """YAML with a comment header saying where the numbers came from and how to use them."""
     stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
@@ -66,6 +71,7 @@ def overlay_text(
     ]
     lines += [f"# {p.key}: {p.before:.5g} -> {p.after:.5g} ± {p.sigma:.2g} (1 σ)" for p in fit.parameters]
     lines += [f"# note: {n}" for n in fit.notes]
+    lines += [f"# WARNING (written with --force, a check refused this fit): {w}" for w in warnings]
     lines.append("# use: rtdpd plan|simulate|serve [--config YOUR.yaml] --airframe THIS_FILE")
     body = yaml.safe_dump(overlay_data(fit, airframe), sort_keys=False, allow_unicode=True)
     return "\n".join(lines) + "\n" + body

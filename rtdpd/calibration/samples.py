@@ -68,6 +68,9 @@ class FlightSamples:
     trace_t_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     trace_airspeed_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     trace_accel_mps2: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    #: Ground speed and course (degrees from north) at each sample: whether the legs were straight.
+    ground_speed_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    course_deg: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     @property
     def used(self) -> int:
@@ -241,4 +244,6 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
         trace_t_s=t[order],
         trace_airspeed_mps=speed[order] + env.headwind_mps,
         trace_accel_mps2=accel[order],
+        ground_speed_mps=speed[idx],
+        course_deg=np.degrees(np.arctan2(ve[idx], vn[idx])),
     )
