@@ -442,6 +442,8 @@ def _output_cases(root: Path, outs: Path, good: Path, inputs: Path) -> list[Case
     cases.append(Case("plot -o symlink", ("plot", str(good), "-o", str(link)), (0,), reports="real-target.png"))
     cases.append(Case("plot good", ("plot", str(good), "-o", str(outs / "good.png")), (0,), reports="good.png"))
     cases.append(Case("plot good pdf", ("plot", str(good), "-o", str(outs / "good.pdf")), (0,), reports="good.pdf"))
+    # --force: the good log's power is made up (not a model's), so calibrate's checks refuse the fit;
+    # this case is about the overlay's path being written and reported.
     cases.append(Case("calibrate good", ("calibrate", str(good), "-o", str(outs / "good.yaml"), "--force"), (0,),
                       reports="good.yaml"))  # fmt: skip
     return cases

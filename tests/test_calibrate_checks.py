@@ -217,3 +217,23 @@ def test_a_return_leg_is_not_a_turn(tmp_path: Path, flights: dict[str, list[str]
     )
     assert turn_deg(back) < 2.0
     assert turn_deg(load_flight(flights["turned"][0], cfg)) > 30.0
+
+
+def test_a_lag_at_the_edge_of_the_search_and_an_implausible_exponent_are_refused(tmp_path: Path) -> None:
+    from rtdpd.calibration.checks import EXPONENT_RANGE, lag_inside_grid
+    from rtdpd.calibration.fit import EXPONENT, LAG_GRID_S
+
+    assert lag_inside_grid(0.1).ok and lag_inside_grid(-0.05).ok
+    edge = lag_inside_grid(float(LAG_GRID_S[-1]))
+    assert not edge.ok and "--power-lag" in edge.text and edge.value == pytest.approx(0.5)
+    assert not lag_inside_grid(float(LAG_GRID_S[0])).ok
+    cfg = Config()
+    samples = [load_flight(write_log(tmp_path / "f.csv", airframe_cfg(TRUE), seed=1, noise_w=2.0), cfg)]
+    fit = fit_airframe(samples, cfg, drag_mode="scale", fit_exponent=True, power_lag_s=0.0)
+    verdict = assess(samples, fit, cfg, lag_estimated=False)
+    assert "lag" not in {c.name for c in verdict.checks}  # given, not estimated: nothing to judge
+    assert not [c for c in verdict.failed if c.name == "range"]
+    i = [p.key for p in fit.parameters].index(EXPONENT)
+    fit.parameters[i] = dataclasses.replace(fit.parameters[i], after=EXPONENT_RANGE[1] + 0.5)
+    bad = [c for c in assess(samples, fit, cfg, lag_estimated=False).failed if c.name == "range"]
+    assert EXPONENT in [c.subject for c in bad]
