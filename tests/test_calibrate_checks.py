@@ -237,3 +237,14 @@ def test_a_lag_at_the_edge_of_the_search_and_an_implausible_exponent_are_refused
     fit.parameters[i] = dataclasses.replace(fit.parameters[i], after=EXPONENT_RANGE[1] + 0.5)
     bad = [c for c in assess(samples, fit, cfg, lag_estimated=False).failed if c.name == "range"]
     assert EXPONENT in [c.subject for c in bad]
+
+
+def test_velocity_noise_is_not_a_turn(flights: dict[str, list[str]]) -> None:
+    """A GNSS velocity's noise (0.2 m/s per axis) while accelerating through 2-3 m/s is degrees of course."""
+    f = load_flight(flights["good"][1], Config())
+    rng = np.random.default_rng(3)
+    c = np.radians(f.course_deg)
+    vn = f.ground_speed_mps * np.cos(c) + rng.normal(0.0, 0.2, f.used)
+    ve = f.ground_speed_mps * np.sin(c) + rng.normal(0.0, 0.2, f.used)
+    noisy = dataclasses.replace(f, ground_speed_mps=np.hypot(vn, ve), course_deg=np.degrees(np.arctan2(ve, vn)))
+    assert turn_deg(noisy) < MAX_TURN_DEG / 2

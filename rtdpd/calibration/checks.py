@@ -58,6 +58,7 @@ MIN_BIN_S = 1.0
 #: changes by at most ``MAX_TURN_DEG`` within one stretch of moving flight.
 TURN_MIN_SPEED_MPS = 2.0
 MAX_TURN_DEG = 15.0
+COURSE_WINDOW_S = 1.0
 #: Samples further apart than this (s) start a new stretch (a gap in the log, or another phase).
 _GAP_S = 1.0
 
@@ -160,12 +161,26 @@ def speeds(flights: Sequence[FlightSamples], fit: FitResult) -> Check:
     return Check("speeds", "fit", ok, float(len(held)), float(need), "", text)
 
 
+def _smoothed(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """A centred moving average over about :data:`COURSE_WINDOW_S` (a measured velocity's noise
+    at a few m/s is degrees of course)."""
+    dt = float(np.median(np.diff(t))) if t.size >= 2 else 0.0
+    n = min(x.size, max(1, round(COURSE_WINDOW_S / dt))) if dt > 0 else 1
+    if n <= 1:
+        return x
+    kernel = np.ones(n) / n
+    return np.convolve(np.pad(x, (n // 2, n - 1 - n // 2), mode="edge"), kernel, mode="valid")
+
+
 def turn_deg(f: FlightSamples) -> float:
-    """The largest change of course (degrees) within one stretch of moving flight."""
+    """The largest change of course (degrees) within one stretch of moving flight, the velocity
+    averaged over a second first."""
     if f.course_deg.size != f.t_s.size or f.t_s.size < 2:
         return 0.0
     moving = f.ground_speed_mps >= TURN_MIN_SPEED_MPS
     gap = np.diff(f.t_s) > _GAP_S
+    c = np.radians(f.course_deg)
+    vn, ve = f.ground_speed_mps * np.cos(c), f.ground_speed_mps * np.sin(c)
     worst = 0.0
     start = 0
     breaks = [int(i) + 1 for i in np.flatnonzero(gap | ~moving[1:] | ~moving[:-1])] + [f.t_s.size]
@@ -173,7 +188,8 @@ def turn_deg(f: FlightSamples) -> float:
         seg = np.arange(start, stop)
         seg = seg[moving[seg]]
         if seg.size >= 2:
-            course = np.degrees(np.unwrap(np.radians(f.course_deg[seg])))
+            t = f.t_s[seg]
+            course = np.degrees(np.unwrap(np.arctan2(_smoothed(ve[seg], t), _smoothed(vn[seg], t))))
             worst = max(worst, float(course.max() - course.min()))
         start = stop
     return worst
