@@ -248,3 +248,16 @@ def test_velocity_noise_is_not_a_turn(flights: dict[str, list[str]]) -> None:
     ve = f.ground_speed_mps * np.sin(c) + rng.normal(0.0, 0.2, f.used)
     noisy = dataclasses.replace(f, ground_speed_mps=np.hypot(vn, ve), course_deg=np.degrees(np.arctan2(ve, vn)))
     assert turn_deg(noisy) < MAX_TURN_DEG / 2
+
+
+def test_a_thinned_log_keeps_its_flight_time(flights: dict[str, list[str]]) -> None:
+    """Hours of log are thinned to 3000 samples (a second or more apart): not gaps."""
+    from rtdpd.calibration.checks import modelled_time
+
+    f = load_flight(flights["good"][0], Config())
+    keep = np.arange(0, f.used, 12)  # 1.2 s apart
+    thinned = dataclasses.replace(f, t_s=f.t_s[keep], power_w=f.power_w[keep], airspeed_mps=f.airspeed_mps[keep],
+                                  accel_mps2=f.accel_mps2[keep], payload=f.payload[keep],
+                                  ground_speed_mps=f.ground_speed_mps[keep], course_deg=f.course_deg[keep])  # fmt: skip
+    full, thin = modelled_time([f]).value, modelled_time([thinned]).value
+    assert full is not None and thin is not None and thin == pytest.approx(full, rel=0.1)

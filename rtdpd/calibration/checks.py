@@ -59,7 +59,8 @@ MIN_BIN_S = 1.0
 TURN_MIN_SPEED_MPS = 2.0
 MAX_TURN_DEG = 15.0
 COURSE_WINDOW_S = 1.0
-#: Samples further apart than this (s) start a new stretch (a gap in the log, or another phase).
+#: Samples further apart than this (s) start a new stretch (a gap in the log, or another phase);
+#: in a thinned log (hours of flight), five of its sample steps.
 _GAP_S = 1.0
 
 
@@ -114,13 +115,18 @@ def assess(
     return Verdict(checks)
 
 
+def _gap_s(t: np.ndarray) -> float:
+    """Samples further apart than this are a gap: :data:`_GAP_S`, or five sample steps of a thinned log."""
+    return max(_GAP_S, 5.0 * float(np.median(np.diff(t)))) if t.size >= 2 else _GAP_S
+
+
 def _durations(t: np.ndarray) -> np.ndarray:
     """Seconds each sample stands for: the time to the next one, a gap counting as none."""
     if t.size < 2:
         return np.zeros(t.size)
     dt = np.diff(t)
-    dt = np.where(dt <= _GAP_S, dt, 0.0)
-    return np.append(dt, float(np.median(dt)) if dt.size else 0.0)
+    dt = np.where(dt <= _gap_s(t), dt, 0.0)
+    return np.append(dt, float(np.median(dt)))
 
 
 def modelled_time(flights: Sequence[FlightSamples]) -> Check:
@@ -178,7 +184,7 @@ def turn_deg(f: FlightSamples) -> float:
     if f.course_deg.size != f.t_s.size or f.t_s.size < 2:
         return 0.0
     moving = f.ground_speed_mps >= TURN_MIN_SPEED_MPS
-    gap = np.diff(f.t_s) > _GAP_S
+    gap = np.diff(f.t_s) > _gap_s(f.t_s)
     c = np.radians(f.course_deg)
     vn, ve = f.ground_speed_mps * np.cos(c), f.ground_speed_mps * np.sin(c)
     worst = 0.0
