@@ -464,7 +464,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
         help="flight controller: px4 = PX4 v1.15's loops with the px4 section (what a PX4 flies), "
         f"paper = Section 3.1's Table 1 cascade (default: sim.controller, {d.sim.controller} embedded)",
     )
-    _add_json_option(p, "one JSON object per λ")
+    _add_json_option(p, "one JSON object: the settings and a list of runs, one per λ")
     _file_arg(p.add_argument("--csv", metavar="CSV", help="write the flight log to CSV (default: none)"))
     _file_arg(p.add_argument("--plot", metavar="PNG", help="draw the panels of Figure 8 to PNG (default: none)"))
     p.set_defaults(run=_run_simulate)
@@ -503,6 +503,7 @@ def _progress_printer(label: str) -> Callable[[float], None] | None:
 
 def _run_simulate(args: argparse.Namespace) -> int:
     from rtdpd.sim import GoalChange, simulate_transport
+    from rtdpd.sim.report import simulate_document
 
     for flag, path, formats in (("--plot", args.plot, files.PLOT_FORMATS), ("--csv", args.csv, (".csv",))):
         if path:  # refused before the flights are simulated
@@ -527,10 +528,10 @@ def _run_simulate(args: argparse.Namespace) -> int:
         from rtdpd.plots import plot_flights
 
         plot_flights(results, args.plot, title=f"6-DOF simulation, {args.distance:g} m")
+    if args.json:  # one document, as every other --json: the settings once, the runs as a list
+        print(json.dumps(simulate_document(cfg, args.distance, change, results)))
     for r in results:
-        if args.json:
-            print(json.dumps({"lambda": r.lam, **r.to_json()}))
-        else:
+        if not args.json:
             j = r.to_json()
             print(
                 f"λ = {r.lam:g}: time {j['time_s']:.2f} s   energy {j['energy_kj']:.2f} kJ   "

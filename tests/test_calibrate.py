@@ -235,7 +235,7 @@ def test_cli_writes_an_overlay_plan_simulate_and_serve_accept(
     assert main(["plan", "--distance", "20", "--config", str(base), "--airframe", str(overlay), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["energy_kj"] > 0
     assert main(["simulate", "--distance", "10", "--airframe", str(overlay), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["energy_kj"] > 0
+    assert json.loads(capsys.readouterr().out)["runs"][0]["energy_kj"] > 0
     served: list[Config] = []
 
     async def fake_serve(cfg: Config, log: Any) -> None:

@@ -52,7 +52,9 @@ def test_head_wind_costs_energy() -> None:
 
 def test_simulate_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["simulate", "--lambda", "0.5", "--distance", "20", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    doc = json.loads(capsys.readouterr().out)  # one document, the runs as a list
+    assert doc["distance_m"] == 20.0 and doc["goal_change"] is None and len(doc["runs"]) == 1
+    out = doc["runs"][0]
     assert set(out) == {"lambda", "time_s", "energy_kj", "max_speed_mps", "replans", "sweep_ms_max", "final_error_m"}
     assert out["replans"] == 20 and out["final_error_m"] < 0.3
     assert main(["simulate", "--goal-change", "soon"]) == 2
@@ -83,6 +85,18 @@ def test_simulate_cli_chooses_the_controller(capsys: pytest.CaptureFixture[str])
     out = {}
     for ctrl in ("px4", "paper"):
         assert main(["simulate", "--lambda", "0.5", "--distance", "20", "--controller", ctrl, "--json"]) == 0
-        out[ctrl] = json.loads(capsys.readouterr().out)
+        doc = json.loads(capsys.readouterr().out)
+        assert doc["controller"] == ctrl
+        out[ctrl] = doc["runs"][0]
         assert out[ctrl]["final_error_m"] < 0.3
     assert out["px4"]["time_s"] != out["paper"]["time_s"]  # two different vehicles answered
+
+
+def test_simulate_json_is_one_document_for_several_lambdas(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["simulate", "--lambda", "0.2,0.7", "--distance", "12", "--goal-change", "1:8", "--json"]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    doc = json.loads(text)  # one document: json.loads refuses two lines of JSON
+    assert text.count("\n") == 1 and [r["lambda"] for r in doc["runs"]] == [0.2, 0.7]
+    assert doc["goal_change"] == {"t_s": 1.0, "goal_ne_m": [8.0, 0.0]}
+    assert doc["runs"][0]["time_s"] > doc["runs"][1]["time_s"]  # λ 0.7 weighs time more: faster
