@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rtdpd import files
+from rtdpd import files, plot_marks
 from rtdpd.errors import PlotError
+from rtdpd.plot_legends import GridLayout, LegendSpec, legends_below_grid
 
 if TYPE_CHECKING:
     from rtdpd.io.ulog import UlogOverlay
@@ -235,9 +236,12 @@ def plot_flight_log(
     a = np.array([north[i_a], east[i_a]]) if i_a is not None else None
 
     axes = fig.subplots(2, 2)
+    legs = log.get("leg") or []
+    ret_rows = plot_marks.return_rows(legs, t.size)
+    found = plot_marks.releases(log.get("event") or [], t)
     # (a) trajectory
     ax = axes[0, 0]
-    ax.plot(east, north, color="tab:blue", lw=1.2, label="flown")
+    plot_marks.draw_track(ax, north, east, ret_rows)
     goals: list[tuple[int, np.ndarray]] = []
     if a is not None:
         ax.plot(a[1], a[0], "o", color="black", ms=7, label="A (start)")
@@ -252,6 +256,8 @@ def plot_flight_log(
             ax.plot(b[1], b[0], "*" if last else "x", color="tab:red" if last else "grey", ms=12 if last else 9,
                     label="B (goal)" if last and k == 0 else ("B, moved" if last else "B, first goal"))  # fmt: skip
             ax.annotate("B" if last else "B₀", (b[1], b[0]), xytext=(6, -12), textcoords="offset points", weight="bold")
+    changed_at = [int(np.searchsorted(t, ti)) for ti, kind, _, _ in marks if kind == "goal"]
+    plot_marks.draw_track_marks(ax, north, east, found, changed_at)
     fix = np.isfinite(north) & np.isfinite(east)
     pts_n = np.concatenate([north[fix], [b[0] for _, b in goals]])
     pts_e = np.concatenate([east[fix], [b[1] for _, b in goals]])
@@ -270,7 +276,6 @@ def plot_flight_log(
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_title("(a) trajectory")
-    ax.legend(loc="best", fontsize=8)
     # (b) speed
     ax = axes[0, 1]
     ax.plot(t, np.hypot(col("v_north_mps"), col("v_east_mps")), label="flown")
@@ -306,7 +311,6 @@ def plot_flight_log(
         if np.isfinite(model_energy).any():
             twin.plot(t, model_energy / 1000.0, color="black", lw=1.2, ls="--", label="model energy")
         twin.set_ylabel("energy since the transport began (kJ)")
-    _headroom(ax, twin)  # an empty band on top for the legend and the note
     ax.set_title("(c) power and energy")
     # (d) progress
     ax = axes[1, 1]
@@ -333,12 +337,15 @@ def plot_flight_log(
     ax.set_xlabel("time since the mission start (s)")
     ax.set_title("(d) progress and replans")
     # take-off and landing shaded on every time panel (the transport's energy excludes them)
+    # (their legend entries in (b)'s legend only: the time panels share them)
     spans = _phase_spans(t, phases)
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
         for name, t0, t1 in spans:
             colour = "tab:olive" if name == "takeoff" else "tab:cyan"
-            label = ("take-off" if name == "takeoff" else "landing") if axis is not axes[1, 0] else None
+            label = ("take-off" if name == "takeoff" else "landing") if axis is axes[0, 1] else None
             axis.axvspan(t0, t1, color=colour, alpha=0.12, lw=0, label=label)
+    span = plot_marks.return_span(t, phases, ret_rows)
+    plot_marks.draw_time_marks((axes[0, 1], axes[1, 0], axes[1, 1]), axes[0, 1], found, span)
     # goal and λ changes on every time panel; one legend entry per kind
     styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
@@ -347,27 +354,22 @@ def plot_flight_log(
         span = float(np.nanmax(t) - np.nanmin(t)) or 1.0
         for ti, kind, label, _ in marks:
             colour, name = styles[kind]
-            axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if kind not in seen else None)
+            named = kind not in seen and axis is axes[0, 1]
+            axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if named else None)
             seen.add(kind)
             if axis is axes[1, 1]:  # labels of changes close in time stack downwards
                 stack = stack + 1 if ti - last_t < 0.15 * span else 0
                 last_t = ti
                 axis.annotate(label, (ti, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12 - 11 * stack),
                               textcoords="offset points", fontsize=8, color=colour)  # fmt: skip
-    axes[0, 1].legend(loc="best", fontsize=8)
-    axes[1, 1].legend(loc="lower right", fontsize=8)  # the progress rises from lower left to upper right
-    handles, labels = ax_handles(axes[1, 0], twin)
-    # The note rides on the legend as its title, so the two can never overlap.
-    note = None if measured else "current unknown: energy is the model's prediction"
-    legend = axes[1, 0].legend(handles, labels, loc="upper left", fontsize=8, ncol=2, title=note,
-                               title_fontsize=9, alignment="left")  # fmt: skip
-    if note is not None:
-        legend.get_title().set_color("tab:red")
-    if twin is not None:  # the legend above the twin's lines, not under them
-        axes[1, 0].set_zorder(twin.get_zorder() + 1)
-        axes[1, 0].patch.set_visible(False)
     for axis in axes.ravel():
         axis.grid(alpha=0.3)
+    # Every legend in a band of its own under its panel: none covers data. The note rides on
+    # the power panel's legend as its title, so the two can never overlap.
+    note = None if measured else "current unknown: energy is the model's prediction"
+    specs = [LegendSpec(axis, *axis.get_legend_handles_labels()) for axis in (axes[0, 0], axes[0, 1], axes[1, 1])]
+    power = LegendSpec(axes[1, 0], *ax_handles(axes[1, 0], twin), title=note, title_colour="tab:red")
+    legends_below_grid(fig, [specs[:2], [power, specs[2]]], GridLayout())
     fig.suptitle(title or _flight_title(log, lam, goals, a))
     if source:
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
@@ -383,15 +385,6 @@ def _phase_spans(t: np.ndarray, phases: list[str]) -> list[tuple[str, float, flo
         if len(idx) > 1:
             out.append((name, float(t[idx[0]]), float(t[idx[-1]])))
     return out
-
-
-def _headroom(ax: Any, twin: Any, factor: float = 1.45) -> None:
-    """Raise the top of an axis (and its twin) so the top third is free of lines."""
-    for axis in (ax, twin):
-        if axis is None or not axis.lines:
-            continue
-        lo, hi = axis.get_ylim()
-        axis.set_ylim(lo, lo + (hi - lo) * factor)
 
 
 def ax_handles(ax: Any, twin: Any) -> tuple[list[Any], list[str]]:
