@@ -527,7 +527,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         from rtdpd.plots import plot_flights
 
-        plot_flights(results, args.plot, title=f"6-DOF simulation, {args.distance:g} m")
+        plot_flights(results, args.plot, title=f"6-DOF simulation, {args.distance:g} m",
+                     goal_change_s=change.t_s if change else None)  # fmt: skip
     if args.json:  # one document, as every other --json: the settings once, the runs as a list
         print(json.dumps(simulate_document(cfg, args.distance, change, results)))
     for r in results:

@@ -15,7 +15,7 @@ import numpy as np
 
 from rtdpd import files, plot_marks
 from rtdpd.errors import PlotError
-from rtdpd.plot_legends import GridLayout, LegendSpec, legends_below_grid
+from rtdpd.plot_legends import GridLayout, LegendSpec, legend_below_figure, legends_below_grid
 
 if TYPE_CHECKING:
     from rtdpd.io.ulog import UlogOverlay
@@ -46,8 +46,8 @@ def save_figure(fig: Any, path: str | Path) -> None:
         raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
-def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> None:
-    """Speed over distance and over time for one or more λ."""
+def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> Any:
+    """Speed over distance and over time for one or more λ; returns the Figure."""
     fig = new_figure(figsize=(11, 4))
     ax_s, ax_t = fig.subplots(1, 2)
     for j in journeys:
@@ -59,15 +59,16 @@ def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str
     for ax in (ax_s, ax_t):
         ax.set_ylabel("speed (m/s)")
         ax.grid(alpha=0.3)
-    ax_s.legend()
+    legend_below_figure(fig, [ax_s])  # under the panels: a legend inside hides a profile
     if title:
         fig.suptitle(title)
     save_figure(fig, path)
+    return fig
 
 
-def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> None:
+def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> Any:
     """Every feasible transition of one final-horizon sweep, coloured and widened by the
-    cumulative cost of reaching its end (Figure 4), with the optimal path on top."""
+    cumulative cost of reaching its end (Figure 4), with the optimal path on top; returns the Figure."""
     from matplotlib.collections import LineCollection
 
     from rtdpd.planner.sweep import cost_to_arrive, sweep
@@ -107,12 +108,16 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
     ax.set_ylabel("velocity state (m/s)")
     ax.set_title(f"DP search space, λ = {lam:g}, Δv = {stage_tables[0].grid.dv_mps:g} m/s, final state 0 m/s")
     fig.colorbar(lines, ax=ax, label="normalised cumulative cost")
-    ax.legend(loc="upper right")
+    legend_below_figure(fig, [ax], ncol=1)  # the transitions fill the whole panel
     save_figure(fig, path)
+    return fig
 
 
-def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = "") -> None:
-    """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time."""
+def plot_flights(
+    results: Sequence[SimResult], path: str | Path, title: str = "", *, goal_change_s: float | None = None
+) -> Any:
+    """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time;
+    ``goal_change_s`` (``simulate --goal-change``) is marked on every panel. Returns the Figure."""
     fig = new_figure(figsize=(9, 13))
     axes = fig.subplots(5, 1, sharex=True)
     panels = (
@@ -130,11 +135,14 @@ def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = ""
     for ax, (_, ylabel, _) in zip(axes, panels, strict=True):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="lower right")
+        if goal_change_s is not None:
+            ax.axvline(goal_change_s, color="tab:purple", ls=":", lw=1.2, label="goal changed")
+    legend_below_figure(fig, [axes[0]])  # under the panels, where no flight is drawn
     axes[-1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
     save_figure(fig, path)
+    return fig
 
 
 _GOAL_RE = re.compile(r"goal (?:changed to )?(-?[0-9.eE+-]+) N (-?[0-9.eE+-]+) E")

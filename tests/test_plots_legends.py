@@ -232,3 +232,26 @@ def test_a_flight_without_any_mark_has_no_marks_legend_entries(tmp_path: Path) -
     labels = set(legend_labels(fig))
     assert not labels & {"payload released", "release failed", "return leg (to A)", "goal changed here", "λ changed"}
     assert isinstance(fig.axes[0].lines[0], Line2D) and fig.axes[0].lines[0].get_label() == "flown"
+
+
+def test_the_simulation_and_profile_figures_keep_their_legend_under_the_panels(tmp_path: Path) -> None:
+    from rtdpd.config import Config
+    from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
+    from rtdpd.plots import plot_flights, plot_profile
+    from rtdpd.sim import GoalChange, simulate_transport
+
+    cfg = Config()
+    flights = [simulate_transport(cfg, lam, 12.0, goal_change=GoalChange(1.0, (16.0, 0.0))) for lam in (0.2, 0.7)]
+    planner = Planner.from_config(cfg)
+    journey = fly_receding_horizon(planner, 30.0, 0.5, environment_from_config(cfg))
+    for fig in (plot_flights(flights, tmp_path / "sim.png", goal_change_s=1.0),
+                plot_profile([journey], tmp_path / "plan.png")):  # fmt: skip
+        renderer = _renderer(fig)
+        assert len(fig.legends) == 1 and not any(ax.get_legend() for ax in fig.axes)
+        box = fig.legends[0].get_window_extent(renderer)
+        assert fig.bbox.y0 <= box.y0
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent()), ax.get_ylabel()
+            assert not box.overlaps(ax.xaxis.label.get_window_extent(renderer))
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert len(labels) == 1 and labels[0].startswith("λ = 0.5")
