@@ -352,8 +352,8 @@ def plot_flight_log(
             colour = "tab:olive" if name == "takeoff" else "tab:cyan"
             label = ("take-off" if name == "takeoff" else "landing") if axis is axes[0, 1] else None
             axis.axvspan(t0, t1, color=colour, alpha=0.12, lw=0, label=label)
-    span = plot_marks.return_span(t, phases, ret_rows)
-    plot_marks.draw_time_marks((axes[0, 1], axes[1, 0], axes[1, 1]), axes[0, 1], found, span)
+    back_span = plot_marks.return_span(t, phases, ret_rows)
+    plot_marks.draw_time_marks((axes[0, 1], axes[1, 0], axes[1, 1]), axes[0, 1], found, back_span)
     # goal and λ changes on every time panel; one legend entry per kind
     styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
@@ -376,8 +376,8 @@ def plot_flight_log(
     # the power panel's legend as its title, so the two can never overlap.
     note = None if measured else "current unknown: energy is the model's prediction"
     specs = [LegendSpec(axis, *axis.get_legend_handles_labels()) for axis in (axes[0, 0], axes[0, 1], axes[1, 1])]
-    power = LegendSpec(axes[1, 0], *ax_handles(axes[1, 0], twin), title=note, title_colour="tab:red")
-    legends_below_grid(fig, [specs[:2], [power, specs[2]]], GridLayout())
+    power_legend = LegendSpec(axes[1, 0], *ax_handles(axes[1, 0], twin), title=note, title_colour="tab:red")
+    legends_below_grid(fig, [specs[:2], [power_legend, specs[2]]], GridLayout())
     fig.suptitle(title or _flight_title(log, lam, goals, a))
     if source:
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
