@@ -112,3 +112,12 @@ def legend_below_figure(fig: Any, axes: Sequence[Any], ncol: int = 3) -> Any:
         return None
     return fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=min(ncol, len(seen)),
                       fontsize=FONT_PT + 1)  # fmt: skip
+
+
+def clear_top(ax: Any, band_pt: float, axes_height_in: float) -> None:
+    """Raise the top of ``ax`` so that a band of ``band_pt`` points under its top edge (where
+    labels are written) is free of what it plots."""
+    lo, hi = ax.get_ylim()
+    free = 1.0 - band_pt / (72.0 * axes_height_in)
+    if free > 0.2 and hi > lo:
+        ax.set_ylim(lo, lo + (hi - lo) / free)

@@ -15,7 +15,7 @@ import numpy as np
 
 from rtdpd import files, plot_marks
 from rtdpd.errors import PlotError
-from rtdpd.plot_legends import GridLayout, LegendSpec, legend_below_figure, legends_below_grid
+from rtdpd.plot_legends import GridLayout, LegendSpec, clear_top, legend_below_figure, legends_below_grid
 
 if TYPE_CHECKING:
     from rtdpd.io.ulog import UlogOverlay
@@ -358,18 +358,20 @@ def plot_flight_log(
     styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
         seen: set[str] = set()
-        stack, last_t = 0, -np.inf
+        stack, last_t, deepest = 0, -np.inf, -1
         span = float(np.nanmax(t) - np.nanmin(t)) or 1.0
         for ti, kind, label, _ in marks:
             colour, name = styles[kind]
             named = kind not in seen and axis is axes[0, 1]
             axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if named else None)
             seen.add(kind)
-            if axis is axes[1, 1]:  # labels of changes close in time stack downwards
-                stack = stack + 1 if ti - last_t < 0.15 * span else 0
-                last_t = ti
+            if axis is axes[1, 1]:  # labels of changes close in time stack downwards (8 deep at most)
+                stack = (stack + 1) % 8 if ti - last_t < 0.15 * span else 0
+                last_t, deepest = ti, max(deepest, stack)
                 axis.annotate(label, (ti, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12 - 11 * stack),
                               textcoords="offset points", fontsize=8, color=colour)  # fmt: skip
+        if deepest >= 0:  # the labels in a band of their own above the progress
+            clear_top(axis, 16 + 11 * deepest, GridLayout().axes_height_in)
     for axis in axes.ravel():
         axis.grid(alpha=0.3)
     # Every legend in a band of its own under its panel: none covers data. The note rides on
@@ -428,14 +430,22 @@ def _boot_offset(autopilot_s: np.ndarray, t: np.ndarray, utc: list[Any], ulog: U
 
 
 def _flight_title(log: dict[str, list[Any]], lam: np.ndarray, goals: list[tuple[int, np.ndarray]], a: Any) -> str:
-    """The mission's own title: λ, the distance A → B, the UTC date and time it started."""
+    """The mission's own title: λ (per leg with a return leg), the distance A → B, the UTC date
+    and time it started."""
     parts = ["rtdpd flight"]
-    lams = [v for v in lam if np.isfinite(v)]
-    if lams:
-        first, last = lams[0], lams[-1]
-        parts.append(f"λ = {first:g}" + (f" → {last:g}" if last != first else ""))
+    legs = log.get("leg") or []
+    back = "return" in legs
+    per_leg = []
+    for name in ("outbound", "return") if back else (None,):
+        rows = range(lam.size) if name is None else [i for i, g in enumerate(legs[: lam.size]) if g == name]
+        lams = [lam[i] for i in rows if np.isfinite(lam[i])]
+        if lams:
+            first, last = lams[0], lams[-1]
+            per_leg.append(f"{first:g}" + (f" → {last:g}" if last != first else "") + (f" {name}" if name else ""))
+    if per_leg:
+        parts.append("λ = " + ", ".join(per_leg))
     if goals and a is not None:
-        parts.append(f"{float(np.hypot(*(goals[0][1] - a))):.0f} m to B")
+        parts.append(f"{float(np.hypot(*(goals[0][1] - a))):.0f} m to B" + (" and back" if back else ""))
         if len(goals) > 1:
             parts[-1] += f" (moved: {float(np.hypot(*(goals[-1][1] - a))):.0f} m)"
     utc = next((u for u in log.get("utc", []) if isinstance(u, str) and u), None)

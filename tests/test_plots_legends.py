@@ -124,12 +124,14 @@ def _drawn_points(fig: Any) -> list[tuple[str, np.ndarray, float]]:
             xy = xy[np.isfinite(xy).all(axis=1)]
             if xy.size == 0:
                 continue
-            if xy.shape[0] == 2 and len(set(xy[:, 0])) == 1:  # axvline: a vertical segment, sampled
+            vertical = xy.shape[0] == 2 and len(set(xy[:, 0])) == 1
+            if vertical:  # axvline: a vertical segment, sampled
                 xy = np.column_stack([np.full(50, xy[0, 0]), np.linspace(xy[0, 1], xy[1, 1], 50)])
             pts = line.get_transform().transform(xy)
             inside = (pts[:, 0] >= box.x0) & (pts[:, 0] <= box.x1) & (pts[:, 1] >= box.y0) & (pts[:, 1] <= box.y1)
             radius = 0.0 if line.get_marker() in (None, "None", "", " ") else line.get_markersize() * fig.dpi / 144
-            out.append((f"{line.get_label()} in {ax.get_title() or 'twin'}", pts[inside], radius))
+            kind = "vertical mark " if vertical else ""
+            out.append((f"{kind}{line.get_label()} in {ax.get_title() or 'twin'}", pts[inside], radius))
     return out
 
 
@@ -173,6 +175,8 @@ def test_the_daemons_delivery_plot_marks_release_and_legs_and_no_legend_covers_d
         names = [t.get_text() for t in legend.get_texts()]
         assert len(names) == len(set(names)), names
     assert labels.count("return leg (to A)") == 1 and labels.count("payload released") == 2  # the track's ring, too
+    title = fig._suptitle.get_text()
+    assert "λ = 0.7 outbound, 0.5 return" in title and "40 m to B and back" in title
     events = log["event"]
     released = next(t for t, e in zip(log["t_s"], events, strict=True) if isinstance(e, str) and e[:8] == "released")
     ret = next(t for t, g in zip(log["t_s"], log["leg"], strict=True) if g == "return")
@@ -200,8 +204,9 @@ def test_the_daemons_delivery_plot_marks_release_and_legs_and_no_legend_covers_d
         {"release": "operator", "back": False, "goal": (0.0, -70.0)},  # west: the track is wide, not tall
         {"goal_change": (3.0, (60.0, 25.0)), "lam_change": (5.0, 0.3)},
         {"goal_change": (2.0, (-20.0, 5.0)), "goal": (80.0, 0.0)},  # B moved behind A: the first B far out
+        {"goal_change": (7.0, (62.0, 4.0)), "lam_change": (7.2, 0.3)},  # late: the labels over the progress's top
     ],
-    ids=["delivery", "release-failed", "operator-release-west", "goal-and-lambda", "goal-behind"],
+    ids=["delivery", "release-failed", "operator-release-west", "goal-and-lambda", "goal-behind", "late-changes"],
 )
 def test_no_legend_covers_data(tmp_path: Path, case: dict[str, Any]) -> None:
     path = write_log(tmp_path, "f", mission_rows(**case))
@@ -223,6 +228,21 @@ def test_no_legend_covers_data(tmp_path: Path, case: dict[str, Any]) -> None:
         assert np.nanmin(np.hypot(*(xy - at).T)) < 1e-9  # a point the vehicle flew through
     if "lam_change" in case:
         assert "λ changed" in labels
+    assert_change_labels_clear_of_progress(fig)
+
+
+def assert_change_labels_clear_of_progress(fig: Any) -> None:
+    """The goal and λ labels on the progress panel stand in a band above what it plots."""
+    ax, renderer = fig.axes[3], _renderer(fig)
+    labels = [t for t in ax.texts if isinstance(t, Annotation)]
+    drawn = [d for d in _drawn_points(fig) if d[0].endswith(ax.get_title()) and not d[0].startswith("vertical")]
+    for text in labels:
+        box = text.get_window_extent(renderer)
+        for what, pts, r in drawn:
+            hit = (pts[:, 0] >= box.x0 - r) & (pts[:, 0] <= box.x1 + r) & (pts[:, 1] >= box.y0 - r) & (
+                pts[:, 1] <= box.y1 + r
+            )
+            assert not hit.any(), f"the label {text.get_text()!r} covers {what}"
 
 
 def test_a_flight_without_any_mark_has_no_marks_legend_entries(tmp_path: Path) -> None:
