@@ -101,9 +101,10 @@ def legends_below_grid(fig: Any, grid: Sequence[Sequence[LegendSpec | None]], la
                         top=1.0 - layout.top_in / height, wspace=layout.wspace, hspace=hspace)  # fmt: skip
 
 
-def legend_below_figure(fig: Any, axes: Sequence[Any], ncol: int = 3) -> Any:
+def legend_below_figure(fig: Any, axes: Sequence[Any], ncol: int = 3, **kwargs: Any) -> Any:
     """One legend for panels that share their entries, under the whole figure (constrained
-    layout makes room for it); entries are taken once each, in order of appearance."""
+    layout makes room for it); entries are taken once each, in order of appearance. ``kwargs``
+    go to ``Figure.legend`` (``markerscale``, say)."""
     seen: dict[str, Any] = {}
     for ax in axes:
         for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -111,7 +112,7 @@ def legend_below_figure(fig: Any, axes: Sequence[Any], ncol: int = 3) -> Any:
     if not seen:
         return None
     return fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=min(ncol, len(seen)),
-                      fontsize=FONT_PT + 1)  # fmt: skip
+                      fontsize=FONT_PT + 1, **kwargs)  # fmt: skip
 
 
 def clear_top(ax: Any, band_pt: float, axes_height_in: float) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from rtdpd.calibration.fit import FitResult
 from rtdpd.calibration.samples import FlightSamples
+from rtdpd.plot_legends import legend_below_figure
 from rtdpd.plots import new_figure, save_figure
 
 
@@ -20,7 +21,7 @@ def plot_fit(flights: Sequence[FlightSamples], fit: FitResult, path: str | Path)
         ax.plot(f.t_s, after, ".", ms=2, color="tab:blue", label=f"model after (RMS {fit.rms_after_w:.0f} W, all)")
         ax.set_title(Path(f.path).name, fontsize=9)
         ax.set_ylabel("power (W)")
-        ax.legend(fontsize=8, markerscale=4, loc="best")
+    legend_below_figure(fig, [axes[0, 0]], markerscale=4)  # the panels share it; under them it covers no point
     axes[-1, 0].set_xlabel("time since the mission's acceptance (s)")
     fig.suptitle("rtdpd calibrate: measured and model power", fontsize=10)
     save_figure(fig, path)
