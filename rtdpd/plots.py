@@ -293,7 +293,7 @@ def plot_flight_log(
     offset = _boot_offset(col("autopilot_time_s"), t, log.get("utc", []), ulog) if ulog is not None else None
     if ulog is not None and offset is not None and ulog.speed_t_s.size:
         ax.plot(ulog.speed_t_s - offset, ulog.speed_mps, color="tab:green", lw=0.8, alpha=0.8,
-                label=f"PX4 ({ulog.name})")  # fmt: skip
+                label=f"PX4 ({_short(ulog.name)})")  # fmt: skip
     ax.set_xlabel("time since the mission start (s)")
     ax.set_ylabel("horizontal speed (m/s)")
     ax.set_title("(b) speed")
@@ -308,7 +308,7 @@ def plot_flight_log(
         ax.plot(t, model_power, color="tab:orange", lw=1, alpha=0.8, label="model power")
     if ulog is not None and offset is not None and ulog.power_t_s.size:
         ax.plot(ulog.power_t_s - offset, ulog.power_w, color="tab:green", lw=0.8, alpha=0.8,
-                label=f"PX4 battery ({ulog.name})")  # fmt: skip
+                label=f"PX4 battery ({_short(ulog.name)})")  # fmt: skip
     ax.set_xlabel("time since the mission start (s)")
     ax.set_ylabel("power (W)")
     twin = None
@@ -385,6 +385,11 @@ def plot_flight_log(
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
     save_figure(fig, path)
     return fig
+
+
+def _short(name: str, most: int = 40) -> str:
+    """A file name for a legend entry: at most ``most`` characters (the legend fits its panel)."""
+    return name if len(name) <= most else name[: most - 13] + "…" + name[-12:]
 
 
 def _phase_spans(t: np.ndarray, phases: list[str]) -> list[tuple[str, float, float]]:
