@@ -52,7 +52,7 @@ def return_span(t: np.ndarray, phases: Sequence[str], rows: tuple[int, int] | No
     if rows is None:
         return None
     first, last = rows
-    landing = next((i for i in range(first, last + 1) if phases[i] == "landing"), last + 1)
+    landing = next((i for i in range(first, min(last + 1, len(phases))) if phases[i] == "landing"), last + 1)
     times = t[first:landing]
     times = times[np.isfinite(times)]
     return (float(times[0]), float(times[-1])) if times.size > 1 else None
