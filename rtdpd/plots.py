@@ -13,8 +13,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rtdpd import files
+from rtdpd import files, plot_marks
 from rtdpd.errors import PlotError
+from rtdpd.plot_legends import GridLayout, LegendSpec, clear_top, legend_below_figure, legends_below_grid
 
 if TYPE_CHECKING:
     from rtdpd.io.ulog import UlogOverlay
@@ -45,8 +46,8 @@ def save_figure(fig: Any, path: str | Path) -> None:
         raise PlotError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
-def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> None:
-    """Speed over distance and over time for one or more λ."""
+def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str = "") -> Any:
+    """Speed over distance and over time for one or more λ; returns the Figure."""
     fig = new_figure(figsize=(11, 4))
     ax_s, ax_t = fig.subplots(1, 2)
     for j in journeys:
@@ -58,15 +59,16 @@ def plot_profile(journeys: Sequence[JourneyResult], path: str | Path, title: str
     for ax in (ax_s, ax_t):
         ax.set_ylabel("speed (m/s)")
         ax.grid(alpha=0.3)
-    ax_s.legend()
+    legend_below_figure(fig, [ax_s])  # under the panels: a legend inside hides a profile
     if title:
         fig.suptitle(title)
     save_figure(fig, path)
+    return fig
 
 
-def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> None:
+def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], lam: float, path: str | Path) -> Any:
     """Every feasible transition of one final-horizon sweep, coloured and widened by the
-    cumulative cost of reaching its end (Figure 4), with the optimal path on top."""
+    cumulative cost of reaching its end (Figure 4), with the optimal path on top; returns the Figure."""
     from matplotlib.collections import LineCollection
 
     from rtdpd.planner.sweep import cost_to_arrive, sweep
@@ -106,12 +108,16 @@ def plot_search_space(v0_mps: float, stage_tables: Sequence[TransitionTables], l
     ax.set_ylabel("velocity state (m/s)")
     ax.set_title(f"DP search space, λ = {lam:g}, Δv = {stage_tables[0].grid.dv_mps:g} m/s, final state 0 m/s")
     fig.colorbar(lines, ax=ax, label="normalised cumulative cost")
-    ax.legend(loc="upper right")
+    legend_below_figure(fig, [ax], ncol=1)  # the transitions fill the whole panel
     save_figure(fig, path)
+    return fig
 
 
-def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = "") -> None:
-    """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time."""
+def plot_flights(
+    results: Sequence[SimResult], path: str | Path, title: str = "", *, goal_change_s: float | None = None
+) -> Any:
+    """The panels of Figure 8: trajectory, velocity, pitch, drag force and energy over time;
+    ``goal_change_s`` (``simulate --goal-change``) is marked on every panel. Returns the Figure."""
     fig = new_figure(figsize=(9, 13))
     axes = fig.subplots(5, 1, sharex=True)
     panels = (
@@ -129,11 +135,14 @@ def plot_flights(results: Sequence[SimResult], path: str | Path, title: str = ""
     for ax, (_, ylabel, _) in zip(axes, panels, strict=True):
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="lower right")
+        if goal_change_s is not None:
+            ax.axvline(goal_change_s, color="tab:purple", ls=":", lw=1.2, label="goal changed")
+    legend_below_figure(fig, [axes[0]])  # under the panels, where no flight is drawn
     axes[-1].set_xlabel("time (s)")
     if title:
         fig.suptitle(title)
     save_figure(fig, path)
+    return fig
 
 
 _GOAL_RE = re.compile(r"goal (?:changed to )?(-?[0-9.eE+-]+) N (-?[0-9.eE+-]+) E")
@@ -235,9 +244,12 @@ def plot_flight_log(
     a = np.array([north[i_a], east[i_a]]) if i_a is not None else None
 
     axes = fig.subplots(2, 2)
+    legs = log.get("leg") or []
+    ret_rows = plot_marks.return_rows(legs, t.size)
+    found = plot_marks.releases(log.get("event") or [], t)
     # (a) trajectory
     ax = axes[0, 0]
-    ax.plot(east, north, color="tab:blue", lw=1.2, label="flown")
+    plot_marks.draw_track(ax, north, east, ret_rows)
     goals: list[tuple[int, np.ndarray]] = []
     if a is not None:
         ax.plot(a[1], a[0], "o", color="black", ms=7, label="A (start)")
@@ -252,6 +264,8 @@ def plot_flight_log(
             ax.plot(b[1], b[0], "*" if last else "x", color="tab:red" if last else "grey", ms=12 if last else 9,
                     label="B (goal)" if last and k == 0 else ("B, moved" if last else "B, first goal"))  # fmt: skip
             ax.annotate("B" if last else "B₀", (b[1], b[0]), xytext=(6, -12), textcoords="offset points", weight="bold")
+    changed_at = [int(np.searchsorted(t, ti)) for ti, kind, _, _ in marks if kind == "goal"]
+    plot_marks.draw_track_marks(ax, north, east, found, changed_at)
     fix = np.isfinite(north) & np.isfinite(east)
     pts_n = np.concatenate([north[fix], [b[0] for _, b in goals]])
     pts_e = np.concatenate([east[fix], [b[1] for _, b in goals]])
@@ -270,7 +284,6 @@ def plot_flight_log(
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_title("(a) trajectory")
-    ax.legend(loc="best", fontsize=8)
     # (b) speed
     ax = axes[0, 1]
     ax.plot(t, np.hypot(col("v_north_mps"), col("v_east_mps")), label="flown")
@@ -280,7 +293,7 @@ def plot_flight_log(
     offset = _boot_offset(col("autopilot_time_s"), t, log.get("utc", []), ulog) if ulog is not None else None
     if ulog is not None and offset is not None and ulog.speed_t_s.size:
         ax.plot(ulog.speed_t_s - offset, ulog.speed_mps, color="tab:green", lw=0.8, alpha=0.8,
-                label=f"PX4 ({ulog.name})")  # fmt: skip
+                label=f"PX4 ({_short(ulog.name)})")  # fmt: skip
     ax.set_xlabel("time since the mission start (s)")
     ax.set_ylabel("horizontal speed (m/s)")
     ax.set_title("(b) speed")
@@ -295,7 +308,7 @@ def plot_flight_log(
         ax.plot(t, model_power, color="tab:orange", lw=1, alpha=0.8, label="model power")
     if ulog is not None and offset is not None and ulog.power_t_s.size:
         ax.plot(ulog.power_t_s - offset, ulog.power_w, color="tab:green", lw=0.8, alpha=0.8,
-                label=f"PX4 battery ({ulog.name})")  # fmt: skip
+                label=f"PX4 battery ({_short(ulog.name)})")  # fmt: skip
     ax.set_xlabel("time since the mission start (s)")
     ax.set_ylabel("power (W)")
     twin = None
@@ -306,7 +319,6 @@ def plot_flight_log(
         if np.isfinite(model_energy).any():
             twin.plot(t, model_energy / 1000.0, color="black", lw=1.2, ls="--", label="model energy")
         twin.set_ylabel("energy since the transport began (kJ)")
-    _headroom(ax, twin)  # an empty band on top for the legend and the note
     ax.set_title("(c) power and energy")
     # (d) progress
     ax = axes[1, 1]
@@ -333,46 +345,51 @@ def plot_flight_log(
     ax.set_xlabel("time since the mission start (s)")
     ax.set_title("(d) progress and replans")
     # take-off and landing shaded on every time panel (the transport's energy excludes them)
+    # (their legend entries in (b)'s legend only: the time panels share them)
     spans = _phase_spans(t, phases)
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
         for name, t0, t1 in spans:
             colour = "tab:olive" if name == "takeoff" else "tab:cyan"
-            label = ("take-off" if name == "takeoff" else "landing") if axis is not axes[1, 0] else None
+            label = ("take-off" if name == "takeoff" else "landing") if axis is axes[0, 1] else None
             axis.axvspan(t0, t1, color=colour, alpha=0.12, lw=0, label=label)
+    back_span = plot_marks.return_span(t, phases, ret_rows)
+    plot_marks.draw_time_marks((axes[0, 1], axes[1, 0], axes[1, 1]), axes[0, 1], found, back_span)
     # goal and λ changes on every time panel; one legend entry per kind
     styles = {"goal": ("tab:purple", "goal changed"), "lambda": ("tab:brown", "λ changed")}
     for axis in (axes[0, 1], axes[1, 0], axes[1, 1]):
         seen: set[str] = set()
-        stack, last_t = 0, -np.inf
+        stack, last_t, deepest = 0, -np.inf, -1
         span = float(np.nanmax(t) - np.nanmin(t)) or 1.0
         for ti, kind, label, _ in marks:
             colour, name = styles[kind]
-            axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if kind not in seen else None)
+            named = kind not in seen and axis is axes[0, 1]
+            axis.axvline(ti, color=colour, ls=":", lw=1.2, label=name if named else None)
             seen.add(kind)
-            if axis is axes[1, 1]:  # labels of changes close in time stack downwards
-                stack = stack + 1 if ti - last_t < 0.15 * span else 0
-                last_t = ti
+            if axis is axes[1, 1]:  # labels of changes close in time stack downwards (8 deep at most)
+                stack = (stack + 1) % 8 if ti - last_t < 0.15 * span else 0
+                last_t, deepest = ti, max(deepest, stack)
                 axis.annotate(label, (ti, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12 - 11 * stack),
                               textcoords="offset points", fontsize=8, color=colour)  # fmt: skip
-    axes[0, 1].legend(loc="best", fontsize=8)
-    axes[1, 1].legend(loc="lower right", fontsize=8)  # the progress rises from lower left to upper right
-    handles, labels = ax_handles(axes[1, 0], twin)
-    # The note rides on the legend as its title, so the two can never overlap.
-    note = None if measured else "current unknown: energy is the model's prediction"
-    legend = axes[1, 0].legend(handles, labels, loc="upper left", fontsize=8, ncol=2, title=note,
-                               title_fontsize=9, alignment="left")  # fmt: skip
-    if note is not None:
-        legend.get_title().set_color("tab:red")
-    if twin is not None:  # the legend above the twin's lines, not under them
-        axes[1, 0].set_zorder(twin.get_zorder() + 1)
-        axes[1, 0].patch.set_visible(False)
+        if deepest >= 0:  # the labels in a band of their own above the progress
+            clear_top(axis, 16 + 11 * deepest, GridLayout().axes_height_in)
     for axis in axes.ravel():
         axis.grid(alpha=0.3)
+    # Every legend in a band of its own under its panel: none covers data. The note rides on
+    # the power panel's legend as its title, so the two can never overlap.
+    note = None if measured else "current unknown: energy is the model's prediction"
+    specs = [LegendSpec(axis, *axis.get_legend_handles_labels()) for axis in (axes[0, 0], axes[0, 1], axes[1, 1])]
+    power_legend = LegendSpec(axes[1, 0], *ax_handles(axes[1, 0], twin), title=note, title_colour="tab:red")
+    legends_below_grid(fig, [specs[:2], [power_legend, specs[2]]], GridLayout())
     fig.suptitle(title or _flight_title(log, lam, goals, a))
     if source:
         fig.text(0.995, 0.995, Path(source).name, ha="right", va="top", fontsize=7, color="grey")
     save_figure(fig, path)
     return fig
+
+
+def _short(name: str, most: int = 40) -> str:
+    """A file name for a legend entry: at most ``most`` characters (the legend fits its panel)."""
+    return name if len(name) <= most else name[: most - 13] + "…" + name[-12:]
 
 
 def _phase_spans(t: np.ndarray, phases: list[str]) -> list[tuple[str, float, float]]:
@@ -383,15 +400,6 @@ def _phase_spans(t: np.ndarray, phases: list[str]) -> list[tuple[str, float, flo
         if len(idx) > 1:
             out.append((name, float(t[idx[0]]), float(t[idx[-1]])))
     return out
-
-
-def _headroom(ax: Any, twin: Any, factor: float = 1.45) -> None:
-    """Raise the top of an axis (and its twin) so the top third is free of lines."""
-    for axis in (ax, twin):
-        if axis is None or not axis.lines:
-            continue
-        lo, hi = axis.get_ylim()
-        axis.set_ylim(lo, lo + (hi - lo) * factor)
 
 
 def ax_handles(ax: Any, twin: Any) -> tuple[list[Any], list[str]]:
@@ -427,14 +435,22 @@ def _boot_offset(autopilot_s: np.ndarray, t: np.ndarray, utc: list[Any], ulog: U
 
 
 def _flight_title(log: dict[str, list[Any]], lam: np.ndarray, goals: list[tuple[int, np.ndarray]], a: Any) -> str:
-    """The mission's own title: λ, the distance A → B, the UTC date and time it started."""
+    """The mission's own title: λ (per leg with a return leg), the distance A → B, the UTC date
+    and time it started."""
     parts = ["rtdpd flight"]
-    lams = [v for v in lam if np.isfinite(v)]
-    if lams:
-        first, last = lams[0], lams[-1]
-        parts.append(f"λ = {first:g}" + (f" → {last:g}" if last != first else ""))
+    legs = log.get("leg") or []
+    back = "return" in legs
+    per_leg = []
+    for name in ("outbound", "return") if back else (None,):
+        rows = range(lam.size) if name is None else [i for i, g in enumerate(legs[: lam.size]) if g == name]
+        lams = [lam[i] for i in rows if np.isfinite(lam[i])]
+        if lams:
+            first, last = lams[0], lams[-1]
+            per_leg.append(f"{first:g}" + (f" → {last:g}" if last != first else "") + (f" {name}" if name else ""))
+    if per_leg:
+        parts.append("λ = " + ", ".join(per_leg))
     if goals and a is not None:
-        parts.append(f"{float(np.hypot(*(goals[0][1] - a))):.0f} m to B")
+        parts.append(f"{float(np.hypot(*(goals[0][1] - a))):.0f} m to B" + (" and back" if back else ""))
         if len(goals) > 1:
             parts[-1] += f" (moved: {float(np.hypot(*(goals[-1][1] - a))):.0f} m)"
     utc = next((u for u in log.get("utc", []) if isinstance(u, str) and u), None)
