@@ -955,9 +955,11 @@ def _run_serve(args: argparse.Namespace) -> int:
 
     from rtdpd.service.logs import configure, event_logger, route_mavsdk_log
     from rtdpd.service.serve import serve
+    from rtdpd.service.startup import startup_fields
 
     log = event_logger(configure(True if args.json_logs else None))
     route_mavsdk_log(log, cfg.link.mavsdk_log_level)
+    log("service.start", **startup_fields(cfg, args.config, args.airframe))
     asyncio.run(serve(cfg, log))
     return EXIT_OK
 
@@ -999,13 +1001,21 @@ def _run_mission(args: argparse.Namespace) -> int:
 
 
 def _run_status(args: argparse.Namespace) -> int:
+    import shutil
     import time as _time
 
+    from rtdpd.service.status_follow import frame
     from rtdpd.service.status_text import format_status
 
+    redraw = args.follow and not args.json and sys.stdout.isatty()  # on a terminal: in place
+    drawn = 0
     while True:
         status = _ask(args, {"cmd": "status"}, pick="status")["status"]
-        if not args.json:
+        if redraw:
+            text, drawn = frame(format_status(status), drawn, shutil.get_terminal_size().columns)
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        elif not args.json:
             print(format_status(status) + ("\n" if args.follow else ""), flush=True)
         if not args.follow:
             return EXIT_OK

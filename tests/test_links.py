@@ -157,7 +157,7 @@ async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path:
         assert not b.log.named("vehicle.hold")
         # Plugged back in (a new device node under the same name): the daemon reopens it and
         # hears the vehicle again, and leaves PX4's Land alone.
-        regained = len(b.log.named("link.regained"))  # one from the start-up
+        regained = len(b.log.named("link.regained"))  # none from the start-up (link.connected)
         b.vehicle.replug()
         await until(lambda: len(b.log.named("link.regained")) > regained, 15.0, "telemetry through the reopened port")
         await until(lambda: bool(b.log.named("link.port_back")), 5.0, "the reopen to be reported")
@@ -241,7 +241,7 @@ def test_mission_texts_are_short_ascii_and_only_milestones() -> None:
     assert mission_text("mission.state", accepted) == "rtdpd: mission lambda 0.7, goal 250 N -3.5 E"
     assert mission_text("mission.state", {"old": "transport", "new": "final horizon", "reason": "x"}) is None
     assert mission_text("mission.goal", {"goal_ne_m": [30.0, 20.0]}) == "rtdpd: goal 30 N 20 E"
-    assert mission_text("mission.lambda", {"lam": 0.25}) == "rtdpd: lambda 0.25"
+    assert mission_text("mission.lambda", {"lambda": 0.25}) == "rtdpd: lambda 0.25"
     long = mission_text("mission.failed", {"error": "x" * 200})
     assert long is not None and len(long) == 50 and long.endswith("...")
     assert mission_text("replan", {}) is None and mission_text("link.lost", {}) is None

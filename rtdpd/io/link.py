@@ -44,6 +44,7 @@ from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, Un
 from rtdpd.io import stamps
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.discovery import LISTEN_S, WATCH_S, Heard
+from rtdpd.io.px4_values import px4_float
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
 from rtdpd.mission import Sample
 
@@ -806,7 +807,7 @@ class MavsdkLink:
                 f"PX4 COM_OBL_RC_ACT is {action} ({OBL_ACTIONS.get(action, 'unknown')}): on offboard loss the vehicle "
                 f"would not end the flight; set COM_OBL_RC_ACT to one of {safe} (link.safe_offboard_loss_actions)"
             )
-        return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": action}
+        return {"COM_OF_LOSS_T": px4_float(loss_t), "COM_OBL_RC_ACT": action}
 
     async def read_floats(self, names: tuple[str, ...]) -> dict[str, float]:
         """Parameters that tune the flight but do not gate it: each read once within the call
@@ -823,7 +824,7 @@ class MavsdkLink:
             except Exception:
                 continue
             if isinstance(value, (int, float)) and math.isfinite(value):
-                out[name] = float(value)
+                out[name] = px4_float(value)  # PX4's float32 as set (1.8, not 1.7999999523162842)
         return out
 
     async def _param(self, name: str, getter: Callable[[str], Any], why: str) -> Any:

@@ -264,6 +264,11 @@ class TransportMission:
         return math.hypot(g[0] - p[0], g[1] - p[1])
 
     @property
+    def plan_origin_m(self) -> float | None:
+        """Where along the track the current plan begins (m); None without a plan (the ETA's base)."""
+        return self._plan_origin_s if self.plan is not None else None
+
+    @property
     def handback_ready(self) -> bool:
         """Whether PX4 may have the vehicle back at B: its velocity integrator, wound up against
         the drag of the journey, has bled down far enough that PX4's own hold (Hold, Land) will

@@ -41,6 +41,7 @@ from rtdpd.io.gripper import open_gripper
 from rtdpd.io.link import MavsdkLink, VehicleSnapshot, check_link_free
 from rtdpd.io.power import open_power
 from rtdpd.io.realtime import sender_settings
+from rtdpd.io.vehicle_info import VehicleInfo, VehicleInfoReader
 from rtdpd.mission import (
     MissionSettings,
     Phase,
@@ -65,6 +66,7 @@ from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
 from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.px4_limits import LimitsReading, read_px4_limits
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
+from rtdpd.service.status_view import FRAMES, mission_view, phase, px4_activity
 from rtdpd.service.summary import (
     ENERGY_KEYS,
     Leg,
@@ -75,6 +77,7 @@ from rtdpd.service.summary import (
     energy_figures,
     leg_figures,
 )
+from rtdpd.service.vehicle_events import GroundWatch
 from rtdpd.service.watchdog import Beats, Watchdog
 
 __all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
@@ -156,6 +159,9 @@ class Daemon:
         self._budget: tuple[MissionRequest, ReserveWatch] | None = None  # the last start's battery check
         self.px4_limits: LimitsReading | None = None  # PX4's limits, read at connect
         self._envelope = EnvelopeWatch(cfg)  # the flight envelope of the leg being flown
+        self._ground_watch = GroundWatch()  # the journal's "landed" and "disarmed" lines
+        self.vehicle_info: VehicleInfo | None = None  # PX4's firmware and vehicle type, once known
+        self._identity = VehicleInfoReader(self.link)
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
@@ -201,6 +207,7 @@ class Daemon:
         self.sm.to(State.CONNECTING, f"connecting to {cfg.link.url}")
         await self.link.connect()
         self.log("link.connected", url=cfg.link.url)
+        self._tasks.append(asyncio.create_task(self._identify(), name="vehicle-info"))
         await self._subscribe_autopilot_clock()
         self._tasks.append(asyncio.create_task(self._setpoint_loop(), name="setpoint-loop"))
         self._watchdog.start()
@@ -225,6 +232,13 @@ class Daemon:
             # cancel a Land or Return that PX4 began when the last daemon died.
             await self.link.hold_if_offboard("started with the vehicle in the air", wait_mode_s=3.0)
         self.sm.to(State.IDLE, "ready")
+
+    async def _identify(self) -> None:
+        """The journal's line on the vehicle: PX4's firmware version and the vehicle type (bounded)."""
+        info = self.vehicle_info = await self._identity.read()
+        self.log("vehicle.identified", level="info" if info.firmware else "warning", firmware=info.firmware,
+                 autopilot=info.autopilot, vehicle=info.vehicle, system_id=self.link.system_id,
+                 **({"error": info.error} if info.error else {}))  # fmt: skip
 
     def _status_text(self, text: str, level: str) -> None:
         link = getattr(self, "link", None)
@@ -519,8 +533,7 @@ class Daemon:
         rem = run.mission.remaining_m
         self.log(
             "mission.lambda",
-            lam=lam,
-            old_lam=run.mission.lam,
+            **{"lambda": lam, "old_lambda": run.mission.lam},
             remaining_m=round(rem, 1) if math.isfinite(rem) else None,
         )
 
@@ -610,11 +623,10 @@ class Daemon:
         if m is not None and self.sm.active:
             out["lambda"] = m.lam
             out["remaining_m"] = round(m.remaining_m, 2) if math.isfinite(m.remaining_m) else None
-            speed = out.get("speed_mps", 0.0)
-            moving = speed and speed > 0.3 and math.isfinite(m.remaining_m)
-            out["eta_s"] = round(m.remaining_m / speed, 1) if moving else None
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
+            lambdas = [(leg.name, leg.mission.lam) for leg in run.legs] if run is not None else []
+            out.update(mission_view(m, leg_lambdas=lambdas, position_ned=good.position_ned_m if good else None))
         if m is not None and m.wind is not None:
             out["wind"] = m.wind.report()  # what is flown, PX4's and the tilt's estimates, why PX4's is not used
         if run is not None and run.leg is not None and self.sm.active:
@@ -631,6 +643,11 @@ class Daemon:
             out["last_flight"] = self.last_summary
         if self.px4_limits is not None:
             out["px4_limits"] = self.px4_limits.to_json()
+        px4 = px4_activity(out["flight_mode"], out["armed"], out["in_air"], landing_ours=self.logging_landing)
+        out["phase"] = phase(out["state"], out.get("leg"), px4)  # what a pilot reads first (status_view)
+        out["log_path"] = str(self.last_log_path) if self.last_log_path is not None else None
+        out["frames"] = FRAMES
+        out["vehicle"] = self.vehicle_info.to_json() if self.vehicle_info is not None else None
         return out
 
     # ------------------------------------------------------------------ ending a mission
@@ -1052,8 +1069,8 @@ class Daemon:
             home_ne = (out.start_ned[0] - here.position_ned_m[0], out.start_ned[1] - here.position_ned_m[1])
         dist = math.hypot(*home_ne)
         env = course_environment(leg_cfg, home_ne if dist > 0 else (-out.goal_rel[0], -out.goal_rel[1]))
-        self.log("leg.preparing", leg="return", lam=lam, payload=keep, mass_kg=round(planner.model.mass_kg, 4),
-                 distance_m=round(dist, 2))  # fmt: skip
+        self.log("leg.preparing", leg="return", **{"lambda": lam}, payload=keep,
+                 mass_kg=round(planner.model.mass_kg, 4), distance_m=round(dist, 2))  # fmt: skip
         if dist > self.cfg.mission.arrival_tolerance_m:
             try:
                 async with asyncio.timeout(10.0):
@@ -1100,7 +1117,7 @@ class Daemon:
     def _begin_leg(self, run: MissionRun, name: str, mission: TransportMission, *, payload: bool) -> None:
         mass = mission.planner.model.mass_kg
         run.legs.append(Leg.begin(run, name, mission, payload=payload, mass_kg=mass))
-        self.log("leg.start", leg=name, lam=mission.lam, payload=payload, mass_kg=round(mass, 4))
+        self.log("leg.start", leg=name, **{"lambda": mission.lam}, payload=payload, mass_kg=round(mass, 4))
         self._log_row(f"leg.start: {name}, λ {mission.lam:g}, {'with' if payload else 'without'} the payload, "
                       f"model {mass:.3f} kg")  # fmt: skip
 
@@ -1236,6 +1253,12 @@ class Daemon:
     def _tick(self, now: float, log_now: bool) -> None:
         snap = self.link.snapshot(now)
         self._watch_link(snap)
+        heard = snap.sample is not None or math.isfinite(snap.mode_t_s)
+        for event, fields in self._ground_watch.observe(
+            heard=heard, in_air=snap.in_air, armed=snap.armed, flight_mode=snap.flight_mode,
+            state=self.sm.state.value, log_path=str(self.last_log_path) if self.last_log_path else None,
+        ):  # fmt: skip
+            self.log(event, **fields)
         latest = self._tick_power(now, snap)  # the power sensor's reading, if plausible and fresh
         run = self.run
         if run is None or not self.sm.active:
@@ -1342,12 +1365,8 @@ class Daemon:
                 self._request_end("abort", f"serial port {vanished} vanished (unplugged?)", link_down=True)
             return
         lost = self._link_lost_s
-        self.log(
-            "link.regained",
-            down_s=round(now - lost, 2) if lost is not None else None,
-            flight_mode=snap.flight_mode,
-            in_air=snap.in_air,
-        )
+        if lost is not None:  # the first connection is link.connected's, not a regain
+            self.log("link.regained", down_s=round(now - lost, 2), flight_mode=snap.flight_mode, in_air=snap.in_air)
         if not self.sm.active and snap.in_air and (self._aux_task is None or self._aux_task.done()):
             self._aux_task = asyncio.create_task(
                 self.link.hold_if_offboard("reconnected with the vehicle in the air", wait_mode_s=3.0)

@@ -45,10 +45,14 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         new, old, reason = fields.get("new"), fields.get("old"), str(fields.get("reason", ""))
         if old in ("idle", "aborted", "handed over") and new in ("takeoff", "starting offboard"):
             return _short(reason.replace("mission accepted: ", "mission ").replace("λ", "lambda"))
+        if new == "transport" and reason.startswith("return leg"):  # from hover at B or the release
+            short = reason.replace("λ", "lambda").replace("without the payload", "no payload")
+            return _short(short.replace("with the payload", "with payload"))
         if new == "transport" and old in ("starting offboard", "hover at B"):
-            return _short("transport" if old == "starting offboard" else "transport: goal changed at B")
+            return _short("transport" if old == "starting offboard" else f"transport: {reason}")
+        where = "A" if reason.endswith(" of A") else "B"  # the return leg's hover is at A
         texts = {
-            "hover at B": f"arrived at B ({reason})",
+            "hover at B": f"arrived at {where} ({reason})",
             "handing back": f"handing back: {reason}",
             "aborted": f"aborted: {reason}",
             "handed over": f"handed over: {reason}",
@@ -61,7 +65,7 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
     if event == "mission.goal":
         return _short(f"goal {_goal(fields.get('goal_ne_m'))}")
     if event == "mission.lambda":
-        return _short(f"lambda {_num(fields.get('lam'))}")
+        return _short(f"lambda {_num(fields.get('lambda'))}")
     if event == "wind.learned":
         return _short(f"wind {_num(fields.get('headwind_mps'))} m/s head ({fields.get('source', '?')})")
     if event == "wind.autopilot":

@@ -18,6 +18,8 @@ from typing import Any
 
 import structlog
 
+from rtdpd.service.mavsdk_noise import mavsdk_level
+
 _LEVELS = {"debug", "info", "warning", "error", "critical"}
 #: syslog priorities of our levels (sd-daemon(3): <7> debug ... <2> critical).
 SYSLOG_PRIORITY = {"debug": 7, "info": 6, "warning": 4, "error": 3, "critical": 2}
@@ -104,7 +106,7 @@ def route_mavsdk_log(log: Any, level: str = "warning") -> None:
     least = _NUMERIC.get(level, logging.WARNING)
 
     def on_log(lvl: Any, message: str, file: str | None, line: int) -> bool:
-        name = names.get(lvl, "info")
+        name = mavsdk_level(names.get(lvl, "info"), message)  # the shutdown's own noise: debug
         if _NUMERIC[name] >= least:
             where = f"{file}:{line}" if file else None
             log("mavsdk", level=name, message=message.strip(), source=where)

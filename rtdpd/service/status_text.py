@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from rtdpd.service.px4_limits import limits_line
+from rtdpd.service.status_view import headline, legs_lambda_text, log_line, vehicle_line
 
 UNKNOWN = "—"
 _SEP = "   "
@@ -95,7 +96,7 @@ def last_flight_text(summary: Mapping[str, Any]) -> str:
         _text(summary.get("outcome")),
         number(summary.get("time_s"), "s"),
         energy_text(summary.get("energy_j"), summary.get("energy_source")),
-        f"λ {_lambda(summary.get('lambda'))}",
+        legs_lambda_text(summary.get("legs")) or f"λ {_lambda(summary.get('lambda'))}",
         f"{number(summary.get('remaining_m'), 'm', 2)} from {'A' if _returned(summary) else 'B'}",
     ]
     return "last flight: " + _SEP.join(parts)
@@ -135,7 +136,7 @@ def wind_text(wind: Mapping[str, Any]) -> str:
 def format_status(status: Mapping[str, Any]) -> str:
     """A few lines: the phase and why, the link and vehicle, the transport (while one flies) or
     the last flight's summary (when none does), and any device trouble."""
-    lines = [f"{_text(status.get('state'))}: {_text(status.get('reason'))}"]
+    lines = [headline(status)]
     lines.append(
         _SEP.join(
             (
@@ -154,7 +155,7 @@ def format_status(status: Mapping[str, Any]) -> str:
             _SEP.join(
                 (
                     *(("return leg",) if back else ()),
-                    f"λ {_lambda(status.get('lambda'))}",
+                    legs_lambda_text(status.get("legs")) or f"λ {_lambda(status.get('lambda'))}",
                     f"to {'A' if back else 'B'} {number(status.get('remaining_m'), 'm')}{goal}",
                     f"speed {number(status.get('speed_mps'), 'm/s')}",
                     f"ETA {number(status.get('eta_s'), 's', 0)}",
@@ -172,8 +173,9 @@ def format_status(status: Mapping[str, Any]) -> str:
         last = status.get("last_flight")
         if isinstance(last, Mapping):
             lines.append(last_flight_text(last))
-    if (limits := limits_line(status)) is not None:
-        lines.append(limits)
+    for extra in (log_line(status), vehicle_line(status), limits_line(status)):
+        if extra is not None:
+            lines.append(extra)
     for key, what in (("log_error", "flight log"), ("gripper_error", "gripper"), ("power_error", "power")):
         if status.get(key):
             lines.append(f"{what}: {status[key]}")

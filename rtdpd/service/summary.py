@@ -289,6 +289,7 @@ def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, lo
         "setpoints": gap_stats(sends) | _loop_posts(run.stream),
         "replan_latency_ms_max": round(max(run.replan_latency_ms), 2) if run.replan_latency_ms else None,
         "log_error": log_error,
+        "log_path": str(run.log.path) if run.log is not None else None,  # the flight log (its summary: .json)
         "battery": run.battery.to_json() if run.battery is not None else None,
         "settings": {
             "interval_m": cfg.planner.interval_m,

@@ -1,0 +1,79 @@
+"""Which vehicle answered: PX4's firmware version (AUTOPILOT_VERSION, through MAVSDK's info
+plugin) and the autopilot and vehicle type of its HEARTBEAT, for the journal's start-up line.
+
+Every call is bounded: AUTOPILOT_VERSION may come a moment after the first heartbeat (MAVSDK
+asks for it when it discovers the system), so the version is asked again until ``timeout_s``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Any
+
+#: How often the version is asked again while MAVSDK has not received it yet.
+RETRY_S = 0.5
+
+
+@dataclass(frozen=True)
+class VehicleInfo:
+    firmware: str | None  # "v1.15.4" (None: not received)
+    autopilot: str | None  # "PX4", "ARDUPILOT", ...
+    vehicle: str | None  # "MULTICOPTER", ...
+    error: str | None = None  # why the version is unknown
+
+    def to_json(self) -> dict[str, Any]:
+        return {"firmware": self.firmware, "autopilot": self.autopilot, "vehicle": self.vehicle, "error": self.error}
+
+
+def firmware_text(version: Any) -> str:
+    """``v1.15.4`` from MAVSDK's Version (with ``-<hash>`` when PX4 sends its git hash)."""
+    text = f"v{version.flight_sw_major}.{version.flight_sw_minor}.{version.flight_sw_patch}"
+    git = str(getattr(version, "flight_sw_git_hash", "") or "").strip("\x00 ")
+    return f"{text} ({git[:8]})" if git and set(git) != {"0"} else text
+
+
+def _enum_name(fn: Any) -> str | None:
+    try:
+        value = fn()
+    except Exception:
+        return None
+    name = getattr(value, "name", None)
+    return str(name) if name else None
+
+
+class VehicleInfoReader:
+    """Reads :class:`VehicleInfo` over ``link`` (a connected :class:`~rtdpd.io.link.MavsdkLink`).
+
+    Its MAVSDK info plugin lives as long as the reader (the daemon's): were it collected while
+    the link tears MAVSDK down, both would release it (a heap corruption, seen as an abort).
+    """
+
+    def __init__(self, link: Any) -> None:
+        self.link = link
+        self.plugin: Any = None
+
+    async def read(self, timeout_s: float = 5.0) -> VehicleInfo:
+        """The firmware version and the vehicle's types; unknown parts None, with the reason."""
+        link = self.link
+        system = link.system
+        autopilot = _enum_name(system.autopilot_type) if hasattr(system, "autopilot_type") else None
+        vehicle = _enum_name(system.vehicle_type) if hasattr(system, "vehicle_type") else None
+        deadline = time.monotonic() + timeout_s
+        error = "no answer"
+        while True:
+            left = deadline - time.monotonic()
+            try:
+                if self.plugin is None:
+                    from mavsdk.plugins.info import Info  # type: ignore[import-untyped]
+
+                    self.plugin = await link.call(Info, system, what="opening MAVSDK's info plugin")
+                version = await link.call(self.plugin.get_version, what="reading PX4's firmware version",
+                                          timeout_s=max(0.1, min(left, 2.0)))  # fmt: skip
+                return VehicleInfo(firmware_text(version), autopilot, vehicle)
+            except Exception as exc:
+                error = str(exc) or type(exc).__name__
+            if time.monotonic() + RETRY_S > deadline:
+                return VehicleInfo(None, autopilot, vehicle, error=error)
+            await asyncio.sleep(RETRY_S)
