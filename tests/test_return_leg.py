@@ -16,6 +16,7 @@ from fault_scenarios import Bench, until
 from rtdpd.cli import main
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.daemon import State
+from rtdpd.service.ground import mission_text
 from rtdpd.sim.epm import SimulatedEpm
 from rtdpd.sim.vehicle import Mode
 
@@ -40,12 +41,17 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
             args = ("--lambda", "0.7", "--goal", "40,0", "--takeoff", "--release-at-goal", "--return")
             assert await cli(b, "mission", "start", *args, "--lambda-return", "0.5", "--land") == 0
             await until(lambda: b.daemon.state is State.TRANSPORT or not b.daemon.sm.active, 40.0, "the transport")
-            assert b.daemon.status()["leg"] == "outbound"
+            status = b.daemon.status()
+            assert status["leg"] == "outbound"
+            # The plan's ETA from the first moment (not 40 m over a speed near 0), and the log's path.
+            assert status["eta_s"] is not None and 3.0 < status["eta_s"] < 30.0, status
+            assert status["log_path"] == str(b.daemon.last_log_path) and status["log_path"].endswith(".csv")
             run = b.daemon.run
             assert run is not None
             await until(lambda: len(run.legs) == 2 or not b.daemon.sm.active, 60.0, "the return leg")
             status = b.daemon.status()
             assert status["leg"] == "return" and status["lambda"] == 0.5, status
+            assert status["legs"] == [{"leg": "outbound", "lambda": 0.7}, {"leg": "return", "lambda": 0.5}]
             assert not b.vehicle.payload_attached and epm.held is False
             outbound, back = run.legs[0].mission, run.legs[1].mission
             # The return leg's planner flies the vehicle without the payload: mass and drag removed.
@@ -53,10 +59,18 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
             assert back.planner.model.mass_kg == pytest.approx(airframe_kg)
             assert back.planner.model.payload_cd_area_m2 == 0.0 < outbound.planner.model.payload_cd_area_m2
             a_ne = outbound.start_ned[:2]
+            def at_a() -> bool:
+                return b.daemon.state is State.AT_GOAL and run.leg is not None and run.leg.name == "return"
+
+            await until(lambda: at_a() or not b.daemon.sm.active, 90.0, "the hover at A", 0.002)
+            assert b.daemon.status()["phase"] == "hover at A"
             await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
             assert b.daemon.state is State.IDLE, b.daemon.reason
+            ending = b.daemon.status()  # idle, but PX4 still lands the mission's landing
+            assert ending["phase"] == "landing (PX4)" or ending["in_air"] is False, ending
             await until(lambda: not b.daemon.logging_landing, 90.0, "the landing's log")
             assert not b.vehicle.armed or b.vehicle.landed
+            await until(lambda: b.log.named("vehicle.landed"), 10.0, "the journal's landed line")
             n, e, _ = b.vehicle.position_ned
             landed_from_a = math.hypot(n - a_ne[0], e - a_ne[1])
             assert landed_from_a < 0.5
@@ -107,6 +121,17 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
         f"landed {landed_from_a:.3f} m from A"
     )
     assert b.log.tracebacks == 0
+    # The journal: the vehicle named, the landing with the log's path, one key for λ, no regain at start.
+    (ident,) = b.log.named("vehicle.identified")
+    assert ident["firmware"] == "v1.15.4" and ident["autopilot"] == "PX4", ident
+    assert b.log.named("vehicle.landed")[-1]["log_path"] == summary["log_path"] == str(b.daemon.last_log_path)
+    assert [g["lambda"] for g in b.log.named("leg.start")] == [0.7, 0.5]
+    assert not b.log.named("link.regained")
+    said = (mission_text(event, fields) for _, event, _, fields in b.log.events)  # the ground station's texts
+    texts = [t for t in said if t is not None]
+    assert any(t.startswith("rtdpd: return leg to A: lambda 0.5") for t in texts), texts
+    assert any(t.startswith("rtdpd: arrived at A (within ") for t in texts), texts
+    assert not any("goal changed" in t for t in texts), texts
 
 
 async def test_failed_release_comes_home_with_the_payload_and_says_so(

@@ -46,6 +46,9 @@ from rtdpd.service.vehicle_events import GroundWatch
     [
         ("LAND", True, True, True, "landing (PX4)"),  # the mission's own --land, PX4 still descending
         ("LAND", True, True, False, "PX4 landing (failsafe or pilot)"),
+        ("OFFBOARD", True, True, True, "landing (PX4)"),  # Land acknowledged, the heartbeat not yet sent
+        ("OFFBOARD", True, True, False, "PX4 flying in OFFBOARD"),
+        ("RETURN_TO_LAUNCH", True, True, True, "PX4 RTL (failsafe or pilot)"),  # taken from our landing
         ("RETURN_TO_LAUNCH", True, True, False, "PX4 RTL (failsafe or pilot)"),
         ("POSCTL", True, True, False, "PX4 flying in Position"),
         ("TAKEOFF (stale)", True, True, False, "PX4 taking off"),
@@ -247,8 +250,13 @@ class _FakeLink:
 
     def __init__(self, fails: int) -> None:
         self.fails = fails
-        self.system = SimpleNamespace(autopilot_type=lambda: SimpleNamespace(name="PX4"),
-                                      vehicle_type=lambda: SimpleNamespace(name="MULTICOPTER"))  # fmt: skip
+        self.heartbeats = 0  # MAVSDK says GENERIC until it has processed the autopilot's HEARTBEAT
+        self.system = SimpleNamespace(autopilot_type=lambda: self._type("PX4"),
+                                      vehicle_type=lambda: self._type("MULTICOPTER"))  # fmt: skip
+
+    def _type(self, name: str) -> Any:
+        self.heartbeats += 1
+        return SimpleNamespace(name=name if self.heartbeats > 2 else "GENERIC")
 
     async def call(self, fn: Any, *args: Any, what: str, timeout_s: float | None = None) -> Any:
         return fn(*args)

@@ -55,25 +55,41 @@ class VehicleInfoReader:
         self.plugin: Any = None
 
     async def read(self, timeout_s: float = 5.0) -> VehicleInfo:
-        """The firmware version and the vehicle's types; unknown parts None, with the reason."""
+        """The firmware version and the vehicle's types; unknown parts None, with the reason.
+        MAVSDK says GENERIC until it has processed the autopilot's HEARTBEAT: asked again too."""
         link = self.link
-        system = link.system
-        autopilot = _enum_name(system.autopilot_type) if hasattr(system, "autopilot_type") else None
-        vehicle = _enum_name(system.vehicle_type) if hasattr(system, "vehicle_type") else None
         deadline = time.monotonic() + timeout_s
+        firmware: str | None = None
         error = "no answer"
         while True:
             left = deadline - time.monotonic()
-            try:
-                if self.plugin is None:
-                    from mavsdk.plugins.info import Info  # type: ignore[import-untyped]
-
-                    self.plugin = await link.call(Info, system, what="opening MAVSDK's info plugin")
-                version = await link.call(self.plugin.get_version, what="reading PX4's firmware version",
-                                          timeout_s=max(0.1, min(left, 2.0)))  # fmt: skip
-                return VehicleInfo(firmware_text(version), autopilot, vehicle)
-            except Exception as exc:
-                error = str(exc) or type(exc).__name__
+            autopilot, vehicle = _types(link.system)
+            if firmware is None:
+                try:
+                    firmware = await self._version(max(0.1, min(left, 2.0)))
+                except Exception as exc:
+                    error = str(exc) or type(exc).__name__
+            if firmware is not None and autopilot not in _NOT_YET and vehicle not in _NOT_YET:
+                return VehicleInfo(firmware, autopilot, vehicle)
             if time.monotonic() + RETRY_S > deadline:
-                return VehicleInfo(None, autopilot, vehicle, error=error)
+                return VehicleInfo(firmware, autopilot, vehicle, error=None if firmware else error)
             await asyncio.sleep(RETRY_S)
+
+    async def _version(self, timeout_s: float) -> str:
+        if self.plugin is None:
+            from mavsdk.plugins.info import Info  # type: ignore[import-untyped]
+
+            self.plugin = await self.link.call(Info, self.link.system, what="opening MAVSDK's info plugin")
+        version = await self.link.call(self.plugin.get_version, what="reading PX4's firmware version",
+                                       timeout_s=timeout_s)  # fmt: skip
+        return firmware_text(version)
+
+
+#: MAVSDK's types before it has processed a HEARTBEAT of the autopilot.
+_NOT_YET = (None, "UNKNOWN", "GENERIC")
+
+
+def _types(system: Any) -> tuple[str | None, str | None]:
+    autopilot = _enum_name(system.autopilot_type) if hasattr(system, "autopilot_type") else None
+    vehicle = _enum_name(system.vehicle_type) if hasattr(system, "vehicle_type") else None
+    return autopilot, vehicle

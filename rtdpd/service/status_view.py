@@ -39,10 +39,12 @@ def px4_activity(flight_mode: Any, armed: Any, in_air: Any, *, landing_ours: boo
     if armed is not True or in_air is not True:
         return None
     mode = flight_mode.removesuffix(" (stale)") if isinstance(flight_mode, str) else ""
+    if landing_ours and mode in ("LAND", "OFFBOARD"):  # PX4 acknowledged our Land; its 1 Hz heartbeat may lag
+        return "landing (PX4)"
     if not mode or mode.startswith("UNKNOWN") or mode in _HOLDING:
         return None
     if mode == "LAND":
-        return "landing (PX4)" if landing_ours else "PX4 landing (failsafe or pilot)"
+        return "PX4 landing (failsafe or pilot)"
     if mode == "RETURN_TO_LAUNCH":
         return "PX4 RTL (failsafe or pilot)"
     if mode == "TAKEOFF":
