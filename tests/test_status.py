@@ -350,6 +350,10 @@ def test_status_of_a_serve_that_no_autopilot_answers(
         f"link connecting to {url}   armed —   in air —   mode —   battery —",
     ]
     assert_readable(text)
+    # The journal's first line: what runs, on which configuration, over which link.
+    first = json.loads((Path(sock).parent / "serve.stderr").read_text().splitlines()[0])
+    assert first["event"] == "service.start" and first["link"] == url and first["version"], first
+    assert first["config"] == str(Path(sock).parent / "rtdpd.yaml") and first["airframe"] == "DJI F550"
 
 
 def test_status_of_a_serve_whose_vehicle_never_becomes_healthy(

@@ -298,3 +298,46 @@ def test_follow_redraws_in_place_over_the_rows_it_drew() -> None:
     second, drawn = frame("x" * 100 + "\ny", drawn, 80)
     assert second.startswith("\x1b[2F\x1b[J") and drawn == 3  # the 100 columns wrap onto two rows
     assert rows("", 80) == 1 and rows("abc", 0) == 3
+
+
+@pytest.fixture
+async def unstarted_socket(tmp_path: Path) -> Any:
+    """A real control socket around a daemon that never connects (it stays CONNECTING)."""
+    from rtdpd.config import replace_in
+    from rtdpd.service.control import ControlServer
+    from rtdpd.service.daemon import Daemon
+
+    cfg = replace_in(Config(), "service", socket_path=str(tmp_path / "c.sock"))
+    server = ControlServer(Daemon(cfg), cfg.service.socket_path)
+    await server.start()
+    yield cfg.service.socket_path
+    await server.close()
+
+
+@pytest.mark.parametrize("tty", [True, False])
+async def test_status_follow_redraws_on_a_terminal_and_prints_blocks_when_piped(
+    tty: bool, unstarted_socket: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import sys
+    import time
+
+    from rtdpd.cli import main
+
+    sleeps: list[float] = []
+
+    def sleep(s: float) -> None:  # the third update is the last: Ctrl-C, as a user ends it
+        sleeps.append(s)
+        if len(sleeps) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(time, "sleep", sleep)
+    monkeypatch.setattr(sys.stdout, "isatty", lambda: tty)
+    monkeypatch.setenv("COLUMNS", "500")  # no line wraps: one row per line
+    assert await asyncio.to_thread(main, ["status", "--follow", "--socket", unstarted_socket]) == 130
+    out = capsys.readouterr().out
+    if tty:
+        assert out.count("\x1b[J") == 3 and out.count("\x1b[") == 5  # every update clears; the 2nd and 3rd go back
+        first = out.removeprefix("\x1b[J").split("\x1b[")[0]
+        assert first.startswith("connecting: ") and out.count(f"\x1b[{first.count(chr(10))}F\x1b[J") == 2
+    else:
+        assert "\x1b" not in out and out.count("connecting: ") == 3 and out.count("\n\n") == 3
