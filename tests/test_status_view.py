@@ -341,3 +341,14 @@ async def test_status_follow_redraws_on_a_terminal_and_prints_blocks_when_piped(
         assert first.startswith("connecting: ") and out.count(f"\x1b[{first.count(chr(10))}F\x1b[J") == 2
     else:
         assert "\x1b" not in out and out.count("connecting: ") == 3 and out.count("\n\n") == 3
+
+
+def test_mission_view_gives_both_frames_and_falls_back_to_the_speed_without_a_plan() -> None:
+    from rtdpd.service.status_view import mission_view
+
+    m = SimpleNamespace(plan=None, distance_m=50.0, plan_origin_m=None, remaining_m=2.0, start_ned=(5.0, 2.0, -10.0),
+                        goal_rel=(50.0, 0.0))  # fmt: skip
+    view = mission_view(m, leg_lambdas=[("outbound", 0.7)], position_ned=(53.0, 2.0, -10.0), speed_mps=0.5)
+    assert view == {"eta_s": 4.0, "legs": [{"leg": "outbound", "lambda": 0.7}], "goal_ned_m": [55.0, 2.0],
+                    "position_ne_m": [48.0, 0.0]}  # fmt: skip
+    assert mission_view(m, leg_lambdas=[], position_ned=None, speed_mps=0.1)["eta_s"] is None  # hovering: unknown

@@ -626,7 +626,8 @@ class Daemon:
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
             lambdas = [(leg.name, leg.mission.lam) for leg in run.legs] if run is not None else []
-            out.update(mission_view(m, leg_lambdas=lambdas, position_ned=good.position_ned_m if good else None))
+            out.update(mission_view(m, leg_lambdas=lambdas, position_ned=good.position_ned_m if good else None,
+                                    speed_mps=out.get("speed_mps")))  # fmt: skip
         if m is not None and m.wind is not None:
             out["wind"] = m.wind.report()  # what is flown, PX4's and the tilt's estimates, why PX4's is not used
         if run is not None and run.leg is not None and self.sm.active:

@@ -142,10 +142,15 @@ def goal_ned_m(goal_ne_m: Sequence[float], start_ned: Sequence[float] | None) ->
     return [round(start_ned[0] + goal_ne_m[0], 2), round(start_ned[1] + goal_ne_m[1], 2)]
 
 
-def mission_view(mission: Any, *, leg_lambdas: Sequence[tuple[str, float]],
-                 position_ned: Sequence[float] | None) -> dict[str, Any]:  # fmt: skip
-    """The status keys of a mission in flight: the plan's ETA, λ per leg, both frames."""
-    out: dict[str, Any] = {"eta_s": mission_eta_s(mission), "legs": legs_lambda(leg_lambdas)}
+def mission_view(mission: Any, *, leg_lambdas: Sequence[tuple[str, float]], position_ned: Sequence[float] | None,
+                 speed_mps: float | None = None) -> dict[str, Any]:  # fmt: skip
+    """The status keys of a mission in flight: the plan's ETA (without a plan — braking, the
+    last metres onto the goal — the distance over the speed), λ per leg, both frames."""
+    eta = mission_eta_s(mission)
+    remaining = mission.remaining_m
+    if eta is None and speed_mps is not None and speed_mps > 0.3 and math.isfinite(remaining):
+        eta = round(remaining / speed_mps, 1)
+    out: dict[str, Any] = {"eta_s": eta, "legs": legs_lambda(leg_lambdas)}
     start = mission.start_ned
     out["goal_ned_m"] = goal_ned_m(mission.goal_rel, start)
     if position_ned is not None:
