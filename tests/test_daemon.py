@@ -167,6 +167,7 @@ async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
             while "READY=1" not in seen or "WATCHDOG=1" not in seen:
                 seen += (await asyncio.to_thread(sd.recv, 4096)).decode() + "\n"
             assert "STATUS=connecting to" in seen
+            assert "STATUS=idle: ready" in seen.split("WATCHDOG=1", 1)[1]  # the watchdog's status: rtdpd status's line
             # The short TimeoutStartSec is extended while PX4 is awaited, before READY.
             assert "EXTEND_TIMEOUT_USEC=30000000" in seen.split("READY=1")[0]
             from rtdpd.service.control import request

@@ -24,6 +24,7 @@ from rtdpd.config import Config
 from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
+from rtdpd.service.status_view import headline
 
 #: How often, and by how much, a start that is still waiting extends systemd's start timeout.
 EXTEND_EVERY_S = 5.0
@@ -60,13 +61,21 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
                 await asyncio.wait_for(stop.wait(), ping)
             # Only a live set-point loop earns systemd's watchdog ping.
             if time.monotonic() - daemon._beat_s < 2 * cfg.service.watchdog_s:
-                notifier.notify(WATCHDOG=1, STATUS=f"{daemon.state.value}: {daemon.reason}")
+                notifier.notify(WATCHDOG=1, STATUS=_status_line(daemon))
         log("service.stopping", state=daemon.state.value)
     finally:
         notifier.notify(STOPPING=1)
         await daemon.close()
         await server.close()
         notifier.close()
+
+
+def _status_line(daemon: Daemon) -> str:
+    """``systemctl status``'s line: the first line of ``rtdpd status`` (PX4's landing, not "idle")."""
+    try:
+        return headline(daemon.status())
+    except Exception:  # the watchdog's ping must not depend on the status view
+        return f"{daemon.state.value}: {daemon.reason}"
 
 
 async def _wait_started(
