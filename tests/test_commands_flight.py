@@ -61,6 +61,7 @@ async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_pa
     out, ret = summary["legs"]
     assert out["goal_ne_m"] == [32.0, 0.0] and out["payload"] is False and out["note"].startswith("released mid")
     assert ret["payload"] is False and ret["lambda"] == 0.4 and ret["mass_kg"] == pytest.approx(airframe_kg)
+    assert out["lambdas"][0] == 0.7 and ret["lambdas"] == [0.4]  # λ as flown, per leg
 
 
 async def test_abort_0_9_s_into_the_take_off_holds(tmp_path: Path) -> None:

@@ -51,7 +51,8 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
             await until(lambda: len(run.legs) == 2 or not b.daemon.sm.active, 60.0, "the return leg")
             status = b.daemon.status()
             assert status["leg"] == "return" and status["lambda"] == 0.5, status
-            assert status["legs"] == [{"leg": "outbound", "lambda": 0.7}, {"leg": "return", "lambda": 0.5}]
+            assert status["legs"] == [{"leg": "outbound", "lambda": 0.7, "lambdas": [0.7]},
+                                      {"leg": "return", "lambda": 0.5, "lambdas": [0.5]}]  # fmt: skip
             assert not b.vehicle.payload_attached and epm.held is False
             outbound, back = run.legs[0].mission, run.legs[1].mission
             # The return leg's planner flies the vehicle without the payload: mass and drag removed.

@@ -145,8 +145,14 @@ def test_eta_at_the_start_of_a_transport_is_the_plans_not_the_speeds() -> None:
 def test_lambda_per_leg_and_both_frames() -> None:
     legs = [{"leg": "outbound", "lambda": 0.7}, {"leg": "return", "lambda": 0.3}]
     assert legs_lambda_text(legs) == "λ 0.7 outbound, 0.3 return"
-    assert legs_lambda_text(legs[:1]) is None  # one leg: the plain λ
+    assert legs_lambda_text(legs[:1]) is None  # one leg, one λ: the plain λ
     assert legs_lambda_text([{"leg": "outbound", "lambda": None}, legs[1]]) is None
+    changed = [{"leg": "outbound", "lambda": 0.4, "lambdas": [0.7, 0.4]}]  # `rtdpd mission lambda 0.4` in flight
+    assert legs_lambda_text(changed) == "λ 0.7→0.4 outbound"
+    assert legs_lambda_text([*changed, {"leg": "return", "lambda": 0.5, "lambdas": [0.5]}]) == (
+        "λ 0.7→0.4 outbound, 0.5 return"
+    )
+    assert legs_lambda_text([{"leg": "outbound", "lambdas": [0.7, float("nan")]}]) is None
     assert position_ne_m((105.0, -3.0, -10.0), (5.0, 2.0, -10.0)) == [100.0, -5.0]
     assert goal_ned_m((-200.0, 0.0), (5.0, 2.0, -10.0)) == [-195.0, 2.0]
     assert position_ne_m((1.0, 2.0, 3.0), None) is None and goal_ned_m((1.0, 2.0), None) is None
@@ -348,7 +354,7 @@ def test_mission_view_gives_both_frames_and_falls_back_to_the_speed_without_a_pl
 
     m = SimpleNamespace(plan=None, distance_m=50.0, plan_origin_m=None, remaining_m=2.0, start_ned=(5.0, 2.0, -10.0),
                         goal_rel=(50.0, 0.0))  # fmt: skip
-    view = mission_view(m, leg_lambdas=[("outbound", 0.7)], position_ned=(53.0, 2.0, -10.0), speed_mps=0.5)
-    assert view == {"eta_s": 4.0, "legs": [{"leg": "outbound", "lambda": 0.7}], "goal_ned_m": [55.0, 2.0],
-                    "position_ne_m": [48.0, 0.0]}  # fmt: skip
+    view = mission_view(m, leg_lambdas=[("outbound", [0.7, 0.4])], position_ned=(53.0, 2.0, -10.0), speed_mps=0.5)
+    assert view == {"eta_s": 4.0, "legs": [{"leg": "outbound", "lambda": 0.4, "lambdas": [0.7, 0.4]}],
+                    "goal_ned_m": [55.0, 2.0], "position_ne_m": [48.0, 0.0]}  # fmt: skip
     assert mission_view(m, leg_lambdas=[], position_ned=None, speed_mps=0.1)["eta_s"] is None  # hovering: unknown

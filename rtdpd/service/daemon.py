@@ -625,7 +625,7 @@ class Daemon:
             out["remaining_m"] = round(m.remaining_m, 2) if math.isfinite(m.remaining_m) else None
             out["replans"] = m.replans
             out["goal_ne_m"] = [round(v, 2) for v in m.goal_rel]
-            lambdas = [(leg.name, leg.mission.lam) for leg in run.legs] if run is not None else []
+            lambdas = [(leg.name, leg.lambdas or [leg.mission.lam]) for leg in run.legs] if run is not None else []
             out.update(mission_view(m, leg_lambdas=lambdas, position_ned=good.position_ned_m if good else None,
                                     speed_mps=out.get("speed_mps")))  # fmt: skip
         if m is not None and m.wind is not None:
@@ -1148,6 +1148,8 @@ class Daemon:
             if lam is not None:
                 run.pending_lambda = None
                 mission.set_lambda(lam)
+                if run.leg is not None:
+                    run.leg.lambdas.append(lam)  # λ as flown, per leg (status, the summary)
                 self._log_row(f"lambda changed to {lam:g}")
             env = run.pending_env
             if env is not None:  # a learned wind whose tables now exist: flown from the next replan

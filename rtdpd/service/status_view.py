@@ -108,24 +108,31 @@ def mission_eta_s(mission: Any) -> float | None:
                       flown, float(distance))  # fmt: skip
 
 
-def legs_lambda(legs: Sequence[tuple[str, float]]) -> list[dict[str, Any]]:
-    """λ as flown per leg: ``[{"leg": "outbound", "lambda": 0.7}, {"leg": "return", ...}]``."""
-    return [{"leg": name, "lambda": lam} for name, lam in legs]
+def legs_lambda(legs: Sequence[tuple[str, Sequence[float]]]) -> list[dict[str, Any]]:
+    """λ as flown per leg: ``[{"leg": "outbound", "lambda": 0.4, "lambdas": [0.7, 0.4]}, ...]``
+    (``lambda`` the one flown now, ``lambdas`` every one in order: a change in flight adds one)."""
+    return [{"leg": name, "lambda": lams[-1] if lams else None, "lambdas": list(lams)} for name, lams in legs]
+
+
+def _finite_number(x: Any) -> bool:
+    return not isinstance(x, bool) and isinstance(x, (int, float)) and math.isfinite(x)
 
 
 def legs_lambda_text(legs: Any) -> str | None:
-    """``λ 0.7 outbound, 0.3 return`` for a mission of more than one leg; None otherwise."""
-    if not isinstance(legs, list) or len(legs) < 2:
+    """``λ 0.7 outbound, 0.3 return`` (``0.7→0.4`` where λ changed in flight), for a mission of
+    more than one leg or whose λ changed; None otherwise (the plain λ says it all)."""
+    if not isinstance(legs, list) or not legs or not all(isinstance(leg, Mapping) for leg in legs):
         return None
-    parts = []
+    parts, changed = [], False
     for leg in legs:
-        if not isinstance(leg, Mapping):
+        lams = leg.get("lambdas")
+        if not (isinstance(lams, list) and lams):
+            lams = [leg.get("lambda")]
+        if not all(_finite_number(v) for v in lams):
             return None
-        lam = leg.get("lambda")
-        if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not math.isfinite(lam):
-            return None
-        parts.append(f"{lam:g} {leg.get('leg', '?')}")
-    return "λ " + ", ".join(parts)
+        changed = changed or len(lams) > 1
+        parts.append("→".join(f"{v:g}" for v in lams) + f" {leg.get('leg', '?')}")
+    return "λ " + ", ".join(parts) if len(legs) > 1 or changed else None
 
 
 def position_ne_m(position_ned_m: Sequence[float], start_ned: Sequence[float] | None) -> list[float] | None:
@@ -142,8 +149,10 @@ def goal_ned_m(goal_ne_m: Sequence[float], start_ned: Sequence[float] | None) ->
     return [round(start_ned[0] + goal_ne_m[0], 2), round(start_ned[1] + goal_ne_m[1], 2)]
 
 
-def mission_view(mission: Any, *, leg_lambdas: Sequence[tuple[str, float]], position_ned: Sequence[float] | None,
-                 speed_mps: float | None = None) -> dict[str, Any]:  # fmt: skip
+def mission_view(
+    mission: Any, *, leg_lambdas: Sequence[tuple[str, Sequence[float]]], position_ned: Sequence[float] | None,
+    speed_mps: float | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """The status keys of a mission in flight: the plan's ETA (without a plan — braking, the
     last metres onto the goal — the distance over the speed), λ per leg, both frames."""
     eta = mission_eta_s(mission)

@@ -134,11 +134,13 @@ class Leg:
     predicted1: tuple[float, float] | None = None
     released: bool | None = None  # outbound: the release at B (None: not asked)
     note: str | None = None
+    lambdas: list[float] = field(default_factory=list)  # λ as flown: the leg's first, then each change in flight
 
     @classmethod
     def begin(cls, run: MissionRun, name: str, mission: Any, *, payload: bool, mass_kg: float) -> Leg:
         """A leg that starts now, from where the mission's counters stand."""
-        return cls(name, mission, payload, mass_kg, time.monotonic(), _counter(run.energy), _counter(run.model_energy))
+        return cls(name, mission, payload, mass_kg, time.monotonic(), _counter(run.energy), _counter(run.model_energy),
+                   lambdas=[mission.lam] if mission is not None else [])  # fmt: skip
 
     def end(self, run: MissionRun, now: float | None = None) -> None:
         """Freeze this leg's figures (once): the next leg, the hand-back or the summary."""
@@ -170,6 +172,7 @@ def leg_figures(run: MissionRun, leg: Leg, now: float | None = None) -> dict[str
     return {
         "leg": leg.name,
         "lambda": m.lam if m is not None else None,
+        "lambdas": list(leg.lambdas),  # every λ the leg flew, in order (a change in flight adds one)
         "time_s": round(t, 3),
         "arrived_after_s": round(leg.arrived_s - leg.started_s, 3) if leg.arrived_s is not None else None,
         "energy_measured_j": round(measured_j, 1) if measured_ok else None,
