@@ -30,7 +30,7 @@ FRAMES = {
 _AFTER = ("idle", "aborted", "handed over")
 #: PX4 modes in which an idle daemon is truly idle: PX4 holds the vehicle where it is.
 _HOLDING = ("HOLD", "LOITER")
-_NAMES = {"RETURN_TO_LAUNCH": "RTL", "POSCTL": "Position", "ALTCTL": "Altitude", "TAKEOFF": "Takeoff"}
+_NAMES = {"POSCTL": "Position", "ALTCTL": "Altitude", "STABILIZED": "Stabilized", "MANUAL": "Manual"}
 
 
 def px4_activity(flight_mode: Any, armed: Any, in_air: Any, *, landing_ours: bool = False) -> str | None:
