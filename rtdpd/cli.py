@@ -55,6 +55,18 @@ class _Parser(argparse.ArgumentParser):
             message = match.group(2)
         raise UsageError(message)
 
+    def _parse_optional(self, arg_string: str) -> Any:
+        # "-200,0" and "-1.5,-2" are values (a goal south or west), not options: argparse alone
+        # takes only "-200" or "-1.5" for a number, so `--goal -200,0` said "expected one argument".
+        if _NEGATIVE_VALUE.fullmatch(arg_string) and not self._has_negative_number_optionals:
+            return None
+        return super()._parse_optional(arg_string)
+
+
+#: A value beginning with '-' that is numbers, comma-separated: -200,0  -1.5,-2  -5e-1  -inf,0
+_NUM = r"(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|inf|infinity|nan)"
+_NEGATIVE_VALUE = re.compile(rf"-{_NUM}(?:\s*,\s*[-+]?{_NUM})*", re.IGNORECASE)
+
 
 def _number(
     flag: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False
@@ -605,8 +617,34 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         help="an EPM's Arduino on a pty linked at PATH, holding the payload (gripper.backend serial, gripper.port "
         "PATH); its RELEASE drops the payload's mass and drag from the vehicle (default: none)",
     )
+    p.add_argument(
+        "--param",
+        dest="params",
+        action="append",
+        type=_px4_param,
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a PX4 parameter at start, in its own type (INT32 or FLOAT), as PX4's `param set`; repeatable, "
+        "e.g. --param COM_OBL_RC_ACT=4, which rtdpd serve needs (default: PX4 v1.15's values)",
+    )
+    p.add_argument(
+        "--list-params",
+        action="store_true",
+        help="print every parameter (with --param's changes) as NAME TYPE VALUE, then exit (default: run the vehicle)",
+    )
     _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
+
+
+def _px4_param(text: str) -> tuple[str, int | float]:
+    from rtdpd.errors import InvalidArgument
+    from rtdpd.sim.vehicle.param_set import parse_assignment
+    from rtdpd.sim.vehicle.px4 import default_params
+
+    try:
+        return parse_assignment(text, default_params())
+    except InvalidArgument as exc:
+        raise argparse.ArgumentTypeError(f"--param {text}: {exc}") from None
 
 
 def _loopback(text: str) -> str:
@@ -627,6 +665,14 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     from rtdpd.sim.vehicle import SerialEndpoint, TestVehicle
 
     cfg = _load(args)
+    if args.list_params:  # the table of a vehicle that never goes on the air
+        from rtdpd.sim.vehicle.param_set import param_table_lines
+
+        offline = TestVehicle(cfg, None)
+        for name, value in args.params:
+            offline.set_param(name, value)
+        print("\n".join(param_table_lines(offline.params)))
+        return EXIT_OK
     host = args.listen.rpartition(":")[0]
     serial = SerialEndpoint(os.path.abspath(args.serial), args.baud) if args.serial else None
     vehicle = TestVehicle(
@@ -638,6 +684,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         report_current=True if args.report_current else None,
     )
+    for name, value in args.params:
+        vehicle.set_param(name, value)
     epm = None
     if args.epm:
         from rtdpd.sim.epm import SimulatedEpm
@@ -654,6 +702,14 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
     gcs += f", EPM on {epm.path}" if epm is not None else ""
     print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
+    if args.params:
+        from rtdpd.sim.vehicle.param_set import format_value, type_name
+
+        shown = {name: vehicle.params[name] for name, _ in args.params}
+        print(
+            "parameters set: " + ", ".join(f"{n} = {format_value(p)} ({type_name(p)})" for n, p in shown.items()),
+            flush=True,
+        )
     seen = 0
     try:
         while not stop.wait(0.2):
@@ -756,8 +812,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         dest="lam",
         type=_number("--lambda", 0.0, 1.0),
         metavar="L",
-        required=True,
-        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (required)",
+        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (default: the daemon's "
+        "planner.default_lambda)",
     )
     where = start.add_mutually_exclusive_group(required=True)
     where.add_argument(
@@ -964,7 +1020,9 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _run_mission(args: argparse.Namespace) -> int:
     if args.mission_cmd == "start":
-        payload: dict[str, Any] = {"cmd": "mission.start", "lambda": args.lam}
+        payload: dict[str, Any] = {"cmd": "mission.start"}
+        if args.lam is not None:  # else the daemon's planner.default_lambda
+            payload["lambda"] = args.lam
         if args.goal_gps is not None:
             payload["goal_gps"] = list(args.goal_gps)
         else:

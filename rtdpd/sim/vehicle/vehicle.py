@@ -967,6 +967,17 @@ class TestVehicle:
                 self._ctrl.set_gains(self._gains())
             self._send_param(param)
 
+    def set_param(self, name: str, value: float | int) -> None:
+        """Set a parameter as PX4's ``param set`` does: in its own type (INT32 or FLOAT), the
+        MPC_* / MC_* gains taken at once; an unknown name is an error naming it."""
+        param = self.params.get(name)
+        if param is None:
+            raise InvalidArgument(f"the test vehicle has no parameter {name!r}")
+        with self._lock:
+            param.value = int(value) if param.type == px4.PARAM_INT32 else float(value)
+            if name.startswith(("MPC_", "MC_")):
+                self._ctrl.set_gains(self._gains())
+
     # ------------------------------------------------------------------ telemetry
 
     def _send_due(self, now: float) -> None:
