@@ -127,7 +127,9 @@ async def test_refusals_at_start_name_what_to_fix(tmp_path: Path) -> None:
     with TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.3):  # PX4's default COM_OBL_RC_ACT = 0
         daemon = Daemon(cfg)
         with pytest.raises(
-            UnsafeVehicleConfig, match=r"COM_OBL_RC_ACT is 0 \(Position\).*one of 3 \(Return\), 4 \(Land\)"
+            UnsafeVehicleConfig,
+            match=r"COM_OBL_RC_ACT is 0 \(Position\).*one of 3 \(Return\), 4 \(Land\).*"
+            r"`param set COM_OBL_RC_ACT 4` in PX4's shell, `rtdpd sim-vehicle --param COM_OBL_RC_ACT=4`",
         ):
             await daemon.start()
         await daemon.close()

@@ -89,7 +89,7 @@ def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.P
     )
     serve = _spawn(["serve", "--config", str(config)], tmp_path / "serve.err")
     try:
-        yield str(tmp_path / "rtdpd.sock"), tmp_path, [vehicle, serve]
+        yield str(config), tmp_path, [vehicle, serve]
     finally:
         assert _stop(serve) == 0, (tmp_path / "serve.err").read_text()[-3000:]
         assert _stop(vehicle) == 0, (tmp_path / "sim-vehicle.out").read_text()[-3000:]
@@ -98,7 +98,8 @@ def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.P
 def test_sim_vehicle_param_serve_and_a_mission_south(
     sim_and_serve: tuple[str, Path, list[subprocess.Popen[bytes]]], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    sock, tmp, procs = sim_and_serve
+    config, tmp, procs = sim_and_serve
+    sock = str(tmp / "rtdpd.sock")
     # serve reads COM_OBL_RC_ACT = 4 (Land) as set by --param, and so goes idle instead of refusing
     _until(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", procs)
     assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in (tmp / "sim-vehicle.out").read_text()
@@ -106,7 +107,7 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     read = [e for e in events if e.get("event") == "link.params_ok"]
     assert read and read[0]["COM_OBL_RC_ACT"] == 4, read  # an INT32 4, not 1082130432
 
-    assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--socket", sock]) == 0
+    assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--config", config]) == 0
     assert capsys.readouterr().out.startswith("mission started")
     _until(sock, lambda s: s["state"] != "idle", "the mission to start", procs)
     done = _until(

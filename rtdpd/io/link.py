@@ -802,9 +802,12 @@ class MavsdkLink:
             )
         if action not in self.cfg.safe_offboard_loss_actions:
             safe = ", ".join(f"{a} ({OBL_ACTIONS.get(a, '?')})" for a in self.cfg.safe_offboard_loss_actions)
+            fix = min(self.cfg.safe_offboard_loss_actions, key=lambda a: a != 4, default=4)  # Land if allowed
             raise UnsafeVehicleConfig(
                 f"PX4 COM_OBL_RC_ACT is {action} ({OBL_ACTIONS.get(action, 'unknown')}): on offboard loss the vehicle "
-                f"would not end the flight; set COM_OBL_RC_ACT to one of {safe} (link.safe_offboard_loss_actions)"
+                f"would not end the flight; set COM_OBL_RC_ACT to one of {safe} (link.safe_offboard_loss_actions), "
+                f"e.g. `param set COM_OBL_RC_ACT {fix}` in PX4's shell, "
+                f"`rtdpd sim-vehicle --param COM_OBL_RC_ACT={fix}` on the test vehicle"
             )
         return {"COM_OF_LOSS_T": loss_t, "COM_OBL_RC_ACT": action}
 
