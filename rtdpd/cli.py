@@ -567,7 +567,8 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "streams to the client's address (connect with udpin://HOST:PORT) and answers whoever replies. "
         "Stop with Ctrl-C.",
         epilog="examples:\n"
-        "  rtdpd sim-vehicle                                  # then: rtdpd serve with link.url udpin://127.0.0.1:14540\n"
+        "  rtdpd sim-vehicle --param COM_OBL_RC_ACT=4         # then: rtdpd serve (link.url udpin://0.0.0.0:14540)\n"
+        "  rtdpd sim-vehicle --list-params --airframe sih_quadx\n"
         "  rtdpd sim-vehicle --listen 127.0.0.1:14550 --warmup 2 --report-current --airframe sih_quadx",
     )
     p.add_argument(
@@ -644,7 +645,7 @@ def _px4_param(text: str) -> tuple[str, int | float]:
     try:
         return parse_assignment(text, default_params())
     except InvalidArgument as exc:
-        raise argparse.ArgumentTypeError(f"--param {text}: {exc}") from None
+        raise argparse.ArgumentTypeError(f"--param {text if len(text) <= 60 else text[:57] + '...'}: {exc}") from None
 
 
 def _loopback(text: str) -> str:
@@ -805,7 +806,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         epilog="examples:\n"
         "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --alt 10\n"
         "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock\n"
-        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land",
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land\n"
+        "  rtdpd mission start --goal -200,0 --takeoff --land       # 200 m south, λ planner.default_lambda",
     )
     start.add_argument(
         "--lambda",

@@ -49,7 +49,7 @@ def test_a_float_parameter_is_rounded_to_float32_as_px4_stores_it() -> None:
     [
         ("COM_OBL_RC_ACT=4.0", "COM_OBL_RC_ACT is an INT32 parameter: its value must be an integer, got '4.0'"),
         ("COM_OBL_RC_ACT=land", "INT32 parameter: its value must be an integer, got 'land'"),
-        ("COM_OBL_RC_ACT=4294967296", "4294967296 is outside [-2147483648, 2147483647]"),
+        ("COM_OBL_RC_ACT=4294967296", "'4294967296' is outside [-2147483648, 2147483647]"),
         ("MPC_XY_P=fast", "MPC_XY_P is a FLOAT parameter: its value must be a number, got 'fast'"),
         ("MPC_XY_P=nan", "must be a finite float32, got 'nan'"),
         ("MPC_XY_P=1e39", "must be a finite float32, got '1e39'"),
@@ -59,16 +59,20 @@ def test_a_float_parameter_is_rounded_to_float32_as_px4_stores_it() -> None:
         ("COM_OBL_RC_ACT", "expected NAME=VALUE"),
         ("COM_OBL_RC_ACT=", "expected NAME=VALUE"),
         ("=4", "expected NAME=VALUE"),
+        ("COM_OBL_RC_ACT=" + "9" * 5000, "INT32 parameter: '999"),  # more digits than int() takes
+        ("A" * 5000 + "=1", "no parameter 'AAA"),
     ],
 )
 def test_a_bad_assignment_names_what_is_wrong(text: str, said: str) -> None:
     with pytest.raises(InvalidArgument, match=None) as caught:
         parse_assignment(text, TABLE)
     assert said in str(caught.value)
+    assert len(str(caught.value)) < 200  # a long value is cut in the message
 
 
 def test_typed_value_keeps_each_type() -> None:
     assert typed_value(TABLE["NAV_RCL_ACT"], "+3") == 3
+    assert typed_value(TABLE["NAV_RCL_ACT"], "-0000000000000002147483648") == -(2**31)
     assert typed_value(TABLE["BAT_LOW_THR"], "0.2") == pytest.approx(0.2, rel=1e-7)
 
 

@@ -26,6 +26,11 @@ TYPE_NAMES = {PARAM_INT32: "INT32", 9: "FLOAT"}
 _INTEGER = re.compile(r"[+-]?\d+")
 
 
+def shown(text: str, limit: int = 60) -> str:
+    """``text`` quoted for a message, cut to ``limit`` characters."""
+    return repr(text if len(text) <= limit else text[: limit - 3] + "...")
+
+
 def type_name(param: Param) -> str:
     """PX4's name of the parameter's type: INT32 or FLOAT."""
     return TYPE_NAMES.get(param.type, str(param.type))
@@ -46,22 +51,27 @@ def typed_value(param: Param, text: str) -> int | float:
     if param.type == PARAM_INT32:
         if not _INTEGER.fullmatch(value):
             raise InvalidArgument(
-                f"{param.name} is an INT32 parameter: its value must be an integer, got {text!r} "
+                f"{param.name} is an INT32 parameter: its value must be an integer, got {shown(text)} "
                 f"(e.g. {param.name}={int(param.value)})"
             )
-        number = int(value)
-        if not INT32_MIN <= number <= INT32_MAX:
-            raise InvalidArgument(f"{param.name} is an INT32 parameter: {number} is outside [{INT32_MIN}, {INT32_MAX}]")
+        digits = value.lstrip("+-").lstrip("0")
+        number = int(value) if len(digits) <= 10 else None  # (int() refuses thousands of digits)
+        if number is None or not INT32_MIN <= number <= INT32_MAX:
+            raise InvalidArgument(
+                f"{param.name} is an INT32 parameter: {shown(value)} is outside [{INT32_MIN}, {INT32_MAX}]"
+            )
         return number
     try:
         real = float(value)
     except ValueError:
         raise InvalidArgument(
-            f"{param.name} is a FLOAT parameter: its value must be a number, got {text!r} "
+            f"{param.name} is a FLOAT parameter: its value must be a number, got {shown(text)} "
             f"(e.g. {param.name}={float(param.value):g})"
         ) from None
     if not math.isfinite(real) or abs(real) > FLOAT32_MAX:
-        raise InvalidArgument(f"{param.name} is a FLOAT parameter: its value must be a finite float32, got {text!r}")
+        raise InvalidArgument(
+            f"{param.name} is a FLOAT parameter: its value must be a finite float32, got {shown(text)}"
+        )
     return float(struct.unpack("<f", struct.pack("<f", real))[0])  # PX4 stores float32
 
 
@@ -70,12 +80,12 @@ def parse_assignment(text: str, table: Mapping[str, Param]) -> tuple[str, int | 
     name, sep, value = text.partition("=")
     name = name.strip()
     if not sep or not name or not value.strip():
-        raise InvalidArgument(f"expected NAME=VALUE, e.g. COM_OBL_RC_ACT=4; got {text!r}")
+        raise InvalidArgument(f"expected NAME=VALUE, e.g. COM_OBL_RC_ACT=4; got {shown(text)}")
     param = table.get(name)
     if param is None:
         near = close_names(name, list(table))
         hint = f"did you mean {' or '.join(near)}?" if near else "see `rtdpd sim-vehicle --list-params`"
-        raise InvalidArgument(f"the test vehicle has no parameter {name!r}; {hint}")
+        raise InvalidArgument(f"the test vehicle has no parameter {shown(name)}; {hint}")
     return name, typed_value(param, value)
 
 
