@@ -711,6 +711,11 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
             "parameters set: " + ", ".join(f"{n} = {format_value(p)} ({type_name(p)})" for n, p in shown.items()),
             flush=True,
         )
+    from rtdpd.sim.vehicle.param_set import offboard_loss_note
+
+    note = offboard_loss_note(vehicle.params, cfg.link.safe_offboard_loss_actions)
+    if note is not None:
+        print(note, flush=True)
     seen = 0
     try:
         while not stop.wait(0.2):

@@ -102,7 +102,8 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     sock = str(tmp / "rtdpd.sock")
     # serve reads COM_OBL_RC_ACT = 4 (Land) as set by --param, and so goes idle instead of refusing
     _until(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", procs)
-    assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in (tmp / "sim-vehicle.out").read_text()
+    said = (tmp / "sim-vehicle.out").read_text()
+    assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in said and "note: COM_OBL_RC_ACT" not in said
     events = [json.loads(line) for line in (tmp / "serve.err").read_text().splitlines() if line.startswith("{")]
     read = [e for e in events if e.get("event") == "link.params_ok"]
     assert read and read[0]["COM_OBL_RC_ACT"] == 4, read  # an INT32 4, not 1082130432

@@ -4,16 +4,28 @@ vehicle, and the CLI with the daemon's socket replaced by a recorder."""
 
 from __future__ import annotations
 
+import os
 import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import pytest
+from vehicle_flows import free_udp_port
 
 from rtdpd import cli
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument
 from rtdpd.sim.vehicle import TestVehicle
-from rtdpd.sim.vehicle.param_set import format_value, param_table_lines, parse_assignment, typed_value
+from rtdpd.sim.vehicle.param_set import (
+    format_value,
+    offboard_loss_note,
+    param_table_lines,
+    parse_assignment,
+    typed_value,
+)
 from rtdpd.sim.vehicle.px4 import PARAM_INT32, PARAM_REAL32, Param, default_params
 
 TABLE = default_params()
@@ -117,6 +129,39 @@ def test_list_params_shows_the_table_with_the_changes(capsys: pytest.CaptureFixt
 def test_the_last_of_repeated_params_wins() -> None:
     args = cli.build_parser().parse_args(["sim-vehicle", "--param", "COM_OBL_RC_ACT=3", "--param", "COM_OBL_RC_ACT=4"])
     assert args.params == [("COM_OBL_RC_ACT", 3), ("COM_OBL_RC_ACT", 4)]  # applied in order
+
+
+def test_the_vehicle_says_when_serve_would_refuse_its_offboard_loss_action() -> None:
+    table = default_params()
+    note = offboard_loss_note(table, (3, 4))
+    assert note is not None and "COM_OBL_RC_ACT is 0" in note and "--param COM_OBL_RC_ACT=4" in note
+    assert "--param COM_OBL_RC_ACT=3" in (offboard_loss_note(table, (3, 7)) or "")
+    table["COM_OBL_RC_ACT"].value = 4
+    assert offboard_loss_note(table, (3, 4)) is None
+
+
+def test_sim_vehicle_without_the_param_prints_the_fix_at_start(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with open(out, "wb") as sink:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rtdpd", "sim-vehicle", "--listen", f"127.0.0.1:{free_udp_port()}"],
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            env={k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"},
+        )
+    try:
+        deadline = time.monotonic() + 60.0
+        while "restart with" not in out.read_text() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)  # polling the child's output, bounded
+        lines = out.read_text().splitlines()
+    finally:
+        proc.terminate()
+        assert proc.wait(20) == 0
+    assert lines[0].startswith("test vehicle streaming to 127.0.0.1:")
+    assert lines[1] == (
+        "note: COM_OBL_RC_ACT is 0, which rtdpd serve refuses (a lost companion would leave the vehicle flying); "
+        "restart with --param COM_OBL_RC_ACT=4"
+    )
 
 
 # --------------------------------------------------------------------------- values that begin with '-'

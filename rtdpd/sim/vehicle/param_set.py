@@ -105,3 +105,16 @@ def param_table_lines(table: Mapping[str, Param]) -> list[str]:
     """One line per parameter: name, type, value; for ``--list-params``."""
     width = max((len(k) for k in table), default=0)
     return [f"{name:<{width}}  {type_name(p):<5}  {format_value(p)}" for name, p in table.items()]
+
+
+def offboard_loss_note(table: Mapping[str, Param], safe_actions: tuple[int, ...]) -> str | None:
+    """What to change when COM_OBL_RC_ACT is one ``rtdpd serve`` refuses (``safe_actions``:
+    link.safe_offboard_loss_actions); None when serve accepts it."""
+    action = int(table["COM_OBL_RC_ACT"].value)
+    if action in safe_actions:
+        return None
+    fix = min(safe_actions, key=lambda a: a != 4, default=4)
+    return (
+        f"note: COM_OBL_RC_ACT is {action}, which rtdpd serve refuses (a lost companion would leave the vehicle "
+        f"flying); restart with --param COM_OBL_RC_ACT={fix}"
+    )
