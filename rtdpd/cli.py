@@ -871,7 +871,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "goal",
         help="move the goal mid-flight (metres north,east of the mission start)",
         description="Move B while a transport flies; the mission replans from where the vehicle is.",
-        epilog="examples:\n  rtdpd mission goal 300,20\n  rtdpd mission goal --gps 47.3999,8.5460 --json",
+        epilog="examples:\n  rtdpd mission goal 300,20\n  rtdpd mission goal -50,-20      # 50 m south, 20 m west\n"
+        "  rtdpd mission goal --gps 47.3999,8.5460 --json",
     )
     goal.add_argument(
         "goal",
