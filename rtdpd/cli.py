@@ -703,19 +703,10 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
     gcs += f", EPM on {epm.path}" if epm is not None else ""
     print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
-    if args.params:
-        from rtdpd.sim.vehicle.param_set import format_value, type_name
+    from rtdpd.sim.vehicle.param_set import start_lines
 
-        shown = {name: vehicle.params[name] for name, _ in args.params}
-        print(
-            "parameters set: " + ", ".join(f"{n} = {format_value(p)} ({type_name(p)})" for n, p in shown.items()),
-            flush=True,
-        )
-    from rtdpd.sim.vehicle.param_set import offboard_loss_note
-
-    note = offboard_loss_note(vehicle.params, cfg.link.safe_offboard_loss_actions)
-    if note is not None:
-        print(note, flush=True)
+    for line in start_lines(vehicle.params, [name for name, _ in args.params], cfg.link.safe_offboard_loss_actions):
+        print(line, flush=True)  # the parameters set, and what serve would refuse
     seen = 0
     try:
         while not stop.wait(0.2):

@@ -63,7 +63,8 @@ def _until(
     deadline = time.monotonic() + GUARD_S
     last = None
     while time.monotonic() < deadline:
-        assert all(p.poll() is None for p in procs), f"a process ended while waiting for {what}"
+        ended = [" ".join(map(str, p.args[2:4])) for p in procs if p.poll() is not None]
+        assert not ended, f"{ended} ended while waiting for {what}; last status: {last}"
         last = _status(sock)
         if last is not None and ok(last):
             return last
@@ -91,8 +92,10 @@ def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.P
     try:
         yield str(config), tmp_path, [vehicle, serve]
     finally:
-        assert _stop(serve) == 0, (tmp_path / "serve.err").read_text()[-3000:]
-        assert _stop(vehicle) == 0, (tmp_path / "sim-vehicle.out").read_text()[-3000:]
+        codes = {"serve": _stop(serve), "sim-vehicle": _stop(vehicle)}
+        for name in ("sim-vehicle.out", "serve.err"):  # pytest shows it only for a failure
+            print(f"--- {name}:\n" + (tmp_path / name).read_text(errors="replace")[-6000:])
+    assert codes == {"serve": 0, "sim-vehicle": 0}  # both end cleanly on SIGTERM
 
 
 def test_sim_vehicle_param_serve_and_a_mission_south(
@@ -104,9 +107,6 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     _until(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", procs)
     said = (tmp / "sim-vehicle.out").read_text()
     assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in said and "note: COM_OBL_RC_ACT" not in said
-    events = [json.loads(line) for line in (tmp / "serve.err").read_text().splitlines() if line.startswith("{")]
-    read = [e for e in events if e.get("event") == "link.params_ok"]
-    assert read and read[0]["COM_OBL_RC_ACT"] == 4, read  # an INT32 4, not 1082130432
 
     assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--config", config]) == 0
     assert capsys.readouterr().out.startswith("mission started")
@@ -119,10 +119,18 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     )
     summary = done["last_flight"]
     assert summary["arrived"] is True, summary
+    read = [e for e in _journal(tmp / "serve.err") if e.get("event") == "link.params_ok"]
+    assert read and read[0]["COM_OBL_RC_ACT"] == 4, read  # serve read an INT32 4, not 1082130432
     logs = sorted((tmp / "flights").glob("*.csv"))
-    assert len(logs) == 1
+    assert len(logs) == 1, logs
     log = read_flight_log(logs[0])
-    north, east, down = (float(log[k][-1]) for k in ("north_m", "east_m", "down_m"))
-    assert math.hypot(north + 200.0, east) < 1.0, (north, east)  # landed at B, 200 m south of A
-    assert abs(down) < 0.5  # on the ground
-    assert min(float(n) for n in log["north_m"]) > -201.0  # no overshoot past B to speak of
+    rows = [r for r in zip(log["north_m"], log["east_m"], log["down_m"], strict=True) if None not in r]
+    north, east, down = rows[-1]
+    assert math.hypot(north + 200.0, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 200 m south of A
+    assert min(r[0] for r in rows) > -201.0, min(r[0] for r in rows)  # no overshoot past B to speak of
+
+
+def _journal(path: Path) -> list[dict[str, Any]]:
+    """serve's JSON lines (whole lines only: serve may be writing the last one)."""
+    text = path.read_text(errors="replace")
+    return [json.loads(line) for line in text[: text.rfind("\n") + 1].splitlines() if line.startswith("{")]

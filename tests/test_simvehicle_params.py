@@ -24,6 +24,7 @@ from rtdpd.sim.vehicle.param_set import (
     offboard_loss_note,
     param_table_lines,
     parse_assignment,
+    start_lines,
     typed_value,
 )
 from rtdpd.sim.vehicle.px4 import PARAM_INT32, PARAM_REAL32, Param, default_params
@@ -138,6 +139,15 @@ def test_the_vehicle_says_when_serve_would_refuse_its_offboard_loss_action() -> 
     assert "--param COM_OBL_RC_ACT=3" in (offboard_loss_note(table, (3, 7)) or "")
     table["COM_OBL_RC_ACT"].value = 4
     assert offboard_loss_note(table, (3, 4)) is None
+
+
+def test_start_lines_name_each_parameter_set_once_in_its_type() -> None:
+    table = default_params()
+    table["COM_OBL_RC_ACT"].value = 4
+    table["MPC_XY_P"].value = typed_value(table["MPC_XY_P"], "0.8")
+    lines = start_lines(table, ["COM_OBL_RC_ACT", "MPC_XY_P", "COM_OBL_RC_ACT"], (3, 4))
+    assert lines == ["parameters set: COM_OBL_RC_ACT = 4 (INT32), MPC_XY_P = 0.8 (FLOAT)"]
+    assert start_lines(default_params(), [], (3, 4))[0].startswith("note: COM_OBL_RC_ACT is 0")
 
 
 def test_sim_vehicle_without_the_param_prints_the_fix_at_start(tmp_path: Path) -> None:

@@ -118,3 +118,16 @@ def offboard_loss_note(table: Mapping[str, Param], safe_actions: tuple[int, ...]
         f"note: COM_OBL_RC_ACT is {action}, which rtdpd serve refuses (a lost companion would leave the vehicle "
         f"flying); restart with --param COM_OBL_RC_ACT={fix}"
     )
+
+
+def start_lines(table: Mapping[str, Param], changed: list[str], safe_actions: tuple[int, ...]) -> list[str]:
+    """What ``rtdpd sim-vehicle`` says at start about its parameters: those ``changed`` by
+    --param, in their type, and :func:`offboard_loss_note`."""
+    lines = []
+    if changed:
+        shown = {name: table[name] for name in changed}  # one entry per name, the last value
+        lines.append(
+            "parameters set: " + ", ".join(f"{n} = {format_value(p)} ({type_name(p)})" for n, p in shown.items())
+        )
+    note = offboard_loss_note(table, safe_actions)
+    return lines + ([note] if note is not None else [])
