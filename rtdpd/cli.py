@@ -56,6 +56,18 @@ class _Parser(argparse.ArgumentParser):
             message = match.group(2)
         raise UsageError(message)
 
+    def _parse_optional(self, arg_string: str) -> Any:
+        # "-200,0" and "-1.5,-2" are values (a goal south or west), not options: argparse alone
+        # takes only "-200" or "-1.5" for a number, so `--goal -200,0` said "expected one argument".
+        if _NEGATIVE_VALUE.fullmatch(arg_string) and not self._has_negative_number_optionals:
+            return None
+        return super()._parse_optional(arg_string)
+
+
+#: A value beginning with '-' that is numbers, comma-separated: -200,0  -1.5,-2  -5e-1  -inf,0
+_NUM = r"(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|inf|infinity|nan)"
+_NEGATIVE_VALUE = re.compile(rf"-{_NUM}(?:\s*,\s*[-+]?{_NUM})*", re.IGNORECASE)
+
 
 def _number(
     flag: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False
@@ -558,7 +570,8 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "streams to the client's address (connect with udpin://HOST:PORT) and answers whoever replies. "
         "Stop with Ctrl-C.",
         epilog="examples:\n"
-        "  rtdpd sim-vehicle                                  # then: rtdpd serve with link.url udpin://127.0.0.1:14540\n"
+        "  rtdpd sim-vehicle --param COM_OBL_RC_ACT=4         # then: rtdpd serve (link.url udpin://0.0.0.0:14540)\n"
+        "  rtdpd sim-vehicle --list-params --airframe sih_quadx\n"
         "  rtdpd sim-vehicle --listen 127.0.0.1:14550 --warmup 2 --report-current --airframe sih_quadx",
     )
     p.add_argument(
@@ -608,8 +621,34 @@ def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         help="an EPM's Arduino on a pty linked at PATH, holding the payload (gripper.backend serial, gripper.port "
         "PATH); its RELEASE drops the payload's mass and drag from the vehicle (default: none)",
     )
+    p.add_argument(
+        "--param",
+        dest="params",
+        action="append",
+        type=_px4_param,
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a PX4 parameter at start, in its own type (INT32 or FLOAT), as PX4's `param set`; repeatable, "
+        "e.g. --param COM_OBL_RC_ACT=4, which rtdpd serve needs (default: PX4 v1.15's values)",
+    )
+    p.add_argument(
+        "--list-params",
+        action="store_true",
+        help="print every parameter (with --param's changes) as NAME TYPE VALUE, then exit (default: run the vehicle)",
+    )
     _add_config_options(p)
     p.set_defaults(run=_run_sim_vehicle)
+
+
+def _px4_param(text: str) -> tuple[str, int | float]:
+    from rtdpd.errors import InvalidArgument
+    from rtdpd.sim.vehicle.param_set import parse_assignment
+    from rtdpd.sim.vehicle.px4 import default_params
+
+    try:
+        return parse_assignment(text, default_params())
+    except InvalidArgument as exc:
+        raise argparse.ArgumentTypeError(f"--param {text if len(text) <= 60 else text[:57] + '...'}: {exc}") from None
 
 
 def _loopback(text: str) -> str:
@@ -630,6 +669,14 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     from rtdpd.sim.vehicle import SerialEndpoint, TestVehicle
 
     cfg = _load(args)
+    if args.list_params:  # the table of a vehicle that never goes on the air
+        from rtdpd.sim.vehicle.param_set import param_table_lines
+
+        offline = TestVehicle(cfg, None)
+        for name, value in args.params:
+            offline.set_param(name, value)
+        print("\n".join(param_table_lines(offline.params)))
+        return EXIT_OK
     host = args.listen.rpartition(":")[0]
     serial = SerialEndpoint(os.path.abspath(args.serial), args.baud) if args.serial else None
     vehicle = TestVehicle(
@@ -641,6 +688,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         report_current=True if args.report_current else None,
     )
+    for name, value in args.params:
+        vehicle.set_param(name, value)
     epm = None
     if args.epm:
         from rtdpd.sim.epm import SimulatedEpm
@@ -657,6 +706,10 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     gcs = f", ground station on udpin://{host}:{args.gcs_port}" if args.gcs_port else ""
     gcs += f", EPM on {epm.path}" if epm is not None else ""
     print(f"test vehicle streaming to {where}{gcs}; Ctrl-C stops", flush=True)
+    from rtdpd.sim.vehicle.param_set import start_lines
+
+    for line in start_lines(vehicle.params, [name for name, _ in args.params], cfg.link.safe_offboard_loss_actions):
+        print(line, flush=True)  # the parameters set, and what serve would refuse
     seen = 0
     try:
         while not stop.wait(0.2):
@@ -752,15 +805,16 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         epilog="examples:\n"
         "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --alt 10\n"
         "  rtdpd mission start --lambda 0.5 --goal-gps 47.3999,8.5456 --release-at-goal --socket /tmp/rtdpd.sock\n"
-        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land",
+        "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land\n"
+        "  rtdpd mission start --goal -200,0 --takeoff --land       # 200 m south, λ planner.default_lambda",
     )
     start.add_argument(
         "--lambda",
         dest="lam",
         type=_number("--lambda", 0.0, 1.0),
         metavar="L",
-        required=True,
-        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (required)",
+        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (default: the daemon's "
+        "planner.default_lambda)",
     )
     where = start.add_mutually_exclusive_group(required=True)
     where.add_argument(
@@ -811,7 +865,8 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "goal",
         help="move the goal mid-flight (metres north,east of the mission start)",
         description="Move B while a transport flies; the mission replans from where the vehicle is.",
-        epilog="examples:\n  rtdpd mission goal 300,20\n  rtdpd mission goal --gps 47.3999,8.5460 --json",
+        epilog="examples:\n  rtdpd mission goal 300,20\n  rtdpd mission goal -50,-20      # 50 m south, 20 m west\n"
+        "  rtdpd mission goal --gps 47.3999,8.5460 --json",
     )
     goal.add_argument(
         "goal",
@@ -969,7 +1024,9 @@ def _run_serve(args: argparse.Namespace) -> int:
 
 def _run_mission(args: argparse.Namespace) -> int:
     if args.mission_cmd == "start":
-        payload: dict[str, Any] = {"cmd": "mission.start", "lambda": args.lam}
+        payload: dict[str, Any] = {"cmd": "mission.start"}
+        if args.lam is not None:  # else the daemon's planner.default_lambda
+            payload["lambda"] = args.lam
         if args.goal_gps is not None:
             payload["goal_gps"] = list(args.goal_gps)
         else:

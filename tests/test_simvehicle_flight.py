@@ -1,0 +1,136 @@
+"""The documented path, as a user types it: ``rtdpd sim-vehicle --param COM_OBL_RC_ACT=4``, then
+``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/_notes/simvehicle.md).
+
+Real time: the two commands are processes of their own (the real MAVSDK between them), the mission
+is started through the CLI's entry point. Judged on the daemon's status and its flight log.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from vehicle_flows import free_udp_port
+
+from rtdpd.cli import main
+from rtdpd.errors import ControlError
+from rtdpd.io.flightlog import read_flight_log
+from rtdpd.service.control import request
+
+GUARD_S = 90.0  # bound on each wait; a healthy run needs ~45 s in all
+
+
+def _spawn(args: list[str], out: Path) -> subprocess.Popen[bytes]:
+    with open(out, "wb") as sink:  # the child keeps its own descriptor
+        return subprocess.Popen(
+            [sys.executable, "-m", "rtdpd", *args],
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            env={k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"},
+        )
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> int:
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.wait(20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait(10)
+
+
+def _status(sock: str) -> dict[str, Any] | None:
+    try:
+        reply = request(sock, {"cmd": "status"}, timeout_s=5.0)
+    except ControlError:  # serve is still starting Python
+        return None
+    return reply.get("status") if reply.get("ok") else None
+
+
+def _until(
+    sock: str, ok: Callable[[dict[str, Any]], bool], what: str, procs: list[subprocess.Popen[bytes]]
+) -> dict[str, Any]:
+    deadline = time.monotonic() + GUARD_S
+    last = None
+    while time.monotonic() < deadline:
+        ended = [" ".join(map(str, p.args[2:4])) for p in procs if p.poll() is not None]
+        assert not ended, f"{ended} ended while waiting for {what}; last status: {last}"
+        last = _status(sock)
+        if last is not None and ok(last):
+            return last
+        time.sleep(0.1)  # polling period, not a synchronisation
+    raise AssertionError(f"timed out waiting for {what}; last status: {last}")
+
+
+@pytest.fixture
+def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.Popen[bytes]]]]:
+    port = free_udp_port()
+    config = tmp_path / "sim.yaml"
+    config.write_text(
+        yaml.safe_dump(
+            {
+                "link": {"url": f"udpin://127.0.0.1:{port}"},
+                "service": {"socket_path": str(tmp_path / "rtdpd.sock"), "log_dir": str(tmp_path / "flights")},
+            }
+        )
+    )
+    vehicle = _spawn(
+        ["sim-vehicle", "--listen", f"127.0.0.1:{port}", "--warmup", "1", "--param", "COM_OBL_RC_ACT=4"],
+        tmp_path / "sim-vehicle.out",
+    )
+    serve = _spawn(["serve", "--config", str(config)], tmp_path / "serve.err")
+    try:
+        yield str(config), tmp_path, [vehicle, serve]
+    finally:
+        codes = {"serve": _stop(serve), "sim-vehicle": _stop(vehicle)}
+        for name in ("sim-vehicle.out", "serve.err"):  # pytest shows it only for a failure
+            print(f"--- {name}:\n" + (tmp_path / name).read_text(errors="replace")[-6000:])
+    assert codes == {"serve": 0, "sim-vehicle": 0}  # both end cleanly on SIGTERM
+
+
+def test_sim_vehicle_param_serve_and_a_mission_south(
+    sim_and_serve: tuple[str, Path, list[subprocess.Popen[bytes]]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, tmp, procs = sim_and_serve
+    sock = str(tmp / "rtdpd.sock")
+    # serve reads COM_OBL_RC_ACT = 4 (Land) as set by --param, and so goes idle instead of refusing
+    _until(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", procs)
+    said = (tmp / "sim-vehicle.out").read_text()
+    assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in said and "note: COM_OBL_RC_ACT" not in said
+
+    assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--config", config]) == 0
+    assert capsys.readouterr().out.startswith("mission started")
+    _until(sock, lambda s: s["state"] != "idle", "the mission to start", procs)
+    done = _until(
+        sock,
+        lambda s: s["state"] == "idle" and s.get("armed") is False and "last_flight" in s,
+        "the vehicle to land and disarm",
+        procs,
+    )
+    summary = done["last_flight"]
+    assert summary["arrived"] is True, summary
+    read = [e for e in _journal(tmp / "serve.err") if e.get("event") == "link.params_ok"]
+    assert read and read[0]["COM_OBL_RC_ACT"] == 4, read  # serve read an INT32 4, not 1082130432
+    logs = sorted((tmp / "flights").glob("*.csv"))
+    assert len(logs) == 1, logs
+    log = read_flight_log(logs[0])
+    rows = [r for r in zip(log["north_m"], log["east_m"], log["down_m"], strict=True) if None not in r]
+    north, east, down = rows[-1]
+    assert math.hypot(north + 200.0, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 200 m south of A
+    assert min(r[0] for r in rows) > -201.0, min(r[0] for r in rows)  # no overshoot past B to speak of
+
+
+def _journal(path: Path) -> list[dict[str, Any]]:
+    """serve's JSON lines (whole lines only: serve may be writing the last one)."""
+    text = path.read_text(errors="replace")
+    return [json.loads(line) for line in text[: text.rfind("\n") + 1].splitlines() if line.startswith("{")]
