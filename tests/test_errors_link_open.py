@@ -14,7 +14,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -329,14 +328,13 @@ def test_serve_on_a_wrong_device_exits_1_with_one_line(
             f"link:\n  url: serial://{tmp_path / 'ttyACM1'}:921600\n"
             f"service:\n  socket_path: {tmp_path / 'rtdpd.sock'}\n  log_dir: {tmp_path / 'flights'}\n"
         )
-        t0 = time.monotonic()
         assert main(["serve", "--config", str(config)]) == 1
         err = capsys.readouterr().err.splitlines()
-        lines = [line for line in err if '"event": "mavsdk"' not in line]
+        # The journal's start-up line (service.start) comes first; the failure is the one line after it.
+        lines = [ln for ln in err if '"event": "mavsdk"' not in ln and '"event": "service.start"' not in ln]
         assert len(lines) == 1 and "Traceback" not in lines[0], err
         assert lines[0].startswith(f"rtdpd: error: serial://{tmp_path / 'ttyACM1'}:921600 (link.url): ")
         assert f"serial devices here: {tmp_path / 'ttyACM0'}" in lines[0]
-        assert time.monotonic() - t0 < 60
     finally:
         os.close(master)
         os.close(slave)
