@@ -110,8 +110,8 @@ mission:                          # the transport logic (simulator and daemon al
   min_battery_percent: 20.0       # a mission is refused below this battery charge (PX4's failsafes act in flight)
 
 payload:                          # Section 3.4: a cube carried below the frame
-  attached: true
-  mass_kg: 0.0                    # Table 1 says 0.586 kg; Section 3.7 flies it "of negligible weight"
+  attached: auto                  # auto: carried when mass_kg > 0 (no payload, no drag); true/false to say so
+  mass_kg: 0.0                    # Table 1 says 0.586 kg; Section 3.7 flies it "of negligible weight" (attached: true)
   frontal_area_m2: 0.12
   drag_coefficient: 1.05          # a cube face-on
 
@@ -138,8 +138,8 @@ vehicle:                          # the PX4-like test vehicle (rtdpd sim-vehicle
   report_current: false           # PX4 SITL reports current as unknown (-1); true reports the model's
   home_lat_deg: 47.397742         # PX4 SITL's default home
   home_lon_deg: 8.545594
-  battery_cells: 4
-  battery_capacity_mah: 5000.0
+  # battery_cells: 4              # the simulated pack; unset: battery.cells (an airframe's battery), else 4
+  # battery_capacity_mah: 5000.0  # unset: from battery.capacity_wh at 3.7 V a cell, else 5000
 
 gripper:                          # the payload gripper (rtdpd.io.gripper)
   backend: none                   # serial (EPM on an Arduino), mavlink (MAV_CMD_DO_GRIPPER), virtual (tests) or none
@@ -201,7 +201,9 @@ power:                            # battery / power sensor (rtdpd.io.power)
 battery:                          # will the battery suffice? (README "Will the battery suffice?")
   enabled: true                   # false: no check at mission start nor in flight; needed when PX4 reports
                                   #   no remaining charge (-1), since a daemon that cannot tell refuses
-  capacity_wh: 74.0               # the pack's energy when full: mAh x cells x 3.7 V / 1000 (5000 mAh 4S: 74)
+  # capacity_wh: 74.0             # the pack's energy when full: mAh x cells x 3.7 V / 1000 (5000 mAh 4S: 74);
+                                  #   unset, the airframe's (--airframe: its battery section), else 74. Set, it wins
+  # cells: 4                      # cells in series; unset as capacity_wh
   reserve_pct: 20.0               # % of capacity_wh never planned into (the common 20 % field rule)
   check_margin: 1.1               # the prediction is multiplied by this before it is compared (model error)
   action: land                    # when the reserve would break in flight: hold, land or return (PX4 RTL)

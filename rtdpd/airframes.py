@@ -1,7 +1,9 @@
 """The airframes rtdpd ships, as airframe-file data (see ``load_config(airframe=...)``).
 
 An airframe file is a partial config: an ``airframe:`` section, and optionally ``controller:``,
-``payload:`` and the motor keys of ``sim:``, laid over the main configuration. The bundled ones
+``payload:``, ``battery:`` (its pack: capacity_wh, cells, reserve_pct; a main file's battery
+keys win over it, see :mod:`rtdpd.airframe_battery`) and the motor keys of ``sim:``, laid over
+the main configuration. The bundled ones
 live here so that an installed package has them; ``config/airframes/*.yaml`` spell the same
 values out with comments, and a test keeps each file equal to its entry. ``f550`` is the
 embedded default itself (built from the config dataclasses in :mod:`rtdpd.config`), so it
@@ -51,6 +53,11 @@ SIH_QUADX: dict[str, Any] = {
     },
     # SIH flies no payload: its recorded flights replay only on the bare airframe.
     "payload": {"attached": False},
+    # PX4's SITL pack is 4S (BAT1_N_CELLS 4 in init.d-posix/rcS; 16.2 V full = 4 x BAT1_V_CHARGED
+    # 4.05 V) with no capacity (BAT1_CAPACITY -1: v1.15's battery_simulator drains by time,
+    # SIM_BAT_DRAIN 60 s down to SIM_BAT_MIN_PCT 50 %). The capacity is therefore ours: a 4S
+    # 1500 mAh LiPo, 22.2 Wh (about 180 g), the usual pack of a 1 kg quad (SIH_MASS includes it).
+    "battery": {"capacity_wh": 22.2, "cells": 4, "reserve_pct": 20.0},
     "sim": {
         "max_rotor_speed_rad_s": 1000.0,
         "rotor_inertia_kgm2": 0.0,  # SIH has no rotor gyroscopic term

@@ -27,7 +27,7 @@ from yaml.events import AliasEvent, ScalarEvent
 from yaml.nodes import MappingNode, Node, ScalarNode
 from yaml.resolver import BaseResolver, Resolver
 
-from rtdpd import airframes, files
+from rtdpd import airframe_battery, airframes, files
 from rtdpd.errors import ConfigError, FileRefused
 from rtdpd.physics.wind import HELLMAN_EXPONENTS
 
@@ -284,20 +284,30 @@ class MissionConfig:
 
 @dataclass(frozen=True)
 class PayloadConfig:
-    """The carried cube (Section 3.4). Table 1 says 0.586 kg; Section 3.7 flies it as weightless."""
+    """The carried cube (Section 3.4). Table 1 says 0.586 kg; Section 3.7 flies it as weightless.
 
-    attached: bool = True
+    ``attached`` None ("auto") follows the mass: a payload of 0 kg is not carried, so a vehicle
+    flown without one is not modelled with the cube's drag; the paper's weightless cube of
+    Section 3.7 says ``attached: true``.
+    """
+
+    attached: bool | None = None
     mass_kg: float = _num(0.0, 0.0, 50.0, unit="kg")
     frontal_area_m2: float = _num(0.12, 0.0, 5.0, unit="m^2")
     drag_coefficient: float = _num(1.05, 0.0, 3.0)
 
     @property
+    def carried(self) -> bool:
+        """Whether the model carries the payload: ``attached``, or with "auto" a mass above 0."""
+        return self.mass_kg > 0.0 if self.attached is None else self.attached
+
+    @property
     def carried_mass_kg(self) -> float:
-        return self.mass_kg if self.attached else 0.0
+        return self.mass_kg if self.carried else 0.0
 
     @property
     def cd_area_m2(self) -> float:
-        return self.drag_coefficient * self.frontal_area_m2 if self.attached else 0.0
+        return self.drag_coefficient * self.frontal_area_m2 if self.carried else 0.0
 
 
 @dataclass(frozen=True)
@@ -432,6 +442,8 @@ class BatteryConfig:
     reserve_pct: float = _num(20.0, 0.0, 90.0, unit="%")
     check_margin: float = _num(1.1, 1.0, 3.0)
     action: str = _choice("land", ("hold", "land", "return"))
+    #: Cells in series (an airframe file's pack; the test vehicle's follows it, rtdpd.airframe_battery).
+    cells: int = _num(4, 1, 14)
 
 
 @dataclass(frozen=True)
@@ -637,10 +649,12 @@ def _coerce(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any]) -> A
             return None
         if str in options and isinstance(value, str):
             return _coerce_scalar(path, str, value, meta)
+        if bool in options and isinstance(value, bool):
+            return value
         number = next((o for o in options if o in (float, int)), None)
         if number is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
             return _coerce_scalar(path, number, value, meta)
-        allowed = []
+        allowed = ["true or false"] if bool in options else []
         if number is not None:
             allowed.append(_type_name(number))
         if meta.get("choices"):
@@ -954,11 +968,13 @@ def load_config(path: str | Path | None = None, airframe: str | Path | None = No
     naming the file, in bounded time and memory (see the limits above).
     """
     source = None if path is None else str(path)
-    cfg = Config() if path is None else config_from_dict(_read_config_file(path), source=source)
+    main = None if path is None else _read_config_file(path)
+    cfg = Config() if path is None else config_from_dict(main, source=source)
     if airframe is None:
         return cfg
-    overlay = airframe_overlay(airframe)
-    return config_from_dict(_merged(dataclasses.asdict(cfg), overlay), source=config_source(path, airframe))
+    base = dataclasses.asdict(cfg)
+    overlay = airframe_battery.with_battery(airframe_overlay(airframe), main, base["battery"])
+    return config_from_dict(_merged(base, overlay), source=config_source(path, airframe))
 
 
 def config_source(path: str | Path | None, airframe: str | Path | None) -> str | None:
@@ -971,7 +987,7 @@ def config_source(path: str | Path | None, airframe: str | Path | None) -> str |
 # --------------------------------------------------------------------------- airframe files
 
 #: Sections an airframe file may hold; of ``sim`` only the keys that describe the motors.
-AIRFRAME_SECTIONS = ("airframe", "controller", "payload", "sim")
+AIRFRAME_SECTIONS = ("airframe", "controller", "payload", "battery", "sim")
 AIRFRAME_SIM_KEYS = ("max_rotor_speed_rad_s", "rotor_inertia_kgm2")
 
 
@@ -993,6 +1009,7 @@ def bundled_airframes() -> dict[str, dict[str, Any]]:
     sim = SimConfig()
     f550 = {
         "airframe": _plain(dataclasses.asdict(AirframeConfig())),
+        "battery": {key: getattr(BatteryConfig(), key) for key in airframe_battery.AIRFRAME_BATTERY_KEYS},
         "sim": {key: getattr(sim, key) for key in AIRFRAME_SIM_KEYS},
     }
     return {"f550": f550, **{name: _plain(data) for name, data in airframes.BUNDLED.items()}}
@@ -1038,6 +1055,13 @@ def _check_airframe_file(data: Any) -> None:
         for key in sim:
             if key not in AIRFRAME_SIM_KEYS:
                 raise ConfigError(f"sim.{_show_key(key)}", f"not an airframe setting; {allowed}")
+    battery = data.get("battery")
+    if isinstance(battery, dict):
+        for key in battery:
+            if key not in airframe_battery.AIRFRAME_BATTERY_KEYS:
+                keys = ", ".join(airframe_battery.AIRFRAME_BATTERY_KEYS)
+                where = f"battery.{_show_key(key)}"
+                raise ConfigError(where, f"not an airframe setting; an airframe's battery holds {keys}")
     _build(Config, data, "")  # every key and value as a config file would be checked
 
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 
 from rtdpd.config import Config
+from rtdpd.paper import paper_config
 from rtdpd.planner import Environment, Planner, environment_from_config
 
 
 @pytest.fixture(scope="session")
 def cfg() -> Config:
-    return Config()
+    return paper_config()  # the paper's set-up (Section 3.7: the weightless cube with its drag)
 
 
 @pytest.fixture(scope="session")

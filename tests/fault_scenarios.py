@@ -30,6 +30,7 @@ import yaml
 from rtdpd.config import Config, config_from_dict
 from rtdpd.errors import ControlError
 from rtdpd.io.flightlog import read_flight_log
+from rtdpd.paper import paper_config
 from rtdpd.service import control
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
@@ -102,6 +103,7 @@ def bench_config(tmp: Path, port: int, overrides: dict[str, dict[str, Any]] | No
             "log_dir": str(tmp / "flights"),
             "takeoff_altitude_m": TAKEOFF_M,
         },
+        "payload": {"attached": True},  # the paper's weightless cube with its drag, as the rows were measured
     }
     for section, values in (overrides or {}).items():
         data.setdefault(section, {}).update(values)
@@ -935,7 +937,7 @@ def hang_after(calls: int, release: Any) -> Callable[..., Any]:
     """A plan function that hangs on call ``calls + 1`` until ``release`` is set."""
     from rtdpd.planner import Planner
 
-    planner = Planner.from_config(Config())
+    planner = Planner.from_config(paper_config())
     count = {"n": 0}
 
     def plan(v0: float, remaining: float, lam: float, env: Any) -> Any:

@@ -13,6 +13,7 @@ from rtdpd.errors import ConfigError, SimulationError
 from rtdpd.mission.envelope import EnvelopeFault, EnvelopeSettings, EnvelopeSupervisor
 from rtdpd.mission.transport import Phase
 from rtdpd.mission.types import Sample, Setpoint
+from rtdpd.paper import paper_config
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.sim import GoalChange, simulate_transport
 from rtdpd.sim.faults import SimFaults
@@ -281,7 +282,7 @@ def test_sim_thrust_cap_lands_within_seconds() -> None:
 
 def test_sim_head_wind_beyond_reach_lands() -> None:
     """The field's "20 m/s head wind: blown 490 m backwards in 60 s, no warning"."""
-    cfg = Config()
+    cfg = paper_config()
     world = replace_in(cfg, "environment", wind_speed_mps=20.0, wind_from_deg=0.0)
     off = replace_in(replace_in(cfg, "envelope", enabled=False), "sim", timeout_s=60.0)
     before = simulate_transport(off, 0.5, 150.0, world=world, strict=False)

@@ -9,6 +9,7 @@ import pytest
 from rtdpd.config import Config, load_config, replace_in
 from rtdpd.mission.arrival import arrival
 from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
+from rtdpd.paper import paper_config
 from rtdpd.sim import simulate_transport
 from rtdpd.sim.px4_control import constrain_xy, limit_tilt
 
@@ -95,7 +96,7 @@ def test_a_wrong_airframe_model_still_stops_at_b() -> None:
     # The default F550 model planning and leading PX4 SIH's quadrotor (2.5 x its drag per kilogram):
     # 0.81 m past B with a drag bias alone, 0.11 m with the scale learned.
     sih = load_config(None, airframe="sih_quadx")
-    r = simulate_transport(load_config(None), 0.7, 150.0, vehicle=sih)
+    r = simulate_transport(paper_config(load_config(None)), 0.7, 150.0, vehicle=sih)  # with the cube's drag
     t, n, vn = r.column("t_s"), r.column("north_m"), r.column("v_north_mps")
     a = arrival(t, [(x, 0.0) for x in n], [(v, 0.0) for v in vn], (0.0, 0.0), (150.0, 0.0))
     assert a.overshoot_m <= 0.4

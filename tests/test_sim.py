@@ -8,6 +8,7 @@ import pytest
 
 from rtdpd.cli import main
 from rtdpd.config import Config, replace_in
+from rtdpd.paper import paper_config
 from rtdpd.physics import air_density
 from rtdpd.planner import reduced_model
 from rtdpd.sim import Environment6Dof, GoalChange, Multirotor, MultirotorParams, simulate_transport
@@ -60,7 +61,7 @@ def test_simulate_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_constant_cruise_baseline() -> None:
-    cfg = Config()
+    cfg = paper_config()
     r = simulate_transport(cfg, 0.5, 60.0, cruise_mps=5.0)
     assert r.replans == 0 and r.final_error_m <= cfg.mission.arrival_tolerance_m
     assert 4.9 < r.max_speed_mps < 5.2

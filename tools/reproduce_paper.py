@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from rtdpd.config import Config, replace_in
+from rtdpd.paper import paper_config
 from rtdpd.physics import air_density, thrust_ratio
 from rtdpd.physics.atmosphere import G0
 from rtdpd.planner import Planner, environment_from_config, fly_receding_horizon
@@ -81,7 +82,7 @@ def reproduce_tables(cfg: Config, lines: list[str]) -> dict[tuple[float, float],
 
 
 def figure_6(path: Path) -> None:
-    cfg = Config()
+    cfg = paper_config()
     rho = float(air_density(cfg.environment.altitude_m))
     v = np.linspace(0.0, 12.0, 121)
     beta = np.radians(np.linspace(0.0, 40.0, 81))
@@ -301,7 +302,7 @@ def main() -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     wall = time.perf_counter()
-    cfg = replace_in(Config(), "sim", controller="paper")  # the paper's Table 1 cascade: its Simulink vehicle
+    cfg = replace_in(paper_config(), "sim", controller="paper")  # the paper's Table 1 cascade: its Simulink vehicle
     a = cfg.airframe
     lines = [
         "# rtdpd against Mohiuddin et al. (Energies 2019)",

@@ -1,8 +1,9 @@
 # Airframe file: the DJI F550 hex-rotor of the paper (Table 1), i.e. the embedded default.
 # `rtdpd ... --airframe f550` (the bundled copy) or `--airframe config/airframes/f550.yaml`
 # lays it over the main configuration: these keys win, everything else stays as configured.
-# An airframe file holds `airframe:`, optionally `controller:` and `payload:`, and of `sim:`
-# only the motor keys. A test keeps this file equal to the bundled one.
+# An airframe file holds `airframe:`, optionally `controller:`, `payload:` and `battery:` (a main
+# file's battery keys win over its), and of `sim:` only the motor keys. A test keeps this file
+# equal to the bundled one.
 
 airframe:
   name: DJI F550
@@ -27,6 +28,11 @@ airframe:
     frontal_area_m2: 0.075        # seen from ahead when level
     top_area_m2: 0.15             # seen from above; pitching forward turns it into the wind
     linear_n_per_mps: 0.0         # extra drag F = -k V (N per m/s of air speed), as PX4's SIH models it
+
+battery:                          # the pack (a main config's battery keys win over these)
+  capacity_wh: 74.0               # 5000 mAh 4S: 5000 x 4 x 3.7 V / 1000
+  cells: 4
+  reserve_pct: 20.0
 
 sim:
   max_rotor_speed_rad_s: 1200.0   # motor limit (2312 on 4S)

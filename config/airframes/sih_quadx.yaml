@@ -35,6 +35,12 @@ airframe:
 payload:                          # SIH flies no payload: its recorded flights replay only on the bare airframe
   attached: false
 
+battery:                          # PX4 SITL's pack is 4S (BAT1_N_CELLS 4 in init.d-posix/rcS; 16.2 V full =
+  capacity_wh: 22.2               # 4 x BAT1_V_CHARGED 4.05 V) with no capacity (BAT1_CAPACITY -1; v1.15 drains
+  cells: 4                        # by time: SIM_BAT_DRAIN 60 s to SIM_BAT_MIN_PCT 50 %). The capacity is ours:
+  reserve_pct: 20.0               # a 4S 1500 mAh LiPo (22.2 Wh, ~180 g), usual on a 1 kg quad. A main config's
+                                  # battery keys win over these; the test vehicle's pack follows them
+
 sim:
   max_rotor_speed_rad_s: 1000.0   # ω_max, with thrust_coefficient: SIH_T_MAX
   rotor_inertia_kgm2: 0.0         # SIH has no rotor gyroscopic term

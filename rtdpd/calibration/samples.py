@@ -128,7 +128,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     """The usable samples of one flight log; :class:`CalibrationError` naming the file when it
     has none the model covers, no current, or too few samples.
 
-    ``payload_at_start`` (default: ``cfg.payload.attached``) is whether the flight began with
+    ``payload_at_start`` (default: ``cfg.payload.carried``) is whether the flight began with
     the payload; a ``releasing payload`` phase (the summary beside the log saying it released,
     or, without one, the mission carrying on to its hand-back) drops it from then on.
     """
@@ -152,7 +152,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     power = np.where(np.isfinite(power), power, voltage * current)
 
     # The payload: carried from the start (or not), dropped when the release phase begins.
-    carried = np.full(rows, cfg.payload.attached if payload_at_start is None else payload_at_start)
+    carried = np.full(rows, cfg.payload.carried if payload_at_start is None else payload_at_start)
     in_release = phase == RELEASE_PHASE
     transient = np.zeros(rows, dtype=bool)
     if in_release.any():

@@ -860,7 +860,7 @@ class Daemon:
                 # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
                 # seconds to say so. The mode watch judges from then on (see _watch_mode).
                 run.offboard_acked_s = run.transport_s = time.monotonic()
-                self._begin_leg(run, "outbound", mission, payload=cfg.payload.attached)
+                self._begin_leg(run, "outbound", mission, payload=cfg.payload.carried)
                 self.sm.to(State.TRANSPORT, "offboard started")
                 await worker
             finally:
@@ -1037,7 +1037,7 @@ class Daemon:
         released (the payload's model otherwise), its tables built in a thread of their own while
         the vehicle holds B (the hold keeps stepping on the mission's executor)."""
         out: TransportMission = run.mission
-        keep = self.cfg.payload.attached and run.released is not True
+        keep = self.cfg.payload.carried and run.released is not True
         leg_cfg, planner = self.cfg, self._planner
         if not keep:
             leg_cfg = replace_in(self.cfg, "payload", attached=False)
@@ -1083,7 +1083,7 @@ class Daemon:
         self.setpoint = first.setpoint
         if run.model_energy is not None:
             run.model_energy.use(back.planner.model, back.env.air_density_kgm3, back.env.headwind_mps)
-        payload = self.cfg.payload.attached and run.released is not True
+        payload = self.cfg.payload.carried and run.released is not True
         run.arrived = False
         self._begin_leg(run, "return", back, payload=payload)
         what = "with the payload" if payload else "without the payload"

@@ -43,7 +43,7 @@ def released(daemon: Any, run: Any, *, in_flight: bool) -> None:
     daemon.log("payload.released", level="warning" if in_flight else "info", where=where,
                remaining_m=round(rem, 1) if math.isfinite(rem) else None)  # fmt: skip
     daemon._log_row(f"payload released {where}")
-    if in_flight and state is not State.HANDBACK and daemon.cfg.payload.attached:
+    if in_flight and state is not State.HANDBACK and daemon.cfg.payload.carried:
         daemon._tasks.append(asyncio.create_task(_replan_without(daemon, run), name="payload-free-replan"))
 
 

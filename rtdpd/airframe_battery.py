@@ -1,0 +1,57 @@
+"""An airframe file's ``battery:`` section: the pack the airframe flies, for the battery checks.
+
+An airframe file's keys otherwise win over the main configuration's; its battery is the
+exception: a pack given in the main file (``battery.capacity_wh`` etc.) is the one plugged in
+today and wins key by key. The test vehicle's simulated pack (``vehicle.battery_cells``,
+``vehicle.battery_capacity_mah``) follows the airframe's battery unless the main file sets it,
+so ``rtdpd sim-vehicle --airframe X`` and ``rtdpd serve --airframe X`` agree on the pack.
+
+Pure data: mappings in, mappings out (the checks are :mod:`rtdpd.config`'s).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: The keys of ``battery`` an airframe file may set: what the pack is, not how the daemon acts on it.
+AIRFRAME_BATTERY_KEYS = ("capacity_wh", "cells", "reserve_pct")
+#: Nominal voltage of a lithium-polymer cell (V): capacity_wh = mAh x cells x this / 1000.
+NOMINAL_CELL_V = 3.7
+
+
+def _section(data: Any, name: str) -> dict[str, Any]:
+    section = data.get(name) if isinstance(data, dict) else None
+    return section if isinstance(section, dict) else {}
+
+
+def pack_mah(capacity_wh: float, cells: int) -> float:
+    """The charge (mAh) of a pack of ``cells`` nominal cells holding ``capacity_wh``."""
+    return round(capacity_wh * 1000.0 / (cells * NOMINAL_CELL_V), 1)
+
+
+def with_battery(overlay: dict[str, Any], main: Any, merged_battery: dict[str, Any]) -> dict[str, Any]:
+    """``overlay`` (a checked airframe file) ready to lay over the main configuration ``main``
+    (its parsed file, None for the embedded default): the airframe's battery keys only where
+    ``main`` sets none, and the test vehicle's pack from the resulting battery.
+
+    ``merged_battery`` is the main configuration's whole ``battery`` section (defaults filled
+    in), so the pack is worked out from the capacity and cells that will be in force.
+    """
+    battery = _section(overlay, "battery")
+    if not battery:
+        return overlay
+    given = _section(main, "battery")
+    out = dict(overlay)
+    out["battery"] = {k: v for k, v in battery.items() if k not in given}
+    pack = {**merged_battery, **out["battery"]}
+    vehicle = _section(main, "vehicle")
+    derived: dict[str, Any] = {}
+    if "battery_cells" not in vehicle:
+        derived["battery_cells"] = pack["cells"]
+    if "battery_capacity_mah" not in vehicle:
+        cells = vehicle.get("battery_cells", pack["cells"])
+        if isinstance(cells, int) and not isinstance(cells, bool) and cells > 0:
+            derived["battery_capacity_mah"] = pack_mah(float(pack["capacity_wh"]), cells)
+    if derived:
+        out["vehicle"] = derived
+    return out
