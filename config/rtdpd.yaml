@@ -197,6 +197,7 @@ power:                            # battery / power sensor (rtdpd.io.power)
   px4_current_tolerance_a: 5.0    # a serial sensor's current against PX4's (where PX4 reports one):
   px4_current_tolerance_pct: 30.0 #   apart by more than both of these ...
   disagree_after_s: 2.0           #   ... for this long: implausible
+  energy_mismatch_pct: 25.0       # a leg's measured energy this far off the predicted (% of it): a warning naming both
 
 battery:                          # will the battery suffice? (README "Will the battery suffice?")
   enabled: true                   # false: no check at mission start nor in flight; needed when PX4 reports

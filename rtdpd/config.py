@@ -426,6 +426,8 @@ class PowerConfig:
     px4_current_tolerance_a: float = _num(5.0, 0.0, 10_000.0, unit="A")  # against PX4's own current
     px4_current_tolerance_pct: float = _num(30.0, 0.0, 1000.0, unit="%")  # ... or this share of it
     disagree_after_s: float = _num(2.0, 0.0, 60.0, unit="s")  # a disagreement with PX4 must last this long
+    # A leg's measured energy this far off the predicted (% of it) is a warning (rtdpd.mission.energy_mismatch).
+    energy_mismatch_pct: float = _num(25.0, 1.0, 1000.0, unit="%")
 
 
 @dataclass(frozen=True)

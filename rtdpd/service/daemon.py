@@ -55,6 +55,7 @@ from rtdpd.mission import (
     WindLearned,
 )
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, energy_used, judge, predict_mission
+from rtdpd.mission.energy_mismatch import mismatch as energy_mismatch
 from rtdpd.mission.wind import WindRejected
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
@@ -1114,6 +1115,11 @@ class Daemon:
         self.log("leg.end", **{k: v for k, v in fig.items() if v is not None})
         self._log_row(f"leg.end: {leg.name}, λ {fig['lambda']:g}, {fig['time_s']:.1f} s, measured "
                       f"{_kj(fig['energy_measured_j'])}, predicted {_kj(fig['energy_predicted_j'])}")  # fmt: skip
+        off = energy_mismatch(fig, self.cfg.power.energy_mismatch_pct)
+        if off is not None:  # trustworthy figures only; the leg.end above stays info
+            figures = {k: fig[k] for k in ("energy_measured_j", "energy_predicted_j", "payload", "mass_kg")}
+            self.log("energy.mismatch", level="warning", leg=leg.name, message=off, **figures)
+            self._log_row(f"energy.mismatch: {off}")
 
     async def _mission_worker(self, run: MissionRun) -> None:
         mission: TransportMission = run.mission

@@ -77,6 +77,9 @@ def mission_text(event: str, fields: dict[str, Any]) -> str | None:
         return _short(f"mission failed: {fields.get('error', '')}")
     if event == "watchdog.fired":
         return _short(f"watchdog hold: {fields.get('reason', '')}")
+    if event == "energy.mismatch":  # a leg's measured energy far off the model's
+        kj = [_num(round(float(fields[k]) / 1000.0, 1)) for k in ("energy_measured_j", "energy_predicted_j")]
+        return _short(f"{fields.get('leg', '')} energy {kj[0]} kJ, model {kj[1]} kJ")
     if event == "link.regained" and fields.get("down_s") is not None:  # not the first connection
         return _short(f"link regained after {_num(fields.get('down_s'))} s")
     return None
