@@ -642,7 +642,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     if args.epm:
         from rtdpd.sim.epm import SimulatedEpm
 
-        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload)
+        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload,
+                           on_grab=vehicle.attach_payload)  # fmt: skip
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

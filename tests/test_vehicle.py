@@ -24,8 +24,8 @@ from vehicle_flows import (
     wait_healthy,
 )
 
-from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument
+from rtdpd.paper import paper_config
 from rtdpd.sim.vehicle import BatteryWarning, Mode, ModeChange, TestVehicle, VehicleLinkError, parse_udp_address
 from rtdpd.sim.vehicle.px4 import ACCEPTED
 
@@ -35,7 +35,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[TestVehicle]:
     """A test vehicle on a free loopback port; ``@pytest.mark.speed(k)`` runs its physics k× faster."""
     marker = request.node.get_closest_marker("speed")
     port = free_udp_port()
-    veh = TestVehicle(Config(), f"127.0.0.1:{port}", warmup_s=0.5, speed_factor=marker.args[0] if marker else 1.0)
+    veh = TestVehicle(paper_config(), f"127.0.0.1:{port}", warmup_s=0.5, speed_factor=marker.args[0] if marker else 1.0)
     veh.start()
     veh.url = f"udpin://127.0.0.1:{port}"  # type: ignore[attr-defined]
     yield veh

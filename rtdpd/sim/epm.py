@@ -5,7 +5,8 @@ reply prefixes of a :class:`GripperConfig`): ``STATUS`` → ``OK GRABBED`` / ``O
 ``GRAB`` → ``OK GRABBED``, ``RELEASE`` → ``OK RELEASED``, anything else ``ERR unknown command``.
 The port appears at a stable symlink (as udev's /dev/ttyACM0), so the daemon opens it by name.
 ``on_release`` hears a release, so the test vehicle can drop the payload's mass and drag when the
-magnet lets go; ``refuse(reason)`` makes the next commands answer ``ERR reason`` (a stuck magnet).
+magnet lets go, and ``on_grab`` a grab (on the ground it carries the payload again);
+``refuse(reason)`` makes the next commands answer ``ERR reason`` (a stuck magnet).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ class SimulatedEpm:
         *,
         held: bool = True,
         on_release: Callable[[], None] | None = None,
+        on_grab: Callable[[], object] | None = None,
     ) -> None:
         self.path = Path(path)
         self.cfg = cfg if cfg is not None else GripperConfig()
@@ -39,6 +41,7 @@ class SimulatedEpm:
             raise InvalidArgument(f"{self.path} exists and is not a symlink: choose a free name for the EPM's port")
         self.held = held
         self.on_release = on_release
+        self.on_grab = on_grab  # e.g. the test vehicle's attach_payload: a grab on the ground carries it again
         self.lines: list[str] = []  # every command line received, in order
         self._refusals: collections.deque[str] = collections.deque()
         self._master, self._slave = os.openpty()
@@ -63,6 +66,8 @@ class SimulatedEpm:
             return f"{cfg.error_prefix} {self._refusals.popleft()}\n"
         if word == cfg.grab_command.strip():
             self.held = True
+            if self.on_grab is not None:
+                self.on_grab()
         elif word == cfg.release_command.strip():
             was, self.held = self.held, False
             if was and self.on_release is not None:

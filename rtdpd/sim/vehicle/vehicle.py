@@ -458,6 +458,18 @@ class TestVehicle:
             self._hex.set_params(hp)
             self._ctrl.mass_kg = hp.mass_kg
 
+    def attach_payload(self) -> bool:
+        """A grab on the ground: the configuration's payload (its mass and drag) is back in the
+        dynamics, as when the operator hangs it on and the EPM grips. In the air a grab grips
+        nothing. Returns whether the vehicle now carries it (False too without a payload configured)."""
+        with self._lock:
+            if self.landed:
+                full = MultirotorParams.from_config(self.cfg)
+                hp = dataclasses.replace(self._hex.p, mass_kg=full.mass_kg, payload_cd_area=full.payload_cd_area)
+                self._hex.set_params(hp)
+                self._ctrl.mass_kg = hp.mass_kg
+            return self.payload_attached
+
     def mode_change_from_gcs(self, mode: Mode) -> int:
         """A ground station's (or pilot's) MAV_CMD_DO_SET_MODE to ``mode``, taken through the same handler as
         one on the wire: a user's mode change, so set-points that keep arriving do not bring OFFBOARD back.
@@ -927,6 +939,8 @@ class TestVehicle:
         self.gripper_grabbed = grab
         if not grab:
             self.drop_payload()  # as the pty EPM's release does: the payload is gone from the dynamics
+        else:
+            self.attach_payload()  # on the ground: the operator hung it on (in the air: grips nothing)
         self._gripper_done_sim = self.sim_s + float(self.params["PD_GRIPPER_TO"].value)
         return px4.ACCEPTED
 
