@@ -63,6 +63,7 @@ from rtdpd.service import admission, payload_gone
 from rtdpd.service.envelope_watch import END_HOLD, END_LAND, EnvelopeWatch, end_kind, land_if_offboard
 from rtdpd.service.ground import tee
 from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
+from rtdpd.service.payload_state import PayloadOnBoard, apply_payload_state, payload_heard
 from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.px4_limits import LimitsReading, read_px4_limits
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
@@ -128,6 +129,7 @@ class Daemon:
         self.last_log_path: Any = None
         self.gripper: Any = None
         self.gripper_error: str | None = None
+        self.payload = PayloadOnBoard(cfg.payload)  # on board between missions too
         self._power: Any = None
         self._power_watch: PowerWatch | None = None  # every power reading judged before it counts
         self._plan_fn = plan_fn
@@ -363,6 +365,7 @@ class Daemon:
     async def check_battery(self, req: MissionRequest) -> None:
         """Refuse (MissionRefused, both numbers) a mission the battery cannot fly above its
         reserve; the prediction is planned off the loop, bounded. Call before start_mission."""
+        await apply_payload_state(self)  # a payload released and not grabbed since: planned without it
         bc, self._budget = self.cfg.battery, None
         snap = self.link.snapshot()
         if not bc.enabled or self.sm.state not in READY or snap.telemetry_age_s > 0.5 * self.cfg.mission.stale_after_s:
@@ -563,6 +566,8 @@ class Daemon:
             "gripper.command", action=action, backend=backend, state=result.state.value, reply=result.reply,
             settle_s=result.settle_s, in_air=self.link.snapshot().in_air,
         )  # fmt: skip
+        in_mission = self.run is not None and self.sm.active
+        payload_heard(self, action, result.confirmed, self.link.snapshot().in_air, in_mission=in_mission)
         if action == "release" and self.run is not None and self.sm.active:
             if result.confirmed:
                 payload_gone.released(self, self.run, in_flight=in_flight)
@@ -1008,6 +1013,7 @@ class Daemon:
             self._request_end("abort", f"arrived, not released: {why}")
             return False
         run.released, run.released_where = True, "at B"
+        self.payload.released("at B")
         if leg is not None:
             leg.released = True
         self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
