@@ -159,7 +159,8 @@ def _add_planner_options(p: argparse.ArgumentParser, *, vmax: bool = False, payl
             "--payload-mass",
             type=_number("--payload-mass", 0.0, 50.0),
             metavar="KG",
-            help=f"payload mass in kg; Table 1: 0.586 (default: payload.mass_kg, {d.payload.mass_kg:g} embedded)",
+            help=f"payload mass in kg, carried with its drag when > 0 (payload.attached auto); Table 1: 0.586 "
+            f"(default: payload.mass_kg, {d.payload.mass_kg:g} embedded)",
         )
 
 
@@ -1155,7 +1156,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
             action="append",
             default=[],
             metavar="FLIGHT.csv",
-            help="a flight of those given that carried no payload; repeatable (default: payload.attached for all)",
+            help="a flight of those given that carried no payload; repeatable (default: as payload.attached says)",
         )
     )
     _add_json_option(p, "one JSON object: parameters before/after/σ, rms_w, samples used and skipped per file")
