@@ -18,12 +18,13 @@ from rtdpd.config import Config, load_config, replace_in
 from rtdpd.mission import MissionSettings, Sample, TransportMission
 from rtdpd.mission.limits import PARAMS, Px4Limits, binding_texts, bound_config
 from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
+from rtdpd.paper import paper_config
 from rtdpd.planner import Planner, environment_from_config
 from rtdpd.service.px4_limits import limits_line, read_px4_limits
 from rtdpd.service.status_text import format_status
 from rtdpd.sim import simulate_transport
 
-CFG = load_config(None)
+CFG = paper_config(load_config(None))  # the rows were measured with the paper's cube (its drag)
 
 
 def _logged_every_tick(cfg: Config) -> Config:

@@ -65,10 +65,10 @@ def _step_answer(veh: object, speed: float, seconds: float) -> list[float]:
 
 
 def test_offboard_velocity_is_flown_by_pxs_loop_late_and_short() -> None:
-    from rtdpd.config import Config
+    from rtdpd.paper import paper_config
     from rtdpd.sim.vehicle import TestVehicle
 
-    veh = TestVehicle(Config(), None, warmup_s=0.0)  # offline: no link, simulated time only
+    veh = TestVehicle(paper_config(), None, warmup_s=0.0)  # offline, simulated time; the cube's drag to take up
     v = _step_answer(veh, 8.0, 10.0)
     assert v[4] < 0.63 * 8.0  # PX4's loop lags: not at 63 % after 0.5 s
     assert 7.0 < v[-1] < 8.0  # and no drag feed-forward: still short after 10 s
