@@ -16,6 +16,7 @@ from fault_scenarios import Bench, until
 from rtdpd.cli import main
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.daemon import State
+from rtdpd.service.payload_state import apply_payload_state
 from rtdpd.sim.epm import SimulatedEpm
 from rtdpd.sim.vehicle import Mode
 
@@ -35,7 +36,8 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
     gripper = {"backend": "serial", "port": str(port), "reply_timeout_s": 0.5, "reopen_interval_s": 0.0}
     b = Bench(tmp_path, overrides={"gripper": gripper, "payload": {"mass_kg": PAYLOAD_KG}})
     airframe_kg = b.cfg.airframe.mass_kg
-    with SimulatedEpm(port, b.cfg.gripper, held=True, on_release=b.vehicle.drop_payload) as epm:
+    hooks = {"on_release": b.vehicle.drop_payload, "on_grab": b.vehicle.attach_payload}
+    with SimulatedEpm(port, b.cfg.gripper, held=True, **hooks) as epm:
         async with b:
             args = ("--lambda", "0.7", "--goal", "40,0", "--takeoff", "--release-at-goal", "--return")
             assert await cli(b, "mission", "start", *args, "--lambda-return", "0.5", "--land") == 0
@@ -62,6 +64,14 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
             assert landed_from_a < 0.5
             assert epm.lines == ["STATUS", "RELEASE"]  # the check at start, the release at B
             assert b.vehicle.mode is Mode.LAND or not b.vehicle.armed
+            # Released at B: the next mission is planned bare, until a grab on the ground re-attaches it.
+            await apply_payload_state(b.daemon)
+            assert not b.daemon.payload.on and b.daemon._planner.model.mass_kg == pytest.approx(airframe_kg)
+            await until(lambda: b.daemon.link.snapshot().in_air is False, 10.0, "PX4 to report on the ground")
+            assert await cli(b, "gripper", "grab") == 0
+            assert epm.held and b.vehicle.payload_attached  # the operator hung the next one on
+            await apply_payload_state(b.daemon)
+            assert b.daemon._planner.model.mass_kg == pytest.approx(airframe_kg + PAYLOAD_KG)
     summary = b.daemon.last_summary
     assert summary is not None and summary["outcome"] == "arrived" and summary["released"] is True
     assert summary["goal_ne_m"] == [40.0, 0.0] and summary["settings"]["return"] is True
