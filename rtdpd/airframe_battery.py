@@ -24,9 +24,15 @@ def _section(data: Any, name: str) -> dict[str, Any]:
     return section if isinstance(section, dict) else {}
 
 
+#: The test vehicle's pack range (vehicle.battery_capacity_mah): a derived pack is kept within it.
+_VEHICLE_MAH = (100.0, 100_000.0)
+
+
 def pack_mah(capacity_wh: float, cells: int) -> float:
-    """The charge (mAh) of a pack of ``cells`` nominal cells holding ``capacity_wh``."""
-    return round(capacity_wh * 1000.0 / (cells * NOMINAL_CELL_V), 1)
+    """The charge (mAh) of a pack of ``cells`` nominal cells holding ``capacity_wh``, within the
+    test vehicle's range (a 1 Wh 14S pack is no error of the user's: they never set the mAh)."""
+    mah = round(capacity_wh * 1000.0 / (cells * NOMINAL_CELL_V), 1)
+    return min(max(mah, _VEHICLE_MAH[0]), _VEHICLE_MAH[1])
 
 
 def with_battery(overlay: dict[str, Any], main: Any, merged_battery: dict[str, Any]) -> dict[str, Any]:

@@ -78,3 +78,10 @@ def test_an_airframe_battery_is_checked_key_by_key(tmp_path: Path, battery: dict
         load_config(airframe=_write(tmp_path, frame, "bad.yaml"))
     assert err.value.path == where and problem in err.value.problem
     assert "bad.yaml" in str(err.value)
+
+
+def test_a_derived_vehicle_pack_stays_within_its_range(tmp_path: Path) -> None:
+    frame = bundled_airframes()["sih_quadx"]
+    frame["battery"] = {"capacity_wh": 1.0, "cells": 14}  # 19 mAh: below the test vehicle's 100
+    cfg = load_config(airframe=_write(tmp_path, frame, "tiny.yaml"))
+    assert cfg.battery.capacity_wh == 1.0 and cfg.vehicle.battery_capacity_mah == 100.0

@@ -86,6 +86,7 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
         assert leg["time_s"] > 0 and leg["arrived_after_s"] is not None
         assert leg["energy_measured_j"] > 0 and leg["energy_predicted_j"] > 0
         assert leg["energy_measured_j"] == pytest.approx(leg["energy_predicted_j"], rel=0.15)
+    assert not b.log.named("energy.mismatch")  # a model that fits is left alone
     # The legs split the whole mission's figures.
     assert out["energy_measured_j"] + ret["energy_measured_j"] == pytest.approx(summary["energy_measured_j"], abs=1.0)
     assert out["energy_predicted_j"] + ret["energy_predicted_j"] == pytest.approx(
