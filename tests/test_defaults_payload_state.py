@@ -64,3 +64,11 @@ def test_the_daemon_starts_with_the_configured_payload() -> None:
     assert Daemon(CARRIED).payload.on and not Daemon(Config()).payload.on
     paper = config_from_dict({"payload": {"attached": True}})  # the weightless cube: drag only
     assert Daemon(paper).payload.configured and Daemon(paper).payload.setting is True
+
+
+def test_status_says_whether_the_payload_is_on_board() -> None:
+    daemon = Daemon(CARRIED)  # never started: no vehicle
+    assert daemon.status()["payload"] == {"on_board": True, "why": "as configured"}
+    daemon.payload.released("at B")
+    assert daemon.status()["payload"] == {"on_board": False, "why": "released at B, no grab since"}
+    assert "payload" not in Daemon(Config()).status()  # nothing to carry, nothing to say

@@ -637,6 +637,8 @@ class Daemon:
             out["last_flight"] = self.last_summary
         if self.px4_limits is not None:
             out["px4_limits"] = self.px4_limits.to_json()
+        if self.payload.configured:  # released and not grabbed since: the next mission flies without it
+            out["payload"] = {"on_board": self.payload.on, "why": self.payload.why}
         return out
 
     # ------------------------------------------------------------------ ending a mission
