@@ -92,3 +92,11 @@ def test_the_ground_station_hears_it_too() -> None:
     text = mission_text("energy.mismatch", {"leg": "outbound", "energy_measured_j": 15_800.0,
                                             "energy_predicted_j": 29_400.0})  # fmt: skip
     assert text == "rtdpd: outbound energy 15.8 kJ, model 29.4 kJ" and len(text) <= MAX_TEXT
+
+
+def test_the_daemon_does_not_judge_a_sensor_flagged_implausible() -> None:
+    events: list[tuple[str, dict[str, Any]]] = []
+    daemon = Daemon(Config(), log=lambda event, **kw: events.append((event, kw)))
+    daemon._power_watch = SimpleNamespace(problem="power 5000 W above full thrust")  # type: ignore[assignment]
+    _ended_leg(daemon, 15_800.0, 60.0)
+    assert [e for e, _ in events if e == "leg.end"] and not [e for e, _ in events if e == "energy.mismatch"]

@@ -1123,7 +1123,8 @@ class Daemon:
         self.log("leg.end", **{k: v for k, v in fig.items() if v is not None})
         self._log_row(f"leg.end: {leg.name}, λ {fig['lambda']:g}, {fig['time_s']:.1f} s, measured "
                       f"{_kj(fig['energy_measured_j'])}, predicted {_kj(fig['energy_predicted_j'])}")  # fmt: skip
-        off = energy_mismatch(fig, self.cfg.power.energy_mismatch_pct)
+        sensor_ok = self._power_watch is None or self._power_watch.problem is None  # not flagged implausible now
+        off = energy_mismatch(fig, self.cfg.power.energy_mismatch_pct) if sensor_ok else None
         if off is not None:  # trustworthy figures only; the leg.end above stays info
             figures = {k: fig[k] for k in ("energy_measured_j", "energy_predicted_j", "payload", "mass_kg")}
             self.log("energy.mismatch", level="warning", leg=leg.name, message=off, **figures)
