@@ -172,7 +172,8 @@ def _add_planner_options(p: argparse.ArgumentParser, *, vmax: bool = False, payl
             "--payload-mass",
             type=_number("--payload-mass", 0.0, 50.0),
             metavar="KG",
-            help=f"payload mass in kg; Table 1: 0.586 (default: payload.mass_kg, {d.payload.mass_kg:g} embedded)",
+            help=f"payload mass in kg, carried with its drag when > 0 (payload.attached auto); Table 1: 0.586 "
+            f"(default: payload.mass_kg, {d.payload.mass_kg:g} embedded)",
         )
 
 
@@ -694,7 +695,8 @@ def _run_sim_vehicle(args: argparse.Namespace) -> int:
     if args.epm:
         from rtdpd.sim.epm import SimulatedEpm
 
-        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload)
+        epm = SimulatedEpm(os.path.abspath(args.epm), cfg.gripper, held=True, on_release=vehicle.drop_payload,
+                           on_grab=vehicle.attach_payload)  # fmt: skip
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -1224,7 +1226,7 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[typ
             action="append",
             default=[],
             metavar="FLIGHT.csv",
-            help="a flight of those given that carried no payload; repeatable (default: payload.attached for all)",
+            help="a flight of those given that carried no payload; repeatable (default: as payload.attached says)",
         )
     )
     _add_json_option(p, "one JSON object: parameters before/after/σ, rms_w, samples used and skipped per file")

@@ -56,6 +56,7 @@ from rtdpd.mission import (
     WindLearned,
 )
 from rtdpd.mission.energy_budget import BatteryBudget, ReserveWatch, VerticalSpeeds, energy_used, judge, predict_mission
+from rtdpd.mission.energy_mismatch import mismatch as energy_mismatch
 from rtdpd.mission.wind import WindRejected
 from rtdpd.physics.geo import GeoReference
 from rtdpd.planner import Planner, course_environment, environment_from_config
@@ -63,6 +64,7 @@ from rtdpd.service import admission, payload_gone
 from rtdpd.service.envelope_watch import END_HOLD, END_LAND, EnvelopeWatch, end_kind, land_if_offboard
 from rtdpd.service.ground import tee
 from rtdpd.service.ground_mode import GroundModeReset, offboard_on_ground
+from rtdpd.service.payload_state import PayloadOnBoard, apply_payload_state, payload_heard
 from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.px4_limits import LimitsReading, read_px4_limits
 from rtdpd.service.state import READY, STREAMING, State, StateMachine, Transition
@@ -130,6 +132,7 @@ class Daemon:
         self.last_log_path: Any = None
         self.gripper: Any = None
         self.gripper_error: str | None = None
+        self.payload = PayloadOnBoard(cfg.payload)  # on board between missions too
         self._power: Any = None
         self._power_watch: PowerWatch | None = None  # every power reading judged before it counts
         self._plan_fn = plan_fn
@@ -376,6 +379,7 @@ class Daemon:
     async def check_battery(self, req: MissionRequest) -> None:
         """Refuse (MissionRefused, both numbers) a mission the battery cannot fly above its
         reserve; the prediction is planned off the loop, bounded. Call before start_mission."""
+        await apply_payload_state(self)  # a payload released and not grabbed since: planned without it
         bc, self._budget = self.cfg.battery, None
         snap = self.link.snapshot()
         if not bc.enabled or self.sm.state not in READY or snap.telemetry_age_s > 0.5 * self.cfg.mission.stale_after_s:
@@ -575,6 +579,8 @@ class Daemon:
             "gripper.command", action=action, backend=backend, state=result.state.value, reply=result.reply,
             settle_s=result.settle_s, in_air=self.link.snapshot().in_air,
         )  # fmt: skip
+        in_mission = self.run is not None and self.sm.active
+        payload_heard(self, action, result.confirmed, self.link.snapshot().in_air, in_mission=in_mission)
         if action == "release" and self.run is not None and self.sm.active:
             if result.confirmed:
                 payload_gone.released(self, self.run, in_flight=in_flight)
@@ -649,6 +655,8 @@ class Daemon:
         out["log_path"] = str(self.last_log_path) if self.last_log_path is not None else None
         out["frames"] = FRAMES
         out["vehicle"] = self.vehicle_info.to_json() if self.vehicle_info is not None else None
+        if self.payload.configured:  # released and not grabbed since: the next mission flies without it
+            out["payload"] = {"on_board": self.payload.on, "why": self.payload.why}
         return out
 
     # ------------------------------------------------------------------ ending a mission
@@ -878,7 +886,7 @@ class Daemon:
                 # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
                 # seconds to say so. The mode watch judges from then on (see _watch_mode).
                 run.offboard_acked_s = run.transport_s = time.monotonic()
-                self._begin_leg(run, "outbound", mission, payload=cfg.payload.attached)
+                self._begin_leg(run, "outbound", mission, payload=cfg.payload.carried)
                 self.sm.to(State.TRANSPORT, "offboard started")
                 await worker
             finally:
@@ -1025,6 +1033,7 @@ class Daemon:
             self._request_end("abort", f"arrived, not released: {why}")
             return False
         run.released, run.released_where = True, "at B"
+        self.payload.released("at B")
         if leg is not None:
             leg.released = True
         self.log("gripper.released", backend=cfg.gripper.backend, reply=result.reply, settle_s=result.settle_s,
@@ -1055,7 +1064,7 @@ class Daemon:
         released (the payload's model otherwise), its tables built in a thread of their own while
         the vehicle holds B (the hold keeps stepping on the mission's executor)."""
         out: TransportMission = run.mission
-        keep = self.cfg.payload.attached and run.released is not True
+        keep = self.cfg.payload.carried and run.released is not True
         leg_cfg, planner = self.cfg, self._planner
         if not keep:
             leg_cfg = replace_in(self.cfg, "payload", attached=False)
@@ -1101,7 +1110,7 @@ class Daemon:
         self.setpoint = first.setpoint
         if run.model_energy is not None:
             run.model_energy.use(back.planner.model, back.env.air_density_kgm3, back.env.headwind_mps)
-        payload = self.cfg.payload.attached and run.released is not True
+        payload = self.cfg.payload.carried and run.released is not True
         run.arrived = False
         self._begin_leg(run, "return", back, payload=payload)
         what = "with the payload" if payload else "without the payload"
@@ -1132,6 +1141,12 @@ class Daemon:
         self.log("leg.end", **{k: v for k, v in fig.items() if v is not None})
         self._log_row(f"leg.end: {leg.name}, λ {fig['lambda']:g}, {fig['time_s']:.1f} s, measured "
                       f"{_kj(fig['energy_measured_j'])}, predicted {_kj(fig['energy_predicted_j'])}")  # fmt: skip
+        sensor_ok = self._power_watch is None or self._power_watch.problem is None  # not flagged implausible now
+        off = energy_mismatch(fig, self.cfg.power.energy_mismatch_pct) if sensor_ok else None
+        if off is not None:  # trustworthy figures only; the leg.end above stays info
+            figures = {k: fig[k] for k in ("energy_measured_j", "energy_predicted_j", "payload", "mass_kg")}
+            self.log("energy.mismatch", level="warning", leg=leg.name, message=off, **figures)
+            self._log_row(f"energy.mismatch: {off}")
 
     async def _mission_worker(self, run: MissionRun) -> None:
         mission: TransportMission = run.mission
