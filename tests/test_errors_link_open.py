@@ -272,7 +272,8 @@ def test_connect_on_a_wrong_baud_says_so(tmp_path: Path) -> None:
     uart.symlink_to(os.ttyname(slave))
     link = MavsdkLink(LinkConfig(url=f"serial://{uart}:115200", connect_timeout_s=1.0))
     try:
-        with _Talker(master, lambda: b"\x55\xaa\x0f" * 40), pytest.raises(LinkError) as err:
+        # Plenty of garbage: MAVSDK reads the same pty, and under load it can drain a trickle alone.
+        with _Talker(master, lambda: b"\x55\xaa\x0f" * 1000), pytest.raises(LinkError) as err:
             asyncio.run(link.connect())
         text = _one_line(err)
         assert text.startswith(f"no MAVLink heard on {uart} at 115200 baud in 1 s") and "the baud is wrong" in text

@@ -99,6 +99,20 @@ def test_plan_eta_counts_the_planned_intervals_ahead_and_the_rest_at_cruise() ->
     assert plan_eta_s([], [], [], 0.0, 0.0, 100.0) is None
     assert plan_eta_s([0.0, 0.0], [10.0], [math.inf], 0.0, 0.0, 100.0) is None
     assert plan_eta_s([0.0, 0.05], [10.0], [4.0], 0.0, 0.0, 100.0) is None  # no cruise speed to finish on
+    # Beyond the horizon at the planner's steady cruise (faster than a first horizon from rest
+    # reaches), plus the stop: 70 m at 14 m/s and 14 / (2 × 3.5) s of braking.
+    assert plan_eta_s(policy, lengths, times, 0.0, 0.0, 100.0, 14.0, 3.5) == pytest.approx(7.0 + 5.0 + 2.0)
+
+
+def test_the_planners_cruise_is_the_least_cost_per_metre() -> None:
+    cfg = Config()
+    planner, env = Planner.from_config(cfg), environment_from_config(cfg)
+    fastest, frugal, between = (planner.cruise_speed(env, lam) for lam in (0.0, 1.0, 0.7))
+    assert fastest == pytest.approx(float(planner.grid.speeds[-1]))  # time alone: as fast as the grid goes
+    t = planner.tables(env)
+    per_m_energy = t.cruise_power_w[1:] / t.speeds[1:]
+    assert frugal == pytest.approx(float(t.speeds[1:][per_m_energy.argmin()]))  # energy alone: least J/m
+    assert frugal < between <= fastest
 
 
 TAU_S = 1.5  # the velocity loop's lag of a loaded multi-rotor, roughly

@@ -138,6 +138,17 @@ class Planner:
         """Tables for a full interval in this environment (built once, then cached)."""
         return build_tables(self.model, self.grid, self.limits, env, self.norms)
 
+    def cruise_speed(self, env: Environment, lam: float) -> float:
+        """The steady ground speed (m/s) of least cost per metre for λ, on the speed grid: what
+        a long leg settles to beyond any horizon, λ·P(v)/(Eₙ v) + (1−λ)/(Tₙ v) at its least
+        (0 when no speed above rest can be held)."""
+        t = self.tables(env)
+        v = t.speeds[1:]
+        per_m = t.cost(t.cruise_power_w[1:] / v, 1.0 / v, lam)
+        if not np.isfinite(per_m).any():
+            return 0.0
+        return float(v[int(np.argmin(per_m))])
+
     def final_lengths(self, remaining_m: float, interval_m: float, v0_mps: float) -> list[float]:
         """Interval lengths from here to the goal (see :func:`split_distance`).
 

@@ -67,11 +67,14 @@ def phase(state: str, leg: Any, px4: str | None) -> str:
 
 def plan_eta_s(
     policy_mps: Sequence[float], stage_length_m: Sequence[float], stage_time_s: Sequence[float],
-    plan_origin_m: float, flown_m: float, distance_m: float,
+    plan_origin_m: float, flown_m: float, distance_m: float, cruise_mps: float | None = None,
+    brake_mps2: float | None = None,
 ) -> float | None:  # fmt: skip
     """Seconds to the goal along the current plan: the planned intervals still ahead (the one
-    being flown pro rata), and any distance beyond the plan's horizon at the plan's cruise
-    (its fastest) speed. None when there is no usable plan."""
+    being flown pro rata), and any distance beyond the plan's horizon at ``cruise_mps`` (the
+    planner's steady cruise for λ: a first horizon from rest ends while still accelerating),
+    else at the plan's fastest speed, plus the stop at the end (``brake_mps2``: a stop from v
+    takes v/(2a) longer than cruising through). None when there is no usable plan."""
     if not stage_length_m or len(stage_time_s) != len(stage_length_m) or not math.isfinite(flown_m):
         return None
     edges = [plan_origin_m]
@@ -88,10 +91,13 @@ def plan_eta_s(
         eta += t * (ahead / length) if length > 0 else 0.0
     beyond = max(0.0, distance_m - max(edges[-1], flown_m))
     if beyond > 0.0:
-        cruise = max((float(v) for v in policy_mps if math.isfinite(float(v))), default=0.0)
+        fastest = max((float(v) for v in policy_mps if math.isfinite(float(v))), default=0.0)
+        cruise = max(fastest, cruise_mps) if cruise_mps is not None and math.isfinite(cruise_mps) else fastest
         if cruise <= 0.1:
             return None
         eta += beyond / cruise
+        if brake_mps2 is not None and brake_mps2 > 0.0:
+            eta += cruise / (2.0 * brake_mps2)
     return round(eta, 1)
 
 
@@ -104,8 +110,14 @@ def mission_eta_s(mission: Any) -> float | None:
     if plan is None or not isinstance(distance, (int, float)) or origin is None or not math.isfinite(remaining):
         return None
     flown = max(0.0, float(distance) - remaining)  # on course: the straight line to the goal is the rest
+    cruise = None
+    planner, env, lam = getattr(mission, "planner", None), getattr(mission, "env", None), getattr(mission, "lam", None)
+    if planner is not None and env is not None and isinstance(lam, (int, float)):
+        cruise = planner.cruise_speed(env, float(lam))
+    settings = getattr(mission, "settings", None)
+    brake = getattr(settings, "max_accel_mps2", None)
     return plan_eta_s(list(plan.policy_mps), list(plan.stage_length_m), list(plan.stage_time_s), float(origin),
-                      flown, float(distance))  # fmt: skip
+                      flown, float(distance), cruise, brake if isinstance(brake, (int, float)) else None)  # fmt: skip
 
 
 def legs_lambda(legs: Sequence[tuple[str, Sequence[float]]]) -> list[dict[str, Any]]:
