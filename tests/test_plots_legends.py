@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_flightplot import write_log  # the flight-plot tests' own log writer
 
-from rtdpd.io.flightlog import FlightLog, read_flight_log
+from rtdpd.io.flightlog import read_flight_log
 
 pytest.importorskip("matplotlib")
 
@@ -92,12 +93,6 @@ def mission_rows(*, goal: tuple[float, float] = (60.0, 0.0), release: str | None
     return rows
 
 
-def write_log(tmp_path: Path, name: str, rows: list[dict[str, Any]]) -> Path:
-    log = FlightLog(tmp_path, name)
-    for r in rows:
-        log.write(r)
-    log.close()
-    return log.path
 
 
 def _renderer(fig: Any) -> Any:
