@@ -92,11 +92,14 @@ def test_a_wrong_drag_coefficient_is_learned_as_a_scale_in_steady_flight() -> No
     assert lead.drag(4.0) == pytest.approx(2.5 * 0.01 * 16.0, rel=0.05)
 
 
-def test_a_wrong_airframe_model_still_stops_at_b() -> None:
-    # The default F550 model planning and leading PX4 SIH's quadrotor (2.5 x its drag per kilogram):
-    # 0.81 m past B with a drag bias alone, 0.11 m with the scale learned.
+@pytest.mark.parametrize("cube", [False, True])
+def test_a_wrong_airframe_model_still_stops_at_b(cube: bool) -> None:
+    # The default F550 model planning and leading PX4 SIH's quadrotor: 2.5 x its drag per kilogram
+    # with the paper's cube, about 7 x bare. With a drag bias alone 0.81 m past B (cube); with the
+    # scale learned 0.11 m (cube) and 0.0 m (bare; 0.53 m when the scale stopped at 4).
     sih = load_config(None, airframe="sih_quadx")
-    r = simulate_transport(paper_config(load_config(None)), 0.7, 150.0, vehicle=sih)  # with the cube's drag
+    model = paper_config(load_config(None)) if cube else load_config(None)
+    r = simulate_transport(model, 0.7, 150.0, vehicle=sih)
     t, n, vn = r.column("t_s"), r.column("north_m"), r.column("v_north_mps")
     a = arrival(t, [(x, 0.0) for x in n], [(v, 0.0) for v in vn], (0.0, 0.0), (150.0, 0.0))
     assert a.overshoot_m <= 0.4

@@ -29,7 +29,8 @@ additive bias learned in cruise would still be there when the vehicle brakes for
 the drag it stood for has gone with the speed (the default F550 model flying PX4 SIH's quad:
 0.8 m past B in the simulator, 1.07 m on PX4). While the model's drag is large enough to
 say something, ``I − (what the vehicle did)`` against the model's drag gives the scale; the
-bias then keeps only what the scale does not explain.
+bias then keeps only what the scale does not explain. The scale may reach 8: the bare F550
+model has about a seventh of the SIH quadrotor's drag per kilogram.
 
 No I/O and no clock: the mission calls :meth:`observe` with every sample and
 :meth:`sent` with the set-point it sends.
@@ -54,7 +55,7 @@ ACCEL_TAU_S = 0.3
 #: below which a sample says too little about it, and the acceleration (m/s²) above which the
 #: filtered acceleration trails the real one too far (a speed change) to learn from.
 DRAG_SCALE_TAU_S = 3.0
-DRAG_SCALE_RANGE = (0.25, 4.0)
+DRAG_SCALE_RANGE = (0.25, 8.0)
 DRAG_SCALE_MIN_MPS2 = 0.4
 DRAG_SCALE_STEADY_MPS2 = 0.5
 
