@@ -45,7 +45,7 @@ class GridLayout:
     top_in: float = 0.63
     left: float = 0.055
     right: float = 0.945
-    wspace: float = 0.24
+    wspace: float = 0.34  # room for (c)'s twin energy axis and (d)'s label between them
 
     def slot_width_in(self, cols: int) -> float:
         return self.width_in * (self.right - self.left) / (cols + self.wspace * (cols - 1))

@@ -226,7 +226,7 @@ def plot_flight_log(
     than :data:`MAX_PLOT_ROWS` rows is thinned (every event row kept) so that time and memory
     stay bounded."""
     fig = new_figure(figsize=(13, 9), layout=None)  # first: no matplotlib, no work on the log
-    fig.subplots_adjust(left=0.055, right=0.945, bottom=0.06, top=0.93, wspace=0.24, hspace=0.2)
+    fig.subplots_adjust(left=0.055, right=0.945, bottom=0.06, top=0.93, wspace=0.34, hspace=0.2)
     log = _thinned(log, MAX_PLOT_ROWS)
 
     def col(name: str) -> np.ndarray:
