@@ -407,7 +407,7 @@ def _goal_change(text: str) -> tuple[float, float]:
 
 
 def _hellman(text: str) -> float | str:
-    from rtdpd.physics.wind import HELLMAN_EXPONENTS
+    from rtdpd.hellman import HELLMAN_EXPONENTS
 
     if text in HELLMAN_EXPONENTS:
         return text
@@ -1066,13 +1066,14 @@ def _run_status(args: argparse.Namespace) -> int:
     import shutil
     import time as _time
 
-    from rtdpd.service.status_follow import frame
-    from rtdpd.service.status_text import format_status
-
     redraw = args.follow and not args.json and sys.stdout.isatty()  # on a terminal: in place
     drawn = 0
     while True:
         status = _ask(args, {"cmd": "status"}, pick="status")["status"]
+        # after the reply: a refusal or a missing daemon is told without loading the formatter
+        from rtdpd.service.status_follow import frame
+        from rtdpd.service.status_text import format_status
+
         if redraw:
             text, drawn = frame(format_status(status), drawn, shutil.get_terminal_size().columns)
             sys.stdout.write(text)
@@ -1085,10 +1086,10 @@ def _run_status(args: argparse.Namespace) -> int:
 
 
 def _run_gripper(args: argparse.Namespace) -> int:
-    from rtdpd.service.status_text import number
-
     reply = _ask(args, {"cmd": "gripper", "action": args.action, **({"force": True} if args.force else {})})
     if not args.json:
+        from rtdpd.service.status_text import number  # after the reply (see _run_status)
+
         print(f"gripper {reply.get('gripper')}: {reply.get('reply')} (settle {number(reply.get('settle_s'), 's')})")
     return EXIT_OK
 

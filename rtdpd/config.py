@@ -29,7 +29,7 @@ from yaml.resolver import BaseResolver, Resolver
 
 from rtdpd import airframe_battery, airframes, files
 from rtdpd.errors import ConfigError, FileRefused
-from rtdpd.physics.wind import HELLMAN_EXPONENTS
+from rtdpd.hellman import HELLMAN_EXPONENTS
 
 # --------------------------------------------------------------------------- helpers
 

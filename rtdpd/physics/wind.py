@@ -8,19 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rtdpd.errors import PhysicsError
-
-#: Hellman exponents of the paper's Table 2, by the names a config or flag may use.
-HELLMAN_EXPONENTS: dict[str, float] = {
-    "unstable-open-water": 0.08,
-    "neutral-open-water": 0.10,
-    "unstable-coast": 0.11,
-    "neutral-coast": 0.18,
-    "stable-open-water": 0.27,
-    "unstable-inhabited": 0.27,
-    "neutral-inhabited": 0.30,
-    "stable-coast": 0.40,
-    "stable-inhabited": 0.60,
-}
+from rtdpd.hellman import HELLMAN_EXPONENTS as HELLMAN_EXPONENTS  # the table of Table 2, kept numpy-free
 
 
 def hellman_exponent(terrain: str | float) -> float:

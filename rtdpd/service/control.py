@@ -49,7 +49,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rtdpd.errors import ControlError, DaemonConflict, RequestError, RtdpdError
-from rtdpd.service.daemon import MissionRequest
 
 if TYPE_CHECKING:
     from rtdpd.service.daemon import Daemon
@@ -280,6 +279,9 @@ async def handle_request(
             await ready(changes=False)
             return {"ok": True, "status": daemon.status()}
         if cmd == "mission.start":
+            # imported here so that the CLI's client (request) does not load the daemon stack
+            from rtdpd.service.daemon import MissionRequest
+
             mreq = MissionRequest(
                 lam=_number(req, "lambda", 0.0, 1.0, daemon.cfg.planner.default_lambda),
                 goal_ne_m=_goal(req, daemon),
