@@ -193,6 +193,30 @@ def _add_json_option(p: argparse.ArgumentParser, what: str, **extra: Any) -> Non
     p.add_argument("--json", action="store_true", help=f"print {what} (default: text)", **extra)
 
 
+_LAMBDA = _number("--lambda", 0.0, 1.0)  # λ's type: a finite number in [0, 1], errors naming --lambda
+LAMBDA_MEANING = "energy/time weight λ in [0, 1]: 1 least energy, 0 least time"
+
+
+def _add_lambda_option(
+    p: argparse.ArgumentParser, default: str, *, value: float | None = None, many: bool = False
+) -> None:
+    """--lambda, the one definition every command uses: ``default`` says where an omitted λ comes
+    from; ``value`` is it when the command has its own; ``many`` (simulate) takes a comma list,
+    repeatable, into ``lams`` (else one λ into ``lam``)."""
+    if many:
+        p.add_argument(
+            "--lambda",
+            dest="lams",
+            type=_lambdas,
+            action="append",
+            metavar="L[,L...]",
+            help=f"λ in [0, 1]; repeat or comma-separate to overlay several flights (default: {default})",
+        )
+    else:
+        text = f"{LAMBDA_MEANING} (default: {default})"
+        p.add_argument("--lambda", dest="lam", type=_LAMBDA, default=value, metavar="L", help=text)
+
+
 def _load(args: argparse.Namespace) -> Config:
     return load_config(args.config, airframe=args.airframe)
 
@@ -215,14 +239,7 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
         "  rtdpd plan --dv 1 --sweep-plot space.png --initial-speed 2\n"
         "  rtdpd plan --lambda 0.7 --distance 250 --battery-wh 50 --return",
     )
-    p.add_argument(
-        "--lambda",
-        dest="lam",
-        type=_number("--lambda", 0.0, 1.0),
-        metavar="L",
-        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (default: planner.default_lambda, "
-        f"{Config().planner.default_lambda:g} embedded)",
-    )
+    _add_lambda_option(p, f"planner.default_lambda, {Config().planner.default_lambda:g} embedded")
     _add_planner_options(p, vmax=True)
     _add_config_options(p)
     _add_json_option(p, "one JSON object: λ, time, energy, replans and the profile")
@@ -391,8 +408,7 @@ def _print_journey(journey, cfg: Config, distance: float) -> None:  # type: igno
 
 
 def _lambdas(text: str) -> list[float]:
-    parse = _number("--lambda", 0.0, 1.0)
-    return [parse(part) for part in text.split(",") if part.strip()]
+    return [_LAMBDA(part) for part in text.split(",") if part.strip()]
 
 
 def _goal_change(text: str) -> tuple[float, float]:
@@ -434,15 +450,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
         "  rtdpd simulate --lambda 0.2,0.5,0.7 --plot figure8.png --csv flights.csv\n"
         "  rtdpd simulate --wind 3 --hellman neutral-coast --goal-change 3.5:5 --controller paper --json",
     )
-    p.add_argument(
-        "--lambda",
-        dest="lams",
-        type=_lambdas,
-        action="append",
-        metavar="L[,L...]",
-        help="λ in [0, 1]; repeat or comma-separate to overlay several flights "
-        f"(default: planner.default_lambda, {d.planner.default_lambda:g} embedded)",
-    )
+    _add_lambda_option(p, f"planner.default_lambda, {d.planner.default_lambda:g} embedded", many=True)
     _add_planner_options(p, payload=True)
     p.add_argument(
         "--wind",
@@ -810,14 +818,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "  rtdpd mission start --lambda 0.7 --goal 250,0 --takeoff --release-at-goal --return --land\n"
         "  rtdpd mission start --goal -200,0 --takeoff --land       # 200 m south, λ planner.default_lambda",
     )
-    start.add_argument(
-        "--lambda",
-        dest="lam",
-        type=_number("--lambda", 0.0, 1.0),
-        metavar="L",
-        help="energy/time weight λ in [0, 1]: 1 least energy, 0 least time (default: the daemon's "
-        "planner.default_lambda)",
-    )
+    _add_lambda_option(start, "the daemon's planner.default_lambda")
     where = start.add_mutually_exclusive_group(required=True)
     where.add_argument(
         "--goal",
@@ -952,13 +953,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "  rtdpd demo --airframe sih_quadx --log-dir /tmp/flights\n"
         "  rtdpd demo --distance 100 --json | jq '.energy_measured_j, .energy_predicted_j'",
     )
-    d.add_argument(
-        "--lambda",
-        dest="lam",
-        type=_number("--lambda", 0.0, 1.0),
-        default=0.7,
-        help="energy/time weight λ in [0, 1] (default: %(default)g)",
-    )
+    _add_lambda_option(d, "%(default)g", value=0.7)
     d.add_argument(
         "--distance",
         type=_number("--distance", 1.0, 5000.0),
