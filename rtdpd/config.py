@@ -23,7 +23,7 @@ from typing import Any, Union
 import yaml
 from yaml.composer import Composer
 from yaml.constructor import SafeConstructor
-from yaml.events import AliasEvent, ScalarEvent
+from yaml.events import AliasEvent, Event, NodeEvent, ScalarEvent
 from yaml.nodes import MappingNode, Node, ScalarNode
 from yaml.resolver import BaseResolver, Resolver
 
@@ -822,7 +822,7 @@ class _BoundedResolver(BaseResolver):
     """YAML 1.1's implicit types without timestamps, ``=`` and ``<<``: a plain ``2024-05-01``
     stays a string (an airframe name may look like a date) and merge keys are just keys."""
 
-    yaml_implicit_resolvers: typing.ClassVar[dict[Any, list[tuple[str, Any]]]] = {
+    yaml_implicit_resolvers: dict[Any, list[tuple[str, Any]]] = {  # noqa: RUF012 - PyYAML's own class-level table
         first: [(tag, rx) for tag, rx in resolvers if tag in _ALLOWED_TAGS]
         for first, resolvers in Resolver.yaml_implicit_resolvers.items()
     }
@@ -845,10 +845,13 @@ class _BoundedComposer(Composer, SafeConstructor, _BoundedResolver):
         self._depth = 0
         self._nodes = 0
 
+    # supplied by the parser the loaders below mix in (PyYAML's or libyaml's)
+    peek_event: typing.Callable[[], Event]
+
     def compose_node(self, parent: Node | None, index: Any) -> Node:
         event = self.peek_event()
         mark = event.start_mark
-        if isinstance(event, AliasEvent) or event.anchor is not None:
+        if isinstance(event, AliasEvent) or (isinstance(event, NodeEvent) and event.anchor is not None):
             raise _at(mark, "YAML anchors and aliases (&name, *name) are not allowed in an rtdpd config")
         self._nodes += 1
         if self._nodes > MAX_NODES:
@@ -859,9 +862,11 @@ class _BoundedComposer(Composer, SafeConstructor, _BoundedResolver):
             raise _at(mark, f"a value of {len(event.value)} characters; at most {MAX_STRING_CHARS} are allowed")
         self._depth += 1
         try:
-            node: Node = super().compose_node(parent, index)
+            node = super().compose_node(parent, index)
         finally:
             self._depth -= 1
+        if node is None:  # PyYAML composes a node for every event it peeked; None would be its bug
+            raise _at(mark, "the YAML parser returned no value here")
         if node.tag not in _ALLOWED_TAGS:
             raise _at(mark, f"the YAML tag {_show(_tag_name(node.tag))} is not allowed in an rtdpd config")
         return node
@@ -904,9 +909,14 @@ class _BoundedComposer(Composer, SafeConstructor, _BoundedResolver):
             raise _at(node.start_mark, f"{_show(node.value)} is not true or false") from None
 
 
-_BoundedComposer.add_constructor(_TAG + "int", _BoundedComposer.construct_bounded_int)
-_BoundedComposer.add_constructor(_TAG + "float", _BoundedComposer.construct_bounded_float)
-_BoundedComposer.add_constructor(_TAG + "bool", _BoundedComposer.construct_bounded_bool)
+# typed loosely: types-PyYAML binds a constructor's first argument to PyYAML's own loader classes
+_BOUNDED_CONSTRUCTORS: dict[str, typing.Callable[[Any, Any], Any]] = {
+    "int": _BoundedComposer.construct_bounded_int,
+    "float": _BoundedComposer.construct_bounded_float,
+    "bool": _BoundedComposer.construct_bounded_bool,
+}
+for _kind, _construct in _BOUNDED_CONSTRUCTORS.items():
+    _BoundedComposer.add_constructor(_TAG + _kind, _construct)
 
 
 class _PythonLoader(_BoundedComposer, yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser):
@@ -925,7 +935,7 @@ except ImportError:  # pragma: no cover - PyYAML built without libyaml
     _Loader: type[Any] = _PythonLoader
 else:
 
-    class _CLoader(_BoundedComposer, CParser):  # type: ignore[misc]
+    class _CLoader(_BoundedComposer, CParser):
         """The bounded loader on libyaml's scanner and parser (events from C, nodes in Python)."""
 
         def __init__(self, text: str) -> None:
