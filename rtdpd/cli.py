@@ -20,12 +20,15 @@ import math
 import re
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from rtdpd import __version__, files
 from rtdpd.cli_names import print_names_as_typed, refuse_empty_names
 from rtdpd.config import Config, bundled_airframes, config_source, load_config, replace_in
 from rtdpd.errors import ConfigError, DaemonRefused, PlanInfeasible, RtdpdError, UsageError
+
+if TYPE_CHECKING:  # the planner is imported only by the commands that plan
+    from rtdpd.planner.journey import JourneyResult
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -204,7 +207,7 @@ def _source(args: argparse.Namespace) -> str | None:
 # --------------------------------------------------------------------------- plan
 
 
-def _add_plan(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_plan(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "plan",
         help="fly the receding-horizon planner over a journey on its reduced model",
@@ -367,7 +370,7 @@ def _battery_verdict(args: argparse.Namespace, cfg: Config, planner: Any, env: A
     return {**verdict.to_json(), "predicted": pred.to_json()}
 
 
-def _print_journey(journey, cfg: Config, distance: float) -> None:  # type: ignore[no-untyped-def]
+def _print_journey(journey: JourneyResult, cfg: Config, distance: float) -> None:
     pl = cfg.planner
     print(
         f"λ = {journey.lam:g}   {distance:g} m   Δx {pl.interval_m:g} m   horizon {pl.horizon_stages}   "
@@ -422,7 +425,7 @@ def _hellman(text: str) -> float | str:
     return value
 
 
-def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_simulate(sub: argparse._SubParsersAction[_Parser]) -> None:
     d = Config()
     p = sub.add_parser(
         "simulate",
@@ -563,7 +566,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- sim-vehicle
 
 
-def _add_sim_vehicle(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_sim_vehicle(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "sim-vehicle",
         help="run the PX4-like MAVLink test vehicle",
@@ -769,7 +772,7 @@ def _add_client_options(
     _add_json_option(p, json_what, **extra)
 
 
-def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_daemon(sub: argparse._SubParsersAction[_Parser]) -> None:
     d = Config()
     p = sub.add_parser(
         "serve",
@@ -944,7 +947,7 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     )
     pl.set_defaults(run=_run_plot)
 
-    d = sub.add_parser(
+    demo = sub.add_parser(
         "demo",
         help="test vehicle + daemon + one mission, in one process",
         epilog="examples:\n"
@@ -952,26 +955,28 @@ def _add_daemon(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
         "  rtdpd demo --airframe sih_quadx --log-dir /tmp/flights\n"
         "  rtdpd demo --distance 100 --json | jq '.energy_measured_j, .energy_predicted_j'",
     )
-    d.add_argument(
+    demo.add_argument(
         "--lambda",
         dest="lam",
         type=_number("--lambda", 0.0, 1.0),
         default=0.7,
         help="energy/time weight λ in [0, 1] (default: %(default)g)",
     )
-    d.add_argument(
+    demo.add_argument(
         "--distance",
         type=_number("--distance", 1.0, 5000.0),
         default=250.0,
         help="journey length A→B in m (default: %(default)g)",
     )
     _file_arg(
-        d.add_argument("--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)"),
+        demo.add_argument(
+            "--log-dir", default="flights", help="where the flight log and its plot go (default ./flights)"
+        ),
         directory=True,
     )
-    _add_json_option(d, "the mission's summary as one JSON object")
-    _add_config_options(d)
-    d.set_defaults(run=_run_demo)
+    _add_json_option(demo, "the mission's summary as one JSON object")
+    _add_config_options(demo)
+    demo.set_defaults(run=_run_demo)
 
     c = sub.add_parser(
         "completion",
@@ -1185,7 +1190,7 @@ def _energy_line(summary: dict[str, object]) -> str:
 # --------------------------------------------------------------------------- calibrate
 
 
-def _add_calibrate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_calibrate(sub: argparse._SubParsersAction[_Parser]) -> None:
     p = sub.add_parser(
         "calibrate",
         help="fit the airframe's drag and power coefficient to flights with measured current",

@@ -254,7 +254,7 @@ def plot_flight_log(
     if a is not None:
         ax.plot(a[1], a[0], "o", color="black", ms=7, label="A (start)")
         ax.annotate("A", (a[1], a[0]), xytext=(6, 6), textcoords="offset points", weight="bold")
-        if first_goal is not None:
+        if first_goal is not None and i_a is not None:
             goals.append((i_a, a + np.array(first_goal)))
         for ti, _, _, moved in marks:
             if moved is not None:

@@ -226,7 +226,8 @@ class _Problem:
         return out
 
     def power(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        changes = {_MODEL_FIELDS[k]: v for k, v in self.values(x).items()}
+        # all float fields of ReducedModel; Any because replace() is checked against every field
+        changes: dict[str, Any] = {_MODEL_FIELDS[k]: v for k, v in self.values(x).items()}
         d = self.data
         out = np.empty_like(d.power)
         for mask, model in ((d.payload, self.carried), (~d.payload, self.empty)):

@@ -37,10 +37,10 @@ class DaemonThreadPool(concurrent.futures.ThreadPoolExecutor):
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._join_s = join_s
         self._closed = False
-        self._threads = [
+        self._workers = [
             threading.Thread(target=self._work, name=f"{name}-{i}", daemon=True) for i in range(max(1, workers))
         ]
-        for t in self._threads:
+        for t in self._workers:
             t.start()
 
     def _work(self) -> None:
@@ -77,10 +77,10 @@ class DaemonThreadPool(concurrent.futures.ThreadPoolExecutor):
                     break
                 if item is not _STOP:
                     item[0].cancel()
-        for _ in self._threads:
+        for _ in self._workers:
             self._queue.put(_STOP)
         if wait:
-            for t in self._threads:
+            for t in self._workers:
                 t.join(self._join_s)
 
 

@@ -75,7 +75,7 @@ class GcsLink:
         commands: Iterable[int],
         on_command: Callable[[ReceivedCommand], None],
     ) -> None:
-        from mavsdk.plugins.mavlink_direct_server import MavlinkDirectServer, MavlinkMessage  # type: ignore[import-untyped]
+        from mavsdk.plugins.mavlink_direct_server import MavlinkDirectServer, MavlinkMessage
 
         self._message = MavlinkMessage
         component = mavsdk.server_component_by_id(component_id)

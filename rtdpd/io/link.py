@@ -511,7 +511,7 @@ class MavsdkLink:
                     mavsdk.remove_connection(old)
             return mavsdk.add_any_connection_with_handle_and_forwarding(self.cfg.url, forwarding)
 
-        from mavsdk.exceptions import MavsdkError  # type: ignore[import-untyped]
+        from mavsdk.exceptions import MavsdkError
 
         self._handle = None
         try:
@@ -623,7 +623,7 @@ class MavsdkLink:
     async def connect(self) -> None:
         from mavsdk.component_type import ComponentType
         from mavsdk.enums import ForwardingOption
-        from mavsdk.exceptions import MavsdkError  # type: ignore[import-untyped]
+        from mavsdk.exceptions import MavsdkError
         from mavsdk.mavsdk import Configuration, Mavsdk
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.param import Param

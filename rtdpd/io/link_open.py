@@ -319,7 +319,7 @@ def sniff_serial(path: str, baud: int, seconds: float = SNIFF_S) -> tuple[int, i
 
 def _mavlink_messages(data: bytes) -> int:
     """How many whole MAVLink (v1 or v2) messages with a valid checksum ``data`` holds."""
-    from pymavlink.dialects.v20 import common  # type: ignore[import-untyped]
+    from pymavlink.dialects.v20 import common
 
     parser = common.MAVLink(None)
     parser.robust_parsing = True

@@ -94,7 +94,7 @@ class EstimatorReports:
 
 def subscribe(system: Any, on_local: Callable[[LocalPosition], None], reports: EstimatorReports) -> Callable[[], None]:
     """Subscribe through MavlinkDirect; returns the unsubscriber. Raises if the plugin is not there."""
-    from mavsdk.plugins.mavlink_direct import MavlinkDirect  # type: ignore[import-untyped]
+    from mavsdk.plugins.mavlink_direct import MavlinkDirect
 
     plugin = MavlinkDirect(system)
 

@@ -77,7 +77,7 @@ class VehicleInfoReader:
 
     async def _version(self, timeout_s: float) -> str:
         if self.plugin is None:
-            from mavsdk.plugins.info import Info  # type: ignore[import-untyped]
+            from mavsdk.plugins.info import Info
 
             self.plugin = await self.link.call(Info, self.link.system, what="opening MAVSDK's info plugin")
         version = await self.link.call(self.plugin.get_version, what="reading PX4's firmware version",

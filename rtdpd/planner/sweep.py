@@ -169,8 +169,8 @@ def sweep(
         lengths = np.full(n_stages, first.env.interval_m)
     else:
         lengths = np.array([t.env.interval_m for t in stage_tables])
-    for arr in (policy, lengths, energy, elapsed):
-        arr.flags.writeable = False
+    for column in (policy, lengths, energy, elapsed):
+        column.flags.writeable = False
     return PlanResult(
         policy_mps=policy,
         stage_length_m=lengths,
