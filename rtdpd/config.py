@@ -35,7 +35,7 @@ from rtdpd.physics.wind import HELLMAN_EXPONENTS
 
 
 def _num(
-    default: float,
+    default: float | None,
     lo: float | None = None,
     hi: float | None = None,
     *,
@@ -321,8 +321,8 @@ class PlannerConfig:
     default_lambda: float = _num(0.5, 0.0, 1.0)
     terminal_cost: str = _choice("transition", ("transition", "hold"))
     terminal_cost_factor: float = _num(10.0, 0.0, 1000.0)
-    energy_norm_j: float | None = _num(None, 0.0, 1e9, lo_open=True, unit="J")  # type: ignore[arg-type]
-    time_norm_s: float | None = _num(None, 0.0, 1e6, lo_open=True, unit="s")  # type: ignore[arg-type]
+    energy_norm_j: float | None = _num(None, 0.0, 1e9, lo_open=True, unit="J")
+    time_norm_s: float | None = _num(None, 0.0, 1e6, lo_open=True, unit="s")
 
 
 @dataclass(frozen=True)
@@ -389,7 +389,7 @@ class LinkConfig:
     command_retry_s: float = _num(6.0, 0.5, 60.0, unit="s")
     mavsdk_log_level: str = _choice("warning", ("debug", "info", "warning", "error"))
     forward_url: str = ""
-    system_id: int | None = _num(None, 1, 255)  # type: ignore[arg-type]
+    system_id: int | None = _num(None, 1, 255)
 
 
 @dataclass(frozen=True)

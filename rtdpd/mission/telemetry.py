@@ -171,7 +171,8 @@ class TelemetryGuard:
         dt = t1 - t0
         # Dead reckoning: the trapezoid of the two velocities, from the last good position on.
         step = tuple(0.5 * (a + b) * dt for a, b in zip(prev.velocity_ned_mps, sample.velocity_ned_mps, strict=True))
-        self._dead_reckoned = tuple(p + d for p, d in zip(self._dead_reckoned, step, strict=True))  # type: ignore[assignment]
+        north, east, down = (p + d for p, d in zip(self._dead_reckoned, step, strict=True))
+        self._dead_reckoned = (north, east, down)
         moved = math.dist(sample.position_ned_m, prev.position_ned_m)
         st = self.settings
         if moved < 1e-4:

@@ -14,6 +14,7 @@ from rtdpd.config import Config
 from rtdpd.mission.envelope import EnvelopeFault
 from rtdpd.mission.types import Sample
 from rtdpd.physics.atmosphere import G0
+from rtdpd.sim.multirotor import Multirotor
 
 #: PX4's MPC_LAND_ALT1 / MPC_LAND_ALT2 defaults (m above the ground): Land descends at
 #: MPC_Z_VEL_MAX_DN above the first, at MPC_LAND_SPEED below the second.
@@ -51,13 +52,13 @@ class Ground:
         self.contact_t_s: float | None = None
         self.contact_mps: float | None = None  # vertical speed at the first contact
 
-    def after_step(self, veh: object, t_s: float) -> None:
-        s = veh.s  # type: ignore[attr-defined]
+    def after_step(self, veh: Multirotor, t_s: float) -> None:
+        s = veh.s
         if s[2] > self.z_m:
             self.landed = False
             return
-        weight = veh.p.mass_kg * G0  # type: ignore[attr-defined]
-        lifting = veh.rotor_wrench()[0] > 1.02 * weight  # type: ignore[attr-defined]
+        weight = veh.p.mass_kg * G0
+        lifting = veh.rotor_wrench()[0] > 1.02 * weight
         if self.landed and lifting:
             return
         if not self.landed and self.contact_t_s is None:

@@ -67,7 +67,8 @@ class EstimatorModel:
     def to_true(self, setpoint_ned: Vec) -> Vec:
         """A position set-point in the estimate's frame as the true position PX4 ends up flying to."""
         o = self.offset
-        return tuple(s - d if math.isfinite(s) else s for s, d in zip(setpoint_ned, o, strict=True))  # type: ignore[return-value]
+        north, east, down = (s - d if math.isfinite(s) else s for s, d in zip(setpoint_ned, o, strict=True))
+        return (north, east, down)
 
     @staticmethod
     def flags(faults: Any) -> int:
