@@ -287,11 +287,11 @@ def _validated(cfg: Config, source: str | None) -> Config:
         return validate_config(cfg)
     except ConfigError as exc:
         if source is not None and exc.source is None:
-            raise ConfigError(exc.path, exc.problem, source) from None
+            raise ConfigError(exc.path, exc.problem, source) from exc
         raise
     except PlanInfeasible as exc:  # an airframe that cannot start any journey: exit 1, as plan always did
         if source is not None:
-            raise PlanInfeasible(f"{source}: {exc}") from None
+            raise PlanInfeasible(f"{source}: {exc}") from exc
         raise
 
 
@@ -1096,8 +1096,8 @@ def _run_gripper(args: argparse.Namespace) -> int:
 def _run_completion(args: argparse.Namespace) -> int:
     try:
         import shtab
-    except ImportError:
-        raise RtdpdError("shell completion needs shtab: pip install shtab") from None
+    except ImportError as exc:
+        raise RtdpdError("shell completion needs shtab: pip install shtab") from exc
     print(shtab.complete(build_parser(), shell=args.shell), end="")
     return EXIT_OK
 

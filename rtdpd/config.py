@@ -634,8 +634,8 @@ def _coerce_scalar(path: str, tp: Any, value: Any, meta: typing.Mapping[str, Any
         _check_range(path, value, meta)
         try:
             number = float(value)
-        except OverflowError:  # an int beyond 1.8e308 in a field without bounds
-            raise ConfigError(path, f"must be a finite number, got {_show(value)}") from None
+        except OverflowError as exc:  # an int beyond 1.8e308 in a field without bounds
+            raise ConfigError(path, f"must be a finite number, got {_show(value)}") from exc
         if not math.isfinite(number):
             raise ConfigError(path, f"must be a finite number, got {_show(value)}")
         return number
@@ -770,7 +770,9 @@ def config_from_dict(data: Any, source: str | None = None) -> Config:
         cfg = _build(Config, data, "")
         _cross_checks(cfg)
     except ConfigError as exc:
-        raise _with_source(exc, source) from None
+        if (named := _with_source(exc, source)) is exc:
+            raise
+        raise named from exc
     return cfg
 
 
@@ -790,7 +792,7 @@ def _read_bytes(path: Path) -> bytes:
     try:
         return files.read_bytes(path, MAX_FILE_BYTES, "a config file")
     except FileRefused as exc:
-        raise ConfigError(exc.where, exc.problem) from None
+        raise ConfigError(exc.where, exc.problem) from exc
 
 
 def _decode(data: bytes) -> str:
@@ -798,7 +800,7 @@ def _decode(data: bytes) -> str:
     try:
         return files.decode(data, "")
     except FileRefused as exc:
-        raise ConfigError(exc.where, exc.problem) from None
+        raise ConfigError(exc.where, exc.problem) from exc
 
 
 # --------------------------------------------------------------------------- the YAML loader
@@ -887,21 +889,21 @@ class _BoundedComposer(Composer, SafeConstructor, _BoundedResolver):
         text = self._number_text(node)
         try:
             return int(SafeConstructor.construct_yaml_int(self, node))
-        except ValueError:  # "0x_" matches YAML 1.1's int pattern; an explicit !!int may hold anything
-            raise _at(node.start_mark, f"{_show(text)} is not an integer") from None
+        except ValueError as exc:  # "0x_" matches YAML 1.1's int pattern; an explicit !!int may hold anything
+            raise _at(node.start_mark, f"{_show(text)} is not an integer") from exc
 
     def construct_bounded_float(self, node: ScalarNode) -> float:
         text = self._number_text(node)
         try:
             return float(SafeConstructor.construct_yaml_float(self, node))
-        except ValueError:
-            raise _at(node.start_mark, f"{_show(text)} is not a number") from None
+        except ValueError as exc:
+            raise _at(node.start_mark, f"{_show(text)} is not a number") from exc
 
     def construct_bounded_bool(self, node: ScalarNode) -> bool:
         try:
             return bool(SafeConstructor.construct_yaml_bool(self, node))
-        except KeyError:  # an explicit !!bool on something that is not yes/no/true/false/on/off
-            raise _at(node.start_mark, f"{_show(node.value)} is not true or false") from None
+        except KeyError as exc:  # an explicit !!bool on something that is not yes/no/true/false/on/off
+            raise _at(node.start_mark, f"{_show(node.value)} is not true or false") from exc
 
 
 _BoundedComposer.add_constructor(_TAG + "int", _BoundedComposer.construct_bounded_int)
@@ -953,9 +955,9 @@ def parse_yaml(text: str, *, loader: type[Any] | None = None) -> Any:
         problem = " ".join(", ".join(parts or ["syntax error"]).split())
         if len(problem) > 2 * SHOW_CHARS:
             problem = problem[: 2 * SHOW_CHARS - 3] + "..."
-        raise _at(mark, f"not valid YAML: {problem}") from None
+        raise _at(mark, f"not valid YAML: {problem}") from exc
     except yaml.YAMLError as exc:  # ReaderError and friends: no mark, and a multi-line str()
-        raise ConfigError("(file)", f"not valid YAML: {_show(' '.join(str(exc).split()))}") from None
+        raise ConfigError("(file)", f"not valid YAML: {_show(' '.join(str(exc).split()))}") from exc
     finally:
         parser.dispose()
 
@@ -965,7 +967,9 @@ def _read_config_file(path: str | Path) -> Any:
     try:
         return parse_yaml(_decode(_read_bytes(Path(path))))
     except ConfigError as exc:
-        raise _with_source(exc, str(path)) from None
+        if (named := _with_source(exc, str(path))) is exc:
+            raise
+        raise named from exc
 
 
 def load_config(path: str | Path | None = None, airframe: str | Path | None = None) -> Config:
@@ -1049,7 +1053,9 @@ def airframe_overlay(airframe: str | Path) -> dict[str, Any]:
     try:
         _check_airframe_file(data)
     except ConfigError as exc:
-        raise _with_source(exc, text) from None
+        if (named := _with_source(exc, text)) is exc:
+            raise
+        raise named from exc
     return data
 
 

@@ -92,7 +92,7 @@ def open_regular(path: str | Path, max_bytes: int, what: str = "a file") -> IO[b
     except FileRefused:
         raise
     except (OSError, ValueError) as exc:  # ValueError: a path with a NUL byte
-        raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from None
+        raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from exc
     try:
         info = os.fstat(fd)
         kind = kind_of(info.st_mode)
@@ -112,7 +112,7 @@ def read_bytes(path: str | Path, max_bytes: int, what: str = "a file") -> bytes:
         try:
             data = fh.read(max_bytes + 1)  # st_size may lie (/proc, a file still growing)
         except OSError as exc:
-            raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from None
+            raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from exc
     if len(data) > max_bytes:
         raise too_large(path, f"larger than {max_bytes} bytes", max_bytes, what)
     return data
@@ -136,7 +136,7 @@ def decode(data: bytes, path: str | Path, first_line: int = 1, offset: int = 0) 
         line = first_line + data.count(b"\n", 0, exc.start)
         at = offset + exc.start
         problem = f"not UTF-8: byte 0x{data[exc.start]:02x} at byte offset {at}; save it as UTF-8"
-        raise FileRefused(path, f"line {line}", problem) from None
+        raise FileRefused(path, f"line {line}", problem) from exc
 
 
 def read_lines(path: str | Path, max_bytes: int, max_line_bytes: int, what: str = "a file") -> Iterator[str]:
@@ -151,7 +151,7 @@ def read_lines(path: str | Path, max_bytes: int, max_line_bytes: int, what: str 
             try:
                 raw = fh.readline(max_line_bytes + 1)
             except OSError as exc:
-                raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from None
+                raise FileRefused(path, "(file)", f"cannot read: {_reason(exc)}") from exc
             if not raw:
                 return
             line_no += 1
@@ -196,7 +196,7 @@ def check_output(path: str | Path, formats: Iterable[str], flag: str) -> Path:
         if not os.access(parent, os.W_OK | os.X_OK):
             raise FileRefused(shown, "(file)", f"directory {parent} is not writable")
     except (OSError, ValueError) as exc:
-        raise FileRefused(shown, "(file)", f"cannot write: {_reason(exc)}") from None
+        raise FileRefused(shown, "(file)", f"cannot write: {_reason(exc)}") from exc
     return real
 
 

@@ -88,4 +88,4 @@ def write_overlay(path: str | Path, text: str) -> None:
     try:
         files.write_atomically(real, lambda fh: fh.write(text.encode("utf-8")))
     except OSError as exc:
-        raise CalibrationError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise CalibrationError(f"cannot write {path}: {exc.strerror or exc}") from exc

@@ -142,7 +142,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     except FileRefused:
         raise  # not a flight log at all: the CLI's usage error (exit 2), naming the file
     except RtdpdError as exc:
-        raise CalibrationError(str(exc)) from None
+        raise CalibrationError(str(exc)) from exc
     phase = np.array([v if isinstance(v, str) else "" for v in log["phase"]], dtype=object)
     rows = int(phase.size)
     if rows == 0:

@@ -99,5 +99,5 @@ async def bounded(
         # that arrives as the call completes (the caller would then never stop).
         async with asyncio.timeout(timeout_s):
             return await future
-    except TimeoutError:
-        raise LinkTimeout(f"{what}: no answer from the vehicle within {timeout_s:g} s") from None
+    except TimeoutError as exc:
+        raise LinkTimeout(f"{what}: no answer from the vehicle within {timeout_s:g} s") from exc

@@ -208,7 +208,7 @@ class FlightLog:
                 except FileExistsError:
                     continue
         except OSError as exc:
-            raise FlightLogError(f"cannot create the flight log in {self.dir}: {exc.strerror or exc}") from None
+            raise FlightLogError(f"cannot create the flight log in {self.dir}: {exc.strerror or exc}") from exc
         raise FlightLogError(f"cannot create the flight log in {self.dir}: {_NAME_ATTEMPTS} files named {name}* exist")
 
     def _encode(self, values: Any) -> bytes:

@@ -74,7 +74,7 @@ def read_flight_log(path: str | Path) -> dict[str, list[Any]]:
                     )
                 last_t = t
     except csv.Error as exc:
-        raise FileRefused(path, f"line {reader.line_num}", f"not CSV: {exc}") from None
+        raise FileRefused(path, f"line {reader.line_num}", f"not CSV: {exc}") from exc
     n = len(columns[0])
     for c in COLUMNS:
         out.setdefault(c, [None] * n)

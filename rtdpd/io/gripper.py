@@ -105,7 +105,9 @@ class Gripper(Device):
         except GripperError as exc:
             error = GripperError(f"{context}{exc}") if context else exc
             self._health.failed(str(error))
-            raise error from None
+            if error is exc:
+                raise
+            raise error from exc
         self.state, self.latest = result.state, result
         self._health.succeeded(result.t_s)
         return result
@@ -204,7 +206,7 @@ class SerialGripper(Gripper):
             hint = "is the Arduino plugged in (gripper.port)?"
             if isinstance(exc, PermissionError) or getattr(exc, "errno", None) == errno.EACCES:
                 hint = "permission denied: is the daemon's user in group dialout?"
-            raise GripperError(f"cannot open gripper serial port {self.cfg.port}: {exc}; {hint}") from None
+            raise GripperError(f"cannot open gripper serial port {self.cfg.port}: {exc}; {hint}") from exc
         self._port = port
         return port
 
@@ -243,7 +245,7 @@ class SerialGripper(Gripper):
                     self._drop()
                     raise GripperError(
                         f"gripper serial port {cfg.port} failed ({exc}); it will be reopened"
-                    ) from None
+                    ) from exc
             raise GripperError(self._no_answer(command, attempts, expect, heard))
 
     def _no_answer(self, command: str, attempts: int, expect: GripperState | None, heard: list[str]) -> str:
@@ -329,7 +331,7 @@ class MavlinkGripper(Gripper):
                 }.get(name, "")
                 raise GripperError(
                     f"autopilot gripper {self.cfg.mavlink_instance} {verb}: {name}" + (f": {why}" if why else "")
-                ) from None
+                ) from exc
             # PX4 answers IN_PROGRESS first, which MAVSDK 4.1 reports as UNKNOWN: sent, not confirmed.
             reply, confirmed = "in progress (not confirmed)", False
         state = GripperState.GRABBED if grab else GripperState.RELEASED

@@ -384,7 +384,7 @@ def check_link_free(url: str) -> None:
             s.bind((host or "0.0.0.0", port))
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise DaemonConflict(port_in_use(url, "link.url", port)) from None
+                raise DaemonConflict(port_in_use(url, "link.url", port)) from exc
 
 
 #: Our log levels as MAVSDK's StatusTextType names (MAVSDK sends MAV_SEVERITY_ERROR 3, WARNING 4, INFO 6).
@@ -517,7 +517,7 @@ class MavsdkLink:
         try:
             self._handle = await self.call(reopen, what=f"reopening {self.cfg.url}")
         except (ConnectionError, MavsdkError) as exc:
-            raise LinkError(f"cannot reopen {self.cfg.url} (link.url): {exc}") from None
+            raise LinkError(f"cannot reopen {self.cfg.url} (link.url): {exc}") from exc
 
     @property
     def mavsdk(self) -> Any:
@@ -609,7 +609,7 @@ class MavsdkLink:
             except Exception as exc:  # MAVSDK's ActionError / OffboardError carry a result name
                 name = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
                 if name in _FINAL_RESULTS and not (retry_refusals and name == "COMMAND_DENIED"):
-                    raise LinkError(f"{what}: PX4 refused ({name})") from None
+                    raise LinkError(f"{what}: PX4 refused ({name})") from exc
                 last = name
             if done is not None and done(self.snapshot()):
                 return
@@ -846,7 +846,7 @@ class MavsdkLink:
                 )
             except Exception as exc:
                 if time.monotonic() >= deadline:
-                    raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from None
+                    raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from exc
             await asyncio.sleep(0.2)
 
     async def set_rates(self, rate_hz: float) -> None:

@@ -182,13 +182,13 @@ def check_serial(url: LinkUrl, raw: str, key: str = "link.url") -> None:
             )
         try:  # a holder /proc does not show (another user's, under ProtectProc) may still lock it
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        except BlockingIOError as exc:
             raise LinkError(
                 f"{where}: {path} is locked by another program (MAVProxy, QGroundControl, another rtdpd?); "
                 "stop it first"
-            ) from None
-    except termios.error:
-        raise LinkError(f"{where}: {path} is a device but not a serial port") from None
+            ) from exc
+    except termios.error as exc:
+        raise LinkError(f"{where}: {path} is a device but not a serial port") from exc
     finally:
         os.close(fd)  # the lock goes with it: MAVSDK opens the port next
 

@@ -247,7 +247,7 @@ class SerialPower(PowerSensor):
         except Exception as exc:  # pyserial raises SerialException (an OSError) or ValueError
             message = f"cannot open power sensor {self.cfg.port}: {exc}; is it plugged in (power.port)?"
             self._health.failed(message)
-            raise PowerSensorError(message) from None
+            raise PowerSensorError(message) from exc
         self._spawn(port)
 
     async def start(self) -> None:

@@ -44,22 +44,22 @@ def read_ulog(path: str | Path) -> UlogOverlay:
     ``vehicle_local_position`` (hypot(vx, vy)) of a ULog file."""
     try:
         from pyulog import ULog
-    except ImportError:
-        raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from None
+    except ImportError as exc:
+        raise FlightLogError("reading a ULog needs pyulog: pip install 'rtdpd[ulog]'") from exc
     fh = _Budget(files.open_regular(path, MAX_ULOG_BYTES, "a ULog"))
     try:
         with fh, contextlib.redirect_stdout(io.StringIO()):  # pyulog prints its warnings
             ulog = ULog(fh, list(_TOPICS))
     except _Exhausted as exc:
-        raise FileRefused(path, "(file)", f"not a readable ULog: {exc}") from None
+        raise FileRefused(path, "(file)", f"not a readable ULog: {exc}") from exc
     except OSError as exc:
-        raise FileRefused(path, "(file)", f"cannot read: {exc.strerror or exc}") from None
+        raise FileRefused(path, "(file)", f"cannot read: {exc.strerror or exc}") from exc
     except Exception as exc:  # pyulog raises plain exceptions (and numpy's) on a file that is not a ULog
-        raise FileRefused(path, "(file)", f"not a readable ULog: {_first_line(exc)}") from None
+        raise FileRefused(path, "(file)", f"not a readable ULog: {_first_line(exc)}") from exc
     try:
         return _overlay(path, ulog)
     except (ValueError, TypeError, KeyError, IndexError) as exc:  # fields of the wrong shape or type
-        raise FileRefused(path, "(file)", f"not a usable ULog: {_first_line(exc)}") from None
+        raise FileRefused(path, "(file)", f"not a usable ULog: {_first_line(exc)}") from exc
 
 
 class _Exhausted(Exception):

@@ -28,10 +28,10 @@ def hellman_exponent(terrain: str | float) -> float:
     if isinstance(terrain, str):
         try:
             return HELLMAN_EXPONENTS[terrain]
-        except KeyError:
+        except KeyError as exc:
             raise PhysicsError(
                 f"unknown Hellman terrain {terrain!r}; use one of {', '.join(HELLMAN_EXPONENTS)} or a number"
-            ) from None
+            ) from exc
     alpha = float(terrain)
     if not (0.0 <= alpha <= 1.0):
         raise PhysicsError(f"Hellman exponent must be within [0, 1], got {alpha}")

@@ -46,7 +46,7 @@ def _validate(cfg: Config) -> None:
     try:
         tables = planner.tables(env)
     except (PlanInfeasible, PhysicsError, InvalidArgument) as exc:
-        raise _diagnose(cfg, planner, env, exc) from None
+        raise _diagnose(cfg, planner, env, exc) from exc
     _check_tables(cfg, tables)
 
 
@@ -59,7 +59,7 @@ def _environment(cfg: Config) -> Environment:
         )
         env = environment_from_config(cfg)
     except (PhysicsError, InvalidArgument) as exc:
-        raise ConfigError("environment", str(exc)) from None
+        raise ConfigError("environment", str(exc)) from exc
     if not (math.isfinite(wind) and math.isfinite(env.headwind_mps) and math.isfinite(env.air_density_kgm3)):
         raise ConfigError(
             "environment.wind_height_m",
@@ -75,7 +75,7 @@ def _check_hover(cfg: Config, planner: Planner, env: Environment) -> None:
     try:
         hover = planner.model.hover_power(env.air_density_kgm3)
     except PhysicsError as exc:
-        raise ConfigError("airframe.thrust_coefficient", f"cannot hover: {exc}") from None
+        raise ConfigError("airframe.thrust_coefficient", f"cannot hover: {exc}") from exc
     if not (math.isfinite(hover) and hover > 0.0):
         raise ConfigError(
             "airframe.power_coefficient",

@@ -144,7 +144,7 @@ def parse_request(raw: bytes) -> dict[str, Any]:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise RequestError(f"request is not JSON: not UTF-8 (byte {exc.start})") from None
+        raise RequestError(f"request is not JSON: not UTF-8 (byte {exc.start})") from exc
     if not text.strip():
         raise RequestError("request is empty: send one JSON object per line")
     _check_depth(text)
@@ -153,7 +153,7 @@ def parse_request(raw: bytes) -> dict[str, Any]:
             text, parse_int=_parse_int, parse_float=_parse_float, parse_constant=_Constant, object_pairs_hook=_object
         )
     except json.JSONDecodeError as exc:
-        raise RequestError(f"request is not JSON: {exc}") from None
+        raise RequestError(f"request is not JSON: {exc}") from exc
     if not isinstance(req, dict):
         raise RequestError("request must be a JSON object")
     return req
@@ -608,7 +608,7 @@ class ControlServer:
         except OSError as exc:
             raise ControlError(
                 f"cannot create the lock file {self.lock_path}: {exc.strerror or exc} (service.socket_path)"
-            ) from None
+            ) from exc
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -617,8 +617,8 @@ class ControlServer:
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 raise DaemonConflict(
                     f"another rtdpd serve (pid {pid}) owns {self.path}; stop it first (systemctl stop rtdpd)"
-                ) from None
-            raise ControlError(f"cannot lock {self.lock_path}: {exc.strerror or exc}") from None
+                ) from exc
+            raise ControlError(f"cannot lock {self.lock_path}: {exc.strerror or exc}") from exc
         # Never unlinked: removing a lock file lets two daemons lock two different files.
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
@@ -675,7 +675,7 @@ class ControlServer:
             self._release()
             raise ControlError(
                 f"cannot create the control socket {self.path}: {exc.strerror or exc} (service.socket_path)"
-            ) from None
+            ) from exc
         except BaseException:
             self._release()
             raise
@@ -844,9 +844,9 @@ def exchange(path: str | Path, line: bytes, timeout_s: float = 10.0) -> dict[str
                 try:
                     s.connect(str(path))
                     break
-                except BlockingIOError:  # the daemon's listen queue is full (a flood): wait our turn
+                except BlockingIOError as exc:  # the daemon's listen queue is full (a flood): wait our turn
                     if time.monotonic() > deadline:
-                        raise TimeoutError(errno.ETIMEDOUT, "timed out waiting for the daemon to accept") from None
+                        raise TimeoutError(errno.ETIMEDOUT, "timed out waiting for the daemon to accept") from exc
                     time.sleep(0.005)
             s.sendall(line)
             buf = b""
@@ -855,13 +855,13 @@ def exchange(path: str | Path, line: bytes, timeout_s: float = 10.0) -> dict[str
                 if not chunk:
                     break
                 buf += chunk
-    except FileNotFoundError:
-        raise ControlError(f"no daemon socket at {path}: is 'rtdpd serve' running? (service.socket_path)") from None
-    except PermissionError:
-        raise ControlError(f"no permission to use {path}: add yourself to the daemon's group") from None
+    except FileNotFoundError as exc:
+        raise ControlError(f"no daemon socket at {path}: is 'rtdpd serve' running? (service.socket_path)") from exc
+    except PermissionError as exc:
+        raise ControlError(f"no permission to use {path}: add yourself to the daemon's group") from exc
     except OSError as exc:
-        raise ControlError(f"cannot talk to the daemon at {path}: {exc.strerror or exc}") from None
+        raise ControlError(f"cannot talk to the daemon at {path}: {exc.strerror or exc}") from exc
     try:
         return dict(json.loads(buf))
-    except (json.JSONDecodeError, TypeError, ValueError):
-        raise ControlError(f"the daemon at {path} sent no valid reply") from None
+    except (json.JSONDecodeError, TypeError, ValueError) as exc:
+        raise ControlError(f"the daemon at {path} sent no valid reply") from exc

@@ -316,7 +316,7 @@ class Daemon:
         try:
             self.link.heard.check()  # link.system_id auto: a second autopilot heard since start
         except LinkError as exc:
-            raise MissionRefused(str(exc)) from None
+            raise MissionRefused(str(exc)) from exc
         if self.sm.state not in READY:
             raise MissionRefused(f"a mission is already running ({self.sm.state.value}); abort it first")
         if not (math.isfinite(req.lam) and 0.0 <= req.lam <= 1.0):
@@ -404,10 +404,10 @@ class Daemon:
         )  # fmt: skip
         try:
             pred = await asyncio.wait_for(asyncio.to_thread(plan), _PREDICT_TIMEOUT_S)
-        except TimeoutError:
-            raise MissionRefused(f"the energy prediction took over {_PREDICT_TIMEOUT_S:g} s; try again") from None
+        except TimeoutError as exc:
+            raise MissionRefused(f"the energy prediction took over {_PREDICT_TIMEOUT_S:g} s; try again") from exc
         except RtdpdError as exc:
-            raise MissionRefused(f"cannot predict the mission's energy: {exc}") from None
+            raise MissionRefused(f"cannot predict the mission's energy: {exc}") from exc
         verdict = judge(pred, bc.check_margin, budget)
         self.log("battery.check", level="info" if verdict.ok else "warning", **verdict.to_json(), **pred.to_json())
         if not verdict.ok:
@@ -569,9 +569,9 @@ class Daemon:
         try:
             async with asyncio.timeout(self.cfg.gripper.reply_timeout_s + 2.0):
                 result = await getattr(self.gripper, action)()
-        except TimeoutError:
+        except TimeoutError as exc:
             self.log("gripper.failed", level="warning", action=action, backend=backend, error="no answer in time")
-            raise GripperError(f"the gripper did not answer {action} in time") from None
+            raise GripperError(f"the gripper did not answer {action} in time") from exc
         except DeviceError as exc:
             self.log("gripper.failed", level="warning", action=action, backend=backend, error=str(exc))
             raise
@@ -1085,8 +1085,8 @@ class Daemon:
             try:
                 async with asyncio.timeout(10.0):
                     await asyncio.to_thread(planner.replan, 0.0, dist, lam, env)
-            except TimeoutError:
-                raise MissionFailed("building the return leg's tables took more than 10 s") from None
+            except TimeoutError as exc:
+                raise MissionFailed("building the return leg's tables took more than 10 s") from exc
         back = TransportMission(planner, env, self._settings, lam, (0.0, 0.0), plan_fn=self._plan_fn)
         back.start_ned = out.start_ned  # goals stay metres from A, as on the outbound leg
         if back.lead is not None and out.lead is not None:

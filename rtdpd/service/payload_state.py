@@ -73,11 +73,11 @@ async def apply_payload_state(daemon: Any) -> None:
     try:
         async with asyncio.timeout(_BUILD_TIMEOUT_S):
             await asyncio.to_thread(planner.tables, daemon._env)
-    except TimeoutError:
+    except TimeoutError as exc:
         raise MissionRefused(
             f"building the planner's tables {'with' if state.on else 'without'} the payload took more than "
             f"{_BUILD_TIMEOUT_S:g} s; try again"
-        ) from None
+        ) from exc
     daemon.cfg, daemon._planner = cfg, planner
     what = "with the payload" if state.on else "without the payload"
     daemon.log("payload.model", level="info" if state.on else "warning", carried=state.on, why=state.why,

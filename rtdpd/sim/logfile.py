@@ -19,4 +19,4 @@ def write_sim_csv(results: Sequence[SimResult], path: str | Path) -> None:
                 for row in r.log:
                     out.writerow([f"{r.lam:g}", *(f"{v:.6g}" for v in row)])
     except OSError as exc:
-        raise RtdpdError(f"cannot write {path}: {exc.strerror or exc}") from None
+        raise RtdpdError(f"cannot write {path}: {exc.strerror or exc}") from exc

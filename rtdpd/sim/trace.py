@@ -60,9 +60,9 @@ def read_trace(path: str | Path) -> list[TraceRow]:
                         )
                     )
                 except (KeyError, TypeError, ValueError) as exc:
-                    raise InvalidArgument(f"{path}: line {line}: {exc}") from None
+                    raise InvalidArgument(f"{path}: line {line}: {exc}") from exc
     except OSError as exc:
-        raise InvalidArgument(f"cannot read the trace {path}: {exc.strerror or exc}") from None
+        raise InvalidArgument(f"cannot read the trace {path}: {exc.strerror or exc}") from exc
     if len(rows) < 2:
         raise InvalidArgument(f"{path}: a trace needs at least two rows, found {len(rows)}")
     return rows

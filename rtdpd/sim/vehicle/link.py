@@ -35,8 +35,8 @@ def parse_udp_address(text: str) -> tuple[str, int]:
     try:
         port = int(port_text)
         ip = ipaddress.ip_address(socket.gethostbyname(host or "127.0.0.1"))
-    except (ValueError, OSError):
-        raise VehicleLinkError(f"address must be HOST:PORT with a numeric port, got {text!r}") from None
+    except (ValueError, OSError) as exc:
+        raise VehicleLinkError(f"address must be HOST:PORT with a numeric port, got {text!r}") from exc
     if not 0 < port < 65536:
         raise VehicleLinkError(f"port must be within 1..65535, got {port}")
     if not ip.is_loopback:
@@ -90,7 +90,7 @@ class VehicleLink:
                 f"udpout:{host}:{port}", source_system=system_id, source_component=component_id
             )
         except OSError as exc:
-            raise VehicleLinkError(f"cannot open UDP link to {host}:{port}: {exc}") from None
+            raise VehicleLinkError(f"cannot open UDP link to {host}:{port}: {exc}") from exc
         self.mav = self._conn.mav
         self.faults = LinkFaults()
         self._rng = random.Random(seed)
@@ -184,7 +184,7 @@ class SerialLink:
                 self.path.unlink()
             os.symlink(os.ttyname(self._slave), self.path)
         except OSError as exc:
-            raise VehicleLinkError(f"cannot open a pseudo-terminal at {self.path}: {exc}") from None
+            raise VehicleLinkError(f"cannot open a pseudo-terminal at {self.path}: {exc}") from exc
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True

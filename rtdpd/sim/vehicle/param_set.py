@@ -63,11 +63,11 @@ def typed_value(param: Param, text: str) -> int | float:
         return number
     try:
         real = float(value)
-    except ValueError:
+    except ValueError as exc:
         raise InvalidArgument(
             f"{param.name} is a FLOAT parameter: its value must be a number, got {shown(text)} "
             f"(e.g. {param.name}={float(param.value):g})"
-        ) from None
+        ) from exc
     if not math.isfinite(real) or abs(real) > FLOAT32_MAX:
         raise InvalidArgument(
             f"{param.name} is a FLOAT parameter: its value must be a finite float32, got {shown(text)}"
