@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from support import EventLog, free_udp_port, until
 
 from rtdpd.config import Config, config_from_dict
 from rtdpd.errors import ControlError
@@ -55,44 +56,6 @@ class FaultResult:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-class EventLog:
-    """The daemon's ``log(event, level, **fields)`` calls, kept for assertions and counted:
-    ``tracebacks`` counts unhandled exceptions (asyncio's handler) and error events that
-    carry one. Warnings and errors are echoed to stderr for a failing test's report."""
-
-    def __init__(self, echo: bool = True) -> None:
-        self.events: list[tuple[float, str, str, dict[str, Any]]] = []
-        self.unhandled: list[str] = []
-        self.echo = echo
-
-    def __call__(self, event: str, level: str = "info", **fields: Any) -> None:
-        self.events.append((time.monotonic(), event, level, fields))
-        if self.echo and level in ("warning", "error", "critical"):
-            print(f"[{level}] {event} {fields}", file=sys.stderr)
-
-    def named(self, event: str) -> list[dict[str, Any]]:
-        return [f for _, e, _, f in self.events if e == event]
-
-    def at_least(self, level: str) -> list[tuple[str, dict[str, Any]]]:
-        order = ["debug", "info", "warning", "error", "critical"]
-        return [
-            (e, f) for _, e, lv, f in self.events if order.index(lv if lv in order else "info") >= order.index(level)
-        ]
-
-    @property
-    def tracebacks(self) -> int:
-        return len(self.unhandled) + sum("Traceback" in json.dumps(f, default=str) for _, _, _, f in self.events)
-
-    def loop_handler(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
-        self.unhandled.append(str(context.get("message")) + " " + repr(context.get("exception")))
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def bench_config(tmp: Path, port: int, overrides: dict[str, dict[str, Any]] | None = None) -> Config:
@@ -129,15 +92,6 @@ def new_vehicle(cfg: Config, port: int, **kw: Any) -> TestVehicle:
     vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
     vehicle.params["MPC_TKO_SPEED"].value = 3.0  # shorter tests; PX4 allows it
     return vehicle
-
-
-async def until(check: Callable[[], bool], timeout_s: float, what: str, period_s: float = 0.02) -> None:
-    """Wait for ``check()``; fail naming ``what`` after ``timeout_s`` (a bound, not a measurement)."""
-    deadline = time.monotonic() + timeout_s
-    while not check():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
-        await asyncio.sleep(period_s)
 
 
 class Bench:

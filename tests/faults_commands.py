@@ -16,7 +16,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, EventLog, FaultResult, Scenario, bench_config, free_udp_port, new_vehicle, until
+from fault_scenarios import Bench, FaultResult, Scenario, bench_config, new_vehicle
+from support import EventLog, free_udp_port, until
 
 from rtdpd.config import replace_in
 from rtdpd.errors import RtdpdError

@@ -19,7 +19,8 @@ import tty
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, FaultResult, Scenario, bench_config, until
+from fault_scenarios import Bench, FaultResult, Scenario, bench_config
+from support import until
 
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.mission.energy_budget import VerticalSpeeds, predict_mission

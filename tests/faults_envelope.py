@@ -13,7 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, FaultResult, Scenario, until
+from fault_scenarios import Bench, FaultResult, Scenario
+from support import until
 
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode

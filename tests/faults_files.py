@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, FaultResult, FullDisk, until
+from fault_scenarios import Bench, FaultResult, FullDisk
+from support import until
 
 GOAL = (40.0, 0.0)
 _VIRTUAL = {"gripper": {"backend": "virtual"}}

@@ -13,7 +13,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from fault_scenarios import Bench, FaultResult, Scenario, bench_config, until
+from fault_scenarios import Bench, FaultResult, Scenario, bench_config
+from support import until
 
 from rtdpd.config import load_config, replace_in
 from rtdpd.service.control import ControlServer

@@ -17,7 +17,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from fault_scenarios import Bench, FaultResult, Scenario, until
+from fault_scenarios import Bench, FaultResult, Scenario
+from support import until
 
 from rtdpd.service.state import State
 from rtdpd.sim import simulate_transport

@@ -29,11 +29,10 @@ from fault_scenarios import (
     _status,
     _wait_idle,
     bench_config,
-    free_udp_port,
     new_vehicle,
-    until,
     write_config,
 )
+from support import free_udp_port, until
 
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode, TestVehicle

@@ -24,6 +24,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+from support import wait_for
 
 from rtdpd.mission.arrival import arrival
 
@@ -47,15 +48,8 @@ async def call(aw: Awaitable[T], what: str, timeout_s: float = CALL_S) -> T:
 
 
 async def poll(check: Callable[[], Awaitable[bool]], timeout_s: float, what: str, period_s: float = 0.1) -> float:
-    """Poll ``check`` (each call bounded too) until true; return the seconds it took."""
-    start = time.monotonic()
-    while True:
-        left = timeout_s - (time.monotonic() - start)
-        if left <= 0:
-            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
-        if await call(check(), what, min(CALL_S, max(left, 0.5))):
-            return time.monotonic() - start
-        await asyncio.sleep(period_s)
+    """``wait_for`` with each call bounded by ``CALL_S`` too: PX4 SITL may stop answering."""
+    return await wait_for(check, timeout_s, what, period_s, call_s=CALL_S)
 
 
 @dataclass

@@ -7,7 +7,8 @@ import re
 from pathlib import Path
 
 import pytest
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
+from support import until
 
 from rtdpd.service.daemon import State
 from rtdpd.sim.vehicle import Mode, TestVehicle

@@ -9,7 +9,8 @@ import math
 from pathlib import Path
 
 import pytest
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
+from support import until
 
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode

@@ -6,10 +6,10 @@ from __future__ import annotations
 import datetime
 import os
 import re
-import socket
 from pathlib import Path
 
 import pytest
+from support import free_udp_port
 
 from rtdpd.cli import main
 from rtdpd.config import MAX_FILE_BYTES, Config, config_from_dict, load_config, parse_yaml, replace_in
@@ -363,9 +363,7 @@ def test_an_airframe_that_cannot_start_is_refused_like_plan_does() -> None:
 
 def loopback(tmp_path: Path, link: str = "") -> str:
     """Link and service sections that keep a serve which got past the check on loopback and in tmp_path."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_udp_port()
     return (
         f"link:\n  url: udpin://127.0.0.1:{port}\n  connect_timeout_s: 1.0\n{link}"
         f"service:\n  socket_path: {tmp_path / 'rtdpd.sock'}\n  log_dir: {tmp_path / 'flights'}\n"

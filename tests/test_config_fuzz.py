@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import random
 import re
-import socket
 import subprocess
 import sys
 import tracemalloc
@@ -23,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import free_udp_port
 
 import rtdpd.config as config_module
 from rtdpd.config import MAX_FILE_BYTES, MAX_NODES, Config, load_config
@@ -428,12 +428,6 @@ def test_unreadable_file_in_process(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- the real CLI
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _loopback(data: bytes, tmp_path: Path, port: int) -> bytes:
     """The file with the shipped link and service paths moved to loopback and tmp_path."""
     return (
@@ -472,7 +466,7 @@ def _run_all(commands: list[list[str]]) -> list[subprocess.CompletedProcess[str]
 
 def test_real_cli_refuses_bad_files_with_one_line(tmp_path: Path) -> None:
     by_label = {label.split("-", 1)[1]: data for label, data in CASES}
-    port = _free_udp_port()
+    port = free_udp_port()
     commands: list[list[str]] = []
     for i, label in enumerate(CLI_LABELS):
         data = _loopback(by_label[label], tmp_path, port)

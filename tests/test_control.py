@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from support import EventLog
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import DaemonConflict
@@ -39,38 +40,12 @@ from rtdpd.service.daemon import Daemon
 GUARD_S = 20.0  # only so that a regression fails instead of hanging; never a measured bound
 
 
-class Events:
-    """A ``log(event, **fields)`` callable the tests can wait on."""
-
-    def __init__(self) -> None:
-        self.seen: list[tuple[str, dict[str, Any]]] = []
-        self._changed = asyncio.Event()
-
-    def __call__(self, event: str, **fields: Any) -> None:
-        self.seen.append((event, fields))
-        self._changed.set()
-
-    def named(self, event: str) -> list[dict[str, Any]]:
-        return [f for e, f in self.seen if e == event]
-
-    async def wait(self, event: str, pred: Callable[[dict[str, Any]], bool] = lambda f: True) -> dict[str, Any]:
-        async def _wait() -> dict[str, Any]:
-            while True:
-                for e, f in self.seen:
-                    if e == event and pred(f):
-                        return f
-                self._changed.clear()
-                await self._changed.wait()
-
-        return await asyncio.wait_for(_wait(), GUARD_S)
-
-
 @dataclasses.dataclass
 class Rig:
     daemon: Daemon
     server: ControlServer
     path: Path
-    events: Events  # the server's log
+    events: EventLog  # the server's log
 
 
 @pytest.fixture
@@ -79,7 +54,7 @@ async def make_rig(tmp_path: Path) -> AsyncIterator[Callable[..., Awaitable[Rig]
 
     async def make(name: str = "c.sock", **service: Any) -> Rig:
         cfg = replace_in(Config(), "service", socket_path=str(tmp_path / name), **service)
-        events = Events()
+        events = EventLog(echo=False)
         daemon = Daemon(cfg)
         server = ControlServer(daemon, cfg.service.socket_path, log=events)
         await server.start()
@@ -369,7 +344,7 @@ async def test_client_that_does_not_read_its_replies_is_closed(make_rig: Callabl
     rig = await make_rig(idle_timeout_s=0.2)
     hog = await Client.open(rig.path)
     hog.writer.write(STATUS * 20_000)  # megabytes of replies it never reads
-    await rig.events.wait("control.slow_reader")
+    await rig.events.wait("control.slow_reader", timeout_s=GUARD_S)
     with contextlib.suppress(ConnectionError):
         replies = await hog.until_eof()
         assert len(replies) < 20_000
@@ -388,7 +363,7 @@ async def test_start_from_a_client_gone_before_it_was_read_is_dropped(
     calls = spy_on_start(monkeypatch, rig.daemon)
     before = rig.daemon.state
     send_and_vanish(rig.path, START)
-    dropped = await rig.events.wait("control.dropped")
+    dropped = await rig.events.wait("control.dropped", timeout_s=GUARD_S)
     assert dropped["cmd"] == "mission.start" and calls == []
     assert rig.daemon.state is before and rig.daemon.mission is None
 
@@ -416,7 +391,7 @@ async def test_start_from_a_client_gone_while_it_waited_is_dropped(rig: Rig, mon
     await asyncio.wait_for(entered.wait(), GUARD_S)
     await leaving.close()
     release.set()
-    dropped = await rig.events.wait("control.dropped")
+    dropped = await rig.events.wait("control.dropped", timeout_s=GUARD_S)
     assert dropped["cmd"] == "mission.start" and len(calls) == 1
     await staying.close()
 
@@ -438,7 +413,7 @@ async def test_goal_lambda_and_gripper_from_a_gone_client_are_dropped(
         b'{"cmd": "mission.goal", "goal": [1, 2]}\n{"cmd": "mission.lambda", "lambda": 0.3}\n'
         b'{"cmd": "gripper", "action": "release"}\n{"cmd": "gripper", "action": "grab"}\n',
     )
-    await rig.events.wait("control.dropped", lambda f: f["cmd"] == "gripper" and f["count"] == 2)
+    await rig.events.wait("control.dropped", lambda f: f["cmd"] == "gripper" and f["count"] == 2, GUARD_S)
     assert done == []
     assert {f["cmd"] for f in rig.events.named("control.dropped")} == {"mission.goal", "mission.lambda", "gripper"}
 

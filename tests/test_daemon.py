@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from fault_scenarios import Bench, bench_config, free_udp_port, until, write_config
+from fault_scenarios import Bench, bench_config, write_config
+from support import free_udp_port, until
 
 from rtdpd.cli import main
 from rtdpd.config import replace_in

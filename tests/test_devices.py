@@ -3,16 +3,15 @@ BATTERY_STATUS through the test vehicle, the virtual sensor the daemon's tests u
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import math
 import os
 import tty
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from vehicle_flows import connect, free_udp_port
+from support import free_udp_port, until
+from vehicle_flows import connect
 
 from rtdpd.config import Config, PowerConfig
 from rtdpd.errors import DeviceError
@@ -28,15 +27,6 @@ from rtdpd.io.power import (
     open_power,
 )
 from rtdpd.sim.vehicle import TestVehicle
-
-
-async def until(check: Callable[[], bool], what: str, timeout_s: float = 10.0) -> None:
-    """Poll ``check`` (bounded), failing with ``what``: the event comes from another thread."""
-    for _ in range(int(timeout_s / 0.02)):
-        if check():
-            return
-        await asyncio.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_power_lines_and_energy() -> None:
@@ -76,14 +66,14 @@ async def test_serial_power_sensor_through_a_pty(tmp_path: Path) -> None:
     await sensor.open()  # the port is open when this returns: nothing written is missed
     try:
         os.write(master, b"16.4,12.5\ngarbage\n16.3,-1\n")
-        await until(lambda: sensor.latest is not None and sensor.latest.voltage_v == 16.3, "the third line")
+        await until(lambda: sensor.latest is not None and sensor.latest.voltage_v == 16.3, 10.0, "the third line")
         assert sensor.bad_lines == 1 and "'garbage' does not match" in (sensor.last_error or "")
         latest = sensor.latest
         assert latest is not None and latest.current_a is None  # -1: unknown, not negative power
         assert sensor.health(now=latest.t_s).ok  # the newest line was good
         assert sensor.fresh(now=latest.t_s + 1.0) is latest and sensor.fresh(now=latest.t_s + 6.0) is None
         os.close(master)  # unplugged
-        await until(lambda: "ttyUSB0" in (sensor.last_error or ""), "the unplug to be noticed")
+        await until(lambda: "ttyUSB0" in (sensor.last_error or ""), 10.0, "the unplug to be noticed")
         assert not sensor.health().ok
     finally:
         await sensor.close()
@@ -100,7 +90,7 @@ async def test_serial_power_open_fails_but_start_keeps_trying(tmp_path: Path) ->
     sensor = SerialPower(cfg)
     await sensor.start()  # the old best-effort path: never raises, the reader retries
     try:
-        await until(lambda: "ttyUSB9" in (sensor.last_error or ""), "the failed open to be recorded")
+        await until(lambda: "ttyUSB9" in (sensor.last_error or ""), 10.0, "the failed open to be recorded")
         assert not sensor.health().ok and sensor.latest is None
     finally:
         await sensor.close()
@@ -154,7 +144,7 @@ async def test_mavlink_power_through_the_test_vehicle() -> None:
             assert isinstance(sensor, MavlinkPower)
             await sensor.start()
             try:
-                await until(lambda: sensor.latest is not None, "a BATTERY_STATUS")
+                await until(lambda: sensor.latest is not None, 10.0, "a BATTERY_STATUS")
                 sample = sensor.latest
                 assert sample is not None and sample.voltage_v == pytest.approx(16.8, abs=0.5)
                 assert sample.current_a is None  # the vehicle reports -1, as SITL does

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
 from faults_energy import BOTH_NUMBERS, PtyPowerSensor, serial_overrides
+from support import until
 
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.status_text import format_status

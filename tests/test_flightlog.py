@@ -7,23 +7,15 @@ import json
 import math
 import os
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
+from support import until_sync
 
 from rtdpd.errors import FileRefused
 from rtdpd.io.flightlog import COLUMNS, FlightLog, FlightLogError, new_log_name, read_flight_log
-
-
-def until(check: Callable[[], bool], what: str, timeout_s: float = 10.0) -> None:
-    """Wait (bounded) for the writer thread to reach a state."""
-    deadline = time.monotonic() + timeout_s
-    while not check():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.005)
 
 
 def settled(log: FlightLog) -> Callable[[], bool]:
@@ -107,7 +99,7 @@ def test_rows_are_on_disk_before_close(tmp_path: Path) -> None:
     log = FlightLog(tmp_path, "live")
     for i in range(5):
         log.write(row(i))
-    until(lambda: log.rows_written == 5, "five rows written")
+    until_sync(lambda: log.rows_written == 5, 10.0, "five rows written")
     assert read_flight_log(log.path)["north_m"] == [0.0, 1.0, 2.0, 3.0, 4.0]  # a crash now loses nothing
     log.close()
 
@@ -129,7 +121,7 @@ def test_disk_full_is_reported_once_counted_and_summarised(tmp_path: Path) -> No
     for i in range(10):
         log.write(row(i))
     assert reported.wait(10.0)
-    until(settled(log), "all ten rows handled")
+    until_sync(settled(log), 10.0, "all ten rows handled")
     assert errors == [errors[0]] and "No space left on device" in errors[0] and f"free space in {tmp_path}" in errors[0]
     assert log.failing and 0 < log.rows_written < 10 and log.rows_written + log.rows_lost == 10
     kept = log.rows_written
@@ -137,10 +129,10 @@ def test_disk_full_is_reported_once_counted_and_summarised(tmp_path: Path) -> No
     assert read_flight_log(log.path)["north_m"] == [float(i) for i in range(kept)]
     disk[0].free = 10_000  # space freed: the next row is written, the episode ends without a call
     log.write(row(10))
-    until(lambda: not log.failing, "the log to recover")
+    until_sync(lambda: not log.failing, 10.0, "the log to recover")
     disk[0].free = 0
     log.write(row(11))
-    until(lambda: len(errors) == 2, "a second episode to be reported")
+    until_sync(lambda: len(errors) == 2, 10.0, "a second episode to be reported")
     assert log.close({"arrived": True}) is True
     assert log.rows == 12 and log.rows_written == kept + 1 and log.rows_lost == 11 - kept
     summary = json.loads(log.summary_path.read_text())
@@ -158,7 +150,7 @@ def test_dev_full_loses_every_row_but_never_raises(tmp_path: Path) -> None:
     log = FlightLog(tmp_path, "dev-full", on_error=errors.append, opener=opener)
     for i in range(20):
         log.write(row(i))
-    until(settled(log), "all rows handled")
+    until_sync(settled(log), 10.0, "all rows handled")
     assert (log.rows_written, log.rows_lost) == (0, 20) and len(errors) == 1 and log.error is not None
     assert log.close({"arrived": False}) is True
     assert json.loads(log.summary_path.read_text())["log_rows_lost"] == 20
@@ -183,7 +175,7 @@ def test_odd_rows_and_a_raising_callback_do_not_stop_the_log(tmp_path: Path) -> 
     log = FlightLog(tmp_path, "odd", on_error=on_error)
     log.write(42)  # type: ignore[arg-type]  # not a mapping: a caller's bug
     log.write({"t_s": 1.0, "event": object()})
-    until(settled(log), "both rows handled")
+    until_sync(settled(log), 10.0, "both rows handled")
     assert (log.rows_written, log.rows_lost) == (1, 1)
     assert log.close({"x": 1})
 

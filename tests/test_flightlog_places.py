@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
 from fault_scenarios import FullDisk
+from support import until_sync
 
 from rtdpd.io.flightlog import FlightLog, read_flight_log
 
@@ -23,19 +23,12 @@ def _row(t: float) -> dict[str, Any]:
     return {"t_s": round(t, 3), "phase": "transport", "north_m": t}
 
 
-def _until(check: Any, what: str, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not check():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.005)
-
-
 def _fly(log: FlightLog, t0: float, t1: float) -> None:
     k = round(t0 * RATE_HZ)
     while k / RATE_HZ < t1 - 1e-9:
         log.write(_row(k / RATE_HZ))
         k += 1
-    _until(lambda: log.rows_written + log.rows_lost == log.rows, "the rows handled")
+    until_sync(lambda: log.rows_written + log.rows_lost == log.rows, 10.0, "the rows handled")
 
 
 def test_a_removed_directory_is_noticed_within_a_second_put_back_and_the_rows_restored(tmp_path: Path) -> None:

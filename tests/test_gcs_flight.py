@@ -10,7 +10,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, EventLog, bench_config, free_udp_port, new_vehicle, until
+from fault_scenarios import Bench, bench_config, new_vehicle
+from support import EventLog, free_udp_port, until
 from test_links import Listener, listening
 
 from rtdpd.service import control

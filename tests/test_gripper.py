@@ -8,7 +8,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from vehicle_flows import connect, free_udp_port
+from support import free_udp_port
+from vehicle_flows import connect
 
 from rtdpd.config import Config, GripperConfig
 from rtdpd.errors import DeviceError

@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from fault_scenarios import Bench, bench_config, free_udp_port, until
+from fault_scenarios import Bench, bench_config
+from support import free_udp_port, until
 
 from rtdpd.config import config_from_dict, parse_link_url, replace_in
 from rtdpd.errors import ConfigError, LinkError

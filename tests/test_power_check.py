@@ -4,15 +4,14 @@ through a pty. Fed sequences with their own times: no flight, no waiting on the 
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import math
 import os
 import tty
 from pathlib import Path
-from typing import Any
 
 import pytest
+from support import EventLog, until
 
 from rtdpd.config import Config, PowerConfig, replace_in
 from rtdpd.io.power import SerialPower, VirtualPower
@@ -24,17 +23,6 @@ CFG = Config()
 MODEL = Planner.from_config(CFG).model
 RHO = environment_from_config(CFG).air_density_kgm3
 BOUNDS = PowerBounds.from_model(MODEL, RHO, CFG.power)
-
-
-class Journal:
-    def __init__(self) -> None:
-        self.events: list[tuple[str, str, dict[str, Any]]] = []
-
-    def __call__(self, event: str, level: str = "info", **fields: Any) -> None:
-        self.events.append((event, level, fields))
-
-    def named(self, event: str) -> list[dict[str, Any]]:
-        return [f for e, _, f in self.events if e == event]
 
 
 def test_bounds_come_from_the_airframe_model() -> None:
@@ -121,7 +109,7 @@ def test_a_silent_sensor_is_lost_after_stale_after_s() -> None:
 
 async def test_the_watch_warns_marks_and_recovers_on_a_virtual_sensor() -> None:
     sensor = VirtualPower(PowerConfig(backend="virtual"))
-    journal = Journal()
+    journal = EventLog(echo=False)
     watch = PowerWatch(sensor, replace_in(CFG, "power", backend="virtual"), MODEL, RHO, journal, now_s=0.0)
     amps = BOUNDS.hover_w / 16.0
     assert watch.tick(0.05, in_air=False, px4_current_a=None) is None and watch.problem is None  # none yet
@@ -144,16 +132,8 @@ async def test_the_watch_warns_marks_and_recovers_on_a_virtual_sensor() -> None:
     sensor.go_silent()  # vanishes
     assert watch.tick(14.0, in_air=True, px4_current_a=None) is None
     lost = journal.named("power.lost")
-    assert lost and "no reading for 6.1 s" in lost[0]["reason"] and journal.events[-1][1] == "warning"
+    assert lost and "no reading for 6.1 s" in lost[0]["reason"] and journal.entries[-1][1] == "warning"
     assert watch.status()["problem"] == lost[0]["reason"]
-
-
-async def _until(check: Any, what: str) -> None:
-    for _ in range(500):
-        if check():
-            return
-        await asyncio.sleep(0.01)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 async def test_a_serial_sensor_sending_garbage_then_vanishing(tmp_path: Path) -> None:
@@ -164,12 +144,17 @@ async def test_a_serial_sensor_sending_garbage_then_vanishing(tmp_path: Path) ->
     link.symlink_to(os.ttyname(slave))
     cfg = replace_in(CFG, "power", backend="serial", port=str(link))
     sensor = SerialPower(dataclasses.replace(cfg.power))
-    journal = Journal()
+    journal = EventLog(echo=False)
     await sensor.open()
     try:
         watch = PowerWatch(sensor, cfg, MODEL, RHO, journal, now_s=0.0)
         os.write(master, b"16.0,20.0\n\x00\xff#@!garbage\n16.0,6250000\n")
-        await _until(lambda: sensor.latest is not None and sensor.latest.current_a == 6250000.0, "the 100 MW line")
+        await until(
+            lambda: sensor.latest is not None and sensor.latest.current_a == 6250000.0,
+            5.0,
+            "the 100 MW line",
+            period_s=0.01,
+        )
         t = sensor.latest.t_s if sensor.latest is not None else 0.0
         assert watch.tick(t, in_air=True, px4_current_a=None) is None  # 100 MW: rejected, not counted
         garbage = journal.named("power.garbage")

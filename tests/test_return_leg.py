@@ -11,7 +11,8 @@ import re
 from pathlib import Path
 
 import pytest
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
+from support import until
 
 from rtdpd.cli import main
 from rtdpd.io.flightlog import read_flight_log

@@ -11,6 +11,7 @@ import types
 from typing import Any
 
 import pytest
+from support import EventLog
 
 from rtdpd.config import Config
 from rtdpd.errors import LinkTimeout
@@ -21,24 +22,16 @@ from rtdpd.service.state import State, StateMachine
 from rtdpd.service.watchdog import Beats, Watchdog
 
 
-class Recorder:
-    def __init__(self) -> None:
-        self.events: list[tuple[str, str, dict[str, Any]]] = []
-
-    def __call__(self, event: str, level: str = "info", **fields: Any) -> None:
-        self.events.append((event, level, fields))
-
-
 def test_state_machine_logs_every_change_and_refuses_what_the_table_does_not_allow() -> None:
-    log = Recorder()
+    log = EventLog(echo=False)
     seen = []
     sm = StateMachine(log, seen.append)
     sm.bind_to_this_thread()
     assert sm.to(State.IDLE, "ready")
     assert not sm.to(State.TRANSPORT, "skipping take-off and offboard")  # not allowed from idle
-    assert sm.state is State.IDLE and log.events[-1][:2] == ("state.refused", "error")
+    assert sm.state is State.IDLE and log.entries[-1][:2] == ("state.refused", "error")
     assert sm.to(State.TAKEOFF, "mission accepted") and sm.to(State.ABORTED, "pilot abort")
-    assert log.events[-1] == (
+    assert log.entries[-1] == (
         "mission.state",
         "warning",
         {"old": "takeoff", "new": "aborted", "reason": "pilot abort"},
@@ -48,7 +41,7 @@ def test_state_machine_logs_every_change_and_refuses_what_the_table_does_not_all
 
 
 def test_state_changes_only_on_the_owning_thread() -> None:
-    log = Recorder()
+    log = EventLog(echo=False)
     sm = StateMachine(log)
     sm.bind_to_this_thread()
     result = []
@@ -56,11 +49,11 @@ def test_state_changes_only_on_the_owning_thread() -> None:
     t.start()
     t.join()
     assert result == [False] and sm.state is State.CONNECTING
-    assert log.events[-1][0] == "state.wrong_thread"
+    assert log.entries[-1][0] == "state.wrong_thread"
 
 
 def test_watchdog_judges_loop_planner_and_sender() -> None:
-    wd = Watchdog(0.5, lambda: Beats(False, 0.0, None, None), lambda: True, lambda r: None, Recorder())
+    wd = Watchdog(0.5, lambda: Beats(False, 0.0, None, None), lambda: True, lambda r: None, EventLog(echo=False))
     now = 100.0
     assert wd.check(Beats(False, 0.0, None, None), now) is None  # not streaming: nothing to guard
     assert wd.check(Beats(True, now - 0.1, None, now - 0.05), now) is None
@@ -78,7 +71,7 @@ def test_watchdog_thread_holds_and_fires_once_per_mission() -> None:
         reasons.append(reason)
         fired.set()
 
-    wd = Watchdog(0.05, lambda: beats["b"], lambda: held.append(1) or True, fire, Recorder())
+    wd = Watchdog(0.05, lambda: beats["b"], lambda: held.append(1) or True, fire, EventLog(echo=False))
     wd.start()
     try:
         assert fired.wait(5.0)

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 import yaml
-from vehicle_flows import free_udp_port
+from support import free_udp_port
 
 from rtdpd.cli import main
 from rtdpd.errors import ControlError

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from vehicle_flows import free_udp_port
+from support import free_udp_port
 
 from rtdpd import cli
 from rtdpd.config import Config

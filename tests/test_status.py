@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 import yaml
-from fault_scenarios import free_udp_port
+from support import free_udp_port
 
 from rtdpd.cli import main
 from rtdpd.config import Config, replace_in

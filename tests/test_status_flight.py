@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
+from support import until
 
 from rtdpd.service.status_text import format_status
 from rtdpd.sim.vehicle import Mode

@@ -10,17 +10,16 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionError
 from mavsdk.asyncio.plugins.offboard import OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, StatusText
+from support import free_udp_port, until, wait_for
 from vehicle_flows import (
     Drone,
     arm_and_takeoff,
     connect,
     fly_north_and_hold,
-    free_udp_port,
     land_and_disarm,
     mode_is,
     start_offboard,
     streaming_velocity,
-    wait_for,
     wait_healthy,
 )
 
@@ -106,24 +105,15 @@ async def test_offboard_loss_failsafe_and_return(vehicle: TestVehicle) -> None:
         await wait_for(lambda: mode_is(drone, FlightMode.HOLD), 3.0, "Hold")
 
 
-async def _until(check: Callable[[], bool], timeout_s: float, what: str) -> None:
-    """Poll a condition on the vehicle itself (not through MAVSDK) until it holds, failing after ``timeout_s``."""
-
-    async def holds() -> bool:
-        return check()
-
-    await wait_for(holds, timeout_s, what, period_s=0.01)
-
-
 async def _wait_mode_change(vehicle: TestVehicle, old: Mode, timeout_s: float) -> ModeChange:
     """The first mode change after the vehicle last entered ``old``."""
-    await _until(lambda: vehicle.mode is not old, timeout_s, f"the vehicle to leave {old.name}")
+    await until(lambda: vehicle.mode is not old, timeout_s, f"the vehicle to leave {old.name}", period_s=0.01)
     entered = max(i for i, c in enumerate(vehicle.mode_log) if c.mode is old)
     return vehicle.mode_log[entered + 1]
 
 
 async def _wait_sim(vehicle: TestVehicle, sim_s: float, timeout_s: float = 20.0) -> None:
-    await _until(lambda: vehicle.sim_s >= sim_s, timeout_s, f"sim time {sim_s:.1f} s")
+    await until(lambda: vehicle.sim_s >= sim_s, timeout_s, f"sim time {sim_s:.1f} s", period_s=0.01)
 
 
 async def _drain_until(
@@ -132,7 +122,7 @@ async def _drain_until(
     """Drain the battery at ``per_s`` of charge per simulated second until ``check`` holds, then stop draining."""
     vehicle.faults.battery_drain_per_s = per_s
     try:
-        await _until(check, timeout_s, what)
+        await until(check, timeout_s, what, period_s=0.01)
     finally:
         vehicle.faults.battery_drain_per_s = 0.0
 
@@ -194,13 +184,13 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
         await arm_and_takeoff(drone, 3.0)
         await start_offboard(drone)
         async with streaming_velocity(drone, VelocityNedYaw(2.0, 0.0, 0.0, 0.0)):  # north, throughout
-            await _until(lambda: vehicle.position_ned[0] > 5.0, 15.0, "5 m north")
+            await until(lambda: vehicle.position_ned[0] > 5.0, 15.0, "5 m north", period_s=0.01)
             await _drain_until(vehicle, 0.25, lambda: vehicle.battery_warning >= BatteryWarning.LOW, 10.0, "low")
             assert vehicle.mode is Mode.OFFBOARD  # low only warns
             await _drain_until(vehicle, 0.01, lambda: vehicle.battery_failsafe_active, 15.0, "critical")
             hold = vehicle.mode_log[-1]
             assert hold.mode is Mode.HOLD and vehicle.battery_warning is BatteryWarning.CRITICAL
-            await _until(lambda: vehicle.mode is Mode.RTL, 10.0, "Return after COM_FAIL_ACT_T")
+            await until(lambda: vehicle.mode is Mode.RTL, 10.0, "Return after COM_FAIL_ACT_T", period_s=0.01)
             rtl = vehicle.mode_log[-1]
             assert rtl.sim_s - hold.sim_s == pytest.approx(5.0, abs=0.05)  # COM_FAIL_ACT_T of sim time
             north_at_rtl = vehicle.position_ned[0]
@@ -211,7 +201,7 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
             land = vehicle.mode_log[-1]
             assert "emergency" in land.reason and vehicle.battery_warning is BatteryWarning.EMERGENCY
             await wait_for(lambda: mode_is(drone, FlightMode.LAND), 3.0, "Land in the heartbeat")
-            await _until(lambda: not vehicle.armed, 15.0, "landing and disarm")
+            await until(lambda: not vehicle.armed, 15.0, "landing and disarm", period_s=0.01)
             assert vehicle.setpoints[-1].sim_s > land.sim_s  # the companion never stopped
         collector.cancel()
     # Disarmed: PX4 shows the last mode a user chose (OFFBOARD), not the failsafe's.
@@ -248,7 +238,7 @@ async def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_le
             again = vehicle.mode_log[-1]
             assert "emergency" in again.reason
             await wait_for(lambda: mode_is(drone, FlightMode.LAND), 3.0, "Land in the heartbeat")
-            await _until(lambda: not vehicle.armed, 15.0, "landing and disarm")
+            await until(lambda: not vehicle.armed, 15.0, "landing and disarm", period_s=0.01)
             assert vehicle.setpoints[-1].sim_s > again.sim_s  # set-points flowed throughout
     assert _changes_since(vehicle, land) == [Mode.LAND, Mode.HOLD, Mode.LAND, Mode.HOLD]
 
@@ -260,7 +250,7 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
         await drone.gripper.grab(1)
         assert vehicle.gripper_grabbed is True and vehicle.gripper_moving
         grab = vehicle.gripper_commands[-1]
-        await _until(lambda: not vehicle.gripper_moving, 10.0, "the gripper to finish")
+        await until(lambda: not vehicle.gripper_moving, 10.0, "the gripper to finish", period_s=0.01)
         assert vehicle.sim_s >= grab.sim_s + 10.0  # PD_GRIPPER_TO of sim time
         assert vehicle.carries_payload
         await drone.gripper.release(1)

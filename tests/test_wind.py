@@ -6,7 +6,8 @@ import math
 from pathlib import Path
 
 import pytest
-from fault_scenarios import TAKEOFF_M, Bench, until
+from fault_scenarios import TAKEOFF_M, Bench
+from support import until
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import InvalidArgument

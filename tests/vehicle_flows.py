@@ -6,9 +6,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import socket
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,12 +17,7 @@ from mavsdk.asyncio.plugins.gripper import GripperAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from support import wait_for
 
 
 @dataclass
@@ -51,17 +45,6 @@ async def connect(url: str, timeout_s: float = 10.0) -> AsyncIterator[Drone]:
             ParamAsync(system),
             GripperAsync(system),
         )
-
-
-async def wait_for(check: Callable[[], Awaitable[bool]], timeout_s: float, what: str, period_s: float = 0.1) -> float:
-    """Poll ``check`` until it is true; return the seconds it took, fail naming ``what``."""
-    start = time.monotonic()
-    while True:
-        if await check():
-            return time.monotonic() - start
-        if time.monotonic() - start > timeout_s:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        await asyncio.sleep(period_s)
 
 
 async def wait_healthy(drone: Drone, timeout_s: float) -> None:
