@@ -13,6 +13,8 @@ from support import until
 from rtdpd.service.daemon import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
 
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
+
 NUMBERS = re.compile(r"needs (\d+\.\d) Wh .* the battery has (\d+\.\d) Wh above the 20 % reserve")
 
 

@@ -15,6 +15,8 @@ from support import until
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode
 
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
+
 PAYLOAD_KG = 0.586  # Table 1's cube
 
 

@@ -27,6 +27,8 @@ from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.vehicle.track import transport_figures
 
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
+
 PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
 
 

@@ -136,6 +136,7 @@ async def test_no_power_is_healthy_and_never_stale() -> None:
         open_power(PowerConfig(backend="mavlink"))
 
 
+@pytest.mark.realtime
 async def test_mavlink_power_through_the_test_vehicle() -> None:
     port = free_udp_port()
     with TestVehicle(Config(), f"127.0.0.1:{port}", warmup_s=0.2):

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fault_scenarios import Bench
 from faults_energy import BOTH_NUMBERS, PtyPowerSensor, serial_overrides
 from support import until
 
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.status_text import format_status
+
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 
 async def test_a_bad_power_sensor_and_a_goal_beyond_the_battery(tmp_path: Path) -> None:

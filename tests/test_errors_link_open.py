@@ -262,6 +262,7 @@ def test_a_silent_uart_a_wrong_baud_and_a_non_autopilot_are_told_apart(tmp_path:
         os.close(slave)
 
 
+@pytest.mark.realtime
 def test_connect_on_a_wrong_baud_says_so(tmp_path: Path) -> None:
     """Through MAVSDK: it hears garbage for link.connect_timeout_s, and the port is listened to
     once more to say why, with no MAVSDK error line (MAVSDK keeps the port until it is destroyed)."""
@@ -283,6 +284,7 @@ def test_connect_on_a_wrong_baud_says_so(tmp_path: Path) -> None:
         os.close(slave)
 
 
+@pytest.mark.realtime
 def test_the_link_checks_before_mavsdk_opens_anything(tmp_path: Path) -> None:
     import asyncio
 
@@ -294,6 +296,7 @@ def test_the_link_checks_before_mavsdk_opens_anything(tmp_path: Path) -> None:
     asyncio.run(link.close())
 
 
+@pytest.mark.realtime
 def test_mavsdks_own_refusal_is_our_error_chained_from_it(pty_port: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A refusal only MAVSDK sees (its serial code cannot set this baud on this adapter, say):
     mavsdk.exceptions.ConnectionError is no builtin ConnectionError, and escaped as a traceback."""

@@ -15,6 +15,7 @@ def _report(results: list[FaultResult]) -> str:
     return "\n".join(json.dumps(r.as_dict(), default=str) for r in results)
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("name", FLOWN_IN_SUITE)
 async def test_fault(name: str, tmp_path: Path) -> None:
     out = await SCENARIOS[name](tmp_path)

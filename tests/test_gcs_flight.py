@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import pytest
 from fault_scenarios import Bench, bench_config, new_vehicle
 from support import EventLog, free_udp_port, until
 from test_links import Listener, listening
@@ -32,6 +33,8 @@ from rtdpd.service.gcs import (
 )
 from rtdpd.service.serve import serve
 from rtdpd.sim.vehicle import Mode
+
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 NAN = math.nan
 

@@ -203,6 +203,7 @@ def test_device_health_as_dict_gives_ages() -> None:
     assert DeviceHealth("x", False).as_dict(now=1.0)["error_age_s"] is None
 
 
+@pytest.mark.realtime
 async def test_mavlink_gripper_through_the_test_vehicle() -> None:
     port = free_udp_port()
     with TestVehicle(Config(), f"127.0.0.1:{port}", warmup_s=0.2) as vehicle:

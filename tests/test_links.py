@@ -83,6 +83,7 @@ def serial_overrides(path: Path, baud: int = 921600) -> dict[str, dict[str, Any]
 # --------------------------------------------------------------------------- end to end
 
 
+@pytest.mark.realtime
 async def test_whole_mission_through_a_serial_link_at_921600(tmp_path: Path) -> None:
     tty = tmp_path / "ttyACM0"
     async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
@@ -101,6 +102,7 @@ async def test_whole_mission_through_a_serial_link_at_921600(tmp_path: Path) -> 
         assert b.log.tracebacks == 0
 
 
+@pytest.mark.realtime
 async def test_ground_station_alongside_sees_the_mission_and_takes_over(tmp_path: Path) -> None:
     gcs_port = free_udp_port()
     with listening(gcs_port) as gcs:
@@ -134,6 +136,7 @@ async def test_ground_station_alongside_sees_the_mission_and_takes_over(tmp_path
     }
 
 
+@pytest.mark.realtime
 async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path: Path) -> None:
     tty = tmp_path / "ttyACM0"
     async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
@@ -173,6 +176,7 @@ async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path:
         assert not b.log.named("vehicle.hold")  # telemetry from before the unplug proved nothing
 
 
+@pytest.mark.realtime
 async def test_forward_url_shares_the_autopilot_link_and_system_id_picks_it(tmp_path: Path) -> None:
     fwd_port = free_udp_port()
     overrides = {"link": {"forward_url": f"udpout://127.0.0.1:{fwd_port}", "system_id": 1}}
@@ -184,6 +188,7 @@ async def test_forward_url_shares_the_autopilot_link_and_system_id_picks_it(tmp_
             assert b.daemon.state is State.IDLE
 
 
+@pytest.mark.realtime
 async def test_wrong_system_id_is_refused_naming_the_ids_seen(tmp_path: Path) -> None:
     port = free_udp_port()
     cfg = replace_in(bench_config(tmp_path, port), "link", system_id=7, connect_timeout_s=2.0)

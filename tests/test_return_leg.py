@@ -33,6 +33,7 @@ def _index(events: list[str], prefix: str) -> int:
     return next(i for i, e in enumerate(events) if e.startswith(prefix))
 
 
+@pytest.mark.realtime
 async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(tmp_path: Path) -> None:
     port = tmp_path / "ttyACM0"
     gripper = {"backend": "serial", "port": str(port), "reply_timeout_s": 0.5, "reopen_interval_s": 0.0}
@@ -147,6 +148,7 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
     assert not any("goal changed" in t for t in texts), texts
 
 
+@pytest.mark.realtime
 async def test_failed_release_comes_home_with_the_payload_and_says_so(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -198,6 +200,7 @@ def test_status_says_which_leg_and_from_where() -> None:
     assert format_status({"state": "idle", "reason": "mission complete", "last_flight": last}).endswith("0.10 m from A")
 
 
+@pytest.mark.realtime
 async def test_return_without_release_keeps_the_payload_and_lambda_and_abort_act_on_the_return_leg(
     tmp_path: Path,
 ) -> None:

@@ -26,6 +26,8 @@ from rtdpd.errors import ControlError
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.control import request
 
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
+
 GUARD_S = 90.0  # bound on each wait; a healthy run needs ~45 s in all
 
 

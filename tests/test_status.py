@@ -356,6 +356,7 @@ def test_status_of_a_serve_that_no_autopilot_answers(
     assert first["config"] == str(Path(sock).parent / "rtdpd.yaml") and first["airframe"] == "DJI F550"
 
 
+@pytest.mark.realtime
 def test_status_of_a_serve_whose_vehicle_never_becomes_healthy(
     serve: tuple[int, str], capsys: pytest.CaptureFixture[str]
 ) -> None:

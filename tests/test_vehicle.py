@@ -41,6 +41,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[TestVehicle]:
     veh.stop()
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(2.0)
 async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -68,6 +69,7 @@ async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: Test
     assert any(s.velocity_ned_mps[0] > 0.5 for s in flown)
 
 
+@pytest.mark.realtime
 async def test_offboard_needs_setpoints(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
         await wait_healthy(drone, 10.0)
@@ -85,6 +87,7 @@ async def test_offboard_needs_setpoints(vehicle: TestVehicle) -> None:
         await drone.action.disarm()
 
 
+@pytest.mark.realtime
 async def test_offboard_loss_failsafe_and_return(vehicle: TestVehicle) -> None:
     loss_t = 1.0
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -139,6 +142,7 @@ async def _collect_status_texts(drone: Drone, into: list[str]) -> None:
         into.append(text.text)
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(2.0)
 async def test_a_ground_stations_mode_change_stands_while_setpoints_continue(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -171,6 +175,7 @@ async def test_a_ground_stations_mode_change_stands_while_setpoints_continue(veh
         vehicle.mode_change_from_gcs("HOLD")  # type: ignore[arg-type]
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(4.0)
 async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehicle: TestVehicle) -> None:
     texts: list[str] = []
@@ -215,6 +220,7 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
     assert [t for t in texts if t in wanted] == wanted
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(4.0)
 async def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_level(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -243,6 +249,7 @@ async def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_le
     assert _changes_since(vehicle, land) == [Mode.LAND, Mode.HOLD, Mode.LAND, Mode.HOLD]
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(5.0)
 async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -259,6 +266,7 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
         assert [(g.instance, g.grab) for g in vehicle.gripper_commands] == [(1, True), (1, False)]
 
 
+@pytest.mark.realtime
 async def test_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
         await wait_healthy(drone, 10.0)

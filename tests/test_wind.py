@@ -209,6 +209,7 @@ def test_calm_air_learns_no_wind() -> None:
     assert r.winds_learned == [] and r.energy_j == calm.energy_j
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("source", ["tilt", "autopilot"])
 async def test_daemon_learns_the_test_vehicles_wind(tmp_path: Path, source: str) -> None:
     """The daemon's config knows no wind; the vehicle flies in 5 m/s (at 10 m), reporting it in
