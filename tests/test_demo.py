@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.realtime  # the demo flies the test vehicle through MAVSDK in real time
+
 
 def test_demo_json_has_measured_beside_predicted_and_stderr_is_json_lines(tmp_path: Path) -> None:
     proc = subprocess.run(
