@@ -12,19 +12,17 @@ import math
 import os
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 from support import free_udp_port
+from support.serve import wait_status
 
 from rtdpd.cli import main
-from rtdpd.errors import ControlError
 from rtdpd.io.flightlog import read_flight_log
-from rtdpd.service.control import request
 
 pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
@@ -49,29 +47,6 @@ def _stop(proc: subprocess.Popen[bytes]) -> int:
     except subprocess.TimeoutExpired:
         proc.kill()
         return proc.wait(10)
-
-
-def _status(sock: str) -> dict[str, Any] | None:
-    try:
-        reply = request(sock, {"cmd": "status"}, timeout_s=5.0)
-    except ControlError:  # serve is still starting Python
-        return None
-    return reply.get("status") if reply.get("ok") else None
-
-
-def _until(
-    sock: str, ok: Callable[[dict[str, Any]], bool], what: str, procs: list[subprocess.Popen[bytes]]
-) -> dict[str, Any]:
-    deadline = time.monotonic() + GUARD_S
-    last = None
-    while time.monotonic() < deadline:
-        ended = [" ".join(map(str, p.args[2:4])) for p in procs if p.poll() is not None]
-        assert not ended, f"{ended} ended while waiting for {what}; last status: {last}"
-        last = _status(sock)
-        if last is not None and ok(last):
-            return last
-        time.sleep(0.1)  # polling period, not a synchronisation
-    raise AssertionError(f"timed out waiting for {what}; last status: {last}")
 
 
 @pytest.fixture
@@ -106,17 +81,18 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     config, tmp, procs = sim_and_serve
     sock = str(tmp / "rtdpd.sock")
     # serve reads COM_OBL_RC_ACT = 4 (Land) as set by --param, and so goes idle instead of refusing
-    _until(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", procs)
+    wait_status(sock, lambda s: s["state"] == "idle", "serve to accept the vehicle", GUARD_S, procs)
     said = (tmp / "sim-vehicle.out").read_text()
     assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in said and "note: COM_OBL_RC_ACT" not in said
 
     assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--config", config]) == 0
     assert capsys.readouterr().out.startswith("mission started")
-    _until(sock, lambda s: s["state"] != "idle", "the mission to start", procs)
-    done = _until(
+    wait_status(sock, lambda s: s["state"] != "idle", "the mission to start", GUARD_S, procs)
+    done = wait_status(
         sock,
         lambda s: s["state"] == "idle" and s.get("armed") is False and "last_flight" in s,
         "the vehicle to land and disarm",
+        GUARD_S,
         procs,
     )
     summary = done["last_flight"]

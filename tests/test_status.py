@@ -14,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 from typing import Any
@@ -22,11 +21,11 @@ from typing import Any
 import pytest
 import yaml
 from support import free_udp_port
+from support.serve import wait_status
 
 from rtdpd.cli import main
 from rtdpd.config import Config, replace_in
-from rtdpd.errors import ControlError
-from rtdpd.service.control import ControlServer, request
+from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
 from rtdpd.service.status_text import format_status, number
 from rtdpd.sim.vehicle import TestVehicle
@@ -313,24 +312,6 @@ def serve(tmp_path: Path) -> Iterator[tuple[int, str]]:
         err.close()
 
 
-def poll_status(socket_path: str, until: Any, what: str) -> dict[str, Any]:
-    """The daemon's status once ``until(status)`` holds; fails naming ``what`` after GUARD_S."""
-    deadline = time.monotonic() + GUARD_S
-    last: dict[str, Any] | None = None
-    while time.monotonic() < deadline:
-        try:
-            reply = request(socket_path, {"cmd": "status"}, timeout_s=5.0)
-        except ControlError:  # the socket is not there yet: serve is still starting Python
-            reply = None
-        if reply is not None:
-            assert reply["ok"] is True, reply
-            last = reply["status"]
-            if until(last):
-                return last
-        time.sleep(0.05)  # polling period, not a synchronisation
-    raise AssertionError(f"timed out waiting for {what}; last status: {last}")
-
-
 def status_text(socket_path: str, capsys: pytest.CaptureFixture[str]) -> str:
     assert main(["status", "--socket", socket_path]) == 0
     return capsys.readouterr().out
@@ -341,7 +322,9 @@ def test_status_of_a_serve_that_no_autopilot_answers(
 ) -> None:
     port, sock = serve
     url = f"udpin://127.0.0.1:{port}"
-    status = poll_status(sock, lambda s: s["reason"].startswith("connecting to"), "serve to connect")
+    status = wait_status(
+        sock, lambda s: s["reason"].startswith("connecting to"), "serve to connect", GUARD_S, period_s=0.05
+    )
     assert status["state"] == "connecting" and status["reason"] == f"connecting to {url}"
     assert status["connected"] is False and status["autopilot_found"] is False and status["armed"] is None
     text = status_text(sock, capsys)
@@ -362,7 +345,9 @@ def test_status_of_a_serve_whose_vehicle_never_becomes_healthy(
 ) -> None:
     port, sock = serve
     with TestVehicle(Config(), f"127.0.0.1:{port}", warmup_s=3600.0):  # its estimator never converges
-        status = poll_status(sock, lambda s: s["reason"].startswith("waiting for health: "), "the health check")
+        status = wait_status(
+            sock, lambda s: s["reason"].startswith("waiting for health: "), "the health check", GUARD_S, period_s=0.05
+        )
         assert status["state"] == "connecting" and status["autopilot_found"] is True
         assert "local position" in status["reason"] and status["reason"].endswith(" not OK")
         text = status_text(sock, capsys)
