@@ -27,6 +27,7 @@ from typing import Any
 
 import yaml
 from support import EventLog, free_udp_port, until
+from support.serve import wait_status
 
 from rtdpd.config import Config, config_from_dict
 from rtdpd.errors import ControlError
@@ -497,15 +498,11 @@ async def _status(socket_path: str) -> dict[str, Any] | None:
 
 
 async def _wait_idle(socket_path: str, proc: subprocess.Popen[bytes], timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        status = await _status(socket_path)
-        if status is not None and status.get("state") == "idle":
-            return
-        if proc.poll() is not None or time.monotonic() > deadline:
-            err = proc.err_path.read_text(errors="replace")  # type: ignore[attr-defined]
-            raise AssertionError(f"the daemon did not become idle (status {status}); {err[-2000:]}")
-        await asyncio.sleep(0.1)
+    try:
+        await asyncio.to_thread(wait_status, socket_path, lambda s: s["state"] == "idle", "idle", timeout_s, [proc])
+    except AssertionError as exc:
+        err = proc.err_path.read_text(errors="replace")  # type: ignore[attr-defined]
+        raise AssertionError(f"the daemon did not become idle ({exc}); {err[-2000:]}") from exc
 
 
 async def _start_over(socket_path: str, north_m: float) -> None:
