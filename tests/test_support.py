@@ -40,7 +40,12 @@ async def test_event_log_wait_wakes_on_a_call_from_another_thread() -> None:
     log("early", "info", n=1)
     assert await log.wait("early", timeout_s=1.0) == {"n": 1}  # already there
     waiting = asyncio.ensure_future(log.wait("late", lambda f: f["n"] == 2, timeout_s=10.0))
-    t = threading.Thread(target=lambda: (log("late", "warning", n=1), log("late", "warning", n=2)))
+
+    def two_calls() -> None:
+        log("late", "warning", n=1)
+        log("late", "warning", n=2)
+
+    t = threading.Thread(target=two_calls)
     t.start()
     assert await waiting == {"n": 2}
     t.join()
