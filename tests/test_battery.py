@@ -7,10 +7,13 @@ import re
 from pathlib import Path
 
 import pytest
-from fault_scenarios import Bench, until
+from fault_scenarios import Bench
+from support import until
 
 from rtdpd.service.daemon import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
+
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 NUMBERS = re.compile(r"needs (\d+\.\d) Wh .* the battery has (\d+\.\d) Wh above the 20 % reserve")
 

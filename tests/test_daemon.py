@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from fault_scenarios import Bench, bench_config, free_udp_port, until, write_config
+from fault_scenarios import Bench, bench_config, write_config
+from support import free_udp_port, until
 
 from rtdpd.cli import main
 from rtdpd.config import replace_in
@@ -25,6 +26,8 @@ from rtdpd.service.daemon import Daemon, State
 from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.vehicle.track import transport_figures
+
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
 

@@ -10,7 +10,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from fault_scenarios import Bench, EventLog, bench_config, free_udp_port, new_vehicle, until
+import pytest
+from fault_scenarios import Bench, bench_config, new_vehicle
+from support import EventLog, free_udp_port, until
 from test_links import Listener, listening
 
 from rtdpd.service import control
@@ -31,6 +33,8 @@ from rtdpd.service.gcs import (
 )
 from rtdpd.service.serve import serve
 from rtdpd.sim.vehicle import Mode
+
+pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 NAN = math.nan
 

@@ -10,17 +10,16 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionError
 from mavsdk.asyncio.plugins.offboard import OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, StatusText
+from support import free_udp_port, until, wait_for
 from vehicle_flows import (
     Drone,
     arm_and_takeoff,
     connect,
     fly_north_and_hold,
-    free_udp_port,
     land_and_disarm,
     mode_is,
     start_offboard,
     streaming_velocity,
-    wait_for,
     wait_healthy,
 )
 
@@ -42,6 +41,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[TestVehicle]:
     veh.stop()
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(2.0)
 async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -69,6 +69,7 @@ async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: Test
     assert any(s.velocity_ned_mps[0] > 0.5 for s in flown)
 
 
+@pytest.mark.realtime
 async def test_offboard_needs_setpoints(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
         await wait_healthy(drone, 10.0)
@@ -86,6 +87,7 @@ async def test_offboard_needs_setpoints(vehicle: TestVehicle) -> None:
         await drone.action.disarm()
 
 
+@pytest.mark.realtime
 async def test_offboard_loss_failsafe_and_return(vehicle: TestVehicle) -> None:
     loss_t = 1.0
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -106,24 +108,15 @@ async def test_offboard_loss_failsafe_and_return(vehicle: TestVehicle) -> None:
         await wait_for(lambda: mode_is(drone, FlightMode.HOLD), 3.0, "Hold")
 
 
-async def _until(check: Callable[[], bool], timeout_s: float, what: str) -> None:
-    """Poll a condition on the vehicle itself (not through MAVSDK) until it holds, failing after ``timeout_s``."""
-
-    async def holds() -> bool:
-        return check()
-
-    await wait_for(holds, timeout_s, what, period_s=0.01)
-
-
 async def _wait_mode_change(vehicle: TestVehicle, old: Mode, timeout_s: float) -> ModeChange:
     """The first mode change after the vehicle last entered ``old``."""
-    await _until(lambda: vehicle.mode is not old, timeout_s, f"the vehicle to leave {old.name}")
+    await until(lambda: vehicle.mode is not old, timeout_s, f"the vehicle to leave {old.name}", period_s=0.01)
     entered = max(i for i, c in enumerate(vehicle.mode_log) if c.mode is old)
     return vehicle.mode_log[entered + 1]
 
 
 async def _wait_sim(vehicle: TestVehicle, sim_s: float, timeout_s: float = 20.0) -> None:
-    await _until(lambda: vehicle.sim_s >= sim_s, timeout_s, f"sim time {sim_s:.1f} s")
+    await until(lambda: vehicle.sim_s >= sim_s, timeout_s, f"sim time {sim_s:.1f} s", period_s=0.01)
 
 
 async def _drain_until(
@@ -132,7 +125,7 @@ async def _drain_until(
     """Drain the battery at ``per_s`` of charge per simulated second until ``check`` holds, then stop draining."""
     vehicle.faults.battery_drain_per_s = per_s
     try:
-        await _until(check, timeout_s, what)
+        await until(check, timeout_s, what, period_s=0.01)
     finally:
         vehicle.faults.battery_drain_per_s = 0.0
 
@@ -149,6 +142,7 @@ async def _collect_status_texts(drone: Drone, into: list[str]) -> None:
         into.append(text.text)
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(2.0)
 async def test_a_ground_stations_mode_change_stands_while_setpoints_continue(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -181,6 +175,7 @@ async def test_a_ground_stations_mode_change_stands_while_setpoints_continue(veh
         vehicle.mode_change_from_gcs("HOLD")  # type: ignore[arg-type]
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(4.0)
 async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehicle: TestVehicle) -> None:
     texts: list[str] = []
@@ -194,13 +189,13 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
         await arm_and_takeoff(drone, 3.0)
         await start_offboard(drone)
         async with streaming_velocity(drone, VelocityNedYaw(2.0, 0.0, 0.0, 0.0)):  # north, throughout
-            await _until(lambda: vehicle.position_ned[0] > 5.0, 15.0, "5 m north")
+            await until(lambda: vehicle.position_ned[0] > 5.0, 15.0, "5 m north", period_s=0.01)
             await _drain_until(vehicle, 0.25, lambda: vehicle.battery_warning >= BatteryWarning.LOW, 10.0, "low")
             assert vehicle.mode is Mode.OFFBOARD  # low only warns
             await _drain_until(vehicle, 0.01, lambda: vehicle.battery_failsafe_active, 15.0, "critical")
             hold = vehicle.mode_log[-1]
             assert hold.mode is Mode.HOLD and vehicle.battery_warning is BatteryWarning.CRITICAL
-            await _until(lambda: vehicle.mode is Mode.RTL, 10.0, "Return after COM_FAIL_ACT_T")
+            await until(lambda: vehicle.mode is Mode.RTL, 10.0, "Return after COM_FAIL_ACT_T", period_s=0.01)
             rtl = vehicle.mode_log[-1]
             assert rtl.sim_s - hold.sim_s == pytest.approx(5.0, abs=0.05)  # COM_FAIL_ACT_T of sim time
             north_at_rtl = vehicle.position_ned[0]
@@ -211,7 +206,7 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
             land = vehicle.mode_log[-1]
             assert "emergency" in land.reason and vehicle.battery_warning is BatteryWarning.EMERGENCY
             await wait_for(lambda: mode_is(drone, FlightMode.LAND), 3.0, "Land in the heartbeat")
-            await _until(lambda: not vehicle.armed, 15.0, "landing and disarm")
+            await until(lambda: not vehicle.armed, 15.0, "landing and disarm", period_s=0.01)
             assert vehicle.setpoints[-1].sim_s > land.sim_s  # the companion never stopped
         collector.cancel()
     # Disarmed: PX4 shows the last mode a user chose (OFFBOARD), not the failsafe's.
@@ -225,6 +220,7 @@ async def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(vehic
     assert [t for t in texts if t in wanted] == wanted
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(4.0)
 async def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_level(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -248,11 +244,12 @@ async def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_le
             again = vehicle.mode_log[-1]
             assert "emergency" in again.reason
             await wait_for(lambda: mode_is(drone, FlightMode.LAND), 3.0, "Land in the heartbeat")
-            await _until(lambda: not vehicle.armed, 15.0, "landing and disarm")
+            await until(lambda: not vehicle.armed, 15.0, "landing and disarm", period_s=0.01)
             assert vehicle.setpoints[-1].sim_s > again.sim_s  # set-points flowed throughout
     assert _changes_since(vehicle, land) == [Mode.LAND, Mode.HOLD, Mode.LAND, Mode.HOLD]
 
 
+@pytest.mark.realtime
 @pytest.mark.speed(5.0)
 async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -260,7 +257,7 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
         await drone.gripper.grab(1)
         assert vehicle.gripper_grabbed is True and vehicle.gripper_moving
         grab = vehicle.gripper_commands[-1]
-        await _until(lambda: not vehicle.gripper_moving, 10.0, "the gripper to finish")
+        await until(lambda: not vehicle.gripper_moving, 10.0, "the gripper to finish", period_s=0.01)
         assert vehicle.sim_s >= grab.sim_s + 10.0  # PD_GRIPPER_TO of sim time
         assert vehicle.carries_payload
         await drone.gripper.release(1)
@@ -269,6 +266,7 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
         assert [(g.instance, g.grab) for g in vehicle.gripper_commands] == [(1, True), (1, False)]
 
 
+@pytest.mark.realtime
 async def test_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
         await wait_healthy(drone, 10.0)
