@@ -71,3 +71,20 @@ def test_the_cli_still_prints_one_line_for_a_chained_error(tmp_path: Path, capsy
     assert status == 2
     assert err.count("\n") == 1 and err.startswith("rtdpd: config error: "), err
     assert "Traceback" not in err and "direct cause" not in err
+
+
+def test_the_journal_line_names_the_root_cause(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from rtdpd.service.fatal import report
+
+    with pytest.raises(ConfigError) as err:
+        load_config(tmp_path / "missing.yaml")
+    assert report("config", str(err.value), service=True, exc=err.value) == 2
+    line = capsys.readouterr().err
+    assert line.count("\n") == 1
+    entry = json.loads(line)
+    assert entry["error_class"] == "ConfigError"
+    assert str(entry["cause"]).startswith("FileNotFoundError: ")
+    assert report("config", "no cause", service=True, exc=ConfigError("x", "bad")) == 2
+    assert "cause" not in json.loads(capsys.readouterr().err)

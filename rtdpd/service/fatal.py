@@ -40,6 +40,17 @@ def service_mode(argv: Sequence[str] | None, json_logs: bool | None = None) -> b
     return bool(json_logs) or stderr_is_journal()
 
 
+def root_cause(exc: BaseException) -> str | None:
+    """The innermost ``__cause__`` of ``exc`` as one line (``FileNotFoundError: ...``), or None."""
+    seen = [exc]
+    while (cause := seen[-1].__cause__) is not None and all(cause is not e for e in seen):
+        seen.append(cause)
+    if len(seen) == 1:
+        return None
+    root = seen[-1]
+    return " ".join(f"{type(root).__name__}: {root}".split())[:300]
+
+
 def report(
     kind: str, message: str, *, service: bool, command: str | None = None, exc: BaseException | None = None
 ) -> int:
@@ -57,6 +68,8 @@ def report(
         fields["error_class"] = type(exc).__name__
         if kind == "bug":
             fields["traceback"] = "".join(traceback.format_exception(exc))
+        elif (cause := root_cause(exc)) is not None:
+            fields["cause"] = cause
     renderer = structlog.processors.JSONRenderer(serializer=_dumps)
     processors = [
         structlog.processors.add_log_level,
