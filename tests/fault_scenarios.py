@@ -66,6 +66,10 @@ def bench_config(tmp: Path, port: int, overrides: dict[str, dict[str, Any]] | No
             "socket_path": str(tmp / "rtdpd.sock"),
             "log_dir": str(tmp / "flights"),
             "takeoff_altitude_m": TAKEOFF_M,
+            # The bench's vehicle shares this process: on a loaded 2-core machine the whole process
+            # stops for ~1 s at times, which the 0.5 s default rightly calls a stall. The watchdog's
+            # own tests set their bound; the rest test what they name, not the machine's load.
+            "watchdog_s": 2.0,
         },
         "payload": {"attached": True},  # the paper's weightless cube with its drag, as the rows were measured
     }

@@ -59,16 +59,12 @@ class _Link:
         self.snap = replace(VehicleSnapshot(100.0, 1.5), sample=Sample(99.9, (0, 0, 0), (0, 0, 0)),
                             flight_mode=mode, mode_t_s=mode_t_s, regained_t_s=0.0)  # fmt: skip
         self.commands: list[str] = []
-        self.action = self
 
     def snapshot(self) -> VehicleSnapshot:
         return self.snap
 
     async def land(self) -> None:
-        return None
-
-    async def command(self, what: str, fn: Any, *args: Any, **kw: Any) -> None:
-        self.commands.append(what)
+        self.commands.append("land")
 
 
 async def test_land_only_from_offboard() -> None:

@@ -47,6 +47,7 @@ from rtdpd.io.discovery import LISTEN_S, WATCH_S, Heard
 from rtdpd.io.link_open import check_link_open, no_autopilot, open_failed, port_in_use
 from rtdpd.io.px4_values import px4_float
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
+from rtdpd.io.vehicle_link import SetpointStream
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -922,6 +923,69 @@ class MavsdkLink:
 
         self.action.hold_async(done)
         return True
+
+
+    # ------------------------------------------------------------------ intentions (VehicleLink)
+
+    def _plugin(self, name: str) -> Any:
+        plugin = getattr(self, name)
+        if plugin is None:
+            raise LinkError("not connected to the autopilot")
+        return plugin
+
+    async def arm(self) -> None:
+        await self.command("arm", self._plugin("action").arm, done=lambda s: s.armed)
+
+    async def takeoff(self, altitude_m: float) -> float:
+        act = self._plugin("action")
+        await self.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
+        t0 = time.monotonic()
+        await self.command(
+            "take-off",
+            act.takeoff,
+            done=lambda s: s.reports("TAKEOFF", t0) or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
+        )
+        return t0
+
+    async def hold(self, what: str = "Hold", still_wanted: Callable[[Any], bool] | None = None) -> None:
+        t0 = time.monotonic()
+        await self.command(what, self._plugin("action").hold, done=lambda s: s.reports("HOLD", t0),
+                           still_wanted=still_wanted)  # fmt: skip
+
+    async def land(self) -> None:
+        t0 = time.monotonic()
+        await self.command("land", self._plugin("action").land, done=lambda s: s.reports("LAND", t0))
+
+    async def return_to_launch(self) -> None:
+        t0 = time.monotonic()
+        # PX4's Return ends in Land: either mode proves the command was carried out.
+        await self.command(
+            "return",
+            self._plugin("action").return_to_launch,
+            done=lambda s: s.reports("RETURN_TO_LAUNCH", t0) or s.reports("LAND", t0),
+        )
+
+    async def start_offboard(self, stream: SetpointStream) -> float:
+        if not isinstance(stream, OffboardStream):
+            raise LinkError("offboard start: the stream is not this link's")
+        # PX4 accepts OFFBOARD only with a recent set-point: stream half a second first (a lossy
+        # link loses some), and retry a refusal within the bound, since it is transient.
+        deadline = time.monotonic() + 3.0
+        while len(stream.send_times) < 10 and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        await self.command("offboard start", stream.start_call(), done=lambda s: s.reports("OFFBOARD", t0),
+                           retry_refusals=True)  # fmt: skip
+        return time.monotonic()
+
+    async def watch_autopilot_clock(self, on_boot_s: Callable[[float], None]) -> None:
+        def on_attitude(euler: Any, _user_data: Any = None) -> None:
+            with contextlib.suppress(Exception):
+                on_boot_s(float(euler.timestamp_us) * 1e-6)
+
+        tel = self._plugin("telemetry")
+        handle = await self.call(tel.subscribe_attitude_euler, on_attitude, what="subscribing to the attitude")
+        self._subscriptions.append((tel.unsubscribe_attitude_euler, handle))
 
 
 def _drop_user_data(cb: Callable[[Any], None]) -> Callable[[Any, Any], None]:

@@ -156,7 +156,6 @@ class Daemon:
         self.log_error: str | None = None
         self._tick_errors = 0
         self.autopilot_clock = AutopilotClock()  # for the flight log's autopilot_time_s
-        self._clock_subscription: Any = None
         self._landing_task: asyncio.Task[None] | None = None
         self._vertical = VerticalSpeeds.from_config(cfg)  # PX4's climb/descent speeds, read at start
         self._budget: tuple[MissionRequest, ReserveWatch] | None = None  # the last start's battery check
@@ -250,11 +249,8 @@ class Daemon:
 
     async def _subscribe_autopilot_clock(self) -> None:
         """PX4's boot clock for the flight log (see AutopilotClock); a log without it still flies."""
-        tel = self.link.telemetry
         try:
-            self._clock_subscription = await self.link.call(
-                tel.subscribe_attitude_euler, self.autopilot_clock.on_attitude, what="subscribing to the attitude"
-            )
+            await self.link.watch_autopilot_clock(self.autopilot_clock.observe)
         except Exception as exc:
             self.log("flightlog.no_autopilot_time", level="warning", error=str(exc))
 
@@ -300,10 +296,6 @@ class Daemon:
             if closer is not None:
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(closer(), 0.5)
-        handle, self._clock_subscription = self._clock_subscription, None
-        if handle is not None:
-            with contextlib.suppress(Exception):
-                await self.link.call(self.link.telemetry.unsubscribe_attitude_euler, handle, what="unsubscribing")
         await self.link.close()
 
     # ------------------------------------------------------------------ commands
@@ -741,12 +733,8 @@ class Daemon:
             if not (snap.mode_trusted and snap.flight_mode == "OFFBOARD"):
                 self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
                 return False
-            act = self.link.action
-            fn, mode = (act.land, "LAND") if action == "land" else (act.return_to_launch, "RETURN_TO_LAUNCH")
             self.log("vehicle.battery_action", level="warning", action=action, reason=reason)
-            t0 = time.monotonic()
-            # PX4's Return ends in Land: either mode proves the command was carried out.
-            await self.link.command(action, fn, done=lambda s: s.reports(mode, t0) or s.reports("LAND", t0))
+            await (self.link.land() if action == "land" else self.link.return_to_launch())
             return True
         except LinkError as exc:
             self.log("vehicle.battery_action_failed", level="error", action=action, reason=reason, error=str(exc))
@@ -871,21 +859,9 @@ class Daemon:
             # PX4 is switching to OFFBOARD.
             worker = asyncio.create_task(self._mission_worker(run), name="mission-worker")
             try:
-                # PX4 accepts OFFBOARD only with a recent set-point: stream half a second first (a
-                # lossy link loses some), and retry a refusal within the bound, since it is transient.
-                deadline = time.monotonic() + 3.0
-                while len(stream.send_times) < 10 and time.monotonic() < deadline:
-                    await asyncio.sleep(0.05)
-                t0 = time.monotonic()
-                await self.link.command(
-                    "offboard start",
-                    stream.start_call(),
-                    done=lambda s: s.reports("OFFBOARD", t0),
-                    retry_refusals=True,
-                )
                 # PX4's acknowledgement is the switch; its heartbeat, 1 Hz and lossy, may take
                 # seconds to say so. The mode watch judges from then on (see _watch_mode).
-                run.offboard_acked_s = run.transport_s = time.monotonic()
+                run.offboard_acked_s = run.transport_s = await self.link.start_offboard(stream)
                 self._begin_leg(run, "outbound", mission, payload=cfg.payload.carried)
                 self.sm.to(State.TRANSPORT, "offboard started")
                 await worker
@@ -911,11 +887,7 @@ class Daemon:
                 await self._fly_return(run, back)
             self._end_leg(run)
             self.sm.to(State.HANDBACK, "land" if req.land else "hold")
-            t0 = time.monotonic()
-            if req.land:
-                await self.link.command("land", self.link.action.land, done=lambda s: s.reports("LAND", t0))
-            else:
-                await self.link.command("Hold", self.link.action.hold, done=lambda s: s.reports("HOLD", t0))
+            await (self.link.land() if req.land else self.link.hold())
             self.setpoint = None
             stream.silence()
             if run.released is False:
@@ -936,17 +908,10 @@ class Daemon:
 
     async def _takeoff(self, run: MissionRun, altitude_m: float) -> None:
         link = self.link
-        act = link.action
         self.sm.to(State.TAKEOFF, f"take-off to {altitude_m:g} m")
         self.log("mission.takeoff", altitude_m=altitude_m)
-        await link.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
-        await link.command("arm", act.arm, done=lambda s: s.armed)
-        t0 = run.takeoff_sent_s = time.monotonic()
-        await link.command(
-            "take-off",
-            act.takeoff,
-            done=lambda s: s.reports("TAKEOFF", t0) or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
-        )
+        await link.arm()
+        t0 = run.takeoff_sent_s = await link.takeoff(altitude_m)
         run.takeoff_acked_s = time.monotonic()
         deadline = time.monotonic() + 30.0 + 2.0 * altitude_m
         while True:

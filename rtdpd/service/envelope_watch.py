@@ -6,7 +6,6 @@ answer, sent only while PX4 is still in OFFBOARD (its own failsafe or a pilot's 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -62,9 +61,8 @@ async def land_if_offboard(link: Any, log: Callable[..., None], reason: str, swi
         log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
         return False
     log("vehicle.envelope_land", level="warning", reason=reason)
-    t0 = time.monotonic()
     try:
-        await link.command("land", link.action.land, done=lambda s: s.reports("LAND", t0))
+        await link.land()
     except LinkError as exc:
         log("vehicle.land_failed", level="error", reason=reason, error=str(exc))
         return False

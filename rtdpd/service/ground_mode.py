@@ -12,7 +12,6 @@ the pilot's.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -60,14 +59,8 @@ class GroundModeReset:
             message="PX4 shows OFFBOARD disarmed on the ground (its mode after a Land): switching to Hold "
             "so the next mission can start",
         )
-        t0 = time.monotonic()
         try:
-            await link.command(
-                "Hold on the ground",
-                link.action.hold,
-                done=lambda s: s.reports("HOLD", t0),
-                still_wanted=offboard_on_ground,
-            )
+            await link.hold("Hold on the ground", still_wanted=offboard_on_ground)
         except LinkError as exc:
             log("vehicle.ready_on_ground_failed", level="warning", error=str(exc))
             return f"failed: {exc}"
