@@ -13,9 +13,9 @@ from typing import Any
 import pytest
 from support import EventLog
 
+from rtdpd import clock as rtdpd_clock
 from rtdpd.config import Config
 from rtdpd.errors import LinkTimeout
-from rtdpd.io import link as link_module
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.link import MavsdkLink, VehicleSnapshot
 from rtdpd.service.state import State, StateMachine
@@ -123,9 +123,13 @@ def _pv(north: float) -> Any:
     )
 
 
-async def test_hold_goes_out_only_over_a_fresh_offboard(monkeypatch: pytest.MonkeyPatch) -> None:
+async def test_hold_goes_out_only_over_a_fresh_offboard() -> None:
     clock = _Clock()
-    monkeypatch.setattr(link_module, "time", types.SimpleNamespace(monotonic=clock.monotonic))
+    with rtdpd_clock.installed(clock.monotonic):
+        await _hold_over_fresh_offboard(clock)
+
+
+async def _hold_over_fresh_offboard(clock: _Clock) -> None:
     link = MavsdkLink(Config().link)
     holds: list[int] = []
     link.action = types.SimpleNamespace(hold=lambda: holds.append(1))

@@ -8,9 +8,9 @@ Pure bookkeeping; :class:`rtdpd.io.link.MavsdkLink` feeds it MAVSDK's systems.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
+from rtdpd import clock
 from rtdpd.errors import LinkError
 
 #: How long after the first autopilot is heard the link is listened to for others before the
@@ -34,7 +34,7 @@ class Heard:
         """Record one system; True if it is news (a new id, or an id now known to be an autopilot)."""
         before = self.systems.get(system_id)
         self.systems[system_id] = bool(before) or autopilot
-        self.first_s.setdefault(system_id, time.monotonic() if now is None else now)
+        self.first_s.setdefault(system_id, clock.now() if now is None else now)
         return before is None or (autopilot and not before)
 
     @property
@@ -65,4 +65,4 @@ class Heard:
     def listened_s(self, now: float | None = None) -> float:
         """Seconds since the first autopilot was heard (0 before)."""
         times = [self.first_s[s] for s in self.autopilots]
-        return (time.monotonic() if now is None else now) - min(times) if times else 0.0
+        return (clock.now() if now is None else now) - min(times) if times else 0.0

@@ -32,6 +32,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.errors import FlightLogError
 
 COLUMNS: tuple[str, ...] = (
@@ -95,7 +96,7 @@ class AutopilotClock:
     def observe(self, boot_s: float, received_s: float | None = None) -> None:
         if not math.isfinite(boot_s) or boot_s <= 0:
             return  # 0: the autopilot did not stamp the message
-        offset = (time.monotonic() if received_s is None else received_s) - boot_s
+        offset = (clock.now() if received_s is None else received_s) - boot_s
         best = self._best
         if best is None or boot_s < best[1] - self.REBOOT_S or offset < best[0]:
             self._best = (offset, boot_s)
@@ -112,7 +113,7 @@ class AutopilotClock:
         best = self._best
         if best is None:
             return None
-        return (time.monotonic() if monotonic_s is None else monotonic_s) - best[0]
+        return (clock.now() if monotonic_s is None else monotonic_s) - best[0]
 
 
 def _cell(value: Any) -> str:
@@ -239,7 +240,7 @@ class FlightLog:
                 self.error = f"a flight-log row could not be written: {exc}"
 
     def _append(self, line: bytes, *, is_row: bool) -> None:
-        if self.failing and time.monotonic() < self._retry_at:
+        if self.failing and clock.now() < self._retry_at:
             self._lost(is_row)
             return
         prefix = b"\r\n" if self._torn else b""
@@ -286,7 +287,7 @@ class FlightLog:
             self._count_lost()
 
     def _failed(self, exc: BaseException, is_row: bool) -> None:
-        self._retry_at = time.monotonic() + self._retry_after_s
+        self._retry_at = clock.now() + self._retry_after_s
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         hint = f"; free space in {self.dir}" if getattr(exc, "errno", None) in _DISK_FULL else ""
         text = f"writing the flight log {self.path} failed: {reason}"
@@ -364,10 +365,10 @@ class FlightLog:
         if self._closing:
             return
         self._closing = True
-        deadline = time.monotonic() + timeout_s
+        deadline = clock.now() + timeout_s
         with contextlib.suppress(queue.Full):
             self._queue.put(_STOP, timeout=timeout_s)
-        self._thread.join(max(0.0, deadline - time.monotonic()))
+        self._thread.join(max(0.0, deadline - clock.now()))
         if self._thread.is_alive():  # stuck in a write: count what it still holds, leave it be
             with self._lock:
                 self._abandoned = True

@@ -8,8 +8,9 @@ import contextlib
 import math
 import os
 import stat
-import time
 from typing import TYPE_CHECKING, Any
+
+from rtdpd import clock
 
 if TYPE_CHECKING:
     from rtdpd.io.flightlog import FlightLog
@@ -37,7 +38,7 @@ def check_place(log: FlightLog, t_s: Any = None) -> None:
         moved = True
     if not moved:
         return
-    if log._gone and time.monotonic() < log._place_retry_at:
+    if log._gone and clock.now() < log._place_retry_at:
         return
     first = not log._gone
     if first:
@@ -45,7 +46,7 @@ def check_place(log: FlightLog, t_s: Any = None) -> None:
     try:
         restored = _put_back(log)
     except OSError as exc:
-        log._gone, log._place_retry_at = True, time.monotonic() + log._retry_after_s
+        log._gone, log._place_retry_at = True, clock.now() + log._retry_after_s
         text = (
             f"the flight log {log.path} was removed{_at(log.removed_at_s)} and cannot be made again: "
             f"{exc.strerror or exc}; rows go on into the removed file and are lost at close unless "

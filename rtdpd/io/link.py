@@ -39,6 +39,7 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import LinkConfig, parse_link_url
 from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
 from rtdpd.io import stamps
@@ -140,7 +141,7 @@ class VehicleCache:
     def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
         with self._lock:
             snap = self._snap
-        return replace(snap, now_s=time.monotonic() if now_s is None else now_s)
+        return replace(snap, now_s=clock.now() if now_s is None else now_s)
 
     def _update(self, **fields: Any) -> None:
         with self._lock:
@@ -156,7 +157,7 @@ class VehicleCache:
         self._store(pos, vel, boot_s)
 
     def _store(self, pos: tuple[float, float, float], vel: tuple[float, float, float], boot_s: float | None) -> None:
-        now = time.monotonic()
+        now = clock.now()
         att = self._attitude
         attitude = att[1] if att is not None and now - att[0] <= ATTITUDE_FRESH_S else None
         w = self._wind
@@ -180,12 +181,12 @@ class VehicleCache:
         """The link is known to be cut (its serial device vanished): what was heard before
         proves nothing, so the link is lost until new telemetry comes, and the flight mode
         untrusted until a heartbeat after that — however young the last sample is."""
-        self._update(outage_t_s=time.monotonic())
+        self._update(outage_t_s=clock.now())
 
     def attitude_euler(self, e: Any) -> None:
         """The newest attitude, attached to the next position sample (wind learning reads it)."""
         self._attitude = (
-            time.monotonic(),
+            clock.now(),
             (math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)),
         )
 
@@ -193,10 +194,10 @@ class VehicleCache:
         """PX4's wind estimate (WIND_COV; sent only while its EKF2 estimates the wind)."""
         x, y = float(w.wind_x_ned_m_s), float(w.wind_y_ned_m_s)
         if math.isfinite(x) and math.isfinite(y):
-            self._wind = (time.monotonic(), (x, y))
+            self._wind = (clock.now(), (x, y))
 
     def flight_mode(self, mode: Any) -> None:
-        self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=time.monotonic())
+        self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=clock.now())
 
     def armed(self, value: Any) -> None:
         self._update(armed=bool(value))
@@ -214,7 +215,7 @@ class VehicleCache:
             battery_pct=float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None,
             battery_v=float(volts) if volts is not None and math.isfinite(volts) and volts > 0 else None,
             battery_a=_current(getattr(b, "current_battery_a", None)),
-            battery_t_s=time.monotonic(),
+            battery_t_s=clock.now(),
         )
 
 
@@ -413,7 +414,7 @@ class StatusTexts:
         self._cond = threading.Condition()
         self._queue: deque[tuple[str, str]] = deque(maxlen=self.QUEUE)
         self._tokens = self.BURST
-        self._t_s = time.monotonic()
+        self._t_s = clock.now()
         self._closed = False
         self.sent: list[tuple[str, str]] = []  # (level, text), appended by the sender thread
         self.dropped = 0
@@ -423,7 +424,7 @@ class StatusTexts:
 
     def post(self, text: str, level: str = "info") -> bool:
         """Queue ``text`` (cut to MAVLink's 50 bytes); False if it was dropped."""
-        now = time.monotonic()
+        now = clock.now()
         with self._cond:
             self._tokens = min(self.BURST, self._tokens + (now - self._t_s) * self.PER_S)
             self._t_s = now
@@ -592,7 +593,7 @@ class MavsdkLink:
         cause passes, such as OFFBOARD before PX4 has seen a set-point).
         """
         budget = self.cfg.command_retry_s if budget_s is None else budget_s
-        deadline = time.monotonic() + budget
+        deadline = clock.now() + budget
         attempts, last = 0, "no attempt"
         while True:
             snap = self.snapshot()
@@ -601,7 +602,7 @@ class MavsdkLink:
             if still_wanted is not None and not still_wanted(snap):
                 return
             attempts += 1
-            remaining = deadline - time.monotonic()
+            remaining = deadline - clock.now()
             try:
                 await self.call(fn, *args, what=what, timeout_s=max(0.2, min(self.cfg.call_timeout_s, remaining)))
                 return
@@ -614,10 +615,10 @@ class MavsdkLink:
                 last = name
             if done is not None and done(self.snapshot()):
                 return
-            if time.monotonic() >= deadline:
+            if clock.now() >= deadline:
                 raise LinkError(f"{what}: no success after {attempts} attempts in {budget:g} s (last: {last})")
             self.log("link.retry", level="warning", what=what, attempt=attempts, error=last)
-            await asyncio.sleep(min(0.2, max(0.0, deadline - time.monotonic())))
+            await asyncio.sleep(min(0.2, max(0.0, deadline - clock.now())))
 
     # ------------------------------------------------------------------ connection
 
@@ -701,9 +702,9 @@ class MavsdkLink:
         """The autopilot to fly (``link.system_id``, or with ``auto`` the only one heard); None on
         timeout. With ``auto`` a second autopilot heard refuses (LinkError listing them), now or
         while the daemon gets ready (:meth:`check_autopilots`)."""
-        deadline = time.monotonic() + timeout_s
+        deadline = clock.now() + timeout_s
         wanted = self.cfg.system_id
-        while time.monotonic() < deadline:
+        while clock.now() < deadline:
             systems = await self._listen()
             self.heard.check()
             sid = self.heard.choice()
@@ -771,10 +772,10 @@ class MavsdkLink:
     # ------------------------------------------------------------------ readiness
 
     async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None:
-        deadline = time.monotonic() + timeout_s
+        deadline = clock.now() + timeout_s
         who = f"autopilot system id {self.system_id}"
         why = f"no health report from {who} yet"
-        while time.monotonic() < deadline:
+        while clock.now() < deadline:
             await self.check_autopilots()  # a second autopilot on the link refuses (link.system_id: auto)
             try:
                 h = await self.call(self.telemetry.health, what="reading health")
@@ -839,14 +840,14 @@ class MavsdkLink:
         """A parameter read at start-up. MAVSDK retries the parameter protocol itself for several
         seconds on a lossy link, so each call gets that long and the reads get the connection's
         budget (``link.connect_timeout_s``): nothing flies before they have answered."""
-        deadline = time.monotonic() + max(self.cfg.command_retry_s, self.cfg.connect_timeout_s)
+        deadline = clock.now() + max(self.cfg.command_retry_s, self.cfg.connect_timeout_s)
         while True:
             try:
                 return await self.call(
                     getter, name, what=f"reading PX4 parameter {name}", timeout_s=max(10.0, self.cfg.call_timeout_s)
                 )
             except Exception as exc:
-                if time.monotonic() >= deadline:
+                if clock.now() >= deadline:
                     raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from exc
             await asyncio.sleep(0.2)
 
@@ -883,9 +884,9 @@ class MavsdkLink:
         ``switched_s``: when PX4 acknowledged our switch to OFFBOARD; a mode heard before then
         is the one PX4 has left, so OFFBOARD (``switched_to``: TAKEOFF after our take-off) is believed instead.
         """
-        deadline = time.monotonic() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
+        deadline = clock.now() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
         snap = self.snapshot()
-        while not snap.mode_trusted and time.monotonic() < deadline:
+        while not snap.mode_trusted and clock.now() < deadline:
             await asyncio.sleep(0.05)
             snap = self.snapshot()
         if not snap.mode_trusted:
@@ -899,7 +900,7 @@ class MavsdkLink:
             self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=mode)
             return f"not sent: PX4 in {mode}"
         self.log("vehicle.hold", level="warning", reason=reason)
-        t0 = time.monotonic()
+        t0 = clock.now()
         await self.command(
             "Hold",
             self.action.hold,
@@ -939,7 +940,7 @@ class MavsdkLink:
     async def takeoff(self, altitude_m: float) -> float:
         act = self._plugin("action")
         await self.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
-        t0 = time.monotonic()
+        t0 = clock.now()
         await self.command(
             "take-off",
             act.takeoff,
@@ -948,16 +949,16 @@ class MavsdkLink:
         return t0
 
     async def hold(self, what: str = "Hold", still_wanted: Callable[[Any], bool] | None = None) -> None:
-        t0 = time.monotonic()
+        t0 = clock.now()
         await self.command(what, self._plugin("action").hold, done=lambda s: s.reports("HOLD", t0),
                            still_wanted=still_wanted)  # fmt: skip
 
     async def land(self) -> None:
-        t0 = time.monotonic()
+        t0 = clock.now()
         await self.command("land", self._plugin("action").land, done=lambda s: s.reports("LAND", t0))
 
     async def return_to_launch(self) -> None:
-        t0 = time.monotonic()
+        t0 = clock.now()
         # PX4's Return ends in Land: either mode proves the command was carried out.
         await self.command(
             "return",
@@ -970,13 +971,13 @@ class MavsdkLink:
             raise LinkError("offboard start: the stream is not this link's")
         # PX4 accepts OFFBOARD only with a recent set-point: stream half a second first (a lossy
         # link loses some), and retry a refusal within the bound, since it is transient.
-        deadline = time.monotonic() + 3.0
-        while len(stream.send_times) < 10 and time.monotonic() < deadline:
+        deadline = clock.now() + 3.0
+        while len(stream.send_times) < 10 and clock.now() < deadline:
             await asyncio.sleep(0.05)
-        t0 = time.monotonic()
+        t0 = clock.now()
         await self.command("offboard start", stream.start_call(), done=lambda s: s.reports("OFFBOARD", t0),
                            retry_refusals=True)  # fmt: skip
-        return time.monotonic()
+        return clock.now()
 
     async def watch_autopilot_clock(self, on_boot_s: Callable[[float], None]) -> None:
         def on_attitude(euler: Any, _user_data: Any = None) -> None:

@@ -20,11 +20,11 @@ import dataclasses
 import math
 import re
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import PowerConfig
 from rtdpd.errors import PowerSensorError
 from rtdpd.io.device import Device, DeviceHealth
@@ -65,7 +65,7 @@ class PowerSample:
         return self.voltage_v * self.current_a
 
     def age_s(self, now: float | None = None) -> float:
-        return (time.monotonic() if now is None else now) - self.t_s
+        return (clock.now() if now is None else now) - self.t_s
 
 
 def clean(voltage: float | None, current: float | None, t_s: float, remaining_pct: float | None = None) -> PowerSample:
@@ -156,7 +156,7 @@ class PowerSensor(Device):
         last = h.last_ok_at_s
         if not h.ok or self.stale_after_s is None or last is None:
             return h
-        now = time.monotonic() if now is None else now
+        now = clock.now() if now is None else now
         if now - last <= self.stale_after_s:
             return h
         return dataclasses.replace(
@@ -191,7 +191,7 @@ class MavlinkPower(PowerSensor):
     async def _follow(self) -> None:
         try:
             async for b in self._tel.subscribe_battery():
-                self._reading(clean(b.voltage_v, b.current_battery_a, time.monotonic(), b.remaining_percent))
+                self._reading(clean(b.voltage_v, b.current_battery_a, clock.now(), b.remaining_percent))
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # MAVSDK's errors are not ours: record, the daemon shows health
@@ -285,7 +285,7 @@ class SerialPower(PowerSensor):
                 self.bad_lines += 1
                 self._health.failed(str(exc))
                 continue
-            self._reading(clean(v, i, time.monotonic()))
+            self._reading(clean(v, i, clock.now()))
         if port is not None:
             with contextlib.suppress(Exception):
                 port.close()
@@ -355,7 +355,7 @@ class VirtualPower(PowerSensor):
     ) -> PowerSample | None:
         if self.silent:
             return None
-        sample = clean(voltage_v, current_a, time.monotonic() if t_s is None else t_s, remaining_pct)
+        sample = clean(voltage_v, current_a, clock.now() if t_s is None else t_s, remaining_pct)
         self.readings += 1
         self._reading(sample)
         return sample

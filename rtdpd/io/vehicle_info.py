@@ -8,9 +8,10 @@ asks for it when it discovers the system), so the version is asked again until `
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import dataclass
 from typing import Any
+
+from rtdpd import clock
 
 #: How often the version is asked again while MAVSDK has not received it yet.
 RETRY_S = 0.5
@@ -58,11 +59,11 @@ class VehicleInfoReader:
         """The firmware version and the vehicle's types; unknown parts None, with the reason.
         MAVSDK says GENERIC until it has processed the autopilot's HEARTBEAT: asked again too."""
         link = self.link
-        deadline = time.monotonic() + timeout_s
+        deadline = clock.now() + timeout_s
         firmware: str | None = None
         error = "no answer"
         while True:
-            left = deadline - time.monotonic()
+            left = deadline - clock.now()
             autopilot, vehicle = _types(link.system)
             if firmware is None:
                 try:
@@ -71,7 +72,7 @@ class VehicleInfoReader:
                     error = str(exc) or type(exc).__name__
             if firmware is not None and autopilot not in _NOT_YET and vehicle not in _NOT_YET:
                 return VehicleInfo(firmware, autopilot, vehicle)
-            if time.monotonic() + RETRY_S > deadline:
+            if clock.now() + RETRY_S > deadline:
                 return VehicleInfo(firmware, autopilot, vehicle, error=None if firmware else error)
             await asyncio.sleep(RETRY_S)
 

@@ -48,6 +48,7 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rtdpd import clock
 from rtdpd.errors import ControlError, DaemonConflict, RequestError, RtdpdError
 
 if TYPE_CHECKING:
@@ -841,13 +842,13 @@ def exchange(path: str | Path, line: bytes, timeout_s: float = 10.0) -> dict[str
     try:
         with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
             s.settimeout(timeout_s)
-            deadline = time.monotonic() + timeout_s
+            deadline = clock.now() + timeout_s
             while True:
                 try:
                     s.connect(str(path))
                     break
                 except BlockingIOError as exc:  # the daemon's listen queue is full (a flood): wait our turn
-                    if time.monotonic() > deadline:
+                    if clock.now() > deadline:
                         raise TimeoutError(errno.ETIMEDOUT, "timed out waiting for the daemon to accept") from exc
                     time.sleep(0.005)
             s.sendall(line)

@@ -29,10 +29,10 @@ import dataclasses
 import functools
 import math
 import sys
-import time
 from collections.abc import Callable
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import DeviceError, GripperError, LinkError, MissionRefused, RtdpdError
 from rtdpd.io.calls import DaemonThreadPool, bounded
@@ -146,7 +146,7 @@ class Daemon:
         self._ground_task: asyncio.Task[Any] | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._beat_s = time.monotonic()
+        self._beat_s = clock.now()
         self._busy_since: float | None = None
         self._link_up = False
         self._link_lost_s: float | None = None
@@ -223,8 +223,8 @@ class Daemon:
         self._vertical = VerticalSpeeds.from_config(cfg, px4_z)
         await self.link.set_rates(cfg.link.telemetry_rate_hz)
         await self._open_devices()
-        deadline = time.monotonic() + 3.0
-        while not self.link.snapshot().mode_trusted and time.monotonic() < deadline:
+        deadline = clock.now() + 3.0
+        while not self.link.snapshot().mode_trusted and clock.now() < deadline:
             await asyncio.sleep(0.05)  # a heartbeat's flight mode, at most a second away
         await self.link.settle_discovery()  # every autopilot on the link heard; more than one with auto refuses
         self._tasks.append(asyncio.create_task(self.link.watch_systems(), name="link-systems"))
@@ -272,7 +272,7 @@ class Daemon:
         await self._power.start()  # never raises: a missing sensor shows in status, the flight uses the model
         if self._planner is not None and self._env is not None:
             self._power_watch = PowerWatch(self._power, cfg, self._planner.model, self._env.air_density_kgm3,
-                                           self.log, now_s=time.monotonic())  # fmt: skip
+                                           self.log, now_s=clock.now())  # fmt: skip
 
     async def close(self, budget_s: float = 1.8) -> None:
         """End any mission (Hold where it flies) and release everything, within about ``budget_s``."""
@@ -698,7 +698,7 @@ class Daemon:
                 if run.takeoff_sent_s is not None and run.offboard_acked_s is None:
                     # Aborted during our take-off: only a heartbeat heard after PX4 acknowledged it tells
                     # its mode (before: TAKEOFF is believed); Hold over PX4's own Hold is harmless.
-                    acked = run.takeoff_acked_s if run.takeoff_acked_s is not None else time.monotonic()
+                    acked = run.takeoff_acked_s if run.takeoff_acked_s is not None else clock.now()
                     await self.link.hold_if_offboard(reason, ours=("TAKEOFF", "HOLD"), switched_s=acked,
                                                      switched_to="TAKEOFF")  # fmt: skip
                 else:
@@ -713,8 +713,8 @@ class Daemon:
 
     async def _brake(self, run: MissionRun, max_s: float = 10.0) -> None:
         """Zero set-points until the vehicle is (nearly) at rest, bounded, while PX4 stays in OFFBOARD."""
-        deadline = time.monotonic() + max_s
-        while time.monotonic() < deadline and run.offboard_acked_s is not None:
+        deadline = clock.now() + max_s
+        while clock.now() < deadline and run.offboard_acked_s is not None:
             s, snap = self.link.sample, self.link.snapshot()
             left = snap.mode_trusted and snap.flight_mode != "OFFBOARD"
             if s is None or left or math.hypot(*s.velocity_ned_mps[:2]) < 0.3:
@@ -766,12 +766,12 @@ class Daemon:
         metre of height), then the log's end and the summary file."""
         period = 1.0 / self.cfg.service.log_rate_hz
         snap = self.link.snapshot()
-        deadline = time.monotonic() + 60.0 + max(0.0, snap.relative_altitude_m)
+        deadline = clock.now() + 60.0 + max(0.0, snap.relative_altitude_m)
         try:
-            while time.monotonic() < deadline:
+            while clock.now() < deadline:
                 snap = self.link.snapshot()
                 if not snap.armed or not snap.in_air:
-                    run.landed_s = time.monotonic()
+                    run.landed_s = clock.now()
                     self._log_row(f"landed: {'disarmed' if not snap.armed else 'on the ground'}", run=run,
                                   phase="landing")  # fmt: skip
                     break
@@ -843,7 +843,7 @@ class Daemon:
             run.mission = mission
             run.model_energy = ModelEnergy(self._planner.model, env.air_density_kgm3, env.headwind_mps)
             sample = self.link.sample
-            if sample is None or time.monotonic() - sample.t_s > 0.5 * cfg.mission.stale_after_s:
+            if sample is None or clock.now() - sample.t_s > 0.5 * cfg.mission.stale_after_s:
                 sample = await self.link.next_sample(2.0)
             if sample is None:
                 raise LinkError("no position telemetry: cannot start the transport")
@@ -912,22 +912,22 @@ class Daemon:
         self.log("mission.takeoff", altitude_m=altitude_m)
         await link.arm()
         t0 = run.takeoff_sent_s = await link.takeoff(altitude_m)
-        run.takeoff_acked_s = time.monotonic()
-        deadline = time.monotonic() + 30.0 + 2.0 * altitude_m
+        run.takeoff_acked_s = clock.now()
+        deadline = clock.now() + 30.0 + 2.0 * altitude_m
         while True:
             snap = link.snapshot()
             if snap.reports("TAKEOFF", t0):
                 run.takeoff_seen = True
             if snap.relative_altitude_m > altitude_m - 0.5 and snap.reports("HOLD", t0):
                 return
-            if time.monotonic() > deadline:
+            if clock.now() > deadline:
                 raise LinkError(f"take-off to {altitude_m:g} m did not complete in {deadline - run.accepted_s:.0f} s")
             await asyncio.sleep(0.1)
 
     async def _step(self, run: MissionRun, sample: Sample, mission: TransportMission | None = None) -> StepResult:
         """One sample through ``mission`` (the run's current one by default) on the mission's executor."""
         loop = asyncio.get_running_loop()
-        self._busy_since = time.monotonic()
+        self._busy_since = clock.now()
         try:
             return await loop.run_in_executor(run.executor, (mission or run.mission).step, sample)
         finally:
@@ -957,7 +957,7 @@ class Daemon:
             run.arrived = True
             leg = run.leg
             if leg is not None:
-                leg.arrived_s = time.monotonic()
+                leg.arrived_s = clock.now()
             self.sm.to(State.AT_GOAL, f"within {run.mission.remaining_m:.2f} m of {where}")
             if run.pending_goal is None:
                 return
@@ -1011,8 +1011,8 @@ class Daemon:
         """Wait (bounded) until PX4 can hold the goal itself: before the hand-back, and before
         the return leg, whose PX4 lead starts from a bled integrator."""
         mission: TransportMission = run.mission
-        t0 = time.monotonic()
-        while not mission.handback_ready and time.monotonic() - t0 < self.cfg.mission.handback_settle_max_s:
+        t0 = clock.now()
+        while not mission.handback_ready and clock.now() - t0 < self.cfg.mission.handback_settle_max_s:
             if run.pending_goal is not None:
                 return  # a new goal: flown from here, no hand-back
             await asyncio.sleep(0.1)
@@ -1020,7 +1020,7 @@ class Daemon:
         self.log(
             "mission.settled",
             level="info" if mission.handback_ready else "warning",
-            waited_s=round(time.monotonic() - t0, 2),
+            waited_s=round(clock.now() - t0, 2),
             px4_hold_drift_m=round(drift, 3),
         )
 
@@ -1063,7 +1063,7 @@ class Daemon:
     async def _fly_return(self, run: MissionRun, back: TransportMission) -> None:
         """B → A on the stream that already flies (PX4 stays in OFFBOARD), then hold A until settled."""
         sample = self.link.sample
-        if sample is None or time.monotonic() - sample.t_s > 0.5 * self.cfg.mission.stale_after_s:
+        if sample is None or clock.now() - sample.t_s > 0.5 * self.cfg.mission.stale_after_s:
             sample = await self.link.next_sample(2.0)
         if sample is None:
             raise LinkError("no position telemetry: cannot start the return leg")
@@ -1157,7 +1157,7 @@ class Daemon:
                     # A new decision goes out now, not at the next tick of the set-point loop.
                     sp = result.setpoint
                     stream.post(sp.velocity_ned_mps, sp.yaw_deg)
-                    run.replan_latency_ms.append((time.monotonic() - sample.t_s) * 1000.0)
+                    run.replan_latency_ms.append((clock.now() - sample.t_s) * 1000.0)
                 self._log_row(
                     f"replan at boundary {ev.boundary}",
                     decision_mps=ev.result.decision_mps,
@@ -1215,16 +1215,16 @@ class Daemon:
     async def _setpoint_loop(self) -> None:
         period = 1.0 / self.cfg.service.setpoint_rate_hz
         log_every = max(1, round(self.cfg.service.setpoint_rate_hz / self.cfg.service.log_rate_hz))
-        t0 = time.monotonic()
+        t0 = clock.now()
         k = 0
         while True:
             k += 1
-            delay = t0 + k * period - time.monotonic()
+            delay = t0 + k * period - clock.now()
             if delay > 0:
                 await asyncio.sleep(delay)
             else:  # late: do not burst to catch up, keep the grid
                 k += int(-delay // period)
-            now = time.monotonic()
+            now = clock.now()
             self._beat_s = now
             try:
                 self._tick(now, k % log_every == 0)
@@ -1329,7 +1329,7 @@ class Daemon:
         if up == self._link_up:
             return
         self._link_up = up
-        now = time.monotonic()
+        now = clock.now()
         if not up:
             self._link_lost_s = now
             named: dict[str, Any] = {}
@@ -1401,7 +1401,7 @@ class Daemon:
         if log is None or run is None:
             return
         m = run.mission
-        now = time.monotonic()
+        now = clock.now()
         # While the mission flies only positions its guard accepted are logged; before it (take-off)
         # and after it (landing) the guard has no say.
         good = m.guard.last_good if m is not None and run.summary is None else self.link.sample

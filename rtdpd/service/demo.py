@@ -13,11 +13,11 @@ import itertools
 import math
 import socket
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import RtdpdError
 from rtdpd.service.control import ControlServer, handle_request
@@ -70,14 +70,14 @@ async def run_demo(
             )
             if not reply["ok"]:
                 raise RtdpdError(f"the daemon refused the mission: {reply['error']}")
-            deadline = time.monotonic() + 120.0 + 3.0 * distance_m
-            while daemon.state not in READY and time.monotonic() < deadline:
+            deadline = clock.now() + 120.0 + 3.0 * distance_m
+            while daemon.state not in READY and clock.now() < deadline:
                 _progress(on_progress, daemon)
                 await asyncio.sleep(0.2)
             if daemon.state is not State.IDLE:
                 raise RtdpdError(f"the demo mission ended {daemon.state.value}: {daemon.reason}")
-            deadline = time.monotonic() + 60.0
-            while (vehicle.armed or daemon.logging_landing) and time.monotonic() < deadline:  # landing
+            deadline = clock.now() + 60.0
+            while (vehicle.armed or daemon.logging_landing) and clock.now() < deadline:  # landing
                 _progress(on_progress, daemon, landing=True)
                 await asyncio.sleep(0.2)
             if vehicle_done is not None:

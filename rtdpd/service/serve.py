@@ -17,9 +17,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import signal
-import time
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import Config
 from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
@@ -65,7 +65,7 @@ async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> Non
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), ping)
             # Only a live set-point loop earns systemd's watchdog ping.
-            if time.monotonic() - daemon._beat_s < 2 * cfg.service.watchdog_s:
+            if clock.now() - daemon._beat_s < 2 * cfg.service.watchdog_s:
                 notifier.notify(WATCHDOG=1, STATUS=_status_line(daemon))
         log("service.stopping", state=daemon.state.value)
     finally:

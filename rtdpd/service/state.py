@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import enum
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+from rtdpd import clock
 
 
 class State(enum.Enum):
@@ -99,7 +100,7 @@ class StateMachine:
             self._log("state.refused", level="error", old=old.value, new=new.value, reason=reason)
             return False
         self.state, self.reason = new, reason
-        t = Transition(time.monotonic(), old, new, reason)
+        t = Transition(clock.now(), old, new, reason)
         self.history.append(t)
         del self.history[:-200]
         if level is None:

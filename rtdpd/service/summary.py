@@ -10,10 +10,10 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import Config
 from rtdpd.io.power import EnergyCounter
 from rtdpd.mission import Sample
@@ -139,14 +139,14 @@ class Leg:
     @classmethod
     def begin(cls, run: MissionRun, name: str, mission: Any, *, payload: bool, mass_kg: float) -> Leg:
         """A leg that starts now, from where the mission's counters stand."""
-        return cls(name, mission, payload, mass_kg, time.monotonic(), _counter(run.energy), _counter(run.model_energy),
+        return cls(name, mission, payload, mass_kg, clock.now(), _counter(run.energy), _counter(run.model_energy),
                    lambdas=[mission.lam] if mission is not None else [])  # fmt: skip
 
     def end(self, run: MissionRun, now: float | None = None) -> None:
         """Freeze this leg's figures (once): the next leg, the hand-back or the summary."""
         if self.ended_s is not None:
             return
-        self.ended_s = time.monotonic() if now is None else now
+        self.ended_s = clock.now() if now is None else now
         self.measured1 = _counter(run.energy)
         self.predicted1 = _counter(run.model_energy)
 
@@ -159,7 +159,7 @@ def leg_figures(run: MissionRun, leg: Leg, now: float | None = None) -> dict[str
     """A leg's summary: its own time (its transport to its end, hover at its goal included, as
     the whole mission's ``time_s``), λ, and the energy counted within it — measured under the
     rule of :func:`energy_figures` (the sensor covered nearly all of it), predicted by its model."""
-    now = time.monotonic() if now is None else now
+    now = clock.now() if now is None else now
     end = leg.ended_s if leg.ended_s is not None else now
     m1 = leg.measured1 if leg.measured1 is not None else _counter(run.energy)
     p1 = leg.predicted1 if leg.predicted1 is not None else _counter(run.model_energy)
@@ -192,7 +192,7 @@ class MissionRun:
     """One accepted mission, from acceptance to its summary (owned by the event loop)."""
 
     request: MissionRequest
-    accepted_s: float = field(default_factory=time.monotonic)
+    accepted_s: float = field(default_factory=clock.now)
     transport_s: float | None = None  # offboard started
     mission: Any = None  # the TransportMission, once built
     stream: Any = None  # the OffboardStream, once opened
@@ -243,7 +243,7 @@ def energy_figures(run: MissionRun, now: float | None = None) -> dict[str, Any]:
     was counted). One rule for the summary and the live status, so the two never disagree
     about which figure they show."""
     m = run.mission
-    t = (time.monotonic() if now is None else now) - run.transport_s if run.transport_s is not None else 0.0
+    t = (clock.now() if now is None else now) - run.transport_s if run.transport_s is not None else 0.0
     measured_ok = t > 0 and run.energy.covered_s >= 0.9 * t
     me = run.model_energy
     predicted = round(me.energy_j, 1) if me is not None and me.covered_s > 0 else None
@@ -264,7 +264,7 @@ def energy_figures(run: MissionRun, now: float | None = None) -> dict[str, Any]:
 
 def build_summary(run: MissionRun, cfg: Config, *, battery_pct: float | None, log_error: str | None) -> dict[str, Any]:
     m = run.mission
-    now = time.monotonic()
+    now = clock.now()
     t = now - run.transport_s if run.transport_s is not None else 0.0
     energy = energy_figures(run, now)
     req = run.request

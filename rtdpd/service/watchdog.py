@@ -12,9 +12,10 @@ mission. It reads; it never writes the daemon's state.
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from rtdpd import clock
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ class Watchdog:
         while not self._stop.wait(self.bound_s / 5):
             try:
                 beats = self._read()
-                stalled = self.check(beats, time.monotonic())
+                stalled = self.check(beats, clock.now())
                 if stalled is None:
                     if not beats.streaming:
                         self._armed = True

@@ -12,7 +12,6 @@ import random
 import socket
 import termios
 import threading
-import time
 import tty
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")  # PX4 and MAVSDK speak MAVLink 2
 
 from pymavlink import mavutil
 
+from rtdpd import clock
 from rtdpd.errors import VehicleLinkError
 
 mavlink = mavutil.mavlink
@@ -106,7 +106,7 @@ class VehicleLink:
     def send(self, msg: Any, *, stream: bool = False) -> None:
         """Queue one message (encoded now) subject to the current faults; ``stream`` marks telemetry
         a full link may shed (UDP is never full here)."""
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             if self._blocked(now):
                 return
@@ -117,7 +117,7 @@ class VehicleLink:
 
     def send_raw(self, buf: bytes) -> None:
         """A message another link received, forwarded as it came (its sender's ids and sequence)."""
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             if self._blocked(now):
                 return
@@ -132,7 +132,7 @@ class VehicleLink:
 
     def receive(self) -> list[Any]:
         """Every message that has arrived (and survived the faults) since the last call."""
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             self._flush(now)
             while True:
@@ -193,7 +193,7 @@ class SerialLink:
         self._lock = threading.Lock()
         self._out = bytearray()
         self._credit = 0.0
-        self._last_s = time.monotonic()
+        self._last_s = clock.now()
         self.shed = 0
         self.sent_bytes = 0
         self.unplugged = False
@@ -204,7 +204,7 @@ class SerialLink:
 
     def send(self, msg: Any, *, stream: bool = False) -> None:
         """Queue one message unless the link is down, lossy, or (telemetry) full."""
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             if self.unplugged or self._blocked(now):
                 return
@@ -214,7 +214,7 @@ class SerialLink:
             self._flush(now)
 
     def send_raw(self, buf: bytes) -> None:
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             if self.unplugged or self._blocked(now):
                 return
@@ -251,7 +251,7 @@ class SerialLink:
 
     def receive(self) -> list[Any]:
         """Every message that has arrived (and survived the faults) since the last call."""
-        now = time.monotonic()
+        now = clock.now()
         with self._lock:
             if self.unplugged:
                 return []

@@ -69,6 +69,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from rtdpd import clock
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.physics.atmosphere import G0
@@ -354,7 +355,7 @@ class TestVehicle:
         self._gripper_done_sim = -math.inf
         self._last_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._energy_j = 0.0
-        self._boot_wall = time.monotonic()
+        self._boot_wall = clock.now()
         self._steps = 0
         #: (sim s, north, east, down, v north, v east, v down, mode) every control period, when recording.
         self.track: list[tuple[float, float, float, float, float, float, float, str]] | None = (
@@ -367,7 +368,7 @@ class TestVehicle:
         if self._thread is not None:
             raise VehicleLinkError("the test vehicle is already running")
         self._running.set()
-        self._boot_wall = time.monotonic()
+        self._boot_wall = clock.now()
         self._thread = threading.Thread(target=self._run, name="rtdpd-test-vehicle", daemon=True)
         self._thread.start()
         return self
@@ -430,7 +431,7 @@ class TestVehicle:
 
     def drop_link(self, seconds: float) -> None:
         """Nothing passes either way on the offboard link for ``seconds`` of wall time (the link is real)."""
-        self.link.faults.down_until = time.monotonic() + seconds
+        self.link.faults.down_until = clock.now() + seconds
 
     def unplug(self) -> None:
         """The serial port vanishes, as a USB cable pulled mid-flight: the vehicle flies on, alone."""
@@ -491,9 +492,9 @@ class TestVehicle:
     # ------------------------------------------------------------------ the loop
 
     def _run(self) -> None:
-        wall0 = time.monotonic()
+        wall0 = clock.now()
         while self._running.is_set():
-            now = time.monotonic()
+            now = clock.now()
             for port in self._ports:
                 for msg in port.link.receive():
                     with self._lock:
@@ -548,7 +549,7 @@ class TestVehicle:
         """A set-point as MAVSDK's set_velocity_ned (or set_position_velocity_ned with a position) sends it."""
         mask = _TYPE_MASK_VELOCITY if position_ned_m is None else _TYPE_MASK_POSITION_VELOCITY
         pos = position_ned_m or (0.0, 0.0, 0.0)
-        sp = ReceivedSetpoint(time.monotonic(), self.sim_s, mask, pos, velocity_ned_mps, yaw_rad)
+        sp = ReceivedSetpoint(clock.now(), self.sim_s, mask, pos, velocity_ned_mps, yaw_rad)
         self._offboard.setpoint = sp
         self._offboard.last_setpoint_sim = self.sim_s
 
@@ -603,7 +604,7 @@ class TestVehicle:
         if mode in (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.LAND):
             self._target_ned = (n, e, d)
         self.mode = mode
-        self.mode_log.append(ModeChange(time.monotonic(), self.sim_s, mode, reason))
+        self.mode_log.append(ModeChange(clock.now(), self.sim_s, mode, reason))
         self._status(f"mode {mode.name}: {reason}")
 
     def _status(self, text: str, severity: int = 6) -> None:
