@@ -36,6 +36,7 @@ from rtdpd.paper import paper_config
 from rtdpd.service import control
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
+from rtdpd.service.process import configure_process
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
 
@@ -123,7 +124,9 @@ class Bench:
         self.server = ControlServer(self.daemon, self.cfg.service.socket_path, log=self.log)
 
     async def __aenter__(self) -> Bench:
-        asyncio.get_running_loop().set_exception_handler(self.log.loop_handler)
+        loop = asyncio.get_running_loop()
+        loop.set_exception_handler(self.log.loop_handler)
+        configure_process(loop)
         self.vehicle.start()
         try:
             await self.server.start()

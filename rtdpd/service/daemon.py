@@ -28,12 +28,12 @@ import contextlib
 import dataclasses
 import functools
 import math
-import sys
 from collections.abc import Callable
+from concurrent.futures import Executor
 from typing import Any
 
 from rtdpd import clock
-from rtdpd.config import Config, replace_in
+from rtdpd.config import Config, LinkConfig, replace_in
 from rtdpd.errors import DeviceError, GripperError, LinkError, MissionRefused, RtdpdError
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.flightlog import AutopilotClock, FlightLog, new_log_name, utc_iso
@@ -42,6 +42,7 @@ from rtdpd.io.link import MavsdkLink, VehicleSnapshot, check_link_free
 from rtdpd.io.power import open_power
 from rtdpd.io.realtime import sender_settings
 from rtdpd.io.vehicle_info import VehicleInfo, VehicleInfoReader
+from rtdpd.io.vehicle_link import VehicleLink
 from rtdpd.mission import (
     MissionSettings,
     Phase,
@@ -120,11 +121,22 @@ class MissionFailed(RtdpdError):
 
 
 class Daemon:
-    def __init__(self, cfg: Config, *, log: Log | None = None, plan_fn: Any = None) -> None:
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        log: Log | None = None,
+        plan_fn: Any = None,
+        link: Callable[[LinkConfig, Log], VehicleLink] | None = None,
+        pool: Callable[[int, str], Executor] = DaemonThreadPool,
+    ) -> None:
+        """``link`` makes the vehicle link (MAVSDK by default; a virtual link in simulated time);
+        ``pool`` makes the mission's one-thread executor (an inline one in simulated time)."""
         self.cfg = cfg
         # Every event is logged; mission milestones also go to the ground station (STATUSTEXT).
         self.log: Log = tee(log or _quiet_log, self._status_text)
-        self.link = MavsdkLink(cfg.link, log=self.log)
+        self.link: Any = (link or MavsdkLink)(cfg.link, self.log)
+        self._pool = pool
         self.sm = StateMachine(self.log, self._on_transition)
         self.run: MissionRun | None = None
         self.setpoint: Setpoint | None = None
@@ -191,15 +203,10 @@ class Daemon:
 
     async def start(self) -> None:
         """Connect, check the vehicle, and start the background tasks (cancellable at any point)."""
-        # MAVSDK's callbacks and the mission worker are Python threads: hand the GIL over every
-        # millisecond (not every 5) so the set-point loop is never kept waiting long.
-        sys.setswitchinterval(0.001)
-        loop = asyncio.get_running_loop()
-        self._loop = loop
+        # The process's settings (switch interval, default executor) are its owner's: see
+        # rtdpd.service.process.configure_process, called by serve, demo and the test benches.
+        self._loop = asyncio.get_running_loop()
         self.sm.bind_to_this_thread()
-        # asyncio.to_thread and MAVSDK's asyncio wrappers use the default executor; its workers
-        # must be daemon threads, or a call that never returns would hang shutdown.
-        loop.set_default_executor(DaemonThreadPool(4, "rtdpd-default"))
         cfg = self.cfg
         self.sm.to(State.CONNECTING, "building the planner's tables")  # status says so meanwhile
         self._planner = Planner.from_config(cfg)
@@ -825,7 +832,7 @@ class Daemon:
 
     async def _fly(self, run: MissionRun) -> None:
         cfg, req = self.cfg, run.request
-        executor = DaemonThreadPool(1, "rtdpd-mission")
+        executor = self._pool(1, "rtdpd-mission")
         run.executor = executor
         try:
             self._open_log(run)

@@ -22,6 +22,7 @@ from rtdpd.config import Config, replace_in
 from rtdpd.errors import RtdpdError
 from rtdpd.service.control import ControlServer, handle_request
 from rtdpd.service.daemon import Daemon, State
+from rtdpd.service.process import configure_process
 from rtdpd.service.state import READY
 
 
@@ -56,6 +57,7 @@ async def run_demo(
         )
         vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
         vehicle.start()
+        configure_process(asyncio.get_running_loop())
         daemon = Daemon(cfg, log=log)
         server = ControlServer(daemon, cfg.service.socket_path, log=log)
         try:

@@ -25,6 +25,7 @@ from rtdpd.io.notify import SystemdNotifier
 from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
 from rtdpd.service.gcs import GroundStationCommands
+from rtdpd.service.process import configure_process
 from rtdpd.service.status_view import headline
 
 #: How often, and by how much, a start that is still waiting extends systemd's start timeout.
@@ -35,6 +36,7 @@ EXTEND_BY_S = 30.0
 async def serve(cfg: Config, log: Any, stop: asyncio.Event | None = None) -> None:
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
+    configure_process(loop)
     for sig in (signal.SIGTERM, signal.SIGINT):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
