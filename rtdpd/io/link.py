@@ -49,6 +49,7 @@ from rtdpd.io.link_open import check_link_open, no_autopilot, open_failed, port_
 from rtdpd.io.px4_values import px4_float
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
 from rtdpd.io.vehicle_link import SetpointStream
+from rtdpd.logtypes import Log
 from rtdpd.mission import Sample
 
 OBL_ACTIONS = {
@@ -66,7 +67,6 @@ OBL_ACTIONS = {
 _FINAL_RESULTS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "COMMAND_DENIED_LANDED_STATE_UNKNOWN",
                   "NO_SETPOINT_SET", "UNSUPPORTED", "INVALID_ARGUMENT", "PARAMETER_ERROR"}  # fmt: skip
 
-Log = Callable[..., None]
 #: Oldest attitude attached to a position sample (s): older says nothing of this sample's tilt.
 ATTITUDE_FRESH_S = 0.2
 #: Oldest autopilot wind estimate attached (s): PX4 sends WIND_COV at a few Hz, and wind is slow.

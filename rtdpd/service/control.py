@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 
 from rtdpd import clock
 from rtdpd.errors import ControlError, DaemonConflict, RequestError, RtdpdError
+from rtdpd.logtypes import Log
 
 if TYPE_CHECKING:
     from rtdpd.service.daemon import Daemon
@@ -64,7 +65,6 @@ ACCEPT_RETRY_S = 1.0  # after accept() itself failed (EMFILE from elsewhere in t
 _READ_BUFFER_LIMIT = 64 * 1024  # pipelined requests buffered per connection before reading pauses
 _HUNG_UP = select.POLLHUP | select.POLLERR | getattr(select, "POLLRDHUP", 0)
 
-Log = Callable[..., None]
 Hook = Callable[[str], Awaitable[None]]
 
 _stdlib_log = logging.getLogger("rtdpd.control")

@@ -43,6 +43,7 @@ from rtdpd.io.power import open_power
 from rtdpd.io.realtime import sender_settings
 from rtdpd.io.vehicle_info import VehicleInfo, VehicleInfoReader
 from rtdpd.io.vehicle_link import VehicleLink
+from rtdpd.logtypes import Log
 from rtdpd.mission import (
     MissionSettings,
     Phase,
@@ -85,7 +86,6 @@ from rtdpd.service.watchdog import Beats, Watchdog
 
 __all__ = ["Daemon", "MissionRefused", "MissionRequest", "State"]
 
-Log = Callable[..., None]
 
 #: Flight modes in which a mission may take over the vehicle (PX4's own or a pilot's
 #: controlled hover); never Land, Return, Mission or another controller's Offboard.

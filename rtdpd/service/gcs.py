@@ -46,12 +46,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from rtdpd.errors import RequestError, RtdpdError
 from rtdpd.io.gcs_link import GcsLink, ReceivedCommand
+from rtdpd.logtypes import Log
 
 if TYPE_CHECKING:
     from rtdpd.config import GcsConfig
@@ -75,7 +75,6 @@ MAX_CHUNKS = 4
 #: How long a command's answer is kept for its retransmissions (QGroundControl retries after ~3 s).
 RETRANSMIT_S = 10.0
 
-Log = Callable[..., None]
 
 #: The socket's field names as the ground station's parameters, per command (for refusal texts).
 _PARAM_NAMES = {

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-Log = Callable[..., None]
+from rtdpd.logtypes import Log
 
 #: A STATUSTEXT carries 50 bytes; ours are ASCII (QGroundControl and radios vary with UTF-8).
 MAX_TEXT = 50
