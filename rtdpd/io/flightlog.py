@@ -438,4 +438,6 @@ def new_log_name(prefix: str = "flight") -> str:
 
 # The reader and the removed-file check live in modules of their own (re-exported, used above).
 from rtdpd.io.flightlog_place import check_place  # noqa: E402
-from rtdpd.io.flightlog_read import MAX_LINE_BYTES, MAX_LOG_BYTES, read_flight_log  # noqa: E402, F401
+from rtdpd.io.flightlog_read import MAX_LINE_BYTES as MAX_LINE_BYTES  # noqa: E402
+from rtdpd.io.flightlog_read import MAX_LOG_BYTES as MAX_LOG_BYTES  # noqa: E402
+from rtdpd.io.flightlog_read import read_flight_log as read_flight_log  # noqa: E402

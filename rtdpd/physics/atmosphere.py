@@ -47,7 +47,7 @@ _BASE_T, _BASE_P = _layer_bases()
 
 def geopotential_altitude(altitude_m: ArrayLike) -> NDArray[np.float64]:
     """Geometric altitude (m above mean sea level) to geopotential altitude (m')."""
-    z = np.asarray(altitude_m, dtype=float)
+    z = np.asarray(altitude_m, dtype=np.float64)
     return EARTH_RADIUS_M * z / (EARTH_RADIUS_M + z)
 
 
@@ -56,7 +56,7 @@ def isa_state(altitude_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.fl
 
     Vectorised: any array shape in, the same shape out for each of the three.
     """
-    z = np.asarray(altitude_m, dtype=float)
+    z = np.asarray(altitude_m, dtype=np.float64)
     if not np.all(np.isfinite(z)) or np.any(z < _BOTTOM_GEOMETRIC_M) or np.any(z > _TOP_GEOMETRIC_M):
         raise PhysicsError(
             f"altitude outside the modelled atmosphere ({_BOTTOM_GEOMETRIC_M:.0f} m to 47 km): {altitude_m!r}"

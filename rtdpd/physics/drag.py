@@ -16,8 +16,8 @@ def drag_force(
     airspeed_mps: ArrayLike, rho_kgm3: ArrayLike, cd_area_m2: ArrayLike, linear_n_per_mps: float = 0.0
 ) -> NDArray[np.float64]:
     """F = ½ ρ C_D A v|v| + k v (N); keeps the sign of the airspeed."""
-    v = np.asarray(airspeed_mps, dtype=float)
-    quadratic = 0.5 * np.asarray(rho_kgm3) * np.asarray(cd_area_m2) * v * np.abs(v)
+    v = np.asarray(airspeed_mps, dtype=np.float64)
+    quadratic = 0.5 * np.asarray(rho_kgm3, dtype=np.float64) * np.asarray(cd_area_m2, dtype=np.float64) * v * np.abs(v)
     return quadratic + linear_n_per_mps * v if linear_n_per_mps else quadratic
 
 
@@ -29,5 +29,5 @@ def frame_cd_area(
     Pitching forward turns the top of the frame into the wind, which is why the drag of
     Eq. 8 depends on θ and Algorithm 1 needs a fixed point at all.
     """
-    theta = np.asarray(pitch_rad, dtype=float)
+    theta = np.asarray(pitch_rad, dtype=np.float64)
     return drag_coefficient * (frontal_area_m2 * np.abs(np.cos(theta)) + top_area_m2 * np.abs(np.sin(theta)))

@@ -28,7 +28,7 @@ _NEWTON_MAX_ITER = 60
 
 def rotor_speed(thrust_per_rotor_n: ArrayLike, thrust_coefficient: float) -> NDArray[np.float64]:
     """ω (rad/s) from T_N = k_b ω² (the hover thrust model)."""
-    t = np.asarray(thrust_per_rotor_n, dtype=float)
+    t = np.asarray(thrust_per_rotor_n, dtype=np.float64)
     if np.any(t < 0):
         raise PhysicsError("rotor thrust must be >= 0 N")
     return np.sqrt(t / thrust_coefficient)
@@ -36,14 +36,15 @@ def rotor_speed(thrust_per_rotor_n: ArrayLike, thrust_coefficient: float) -> NDA
 
 def rotor_power(omega_rad_s: ArrayLike, power_coefficient: float, power_exponent: float) -> NDArray[np.float64]:
     """Eq. 20: electrical power of one rotor (W), P_N = c ω^e."""
-    return power_coefficient * np.asarray(omega_rad_s, dtype=float) ** power_exponent
+    return power_coefficient * np.asarray(omega_rad_s, dtype=np.float64) ** power_exponent
 
 
 def hover_induced_velocity(
     thrust_per_rotor_n: ArrayLike, rho_kgm3: ArrayLike, disc_area_m2: float
 ) -> NDArray[np.float64]:
     """Eq. 28: v_h = sqrt(T_h / (2 ρ A)) (m/s)."""
-    return np.sqrt(np.asarray(thrust_per_rotor_n, dtype=float) / (2.0 * np.asarray(rho_kgm3) * disc_area_m2))
+    thrust = np.asarray(thrust_per_rotor_n, dtype=np.float64)
+    return np.sqrt(thrust / (2.0 * np.asarray(rho_kgm3, dtype=np.float64) * disc_area_m2))
 
 
 def induced_velocity(v_hover_mps: ArrayLike, airspeed_mps: ArrayLike, pitch_rad: ArrayLike) -> NDArray[np.float64]:
@@ -52,16 +53,16 @@ def induced_velocity(v_hover_mps: ArrayLike, airspeed_mps: ArrayLike, pitch_rad:
     The start is Glauert's high-speed estimate, kept right of ``−V sin β`` so Newton lands
     on the normal working state (never on a vortex-ring branch of the quartic).
     """
-    vh = np.asarray(v_hover_mps, dtype=float)
-    v_air = np.asarray(airspeed_mps, dtype=float)
-    beta = np.asarray(pitch_rad, dtype=float)
+    vh = np.asarray(v_hover_mps, dtype=np.float64)
+    v_air = np.asarray(airspeed_mps, dtype=np.float64)
+    beta = np.asarray(pitch_rad, dtype=np.float64)
     x2 = (v_air * np.cos(beta)) ** 2
     z = v_air * np.sin(beta)
     vh2 = vh * vh
     vh4 = vh2 * vh2
     # Glauert: v_i ≈ v_h² / |V_total| with the hover inflow as first guess for v_i.
     w0 = vh + z
-    v = np.maximum(vh2 / np.sqrt(x2 + w0 * w0 + 1e-300), -z + 1e-3 * vh)
+    v: NDArray[np.float64] = np.maximum(vh2 / np.sqrt(x2 + w0 * w0 + 1e-300), -z + 1e-3 * vh)
     tol = _NEWTON_TOL * (vh.max(initial=0.0) + 1e-12)
     for i in range(_NEWTON_MAX_ITER):
         w = v + z
@@ -88,7 +89,7 @@ def thrust_ratio(
     """
     vh = hover_induced_velocity(thrust_per_rotor_n, rho_kgm3, disc_area_m2)
     vi = induced_velocity(vh, airspeed_mps, pitch_rad)
-    inflow = vi + np.asarray(airspeed_mps, dtype=float) * np.sin(np.asarray(pitch_rad, dtype=float))
+    inflow = vi + np.asarray(airspeed_mps, dtype=np.float64) * np.sin(np.asarray(pitch_rad, dtype=np.float64))
     floor = vh / max_ratio
     return np.where(inflow > floor, vh / np.maximum(inflow, 1e-300), max_ratio)
 
@@ -112,7 +113,7 @@ def electrical_power(
     With ``thrust_deficit=False`` this is plain Eq. 20 on T = k_b ω²; the paper shows (and
     we confirm) that without the correction λ barely changes the profile.
     """
-    per_rotor = np.asarray(thrust_n, dtype=float) / rotor_count
+    per_rotor = np.asarray(thrust_n, dtype=np.float64) / rotor_count
     if thrust_deficit:
         ratio = thrust_ratio(airspeed_mps, pitch_rad, per_rotor, rho_kgm3, disc_area_m2, max_thrust_ratio)
         per_rotor = per_rotor / ratio

@@ -109,11 +109,11 @@ class ReducedModel:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(a, h) with h = ½ρV|V|/m, so that the drag deceleration is h·C_D A (+ the linear
         drag's k V/m, which needs no fixed point and is folded into ``a``)."""
-        a = np.asarray(accel_mps2, dtype=float)
-        v = np.asarray(airspeed_mps, dtype=float)
+        a = np.asarray(accel_mps2, dtype=np.float64)
+        v = np.asarray(airspeed_mps, dtype=np.float64)
         if self.frame_linear_drag_n_per_mps:
             a = a + self.frame_linear_drag_n_per_mps * v / self.mass_kg
-        return a, 0.5 * np.asarray(rho_kgm3, dtype=float) * v * np.abs(v) / self.mass_kg
+        return a, 0.5 * np.asarray(rho_kgm3, dtype=np.float64) * v * np.abs(v) / self.mass_kg
 
     def drag(self, airspeed_mps: ArrayLike, pitch_rad: ArrayLike, rho_kgm3: ArrayLike) -> NDArray[np.float64]:
         """Total drag (N) opposing the airspeed."""
@@ -121,7 +121,7 @@ class ReducedModel:
 
     def thrust(self, pitch_rad: ArrayLike) -> NDArray[np.float64]:
         """Total thrust (N) that holds altitude at a pitch: T = m g / cos θ."""
-        return self.mass_kg * self.gravity_mps2 / np.cos(np.asarray(pitch_rad, dtype=float))
+        return self.mass_kg * self.gravity_mps2 / np.cos(np.asarray(pitch_rad, dtype=np.float64))
 
     def power_at_pitch(self, pitch_rad: ArrayLike, airspeed_mps: ArrayLike, rho_kgm3: ArrayLike) -> NDArray[np.float64]:
         """Electrical power (W) at a known pitch (thrust deficit applied unless disabled)."""
