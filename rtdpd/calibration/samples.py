@@ -127,6 +127,69 @@ def _summary_next_to(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+def _payload_rows(
+    path: Path, phase: np.ndarray, t: np.ndarray, at_start: bool, release_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: the payload carried, the row in a phase the model covers, the row in the release's
+    transient. Carried from the start (or not), dropped when the release phase begins."""
+    carried = np.full(phase.size, at_start)
+    in_release = phase == RELEASE_PHASE
+    transient = np.zeros(phase.size, dtype=bool)
+    if in_release.any():
+        first = int(np.argmax(in_release))
+        summary = _summary_next_to(path)
+        if summary is not None:
+            released = bool(summary.get("released"))
+        else:  # no summary: a mission that went on to its hand-back had released
+            released = bool((phase[first:] == "handing back").any())
+        if released:
+            carried[first:] = False
+            t_rel = t[first] if math.isfinite(t[first]) else -math.inf
+            transient = in_release & ~(t > t_rel + release_s + RELEASE_SETTLE_S)
+    modelled = np.isin(phase, list(MODEL_PHASES)) | (in_release & ~transient)
+    return carried, modelled, transient
+
+
+def _check_coverage(name: str, modelled: np.ndarray, has_current: np.ndarray) -> None:
+    """Refuse a log with no row the model covers, or none of them with a current."""
+    n_modelled = int(modelled.sum())
+    if n_modelled == 0:
+        raise CalibrationError(
+            f"{name}: no rows in the phases the model covers ({', '.join(sorted(MODEL_PHASES))}): "
+            "only take-off, landing or other phases were logged"
+        )
+    if not (modelled & has_current).any():
+        raise CalibrationError(
+            f"{name}: no current: none of its {n_modelled} transport/hover rows has a battery current "
+            "(current_a empty or -1: the autopilot reported it as unknown, as PX4 SITL does); "
+            "calibration needs a measured current (a power module, power.backend, or sim-vehicle --report-current)"
+        )
+
+
+def _course_deg(log: dict[str, list[Any]], use: np.ndarray) -> float:
+    """The course flown (A → B, degrees from north) over the used rows: air density and head
+    wind as the planner has them for it; 0 when the vehicle did not travel."""
+    north, east = _column(log, "north_m"), _column(log, "east_m")
+    pos = np.flatnonzero(use & np.isfinite(north) & np.isfinite(east))
+    if pos.size >= 2:
+        dn, de = north[pos[-1]] - north[pos[0]], east[pos[-1]] - east[pos[0]]
+        if math.hypot(dn, de) > 1.0:
+            return math.degrees(math.atan2(de, dn))
+    return 0.0
+
+
+def _acceleration(t: np.ndarray, speed: np.ndarray, finite_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Acceleration from the whole logged speed trace (take-off rows included), time-ordered:
+    the rows in time order (no two at one time) and each row's acceleration (NaN elsewhere)."""
+    order = np.flatnonzero(finite_v)
+    order = order[np.argsort(t[order], kind="stable")]
+    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))[: order.size]  # no row with a time: none kept
+    order = order[keep_t]
+    accel = np.full(t.size, math.nan)
+    accel[order] = centred_slope(t[order], speed[order], ACCEL_HALF_WINDOW_S)
+    return order, accel
+
+
 def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None = None) -> FlightSamples:
     """The usable samples of one flight log; :class:`CalibrationError` naming the file when it
     has none the model covers, no current, or too few samples.
@@ -151,25 +214,9 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     vn, ve = _column(log, "v_north_mps"), _column(log, "v_east_mps")
     current = _column(log, "current_a")
     power = _column(log, "power_w")
-    voltage = _column(log, "voltage_v")
-    power = np.where(np.isfinite(power), power, voltage * current)
-
-    # The payload: carried from the start (or not), dropped when the release phase begins.
-    carried = np.full(rows, cfg.payload.carried if payload_at_start is None else payload_at_start)
-    in_release = phase == RELEASE_PHASE
-    transient = np.zeros(rows, dtype=bool)
-    if in_release.any():
-        first = int(np.argmax(in_release))
-        summary = _summary_next_to(p)
-        if summary is not None:
-            released = bool(summary.get("released"))
-        else:  # no summary: a mission that went on to its hand-back had released
-            released = bool((phase[first:] == "handing back").any())
-        if released:
-            carried[first:] = False
-            t_rel = t[first] if math.isfinite(t[first]) else -math.inf
-            transient = in_release & ~(t > t_rel + cfg.gripper.release_s + RELEASE_SETTLE_S)
-    modelled = np.isin(phase, list(MODEL_PHASES)) | (in_release & ~transient)
+    power = np.where(np.isfinite(power), power, _column(log, "voltage_v") * current)
+    at_start = cfg.payload.carried if payload_at_start is None else payload_at_start
+    carried, modelled, transient = _payload_rows(p, phase, t, at_start, cfg.gripper.release_s)
 
     finite_v = np.isfinite(t) & np.isfinite(vn) & np.isfinite(ve)
     wild = finite_v & ~(np.hypot(vn, ve) <= MAX_SPEED_MPS)
@@ -180,27 +227,10 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
     skipped["payload release transient"] = int(transient.sum())
     skipped["velocity or time NaN/empty"] = int((modelled & ~finite_v).sum())
     skipped["no current"] = int((modelled & finite_v & ~has_current).sum())
-    n_modelled = int(modelled.sum())
-    if n_modelled == 0:
-        raise CalibrationError(
-            f"{name}: no rows in the phases the model covers ({', '.join(sorted(MODEL_PHASES))}): "
-            "only take-off, landing or other phases were logged"
-        )
-    if not (modelled & has_current).any():
-        raise CalibrationError(
-            f"{name}: no current: none of its {n_modelled} transport/hover rows has a battery current "
-            "(current_a empty or -1: the autopilot reported it as unknown, as PX4 SITL does); "
-            "calibration needs a measured current (a power module, power.backend, or sim-vehicle --report-current)"
-        )
+    _check_coverage(name, modelled, has_current)
 
-    # Acceleration from the whole logged speed trace (take-off rows included), time-ordered.
-    order = np.flatnonzero(finite_v)
-    order = order[np.argsort(t[order], kind="stable")]
-    keep_t = np.concatenate(([True], np.diff(t[order]) > 0))[: order.size]  # no row with a time: none kept
-    order = order[keep_t]
     speed = np.hypot(vn, ve)
-    accel = np.full(rows, math.nan)
-    accel[order] = centred_slope(t[order], speed[order], ACCEL_HALF_WINDOW_S)
+    order, accel = _acceleration(t, speed, finite_v)
 
     sane = (np.abs(accel) <= MAX_ACCEL_MPS2) & (power <= MAX_POWER_W)
     use = modelled & finite_v & has_current & np.isfinite(accel) & sane
@@ -215,16 +245,7 @@ def load_flight(path: str | Path, cfg: Config, *, payload_at_start: bool | None 
             f"{name}: too short: {n_used} usable samples, at least {MIN_SAMPLES} needed "
             f"(about {MIN_SAMPLES / 10:g} s of transport or hover with current; skipped rows, {why})"
         )
-
-    # Air density and head wind as the planner has them, for the course flown (A → B).
-    north, east = _column(log, "north_m"), _column(log, "east_m")
-    pos = np.flatnonzero(use & np.isfinite(north) & np.isfinite(east))
-    track_deg = 0.0
-    if pos.size >= 2:
-        dn, de = north[pos[-1]] - north[pos[0]], east[pos[-1]] - east[pos[0]]
-        if math.hypot(dn, de) > 1.0:
-            track_deg = math.degrees(math.atan2(de, dn))
-    env = environment_from_config(cfg, track_deg)
+    env = environment_from_config(cfg, _course_deg(log, use))
     idx = np.flatnonzero(use)
     idx = idx[np.argsort(t[idx], kind="stable")]
     if idx.size > MAX_SAMPLES:  # hours of log: evenly thinned, so the fit's time stays bounded
