@@ -353,6 +353,36 @@ def estimate_power_lag(
     return lag
 
 
+_EXPONENT_NOTE = (
+    "power coefficient and exponent correlate {:+.3f}: rotor speeds span a "
+    "narrow band, so only their product at hover speed is well determined"
+)
+
+
+def _drag_mode(cfg: Config, drag_mode: str, notes: list[str]) -> str:
+    """The drag mode the configured frame drag allows (``auto`` narrowed where it must be); a note
+    says why when the coefficient is 0; a mode that cannot be fitted is refused."""
+    fd = cfg.airframe.frame_drag
+    mode = drag_mode
+    if fd.coefficient <= 0:  # areas that multiply a zero C_D: nothing the flights can see
+        if mode != "auto":
+            raise CalibrationError(
+                f"--drag {mode}: frame_drag.coefficient is 0, so the frame's areas have no effect; "
+                "set a drag coefficient in the configuration, or use --drag auto"
+            )
+        mode = "linear" if fd.linear_n_per_mps > 0 else "none"
+        notes.append(
+            "frame_drag.coefficient is 0: "
+            + ("the airframe's drag is linear, so linear_n_per_mps was fitted" if mode == "linear"
+               else "the airframe has no drag to fit, so only the power was fitted")
+        )  # fmt: skip
+    elif mode == "scale" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
+        raise CalibrationError("one drag scale needs a configured frame drag area (both are 0); use --drag separate")
+    elif mode == "auto" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
+        mode = "separate"
+    return mode
+
+
 def fit_airframe(
     flights: Sequence[FlightSamples],
     cfg: Config,
@@ -380,25 +410,8 @@ def fit_airframe(
             f"{files}: too little speed spread: airspeeds span only {spread:.1f} m/s (5-95 %), at least "
             f"{MIN_SPEED_SPREAD_MPS:g} m/s needed to tell drag from the power coefficient; add a transport at another λ"
         )
-    fd = cfg.airframe.frame_drag
     notes: list[str] = []
-    mode = drag_mode
-    if fd.coefficient <= 0:  # areas that multiply a zero C_D: nothing the flights can see
-        if mode != "auto":
-            raise CalibrationError(
-                f"--drag {mode}: frame_drag.coefficient is 0, so the frame's areas have no effect; "
-                "set a drag coefficient in the configuration, or use --drag auto"
-            )
-        mode = "linear" if fd.linear_n_per_mps > 0 else "none"
-        notes.append(
-            "frame_drag.coefficient is 0: "
-            + ("the airframe's drag is linear, so linear_n_per_mps was fitted" if mode == "linear"
-               else "the airframe has no drag to fit, so only the power was fitted")
-        )  # fmt: skip
-    elif mode == "scale" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
-        raise CalibrationError("one drag scale needs a configured frame drag area (both are 0); use --drag separate")
-    elif mode == "auto" and fd.frontal_area_m2 <= 0 and fd.top_area_m2 <= 0:
-        mode = "separate"
+    mode = _drag_mode(cfg, drag_mode, notes)
     lag = power_lag_s
     if lag is None:
         lag = estimate_power_lag(flights, cfg, "separate" if mode == "auto" else mode, fit_exponent)
@@ -429,10 +442,7 @@ def fit_airframe(
     if fit_exponent:
         c_e = float(vcov[keys.index(COEFFICIENT), keys.index(EXPONENT)])
         denom = sig[keys.index(COEFFICIENT)] * sig[keys.index(EXPONENT)]
-        notes.append(
-            f"power coefficient and exponent correlate {c_e / denom if denom > 0 else 1.0:+.3f}: rotor speeds span a "
-            "narrow band, so only their product at hover speed is well determined"
-        )
+        notes.append(_EXPONENT_NOTE.format(c_e / denom if denom > 0 else 1.0))
     pb, pa = problem.power(np.array(problem.x0)), problem.power(x)
     bounds = np.cumsum([0] + [f.used for f in flights])
     return FitResult(
