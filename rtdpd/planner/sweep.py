@@ -149,6 +149,31 @@ def sweep(
     if not np.isfinite(best):
         raise PlanInfeasible(_infeasible_message(v0_mps, stage_tables, final))
 
+    policy, lengths, energy, elapsed = _trace_back(stage_tables, back, end, v_start, e_row, t_row)
+    return PlanResult(
+        policy_mps=policy,
+        stage_length_m=lengths,
+        cost=best,
+        stage_energy_j=energy,
+        stage_time_s=elapsed,
+        mode=SweepMode.FINAL if final else SweepMode.HORIZON,
+        lam=lam,
+        sweep_s=time.perf_counter() - t_start,
+    )
+
+
+def _trace_back(
+    stage_tables: Sequence[TransitionTables],
+    back: list[NDArray[np.intp]],
+    end: int,
+    v_start: float,
+    e_row: NDArray[np.float64],
+    t_row: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The optimal path from the sweep's back-pointers: speeds at the boundaries (m/s), stage
+    lengths (m), stage energy (J) and time (s), all read-only."""
+    n_stages = len(stage_tables)
+    first = stage_tables[0]
     # Trace back: path[k] is the grid index at boundary k (k >= 1).
     path = [end]
     for s in range(n_stages - 1, 0, -1):
@@ -171,16 +196,7 @@ def sweep(
         lengths = np.array([t.env.interval_m for t in stage_tables])
     for column in (policy, lengths, energy, elapsed):
         column.flags.writeable = False
-    return PlanResult(
-        policy_mps=policy,
-        stage_length_m=lengths,
-        cost=best,
-        stage_energy_j=energy,
-        stage_time_s=elapsed,
-        mode=SweepMode.FINAL if final else SweepMode.HORIZON,
-        lam=lam,
-        sweep_s=time.perf_counter() - t_start,
-    )
+    return policy, lengths, energy, elapsed
 
 
 def _infeasible_message(v0: float, stage_tables: Sequence[TransitionTables], final: bool) -> str:
