@@ -4,6 +4,7 @@ reason code, text), STATUSTEXT chunks, the source policy, retransmissions, the c
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -115,23 +116,46 @@ def test_other_commands_and_command_int_are_unsupported() -> None:
 
 
 def test_the_sockets_replies_become_results_and_reason_codes() -> None:
-    bad = RequestError("'lambda' must be within [0, 1], got 1.5")
-    v = verdict_for(START, {"ok": False, "error": str(bad)}, bad)
+    bad = RequestError("param1 (lambda) must be within [0, 1], got 1.5")
+    v = verdict_for({"ok": False, "error": str(bad)}, bad)
     assert (v.result, v.reason, v.text) == (DENIED, BAD_PARAMETER, "param1 (lambda) must be within [0, 1], got 1.5")
     busy = MissionRefused("a mission is already running (transport); abort it first")
-    v = verdict_for(START, {"ok": False, "error": str(busy)}, busy)
+    v = verdict_for({"ok": False, "error": str(busy)}, busy)
     assert (v.result, v.reason) == (TEMPORARILY_REJECTED, REFUSED_NOW) and v.text == str(busy)
     bug = KeyError("x")
-    v = verdict_for(GOAL, {"ok": False, "error": "internal error handling mission.goal: KeyError at x.py:1"}, bug)
+    v = verdict_for({"ok": False, "error": "internal error handling mission.goal: KeyError at x.py:1"}, bug)
     assert (v.result, v.reason) == (FAILED, INTERNAL_ERROR)
-    need = RequestError("'lambda_return' needs 'return': true (it is the return leg's λ)")
-    v = verdict_for(START, {"ok": False, "error": str(need)}, need)
-    assert v.text is not None and v.text.startswith("param6 (return lambda) needs flag 4 (return) in param4")
-    assert verdict_for(START, {"ok": True, "state": "takeoff"}, None) == Verdict(ACCEPTED, 0, None)
-    nothing = verdict_for(
-        ABORT, {"ok": True, "state": "idle", "result": "nothing to abort: no mission is running"}, None
-    )
+    assert verdict_for({"ok": True, "state": "takeoff"}, None) == Verdict(ACCEPTED, 0, None)
+    nothing = verdict_for({"ok": True, "state": "idle", "result": "nothing to abort: no mission is running"}, None)
     assert nothing == Verdict(ACCEPTED, 0, "nothing to abort: no mission is running")
+
+
+@pytest.mark.parametrize(
+    ("cmd", "text"),
+    [
+        (command(START, 1.5, 10.0, 0.0, 1.0), "param1 (lambda) must be within [0, 1], got 1.5"),
+        (command(START, 0.5, 1e6, 0.0, 1.0), "param2 (goal north m) must be a finite number of metres"),
+        (command(START, 0.5, 10.0, -2e5, 1.0), "param3 (goal east m) must be a finite number of metres"),
+        (command(START, 0.5, 10.0, 0.0, 1.0, 900.0), "param5 (altitude m) must be within [1, 500], got 900.0"),
+        (command(START, 0.5, 10.0, 0.0, 1.0, 0.0, 1.2), "param6 (return lambda) must be within [0, 1], got 1.2"),
+        (command(START, 0.5, 10.0, 0.0, 1.0, 0.0, 0.3), "param6 (return lambda) needs flag 4 (return) in param4"),
+        (command(START, 0.5, 0.1, 0.0, 1.0), "param2, param3 (goal north, east m): the goal is where the vehicle"),
+        (command(START, 0.5, 6000.0, 0.0, 1.0), "param2, param3 (goal north, east m): the goal is 6000 m away"),
+        (command(GOAL, 1e6, 0.0), "param1 (north m) must be a finite number of metres"),
+        (command(GOAL, 0.0, 1e6), "param2 (east m) must be a finite number of metres"),
+        (command(LAMBDA, -0.1), "param1 (lambda) must be within [0, 1], got -0.1"),
+    ],
+)
+async def test_a_bad_parameter_is_denied_by_the_request_rules_naming_the_parameter(
+    tmp_path: Path, cmd: ReceivedCommand, text: str
+) -> None:
+    # The socket's rules, checked before any state (the daemon here is not even connected).
+    s, link, _ = service(tmp_path)
+    v = await s.handle(cmd)
+    assert v is not None and (v.result, v.reason) == (DENIED, BAD_PARAMETER)
+    assert v.text is not None and v.text.startswith(text), v.text
+    assert re.search(r"'\w+(\[\d\])?'", v.text) is None  # no socket field name ('lambda', 'goal[0]') in it
+    assert link.acks == [(cmd.command, DENIED, BAD_PARAMETER)]
 
 
 def test_long_reasons_go_out_in_statustext_chunks() -> None:

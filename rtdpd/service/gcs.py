@@ -14,8 +14,10 @@ send through PX4's MAVLink forwarding (see :mod:`rtdpd.io.gcs_link`)::
     MAV_CMD_USER_5 (31014) status  the daemon's state and its reason, as an INFO STATUSTEXT
 
 Each is turned into the control socket's request and carried out by
-:func:`rtdpd.service.control.handle_request`, so the checks and refusals are the socket's own
-(:mod:`rtdpd.service.admission`, the battery check, the daemon's). The answer is one COMMAND_ACK:
+:func:`rtdpd.service.control.carry_out`, so the checks and refusals are the socket's own
+(:mod:`rtdpd.service.request_rules`, :mod:`rtdpd.service.admission`, the battery check, the
+daemon's); a refusal names the parameter (``param1 (lambda) must be within [0, 1]``). The answer
+is one COMMAND_ACK:
 
 ==========================  ================  ==================================================
 result                      result_param2     when
@@ -45,13 +47,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from rtdpd.errors import RequestError, RtdpdError
 from rtdpd.io.gcs_link import GcsLink, ReceivedCommand
 from rtdpd.logtypes import Log
+from rtdpd.service.request_rules import SOCKET, Names
 
 if TYPE_CHECKING:
     from rtdpd.config import GcsConfig
@@ -76,18 +78,23 @@ MAX_CHUNKS = 4
 RETRANSMIT_S = 10.0
 
 
-#: The socket's field names as the ground station's parameters, per command (for refusal texts).
-_PARAM_NAMES = {
-    START: (
-        ("'lambda_return' needs 'return': true", "param6 (return lambda) needs flag 4 (return) in param4"),
-        ("'lambda_return'", "param6 (return lambda)"),
-        ("'lambda'", "param1 (lambda)"),
-        ("'goal[0]'", "param2 (goal north m)"),
-        ("'goal[1]'", "param3 (goal east m)"),
-        ("'alt'", "param5 (altitude m)"),
+#: How the request rules call each command's fields in a refusal: by the parameter they came in.
+NAMES = {
+    START: Names(
+        {
+            "lambda": "param1 (lambda)",
+            "goal": "param2, param3 (goal north, east m)",
+            "goal[0]": "param2 (goal north m)",
+            "goal[1]": "param3 (goal east m)",
+            "alt": "param5 (altitude m)",
+            "lambda_return": "param6 (return lambda)",
+        },
+        {"return": "flag 4 (return) in param4"},
     ),
-    GOAL: (("'goal[0]'", "param1 (north m)"), ("'goal[1]'", "param2 (east m)")),
-    LAMBDA: (("'lambda'", "param1 (lambda)"),),
+    GOAL: Names(
+        {"goal": "param1, param2 (north, east m)", "goal[0]": "param1 (north m)", "goal[1]": "param2 (east m)"}
+    ),
+    LAMBDA: Names({"lambda": "param1 (lambda)"}),
 }
 
 
@@ -149,14 +156,9 @@ def request_for(cmd: ReceivedCommand) -> dict[str, Any] | Verdict:
     return _unused(p, 0) or {"cmd": "mission.abort"}
 
 
-def _as_params(command: int, error: str) -> str:
-    for socket_name, param in _PARAM_NAMES.get(command, ()):
-        error = error.replace(socket_name, param)
-    return error
-
-
-def verdict_for(command: int, reply: dict[str, Any], error: BaseException | None) -> Verdict:
-    """The answer for the control socket's ``reply`` (``error``: the exception behind a refusal)."""
+def verdict_for(reply: dict[str, Any], error: BaseException | None) -> Verdict:
+    """The answer for the control commands' ``reply`` (``error``: the exception behind a refusal;
+    the reply's text already names the parameters, :data:`NAMES`)."""
     if reply.get("ok"):
         status = reply.get("status")
         if isinstance(status, dict):  # MAV_CMD_USER_5: the state and why, as `rtdpd status` heads it
@@ -164,10 +166,10 @@ def verdict_for(command: int, reply: dict[str, Any], error: BaseException | None
         said = reply.get("result")
         text = said if isinstance(said, str) and said.startswith("nothing to abort") else None
         return Verdict(ACCEPTED, OK, text)
-    text = _as_params(command, str(reply.get("error", "refused")))
+    text = str(reply.get("error", "refused"))
     if isinstance(error, RequestError):
         return Verdict(DENIED, BAD_PARAMETER, text)
-    if error is not None and not isinstance(error, (RtdpdError, ValueError)):  # a bug below handle_request
+    if error is not None and not isinstance(error, (RtdpdError, ValueError)):  # a bug below the commands
         return Verdict(FAILED, INTERNAL_ERROR, text)
     return Verdict(TEMPORARILY_REJECTED, REFUSED_NOW, text)
 
@@ -275,7 +277,7 @@ class GroundStationCommands:
         return verdict
 
     async def _carry_out(self, cmd: ReceivedCommand) -> Verdict:
-        from rtdpd.service.control import handle_request
+        from rtdpd.service.control.commands import carry_out
 
         req = request_for(cmd)
         if isinstance(req, Verdict):
@@ -286,9 +288,11 @@ class GroundStationCommands:
             if event == "control.internal_error":
                 self.log("gcs.internal_error", source=list(cmd.source), **fields)
 
-        raw = json.dumps(req).encode()
-        reply = await handle_request(self.daemon, raw, log=log, origin="the ground station", on_error=errors.append)
-        return verdict_for(cmd.command, reply, errors[-1] if errors else None)
+        names = NAMES.get(cmd.command, SOCKET)
+        reply = await carry_out(
+            self.daemon, req, names=names, log=log, origin="the ground station", on_error=errors.append
+        )
+        return verdict_for(reply, errors[-1] if errors else None)
 
     async def _send(self, cmd: ReceivedCommand, verdict: Verdict, *, text: bool) -> None:
         link = self.link

@@ -18,18 +18,7 @@ from rtdpd.config import Config
 from rtdpd.io.power import EnergyCounter
 from rtdpd.mission import Sample
 from rtdpd.physics.trim import ReducedModel
-
-
-@dataclass(frozen=True)
-class MissionRequest:
-    lam: float
-    goal_ne_m: tuple[float, float]
-    altitude_m: float | None = None
-    takeoff: bool = False
-    release_at_goal: bool = False
-    land: bool = False
-    return_home: bool = False  # fly back to A after B (a second leg, replanned without a released payload)
-    lambda_return: float | None = None  # λ of the return leg (None: ``lam``)
+from rtdpd.service.request_rules import MissionRequest as MissionRequest  # its home; imported from here too
 
 
 def gap_stats(times: list[float]) -> dict[str, float]:
