@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +34,7 @@ class ReceivedCommand:
     target: tuple[int, int]
 
 
-def _param(value: Any) -> float | None:
+def _param(value: object) -> float | None:
     """A float32 parameter as the number that was typed (0.9, not 0.8999999761581421); NaN: None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
@@ -91,7 +91,7 @@ class GcsLink:
         if cmd is not None:
             self._on_command(cmd)
 
-    def _send(self, name: str, target: tuple[int, int], fields: dict[str, Any]) -> None:
+    def _send(self, name: str, target: tuple[int, int], fields: Mapping[str, object]) -> None:
         self._plugin.send_message(
             self._message(
                 message_name=name,

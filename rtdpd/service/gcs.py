@@ -115,14 +115,14 @@ def _unused(params: tuple[float | None, ...], first: int) -> Verdict | None:
     return None
 
 
-def _start_request(p: tuple[float | None, ...]) -> dict[str, Any] | Verdict:
+def _start_request(p: tuple[float | None, ...]) -> dict[str, object] | Verdict:
     if p[1] is None or p[2] is None:
         return Verdict(DENIED, BAD_PARAMETER, "param2 and param3 (goal north, east m from A) are required")
     flags = 0.0 if p[3] is None else p[3]
     if flags != int(flags) or not 0 <= flags <= _ALL_FLAGS:
         return Verdict(DENIED, BAD_PARAMETER, f"param4 (flags) must be a sum of 1, 2, 4, 8; got {flags:g}")
     bits = int(flags)
-    req: dict[str, Any] = {"cmd": "mission.start", "goal": [p[1], p[2]]}
+    req: dict[str, object] = {"cmd": "mission.start", "goal": [p[1], p[2]]}
     if p[0] is not None:
         req["lambda"] = p[0]
     req |= {"takeoff": bool(bits & FLAG_TAKEOFF), "land": bool(bits & FLAG_LAND)}
@@ -134,7 +134,7 @@ def _start_request(p: tuple[float | None, ...]) -> dict[str, Any] | Verdict:
     return _unused(p, 6) or req
 
 
-def request_for(cmd: ReceivedCommand) -> dict[str, Any] | Verdict:
+def request_for(cmd: ReceivedCommand) -> dict[str, object] | Verdict:
     """The control socket's request for a ground station's command, or why there is none."""
     if cmd.command not in COMMANDS:
         return Verdict(UNSUPPORTED, UNSUPPORTED_COMMAND, f"command {cmd.command} is not one of rtdpd's")
@@ -198,7 +198,10 @@ def refuse_source(cmd: ReceivedCommand, ground_stations: tuple[int, ...]) -> Ver
     return Verdict(DENIED, NOT_A_GCS, why)
 
 
-def _key(cmd: ReceivedCommand) -> tuple[Any, ...]:
+_Key = tuple[tuple[int, int], int, tuple[float | None, ...]]
+
+
+def _key(cmd: ReceivedCommand) -> _Key:
     return (cmd.source, cmd.command, cmd.params)
 
 
@@ -213,7 +216,7 @@ class GroundStationCommands:
         self._queue: asyncio.Queue[ReceivedCommand] = asyncio.Queue(maxsize=16)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
-        self._last: tuple[tuple[Any, ...], float, Verdict] | None = None
+        self._last: tuple[_Key, float, Verdict] | None = None
         self._text_id = 0
 
     async def start(self) -> bool:
