@@ -589,3 +589,14 @@ def test_cli_request_never_half_closes(monkeypatch: pytest.MonkeyPatch, tmp_path
         assert request(path, {"cmd": "status"}) == {"ok": True}
         t.join()
     assert shutdowns == []
+
+
+async def test_a_refusal_in_the_journal_names_the_peer_that_sent_it(rig: Rig) -> None:
+    client = await Client.open(rig.path)
+    try:
+        reply = await client.ask(b'{"cmd": "mission.lambda", "lambda": 7}\n')
+    finally:
+        await client.close()
+    assert reply == {"ok": False, "error": "'lambda' must be within [0, 1], got 7"}
+    refused = await rig.events.wait("control.refused", timeout_s=GUARD_S)
+    assert refused["peer"] == f"pid {os.getpid()} uid {os.getuid()}" and refused["cmd"] == "mission.lambda"

@@ -165,6 +165,18 @@ def _gps_goal(gps_goal: object, names: Names, gps: GpsToLocal | None) -> tuple[f
     return north, east
 
 
+#: What ``rtdpd gripper`` (the ``gripper`` command's ``action``) may ask of the gripper.
+GRIPPER_ACTIONS = ("grab", "release", "status")
+
+
+def gripper_action(req: Mapping[str, object], names: Names = SOCKET) -> str:
+    """The gripper command's ``action``: grab, release or status."""
+    action = req.get("action")
+    if not isinstance(action, str) or action not in GRIPPER_ACTIONS:
+        raise RequestError(f"{names.of('action')} must be grab, release or status, got {show(action)}")
+    return action
+
+
 @dataclass(frozen=True)
 class MissionRequest:
     """A mission as asked: every value already passed the rules (building one that breaks them

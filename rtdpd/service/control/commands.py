@@ -105,13 +105,8 @@ async def _abort(c: Call) -> Reply:
     return {"ok": True, "state": c.daemon.state.value, **({"result": said} if isinstance(said, str) else {})}
 
 
-GRIPPER_ACTIONS = ("grab", "release", "status")
-
-
 async def _gripper(c: Call) -> Reply:
-    action = c.req.get("action")
-    if not isinstance(action, str) or action not in GRIPPER_ACTIONS:
-        raise RequestError(f"{c.names.of('action')} must be grab, release or status, got {show(action)}")
+    action = rules.gripper_action(c.req, c.names)
     force = rules.flag(c.req, "force", c.names)  # a release in flight drops the payload: refused without it
     await c.ready(action != "status")
     return {"ok": True, **(await c.daemon.gripper_command(action, force=force))}

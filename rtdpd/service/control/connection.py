@@ -4,6 +4,7 @@ A connection runs one request at a time and buffers the next (up to a limit, the
 reading); one that sends no complete request within ``service.idle_timeout_s``, or does not read
 its replies, is closed. :meth:`Connection.alive` is the peer check a command that changes
 something asks first: a client that has hung up is never answered by a change it cannot see.
+The journal's ``control.*`` lines name the peer (its pid and uid, from SO_PEERCRED).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import fcntl
 import select
+import socket
 import struct
 import termios
 from typing import TYPE_CHECKING
@@ -45,6 +47,17 @@ def _hung_up(transport: asyncio.BaseTransport) -> bool:
         return True
 
 
+def _peer(transport: asyncio.BaseTransport) -> str | None:
+    """The connected process (SO_PEERCRED) as the journal names it: who sent a refused request."""
+    sock = transport.get_extra_info("socket")
+    size = struct.calcsize("3i")
+    try:
+        pid, uid, _gid = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, size))
+    except (OSError, AttributeError, ValueError, struct.error):
+        return None
+    return f"pid {pid} uid {uid}"
+
+
 class Connection(asyncio.Protocol):
     """One client: buffers request lines, runs one at a time, writes one reply line for each."""
 
@@ -58,6 +71,7 @@ class Connection(asyncio.Protocol):
         self._writable.set()
         self._timer: asyncio.TimerHandle | None = None
         self._task: asyncio.Task[None] | None = None
+        self.peer: str | None = None  # who is on the other end, for the journal
         self.executing = False
         self.eof = False
         self.lost = False
@@ -68,6 +82,7 @@ class Connection(asyncio.Protocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
         self._transport = transport
+        self.peer = _peer(transport)
         self._server.admit(self)
 
     def data_received(self, data: bytes) -> None:
@@ -98,6 +113,10 @@ class Connection(asyncio.Protocol):
         self._writable.set()
 
     # ours ------------------------------------------------------------------------
+
+    def _log(self, event: str, **fields: object) -> None:
+        """The server's (throttled) log, each line naming the peer that sent the request."""
+        self._server.log(event, peer=self.peer, **fields)
 
     def alive(self) -> bool:
         t = self._transport
@@ -185,7 +204,7 @@ class Connection(asyncio.Protocol):
                     reply = await handle_request(
                         self._server.daemon,
                         line,
-                        log=self._server.log,
+                        log=self._log,
                         client_alive=self.alive,
                         before_execute=self._server.before_execute,
                     )
