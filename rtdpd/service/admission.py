@@ -4,6 +4,8 @@ Every command the control socket accepts must have a consumer in the state it is
 a goal or λ that nothing will read, or a release nobody accounts for, is a reply that lies.
 These rules are pure (the daemon hands in a :class:`MissionView`); the daemon calls them first
 in ``set_goal``, ``set_lambda`` and ``gripper_command`` and refuses with the reason returned.
+A request's fields (λ in [0, 1], the goal, the flags) were checked before, whatever the state, by
+:mod:`rtdpd.service.request_rules`.
 
 =====================  ==========================  ==================================  =====================
 state                  goal                        λ                                   gripper release
