@@ -2,11 +2,11 @@
 
 An airframe file is a partial config: an ``airframe:`` section, and optionally ``controller:``,
 ``payload:``, ``battery:`` (its pack: capacity_wh, cells, reserve_pct; a main file's battery
-keys win over it, see :mod:`rtdpd.airframe_battery`) and the motor keys of ``sim:``, laid over
+keys win over it, see :mod:`rtdpd.config.airframe_battery`) and the motor keys of ``sim:``, laid over
 the main configuration. The bundled ones
 live here so that an installed package has them; ``config/airframes/*.yaml`` spell the same
 values out with comments, and a test keeps each file equal to its entry. ``f550`` is the
-embedded default itself (built from the config dataclasses in :mod:`rtdpd.config`), so it
+embedded default itself (built from the config dataclasses in :mod:`rtdpd.config.schema`), so it
 is not repeated here.
 
 Every bundled airframe lists every ``airframe`` key: whatever it left out would otherwise
@@ -15,14 +15,12 @@ come from the main configuration, i.e. usually from the F550.
 
 from __future__ import annotations
 
-from typing import Any
-
 #: PX4's SIH quadrotor (airframe 10040 ``sihsim_quadx``) with the defaults of PX4 v1.15's
 #: simulator_sih/sih_params.c, which are unchanged from 2019 to 2025:
 #: SIH_MASS 1 kg, SIH_IXX/IYY/IZZ 0.025/0.025/0.030 kg m², SIH_T_MAX 5 N and SIH_Q_MAX
 #: 0.1 N m per rotor, SIH_L_ROLL = SIH_L_PITCH = 0.2 m, SIH_KDV 1 N/(m/s), SIH_T_TAU 0.05 s.
 #: SIH_KDW (an angular damper of 0.025 N m/(rad/s)) has no counterpart in Eqs. 11-13.
-SIH_QUADX: dict[str, Any] = {
+SIH_QUADX: dict[str, object] = {
     "airframe": {
         "name": "PX4 SIH quadrotor X (10040 sihsim_quadx)",
         "mass_kg": 1.0,
@@ -65,4 +63,4 @@ SIH_QUADX: dict[str, Any] = {
 }
 
 #: Bundled airframe files by name, besides ``f550`` (the embedded default).
-BUNDLED: dict[str, dict[str, Any]] = {"sih_quadx": SIH_QUADX}
+BUNDLED: dict[str, dict[str, object]] = {"sih_quadx": SIH_QUADX}

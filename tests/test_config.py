@@ -239,7 +239,7 @@ def test_harmless_oddities_still_load(tmp_path: Path) -> None:
 
 
 def test_pure_python_loader_has_the_same_limits() -> None:
-    from rtdpd.config import _PythonLoader
+    from rtdpd.config.bounded_yaml import _PythonLoader
 
     for text, fragment in [
         (BOMB, "anchors and aliases"),

@@ -24,7 +24,7 @@ from typing import Any
 import pytest
 from support import free_udp_port
 
-import rtdpd.config as config_module
+import rtdpd.config.bounded_yaml as bounded_yaml
 from rtdpd.config import MAX_FILE_BYTES, MAX_NODES, Config, load_config
 from rtdpd.errors import ConfigError, PlanInfeasible
 from rtdpd.planner import validate_config
@@ -278,8 +278,8 @@ class Meter:
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.nodes = 0
         self.read = 0
-        compose = config_module._BoundedComposer.compose_node
-        read_bytes = config_module._read_bytes
+        compose = bounded_yaml._BoundedComposer.compose_node
+        read_bytes = bounded_yaml._read_bytes
 
         def counting_compose(loader: Any, parent: Any, index: Any) -> Any:
             self.nodes += 1
@@ -290,8 +290,8 @@ class Meter:
             self.read += len(data)
             return data
 
-        monkeypatch.setattr(config_module._BoundedComposer, "compose_node", counting_compose)
-        monkeypatch.setattr(config_module, "_read_bytes", counting_read)
+        monkeypatch.setattr(bounded_yaml._BoundedComposer, "compose_node", counting_compose)
+        monkeypatch.setattr(bounded_yaml, "_read_bytes", counting_read)
 
 
 @pytest.fixture(scope="module")
