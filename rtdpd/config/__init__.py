@@ -16,8 +16,9 @@ ones in :mod:`rtdpd.airframes`, their pack in :mod:`~rtdpd.config.airframe_batte
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from rtdpd.config.airframes import AIRFRAME_SECTIONS, AIRFRAME_SIM_KEYS, airframe_overlay, bundled_airframes
-from rtdpd.config.bounded_yaml import parse_yaml
 from rtdpd.config.limits import (
     MAX_DEPTH,
     MAX_FILE_BYTES,
@@ -52,6 +53,19 @@ from rtdpd.config.schema import (
     TelemetryConfig,
     VehicleConfig,
 )
+
+if TYPE_CHECKING:
+    from rtdpd.config.bounded_yaml import parse_yaml
+
+
+def __getattr__(name: str) -> object:
+    """``parse_yaml`` on first use: PyYAML is not imported with rtdpd.config (see rtdpd.config.loader)."""
+    if name == "parse_yaml":
+        from rtdpd.config.bounded_yaml import parse_yaml
+
+        return parse_yaml
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "AIRFRAME_SECTIONS",

@@ -10,16 +10,18 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Mapping
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rtdpd import airframes as bundled
 from rtdpd.config import airframe_battery
-from rtdpd.config.bounded_yaml import read_yaml_file
 from rtdpd.config.limits import show as _show
 from rtdpd.config.limits import show_key as _show_key
 from rtdpd.config.schema import AirframeConfig, BatteryConfig, Config, SimConfig
 from rtdpd.config.validation import build, with_source
 from rtdpd.errors import ConfigError
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 #: Sections an airframe file may hold; of ``sim`` only the keys that describe the motors.
 AIRFRAME_SECTIONS = ("airframe", "controller", "payload", "battery", "sim")
@@ -67,6 +69,11 @@ def airframe_overlay(airframe: str | Path) -> dict[str, object]:
     if text in known:
         return known[text]
     names = ", ".join(known)
+    # pathlib and PyYAML only once a file is read: importing rtdpd.config stays light (rtdpd.config.loader)
+    from pathlib import Path
+
+    from rtdpd.config.bounded_yaml import read_yaml_file
+
     if not text or "\x00" in text:
         raise ConfigError("(airframe)", f"{_show(text)} is not an airframe name or file; bundled: {names}")
     path = Path(text)

@@ -6,7 +6,6 @@ problem is a one-line :class:`ConfigError` naming the key and what is allowed.
 
 from __future__ import annotations
 
-import ipaddress
 from dataclasses import dataclass
 
 from rtdpd.config.limits import show as _show
@@ -37,6 +36,8 @@ class LinkUrl:
     def loopback(self) -> bool:
         if self.host == "localhost":
             return True
+        import ipaddress  # only the forward URL's check needs it; not loaded with rtdpd.config
+
         try:
             return ipaddress.ip_address(self.host).is_loopback
         except ValueError:

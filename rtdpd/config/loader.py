@@ -9,15 +9,17 @@ over it; :func:`config_from_dict` validates a parsed mapping field by field, the
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rtdpd.config import airframe_battery
 from rtdpd.config.airframes import airframe_overlay
-from rtdpd.config.bounded_yaml import read_yaml_file
 from rtdpd.config.checks import cross_checks
 from rtdpd.config.schema import Config
 from rtdpd.config.validation import build, with_source
 from rtdpd.errors import ConfigError
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 
 def config_from_dict(data: object, source: str | None = None) -> Config:
@@ -44,13 +46,21 @@ def load_config(path: str | Path | None = None, airframe: str | Path | None = No
     naming the file, in bounded time and memory (see :mod:`rtdpd.config.limits`).
     """
     source = None if path is None else str(path)
-    main = None if path is None else read_yaml_file(path)
+    main = None if path is None else _read(path)
     cfg = Config() if path is None else config_from_dict(main, source=source)
     if airframe is None:
         return cfg
     base: dict[str, object] = dataclasses.asdict(cfg)
     overlay = airframe_battery.with_battery(airframe_overlay(airframe), main, dataclasses.asdict(cfg.battery))
     return config_from_dict(_merged(base, overlay), source=config_source(path, airframe))
+
+
+def _read(path: str | Path) -> object:
+    # PyYAML is imported when a file is read, not with rtdpd.config: the CLI's light commands
+    # and every user of the embedded default start without it.
+    from rtdpd.config.bounded_yaml import read_yaml_file
+
+    return read_yaml_file(path)
 
 
 def config_source(path: str | Path | None, airframe: str | Path | None) -> str | None:
