@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rtdpd.airframe_battery import pack_mah
 from rtdpd.config import Config, bundled_airframes, load_config
+from rtdpd.config.airframe_battery import pack_mah
 from rtdpd.errors import ConfigError
 from rtdpd.mission.energy_budget import BatteryBudget
 
