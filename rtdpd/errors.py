@@ -17,7 +17,8 @@
     ├── DaemonRefused        the daemon answered a CLI request with a refusal (its reason)
     ├── DaemonConflict       another live daemon owns the control socket or the autopilot link
     ├── LinkError            the autopilot cannot be reached, is not ready, or did not answer
-    │   ├── LinkTimeout      a call that waits on the vehicle ran out of time
+    │   ├── LinkTimeout      a call that waits on the vehicle ran out of time (also a TimeoutError)
+    │   ├── CommandFailed    the vehicle answered a command with a failure; ``result`` names it
     │   └── UnsafeVehicleConfig  PX4 parameters that would keep a lost vehicle flying
     ├── DeviceError          a hardware backend beside the autopilot
     │   ├── GripperError     the gripper did not do what it was told
@@ -114,8 +115,18 @@ class LinkError(RtdpdError):
     """The autopilot cannot be reached or is not ready; the message says which check failed."""
 
 
-class LinkTimeout(LinkError):
+class LinkTimeout(LinkError, TimeoutError):
     """A call that waits on the vehicle did not complete in time; the message names it."""
+
+
+class CommandFailed(LinkError):
+    """The vehicle answered a command with a failure result (MAVSDK's result name, e.g.
+    ``COMMAND_DENIED``); the link policy decides whether it is final or worth a retry."""
+
+    def __init__(self, what: str, result: str) -> None:
+        self.what = what
+        self.result = result
+        super().__init__(f"{what}: {result}")
 
 
 class UnsafeVehicleConfig(LinkError):

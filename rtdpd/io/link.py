@@ -29,199 +29,43 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
-import math
 import os
 import socket
 import threading
 import time
 from collections import deque
 from collections.abc import AsyncIterator, Callable
-from dataclasses import dataclass, replace
 from typing import Any
 
 from rtdpd import clock
 from rtdpd.config import LinkConfig, parse_link_url
-from rtdpd.errors import ConfigError, DaemonConflict, LinkError, LinkTimeout, UnsafeVehicleConfig
+from rtdpd.errors import CommandFailed, ConfigError, DaemonConflict, LinkError, LinkTimeout
 from rtdpd.io import stamps
 from rtdpd.io.calls import DaemonThreadPool, bounded
 from rtdpd.io.discovery import LISTEN_S, WATCH_S, Heard
 from rtdpd.io.link_open import check_link_open, no_autopilot, open_failed, port_in_use
-from rtdpd.io.px4_values import px4_float
+from rtdpd.io.link_policy import OBL_ACTIONS, LinkPolicy, ParamKind, VehicleAction
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings, raise_this_thread
-from rtdpd.io.vehicle_link import SetpointStream
+from rtdpd.io.vehicle_cache import ATTITUDE_FRESH_S, WIND_FRESH_S, VehicleCache, VehicleSnapshot
 from rtdpd.logtypes import Log
 from rtdpd.mission import Sample
 
-OBL_ACTIONS = {
-    0: "Position",
-    1: "Altitude",
-    2: "Manual",
-    3: "Return",
-    4: "Land",
-    5: "Hold",
-    6: "Terminate",
-    7: "Disarm",
-}
-
-#: MAVSDK results that mean PX4 (or MAVSDK's own checks) refused: retrying will not help.
-_FINAL_RESULTS = {"COMMAND_DENIED", "COMMAND_DENIED_NOT_LANDED", "COMMAND_DENIED_LANDED_STATE_UNKNOWN",
-                  "NO_SETPOINT_SET", "UNSUPPORTED", "INVALID_ARGUMENT", "PARAMETER_ERROR"}  # fmt: skip
-
-#: Oldest attitude attached to a position sample (s): older says nothing of this sample's tilt.
-ATTITUDE_FRESH_S = 0.2
-#: Oldest autopilot wind estimate attached (s): PX4 sends WIND_COV at a few Hz, and wind is slow.
-WIND_FRESH_S = 3.0
-
+__all__ = [
+    "ATTITUDE_FRESH_S",
+    "OBL_ACTIONS",
+    "WIND_FRESH_S",
+    "LinkPolicy",
+    "MavsdkLink",
+    "OffboardStream",
+    "StatusTexts",
+    "VehicleAction",
+    "VehicleCache",
+    "VehicleSnapshot",
+    "check_link_free",
+]
 
 def _quiet(event: str, **kw: Any) -> None:
     return None
-
-
-# --------------------------------------------------------------------------- telemetry cache
-
-
-@dataclass(frozen=True)
-class VehicleSnapshot:
-    """The vehicle as last reported, read at ``now_s`` (monotonic)."""
-
-    now_s: float
-    lost_after_s: float
-    sample: Sample | None = None
-    flight_mode: str = "UNKNOWN"
-    mode_t_s: float = -math.inf  # when a heartbeat last reported the mode
-    regained_t_s: float = -math.inf  # when telemetry last resumed after an outage
-    outage_t_s: float = -math.inf  # an outage known for certain (a vanished port) began; nothing before counts
-    armed: bool = False
-    in_air: bool = False
-    relative_altitude_m: float = math.nan
-    lat_deg: float = math.nan
-    lon_deg: float = math.nan
-    battery_pct: float | None = None
-    battery_v: float | None = None
-    battery_a: float | None = None  # PX4's own current (None: PX4 reports none, -1)
-    battery_t_s: float | None = None  # when that BATTERY_STATUS arrived (monotonic)
-
-    @property
-    def telemetry_age_s(self) -> float:
-        return math.inf if self.sample is None else self.now_s - self.sample.t_s
-
-    @property
-    def alive(self) -> bool:
-        """Telemetry is arriving (the only honest test of a link under packet loss)."""
-        fresh = self.sample is not None and self.sample.t_s > self.outage_t_s
-        return fresh and self.telemetry_age_s <= self.lost_after_s
-
-    @property
-    def mode_trusted(self) -> bool:
-        """The mode comes from a heartbeat received since the link last came back."""
-        return self.alive and self.mode_t_s >= self.regained_t_s and math.isfinite(self.mode_t_s)
-
-    def in_mode(self, *names: str) -> bool:
-        return self.mode_trusted and self.flight_mode in names
-
-    def reports(self, name: str, since_s: float) -> bool:
-        """A heartbeat received after ``since_s`` (a command's start) says ``name``: the cached
-        mode from before the command proves nothing (at 50 % loss heartbeats go missing for
-        seconds)."""
-        return self.mode_trusted and self.mode_t_s > since_s and self.flight_mode == name
-
-
-class VehicleCache:
-    """Newest telemetry, written by MAVSDK's callback threads, read by anyone."""
-
-    def __init__(self, lost_after_s: float, on_sample: Callable[[], None] | None = None) -> None:
-        self._lock = threading.Lock()
-        self._snap = VehicleSnapshot(0.0, lost_after_s)
-        self._on_sample = on_sample
-        self.samples = 0
-        self._attitude: tuple[float, tuple[float, float, float]] | None = None  # (when, roll/pitch/yaw rad)
-        self._wind: tuple[float, tuple[float, float]] | None = None  # (when, air velocity N/E m/s)
-        self.reports = stamps.EstimatorReports()  # PX4's reset counter, global altitude, estimator flags
-
-    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
-        with self._lock:
-            snap = self._snap
-        return replace(snap, now_s=clock.now() if now_s is None else now_s)
-
-    def _update(self, **fields: Any) -> None:
-        with self._lock:
-            self._snap = replace(self._snap, **fields)
-
-    def position_velocity(self, pv: Any) -> None:
-        p, v = pv.position, pv.velocity
-        self._store((p.north_m, p.east_m, p.down_m), (v.north_m_s, v.east_m_s, v.down_m_s), None)
-
-    def local_position(self, lp: stamps.LocalPosition) -> None:
-        """LOCAL_POSITION_NED with PX4's stamp (MavlinkDirect), and PX4's estimator reports with it."""
-        boot_s, pos, vel = lp
-        self._store(pos, vel, boot_s)
-
-    def _store(self, pos: tuple[float, float, float], vel: tuple[float, float, float], boot_s: float | None) -> None:
-        now = clock.now()
-        att = self._attitude
-        attitude = att[1] if att is not None and now - att[0] <= ATTITUDE_FRESH_S else None
-        w = self._wind
-        wind = w[1] if w is not None and now - w[0] <= WIND_FRESH_S else None
-        sample = Sample(now, pos, vel, attitude, wind)
-        if boot_s is not None:
-            r = self.reports
-            sample = replace(sample, autopilot_t_s=boot_s, reset_counter=r.reset_counter,
-                             height_alt_m=r.height_at(boot_s, vel[2]), estimator_flags=r.flags_at(boot_s))  # fmt: skip
-        with self._lock:
-            old = self._snap
-            fields: dict[str, Any] = {"sample": sample}
-            if old.sample is not None and (now - old.sample.t_s > old.lost_after_s or old.sample.t_s <= old.outage_t_s):
-                fields["regained_t_s"] = now  # an outage ended: modes heard before it are stale
-            self._snap = replace(old, **fields)
-            self.samples += 1
-        if self._on_sample is not None:
-            self._on_sample()
-
-    def outage(self) -> None:
-        """The link is known to be cut (its serial device vanished): what was heard before
-        proves nothing, so the link is lost until new telemetry comes, and the flight mode
-        untrusted until a heartbeat after that — however young the last sample is."""
-        self._update(outage_t_s=clock.now())
-
-    def attitude_euler(self, e: Any) -> None:
-        """The newest attitude, attached to the next position sample (wind learning reads it)."""
-        self._attitude = (
-            clock.now(),
-            (math.radians(e.roll_deg), math.radians(e.pitch_deg), math.radians(e.yaw_deg)),
-        )
-
-    def wind(self, w: Any) -> None:
-        """PX4's wind estimate (WIND_COV; sent only while its EKF2 estimates the wind)."""
-        x, y = float(w.wind_x_ned_m_s), float(w.wind_y_ned_m_s)
-        if math.isfinite(x) and math.isfinite(y):
-            self._wind = (clock.now(), (x, y))
-
-    def flight_mode(self, mode: Any) -> None:
-        self._update(flight_mode=getattr(mode, "name", str(mode)), mode_t_s=clock.now())
-
-    def armed(self, value: Any) -> None:
-        self._update(armed=bool(value))
-
-    def in_air(self, value: Any) -> None:
-        self._update(in_air=bool(value))
-
-    def position(self, pos: Any) -> None:
-        self._update(relative_altitude_m=pos.relative_altitude_m, lat_deg=pos.latitude_deg, lon_deg=pos.longitude_deg)
-
-    def battery(self, b: Any) -> None:
-        pct = b.remaining_percent
-        volts = b.voltage_v
-        self._update(
-            battery_pct=float(pct) if pct is not None and math.isfinite(pct) and pct >= 0 else None,
-            battery_v=float(volts) if volts is not None and math.isfinite(volts) and volts > 0 else None,
-            battery_a=_current(getattr(b, "current_battery_a", None)),
-            battery_t_s=clock.now(),
-        )
-
-
-def _current(amps: Any) -> float | None:
-    """BATTERY_STATUS current: None where PX4 reports none (-1, NaN)."""
-    return float(amps) if amps is not None and math.isfinite(amps) and amps >= 0 else None
 
 
 # --------------------------------------------------------------------------- set-point stream
@@ -280,6 +124,10 @@ class OffboardStream:
     @property
     def silenced(self) -> bool:
         return self._silenced
+
+    @property
+    def sent(self) -> int:
+        return len(self.send_times)
 
     def post(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None:
         with self._cond:
@@ -459,16 +307,14 @@ class StatusTexts:
         self._thread.join(1.0)
 
 
-class MavsdkLink:
-    """Connection, health, safety checks and commands; see the module docstring."""
+class MavsdkLink(LinkPolicy):
+    """Connection, health and the link policy's primitives over MAVSDK; see the module docstring."""
 
     def __init__(self, cfg: LinkConfig, log: Log | None = None) -> None:
-        self.cfg = cfg
-        self.log = log or _quiet
+        super().__init__(cfg, log, VehicleCache(cfg.lost_after_s, self._wake_loop))
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sample_event: asyncio.Event | None = None
         self._wake_pending = threading.Event()
-        self.cache = VehicleCache(cfg.lost_after_s, self._wake_loop)
         self._pool = DaemonThreadPool(4, "rtdpd-mavsdk")
         self._mavsdk: Any = None
         self.system: Any = None
@@ -533,13 +379,6 @@ class MavsdkLink:
 
     # ------------------------------------------------------------------ reading
 
-    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
-        return self.cache.snapshot(now_s)
-
-    @property
-    def sample(self) -> Sample | None:
-        return self.cache.snapshot().sample
-
     def _wake_loop(self) -> None:
         loop = self._loop
         if loop is None or self._wake_pending.is_set():
@@ -574,51 +413,6 @@ class MavsdkLink:
     async def call(self, fn: Callable[..., Any], *args: Any, what: str, timeout_s: float | None = None) -> Any:
         """A blocking MAVSDK call on the link's threads, bounded by ``link.call_timeout_s``."""
         return await bounded(self._pool, fn, *args, timeout_s=timeout_s or self.cfg.call_timeout_s, what=what)
-
-    async def command(
-        self,
-        what: str,
-        fn: Callable[..., Any],
-        *args: Any,
-        done: Callable[[VehicleSnapshot], bool] | None = None,
-        still_wanted: Callable[[VehicleSnapshot], bool] | None = None,
-        budget_s: float | None = None,
-        retry_refusals: bool = False,
-    ) -> None:
-        """A command that needs PX4's acknowledgement, retried within ``link.command_retry_s``.
-
-        Stops at once when ``done`` shows the effect (the ACK may be lost while the command
-        was carried out) or when ``still_wanted`` says it no longer applies; a refusal by PX4
-        is final and raised as :class:`LinkError`, unless ``retry_refusals`` (a refusal whose
-        cause passes, such as OFFBOARD before PX4 has seen a set-point).
-        """
-        budget = self.cfg.command_retry_s if budget_s is None else budget_s
-        deadline = clock.now() + budget
-        attempts, last = 0, "no attempt"
-        while True:
-            snap = self.snapshot()
-            if done is not None and done(snap):
-                return
-            if still_wanted is not None and not still_wanted(snap):
-                return
-            attempts += 1
-            remaining = deadline - clock.now()
-            try:
-                await self.call(fn, *args, what=what, timeout_s=max(0.2, min(self.cfg.call_timeout_s, remaining)))
-                return
-            except LinkTimeout as exc:
-                last = str(exc)
-            except Exception as exc:  # MAVSDK's ActionError / OffboardError carry a result name
-                name = getattr(getattr(exc, "result", None), "name", type(exc).__name__)
-                if name in _FINAL_RESULTS and not (retry_refusals and name == "COMMAND_DENIED"):
-                    raise LinkError(f"{what}: PX4 refused ({name})") from exc
-                last = name
-            if done is not None and done(self.snapshot()):
-                return
-            if clock.now() >= deadline:
-                raise LinkError(f"{what}: no success after {attempts} attempts in {budget:g} s (last: {last})")
-            self.log("link.retry", level="warning", what=what, attempt=attempts, error=last)
-            await asyncio.sleep(min(0.2, max(0.0, deadline - clock.now())))
 
     # ------------------------------------------------------------------ connection
 
@@ -797,60 +591,6 @@ class MavsdkLink:
             await asyncio.sleep(0.2)
         raise LinkError(f"the vehicle is not ready after {timeout_s:g} s: {why} (link.health_timeout_s)")
 
-    async def check_offboard_safety(self) -> dict[str, float | int]:
-        """Read COM_OF_LOSS_T and COM_OBL_RC_ACT; raise :class:`UnsafeVehicleConfig` if a lost
-        companion would leave the vehicle flying."""
-        loss_t = await self._param("COM_OF_LOSS_T", self.param.get_param_float, "a lost companion is not detected")
-        action = await self._param("COM_OBL_RC_ACT", self.param.get_param_int, "the offboard-loss action is unknown")
-        if not math.isfinite(loss_t) or loss_t <= 0 or loss_t > self.cfg.max_offboard_loss_s:
-            raise UnsafeVehicleConfig(
-                f"PX4 COM_OF_LOSS_T is {loss_t:g} s; set it to at most {self.cfg.max_offboard_loss_s:g} s "
-                "(link.max_offboard_loss_s) so a lost companion is noticed quickly"
-            )
-        if action not in self.cfg.safe_offboard_loss_actions:
-            safe = ", ".join(f"{a} ({OBL_ACTIONS.get(a, '?')})" for a in self.cfg.safe_offboard_loss_actions)
-            fix = min(self.cfg.safe_offboard_loss_actions, key=lambda a: a != 4, default=4)  # Land if allowed
-            raise UnsafeVehicleConfig(
-                f"PX4 COM_OBL_RC_ACT is {action} ({OBL_ACTIONS.get(action, 'unknown')}): on offboard loss the vehicle "
-                f"would not end the flight; set COM_OBL_RC_ACT to one of {safe} (link.safe_offboard_loss_actions), "
-                f"e.g. `param set COM_OBL_RC_ACT {fix}` in PX4's shell, "
-                f"`rtdpd sim-vehicle --param COM_OBL_RC_ACT={fix}` on the test vehicle"
-            )
-        return {"COM_OF_LOSS_T": px4_float(loss_t), "COM_OBL_RC_ACT": action}
-
-    async def read_floats(self, names: tuple[str, ...]) -> dict[str, float]:
-        """Parameters that tune the flight but do not gate it: each read once within the call
-        timeout; those that do not answer (or are not finite) are left out for the caller's defaults."""
-        out: dict[str, float] = {}
-        for name in names:
-            try:
-                value = await self.call(
-                    self.param.get_param_float,
-                    name,
-                    what=f"reading PX4 parameter {name}",
-                    timeout_s=self.cfg.call_timeout_s,
-                )
-            except Exception:
-                continue
-            if isinstance(value, (int, float)) and math.isfinite(value):
-                out[name] = px4_float(value)  # PX4's float32 as set (1.8, not 1.7999999523162842)
-        return out
-
-    async def _param(self, name: str, getter: Callable[[str], Any], why: str) -> Any:
-        """A parameter read at start-up. MAVSDK retries the parameter protocol itself for several
-        seconds on a lossy link, so each call gets that long and the reads get the connection's
-        budget (``link.connect_timeout_s``): nothing flies before they have answered."""
-        deadline = clock.now() + max(self.cfg.command_retry_s, self.cfg.connect_timeout_s)
-        while True:
-            try:
-                return await self.call(
-                    getter, name, what=f"reading PX4 parameter {name}", timeout_s=max(10.0, self.cfg.call_timeout_s)
-                )
-            except Exception as exc:
-                if clock.now() >= deadline:
-                    raise UnsafeVehicleConfig(f"cannot read PX4 parameter {name} ({exc}); without it {why}") from exc
-            await asyncio.sleep(0.2)
-
     async def set_rates(self, rate_hz: float) -> None:
         for setter in (self.telemetry.set_rate_position_velocity_ned, self.telemetry.set_rate_position):
             with contextlib.suppress(Exception):  # a vehicle that refuses keeps its default rate
@@ -867,66 +607,7 @@ class MavsdkLink:
             raise LinkError("not connected to the autopilot")
         return OffboardStream(self.system, sender=sender, log=self.log)
 
-    async def hold_if_offboard(
-        self,
-        reason: str,
-        *,
-        wait_mode_s: float | None = None,
-        ours: tuple[str, ...] = ("OFFBOARD",),
-        switched_s: float | None = None,
-        switched_to: str = "OFFBOARD",
-    ) -> str:
-        """Command Hold only while PX4 is (freshly known to be) in a mode we put it in —
-        OFFBOARD, or TAKEOFF while our take-off climbs; say what was done.
-
-        A vehicle in Land, Return or any mode PX4 or a pilot chose is left alone, and no
-        command goes out on a belief older than the last outage: the autopilot has the last word.
-        ``switched_s``: when PX4 acknowledged our switch to OFFBOARD; a mode heard before then
-        is the one PX4 has left, so OFFBOARD (``switched_to``: TAKEOFF after our take-off) is believed instead.
-        """
-        deadline = clock.now() + (self.cfg.lost_after_s + 1.5 if wait_mode_s is None else wait_mode_s)
-        snap = self.snapshot()
-        while not snap.mode_trusted and clock.now() < deadline:
-            await asyncio.sleep(0.05)
-            snap = self.snapshot()
-        if not snap.mode_trusted:
-            why = "no fresh flight mode from PX4 (link down): its offboard-loss action ends the flight"
-            self.log("vehicle.hold_skipped", level="warning", reason=reason, why=why)
-            return "not sent: link down"
-        mode = snap.flight_mode
-        if switched_s is not None and snap.mode_t_s <= switched_s:
-            mode = switched_to
-        if mode not in ours:
-            self.log("vehicle.left_alone", level="warning", reason=reason, flight_mode=mode)
-            return f"not sent: PX4 in {mode}"
-        self.log("vehicle.hold", level="warning", reason=reason)
-        t0 = clock.now()
-        await self.command(
-            "Hold",
-            self.action.hold,
-            done=lambda s: s.reports("HOLD", t0),
-            still_wanted=lambda s: not s.mode_trusted or s.mode_t_s <= t0 or s.flight_mode in ours,
-        )
-        return "sent"
-
-    def hold_nowait(self, on_result: Callable[[str], None] | None = None, *, switched_s: float | None = None) -> bool:
-        """Hold from any thread without waiting (the watchdog's call, which must not block),
-        only if PX4 is freshly known to be in OFFBOARD (``switched_s`` as for
-        :meth:`hold_if_offboard`). True if the command went out."""
-        snap = self.snapshot()
-        believed = snap.mode_trusted and switched_s is not None and snap.mode_t_s <= switched_s
-        if self.action is None or not (snap.in_mode("OFFBOARD") or believed):
-            return False
-
-        def done(result: Any, _user_data: Any = None) -> None:
-            if on_result is not None:
-                on_result(getattr(result, "name", str(result)))
-
-        self.action.hold_async(done)
-        return True
-
-
-    # ------------------------------------------------------------------ intentions (VehicleLink)
+    # ------------------------------------------------------------------ primitives (LinkPolicy)
 
     def _plugin(self, name: str) -> Any:
         plugin = getattr(self, name)
@@ -934,50 +615,50 @@ class MavsdkLink:
             raise LinkError("not connected to the autopilot")
         return plugin
 
-    async def arm(self) -> None:
-        await self.command("arm", self._plugin("action").arm, done=lambda s: s.armed)
-
-    async def takeoff(self, altitude_m: float) -> float:
+    def _action_call(self, action: VehicleAction) -> tuple[Callable[..., Any], tuple[Any, ...]]:
+        """The blocking MAVSDK call (and its arguments) that carries ``action``."""
+        if action.name == "offboard_start":
+            if not isinstance(action.stream, OffboardStream):
+                raise LinkError("offboard start: the stream is not this link's")
+            return action.stream.start_call(), ()
         act = self._plugin("action")
-        await self.command("set take-off altitude", act.set_takeoff_altitude, altitude_m)
-        t0 = clock.now()
-        await self.command(
-            "take-off",
-            act.takeoff,
-            done=lambda s: s.reports("TAKEOFF", t0) or (s.in_air and s.relative_altitude_m > altitude_m - 0.5),
-        )
-        return t0
+        if action.name == "set_takeoff_altitude":
+            return act.set_takeoff_altitude, (action.value,)
+        return getattr(act, action.name), ()
 
-    async def hold(self, what: str = "Hold", still_wanted: Callable[[Any], bool] | None = None) -> None:
-        t0 = clock.now()
-        await self.command(what, self._plugin("action").hold, done=lambda s: s.reports("HOLD", t0),
-                           still_wanted=still_wanted)  # fmt: skip
+    async def send_action(self, action: VehicleAction, *, what: str, timeout_s: float) -> None:
+        fn, args = self._action_call(action)
+        try:
+            await self.call(fn, *args, what=what, timeout_s=timeout_s)
+        except LinkTimeout:
+            raise
+        except Exception as exc:  # MAVSDK's ActionError / OffboardError carry a result name
+            raise CommandFailed(what, getattr(getattr(exc, "result", None), "name", type(exc).__name__)) from exc
 
-    async def land(self) -> None:
-        t0 = clock.now()
-        await self.command("land", self._plugin("action").land, done=lambda s: s.reports("LAND", t0))
+    def send_action_nowait(self, action: VehicleAction, on_result: Callable[[str], None] | None) -> bool:
+        if self.action is None or action.name in ("offboard_start", "set_takeoff_altitude"):
+            return False
 
-    async def return_to_launch(self) -> None:
-        t0 = clock.now()
-        # PX4's Return ends in Land: either mode proves the command was carried out.
-        await self.command(
-            "return",
-            self._plugin("action").return_to_launch,
-            done=lambda s: s.reports("RETURN_TO_LAUNCH", t0) or s.reports("LAND", t0),
-        )
+        def done(result: Any, _user_data: Any = None) -> None:
+            if on_result is not None:
+                on_result(getattr(result, "name", str(result)))
 
-    async def start_offboard(self, stream: SetpointStream) -> float:
-        if not isinstance(stream, OffboardStream):
-            raise LinkError("offboard start: the stream is not this link's")
-        # PX4 accepts OFFBOARD only with a recent set-point: stream half a second first (a lossy
-        # link loses some), and retry a refusal within the bound, since it is transient.
-        deadline = clock.now() + 3.0
-        while len(stream.send_times) < 10 and clock.now() < deadline:
-            await asyncio.sleep(0.05)
-        t0 = clock.now()
-        await self.command("offboard start", stream.start_call(), done=lambda s: s.reports("OFFBOARD", t0),
-                           retry_refusals=True)  # fmt: skip
-        return clock.now()
+        getattr(self.action, f"{action.name}_async")(done)
+        return True
+
+    async def read_param(self, name: str, kind: ParamKind, *, timeout_s: float) -> float | int:
+        param = self._plugin("param")
+        getter = param.get_param_float if kind == "float" else param.get_param_int
+        what = f"reading PX4 parameter {name}"
+        try:
+            value = await self.call(getter, name, what=what, timeout_s=timeout_s)
+        except LinkError:
+            raise
+        except Exception as exc:  # MAVSDK's ParamError
+            raise CommandFailed(what, getattr(getattr(exc, "result", None), "name", str(exc))) from exc
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CommandFailed(what, f"not a number: {value!r}")
+        return value
 
     async def watch_autopilot_clock(self, on_boot_s: Callable[[float], None]) -> None:
         def on_attitude(euler: Any, _user_data: Any = None) -> None:

@@ -4,7 +4,8 @@ The MAVSDK link (``rtdpd.io.link.MavsdkLink``) implements it over MAVLink; the v
 the simulator (``rtdpd.sim``) implements it over a PX4-like vehicle stepped in simulated time,
 so the daemon's behaviour tests fly without a wire or a wall clock. The service layer calls only
 these verbs — never MAVSDK's plugins — so the may-we-command policy (Hold only while PX4 is in a
-mode we put it in; nothing on a belief older than the last outage) lives in the link, once.
+mode we put it in; nothing on a belief older than the last outage) lives in the link, once:
+:class:`rtdpd.io.link_policy.LinkPolicy`, which both links subclass.
 
 Every verb that waits on the vehicle is bounded (``link.command_retry_s`` / ``link.call_timeout_s``)
 and raises :class:`rtdpd.errors.LinkError` (a :class:`rtdpd.errors.LinkTimeout` when it timed out).
@@ -13,9 +14,10 @@ and raises :class:`rtdpd.errors.LinkError` (a :class:`rtdpd.errors.LinkTimeout` 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, runtime_checkable
 
-from rtdpd.mission.transport import Sample
+from rtdpd.io.vehicle_cache import VehicleSnapshot
+from rtdpd.mission import Sample
 
 
 @runtime_checkable
@@ -31,6 +33,10 @@ class SetpointStream(Protocol):
     async def wait_first_send(self, timeout_s: float) -> None:
         """Until the first set-point went out (PX4 refuses OFFBOARD before it has one)."""
 
+    @property
+    def sent(self) -> int:
+        """Set-points sent so far (the link's policy starts OFFBOARD after a few)."""
+
 
 class VehicleLink(Protocol):
     """The verbs; see the module docstring. ``snapshot`` is cheap and never waits."""
@@ -41,8 +47,8 @@ class VehicleLink(Protocol):
     system: object | None
 
     # -------------------------------------------------------------- reading
-    def snapshot(self, now_s: float | None = None) -> object:
-        """The newest state the vehicle reported (``rtdpd.io.link.VehicleSnapshot``)."""
+    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
+        """The newest state the vehicle reported."""
 
     @property
     def sample(self) -> Sample | None:
@@ -71,7 +77,7 @@ class VehicleLink(Protocol):
     async def takeoff(self, altitude_m: float) -> float:
         """Set PX4's take-off altitude and take off; returns the monotonic time the command went out."""
 
-    async def hold(self, what: str = "Hold", still_wanted: Callable[[object], bool] | None = None) -> None:
+    async def hold(self, what: str = "Hold", still_wanted: Callable[[VehicleSnapshot], bool] | None = None) -> None:
         """Command Hold (unconditionally: the caller decided); done when PX4 reports HOLD."""
 
     async def land(self) -> None:
@@ -93,6 +99,16 @@ class VehicleLink(Protocol):
 
     def hold_nowait(self, on_result: Callable[[str], None] | None = None, *, switched_s: float | None = None) -> bool:
         """Hold from any thread without waiting, only if PX4 is freshly in OFFBOARD; True if sent."""
+
+    async def act_if_offboard(
+        self, action: Literal["hold", "land", "return"], reason: str, *, switched_s: float | None,
+        event: str = "vehicle.end_action",
+    ) -> bool:  # fmt: skip
+        """Hold, Land or Return only while PX4 is freshly in OFFBOARD (battery.action); never raises
+        LinkError (a failure is logged); True: the vehicle is landing."""
+
+    async def land_if_offboard(self, reason: str, switched_s: float | None) -> bool:
+        """Land only while PX4 is freshly in OFFBOARD (an envelope fault); True: it lands."""
 
     def open_stream(self, sender: object | None = None) -> SetpointStream:
         """A set-point stream for one mission; :meth:`start_offboard` switches PX4 onto it."""
