@@ -9,10 +9,13 @@
     │   └── FileRefused      a file named by the user cannot be read or written; names it and why
     ├── PhysicsError         a physics routine got input outside its domain (also a ValueError)
     ├── PlanInfeasible       no velocity profile satisfies the airframe's limits
+    ├── PlannerTimeout       the planner did not finish in time (also a TimeoutError)
+    ├── MissionFailed        the mission logic cannot go on (no feasible plan from rest)
     ├── SimulationError      the closed-loop simulation did not arrive
     ├── PlotError            matplotlib is missing or a figure cannot be written
     ├── MissionRefused       a control request the daemon cannot carry out now
     ├── RequestError         a malformed control-socket request; the message names the field
+    ├── ClientGone           a control client closed its connection before its command was carried out
     ├── ControlError         the CLI cannot reach the daemon
     ├── DaemonRefused        the daemon answered a CLI request with a refusal (its reason)
     ├── DaemonConflict       another live daemon owns the control socket or the autopilot link
@@ -24,6 +27,7 @@
     │   ├── GripperError     the gripper did not do what it was told
     │   └── PowerSensorError a power reading could not be understood or the sensor failed
     ├── FlightLogError       the flight log cannot be written or read
+    │   └── ULogExhausted    a ULog file cannot be read within its budget (corrupt)
     ├── CalibrationError     flight logs that cannot calibrate the airframe; names the file and what is missing
     └── VehicleLinkError     the test vehicle cannot open or use its endpoint
 
@@ -83,6 +87,14 @@ class PlanInfeasible(RtdpdError):
     """No velocity profile satisfies the airframe's limits for the requested sweep."""
 
 
+class PlannerTimeout(RtdpdError, TimeoutError):
+    """The planner did not finish in time (its tables, a re-plan); the message names what it built."""
+
+
+class MissionFailed(RtdpdError):
+    """The mission logic cannot go on (no feasible plan from rest); the message says why."""
+
+
 class SimulationError(RtdpdError):
     """A closed-loop simulation did not reach B within ``sim.timeout_s``."""
 
@@ -97,6 +109,10 @@ class MissionRefused(RtdpdError):
 
 class RequestError(RtdpdError):
     """A control request that is malformed; the message names the field."""
+
+
+class ClientGone(RtdpdError):
+    """A control client closed its connection before its command was carried out."""
 
 
 class ControlError(RtdpdError):
@@ -147,6 +163,10 @@ class PowerSensorError(DeviceError):
 
 class FlightLogError(RtdpdError):
     """The flight log cannot be written or read; the path and the reason say what to fix."""
+
+
+class ULogExhausted(FlightLogError):
+    """A ULog file cannot be read within its budget: its messages do not parse in one pass (corrupt)."""
 
 
 class CalibrationError(RtdpdError):

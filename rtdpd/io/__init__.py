@@ -7,7 +7,8 @@ The names below are the interface the daemon uses; backends are picked by config
 
 from rtdpd.errors import DeviceError, FlightLogError, GripperError, PowerSensorError
 from rtdpd.io.device import Device, DeviceHealth
-from rtdpd.io.flightlog import FlightLog, new_log_name, read_flight_log
+from rtdpd.io.flightlog import FlightLog, new_log_name
+from rtdpd.io.flightlog_read import read_flight_log
 from rtdpd.io.gripper import Gripper, GripperResult, GripperState, VirtualGripper, open_gripper
 from rtdpd.io.power import PowerSample, PowerSensor, VirtualPower, open_power
 

@@ -85,19 +85,31 @@ class DaemonThreadPool(concurrent.futures.ThreadPoolExecutor):
 
 
 async def bounded(
-    executor: concurrent.futures.Executor, fn: Callable[..., T], *args: Any, timeout_s: float, what: str
+    executor: concurrent.futures.Executor,
+    fn: Callable[..., T],
+    *args: Any,
+    timeout_s: float,
+    what: str,
+    unanswered: str = "no answer from the vehicle",
+    error: Callable[[str], Exception] = LinkTimeout,
 ) -> T:
     """``fn(*args)`` on ``executor``, awaited for at most ``timeout_s``.
 
-    On timeout :class:`LinkTimeout` names ``what``; the thread is left to finish (or not)
-    on its own, so the caller is never held by it.
+    On timeout raises ``error`` (:class:`LinkTimeout` by default) saying ``what`` was waited
+    for and ``unanswered``: a call that does not wait on the vehicle passes its own words and
+    error (a planner's "the planner did not finish", :class:`rtdpd.errors.PlannerTimeout`), so
+    it never reads as a silent vehicle. The thread is left to finish (or not) on its own, so the
+    caller is never held by it. A ``TimeoutError`` raised by ``fn`` itself passes through.
     """
     loop = asyncio.get_running_loop()
     future = loop.run_in_executor(executor, fn, *args)
+    # asyncio.timeout rather than wait_for, which in Python 3.11 can swallow a cancellation
+    # that arrives as the call completes (the caller would then never stop).
+    deadline = asyncio.timeout(timeout_s)
     try:
-        # asyncio.timeout rather than wait_for, which in Python 3.11 can swallow a cancellation
-        # that arrives as the call completes (the caller would then never stop).
-        async with asyncio.timeout(timeout_s):
+        async with deadline:
             return await future
     except TimeoutError as exc:
-        raise LinkTimeout(f"{what}: no answer from the vehicle within {timeout_s:g} s") from exc
+        if not deadline.expired():
+            raise
+        raise error(f"{what}: {unanswered} within {timeout_s:g} s") from exc

@@ -233,7 +233,8 @@ class SerialGripper(Gripper):
                     deadline = time.monotonic() + cfg.reply_timeout_s
                     line = b""
                     while time.monotonic() <= deadline:
-                        line += port.readline()
+                        chunk: bytes = port.readline()
+                        line += chunk
                         if not line.endswith(b"\n"):
                             continue
                         text, line = line.decode(errors="replace").strip(), b""

@@ -190,7 +190,8 @@ class OffboardStream:
 
     def start_call(self) -> Callable[[], Any]:
         """The blocking ``offboard.start()`` of this stream's plugin (for :meth:`MavsdkLink.command`)."""
-        return self._plugin.start
+        start: Callable[[], Any] = self._plugin.start
+        return start
 
     def silence(self) -> None:
         """Stop for good, from any thread, without waiting: our sender stops at once, and MAVSDK's

@@ -13,12 +13,12 @@ import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from rtdpd import files
-from rtdpd.errors import FileRefused, FlightLogError
+from rtdpd.errors import FileRefused, FlightLogError, ULogExhausted
 
 #: The largest ULog read: PX4's default logging profile writes a few hundred KB per minute, so
 #: hours of flight; a larger file is refused before it is read.
@@ -50,7 +50,7 @@ def read_ulog(path: str | Path) -> UlogOverlay:
     try:
         with fh, contextlib.redirect_stdout(io.StringIO()):  # pyulog prints its warnings
             ulog = ULog(fh, list(_TOPICS))
-    except _Exhausted as exc:
+    except ULogExhausted as exc:
         raise FileRefused(path, "(file)", f"not a readable ULog: {exc}") from exc
     except OSError as exc:
         raise FileRefused(path, "(file)", f"cannot read: {exc.strerror or exc}") from exc
@@ -62,17 +62,13 @@ def read_ulog(path: str | Path) -> UlogOverlay:
         raise FileRefused(path, "(file)", f"not a usable ULog: {_first_line(exc)}") from exc
 
 
-class _Exhausted(Exception):
-    pass
-
-
 class _Budget:
     """The ULog file as pyulog reads it, with a budget: on a corrupt file its search for the
     next sync marker can seek back and read the same bytes over and over. Reading more than
     four times the file, or in more reads than messages of 16 bytes would need (a file of
     empty messages), ends the parse, so the time is bounded by the file's size."""
 
-    def __init__(self, fh: Any) -> None:
+    def __init__(self, fh: IO[bytes]) -> None:
         self._fh = fh
         size = os.fstat(fh.fileno()).st_size
         self._bytes_left = 4 * size + 1_000_000
@@ -83,7 +79,7 @@ class _Budget:
         data = self._fh.read(n)
         self._bytes_left -= len(data)
         if self._bytes_left < 0 or self._calls_left < 0:
-            raise _Exhausted("corrupt: its messages cannot be read in one pass (empty or repeating)")
+            raise ULogExhausted("corrupt: its messages cannot be read in one pass (empty or repeating)")
         return data
 
     def __getattr__(self, name: str) -> Any:  # seek, tell, close, ...
