@@ -22,9 +22,9 @@ import pytest
 from rtdpd.cli import main
 from rtdpd.config import LinkConfig
 from rtdpd.errors import DaemonConflict, LinkError
-from rtdpd.io import link_open
 from rtdpd.io.link import MavsdkLink, check_link_free
 from rtdpd.io.link_open import check_link_open, no_autopilot, open_failed
+from rtdpd.io.mavsdk import open_checks as link_open
 
 
 @pytest.fixture

@@ -176,7 +176,7 @@ def test_priority_falls_back_to_nice_with_the_reason(monkeypatch: pytest.MonkeyP
 
 def test_the_refusal_is_logged_once_as_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
     refused = realtime.Priority("nice 0", "SCHED_RR 20 refused (x)")
-    monkeypatch.setattr("rtdpd.io.link.raise_this_thread", lambda s: refused)
+    monkeypatch.setattr("rtdpd.io.mavsdk.stream.raise_this_thread", lambda s: refused)
     logged: list[tuple[str, dict[str, Any]]] = []
     clock = SimClock()
     s = stream(clock, FakeOffboard(clock), log=lambda event, **kw: logged.append((event, kw)))
