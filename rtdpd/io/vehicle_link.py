@@ -13,10 +13,11 @@ and raises :class:`rtdpd.errors.LinkError` (a :class:`rtdpd.errors.LinkTimeout` 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from typing import Literal, Protocol, runtime_checkable
 
-from rtdpd.io.vehicle_cache import VehicleSnapshot
+from rtdpd.io.realtime import SenderSettings
+from rtdpd.io.vehicle_cache import Battery, VehicleSnapshot
 from rtdpd.mission import Sample
 
 
@@ -36,6 +37,14 @@ class SetpointStream(Protocol):
     @property
     def sent(self) -> int:
         """Set-points sent so far (the link's policy starts OFFBOARD after a few)."""
+
+
+class BatteryFeed(Protocol):
+    """The autopilot's BATTERY_STATUS as the ``mavlink`` power backend reads it."""
+
+    async def set_rate_battery(self, rate_hz: float) -> None: ...
+
+    def subscribe_battery(self) -> AsyncIterator[Battery]: ...
 
 
 class VehicleLink(Protocol):
@@ -59,6 +68,24 @@ class VehicleLink(Protocol):
 
     # -------------------------------------------------------------- connection and parameters
     async def connect(self) -> None: ...
+
+    async def settle_discovery(self) -> None:
+        """Before the daemon is ready: listened long enough to hear any other autopilot on the link."""
+
+    async def watch_systems(self) -> None:
+        """Runs until cancelled, naming systems that appear on the link later."""
+
+    def check_systems(self) -> None:
+        """Raise LinkError if ``link.system_id: auto`` has heard a second autopilot since start."""
+
+    def vanished_port(self) -> str | None:
+        """The serial device of the link if it vanished (USB unplugged), else None."""
+
+    async def reopen_serial(self) -> None:
+        """Open the link's serial device again once it is back."""
+
+    def battery_source(self) -> BatteryFeed:
+        """BATTERY_STATUS for the ``mavlink`` power backend."""
 
     async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None: ...
 
@@ -110,7 +137,7 @@ class VehicleLink(Protocol):
     async def land_if_offboard(self, reason: str, switched_s: float | None) -> bool:
         """Land only while PX4 is freshly in OFFBOARD (an envelope fault); True: it lands."""
 
-    def open_stream(self, sender: object | None = None) -> SetpointStream:
+    def open_stream(self, sender: SenderSettings | None = None) -> SetpointStream:
         """A set-point stream for one mission; :meth:`start_offboard` switches PX4 onto it."""
 
     async def start_offboard(self, stream: SetpointStream) -> float:

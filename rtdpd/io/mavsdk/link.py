@@ -212,6 +212,10 @@ class MavsdkLink(LinkPolicy):
         with ``link.system_id: auto`` raise :class:`LinkError` once a second autopilot answers."""
         await self.discovery.check(self._mavsdk, listen_s)
 
+    def check_systems(self) -> None:
+        """Raise :class:`LinkError` if ``link.system_id: auto`` heard a second autopilot since start."""
+        self.heard.check()
+
     async def settle_discovery(self) -> None:
         """Before the daemon is ready: heard the link long enough for any other autopilot's heartbeat."""
         await self.check_autopilots(LISTEN_S)
