@@ -318,3 +318,38 @@ async def test_tuning_floats_skip_the_unanswered(sim: SimTime) -> None:
 
 def test_link_timeout_is_a_timeout_error() -> None:
     assert issubclass(LinkTimeout, TimeoutError) and issubclass(LinkTimeout, LinkError)
+
+
+# --------------------------------------------------------------------------- after an abort
+
+
+async def test_an_abort_during_our_takeoff_holds_over_takeoff_or_hold(sim: SimTime) -> None:
+    link = FakeLink(sim)
+    link.heard("TAKEOFF")
+    sent = sim.t
+    sim.t += 0.5
+    assert await link.hold_after_abort("abort", offboard_acked_s=None, takeoff_sent_s=sent) == "sent"
+    link.heard("LAND")  # a pilot's, or PX4's own: left alone
+    out = await link.hold_after_abort("abort", offboard_acked_s=None, takeoff_sent_s=sent, takeoff_acked_s=sent)
+    assert out == "not sent: PX4 in LAND" and names(link) == ["hold"]
+
+
+async def test_an_abort_before_the_takeoff_ack_believes_takeoff(sim: SimTime) -> None:
+    link = FakeLink(sim)
+    link.heard("POSCTL")  # heard before PX4 switched to our take-off
+    sim.t += 0.1
+    assert await link.hold_after_abort("abort", offboard_acked_s=None, takeoff_sent_s=sim.t - 0.05) == "sent"
+
+
+async def test_an_abort_in_transport_holds_over_offboard_only(sim: SimTime) -> None:
+    link = FakeLink(sim)
+    acked = sim.t
+    sim.t += 1.0
+    link.heard("OFFBOARD")
+    assert await link.hold_after_abort("abort", offboard_acked_s=acked, takeoff_sent_s=acked - 5.0) == "sent"
+    link.heard("RETURN_TO_LAUNCH")
+    assert await link.hold_after_abort("abort", offboard_acked_s=acked) == "not sent: PX4 in RETURN_TO_LAUNCH"
+    link.answers = ["COMMAND_DENIED"]
+    link.heard("OFFBOARD")
+    out = await link.hold_after_abort("abort", offboard_acked_s=acked)
+    assert out.startswith("failed: Hold: PX4 refused") and link.events[-1][0] == "vehicle.hold_failed"

@@ -298,6 +298,28 @@ class LinkPolicy(ABC):
             self.log(f"{event}_failed", level="error", action=action, reason=reason, error=str(exc))
             return False
 
+    async def hold_after_abort(
+        self,
+        reason: str,
+        *,
+        offboard_acked_s: float | None,
+        takeoff_sent_s: float | None = None,
+        takeoff_acked_s: float | None = None,
+    ) -> str:
+        """Hold after an abort (or an envelope's Hold), over the mode our mission put PX4 in: TAKEOFF
+        or HOLD while our take-off climbs (before its acknowledgement TAKEOFF is believed: a Hold
+        over PX4's own Hold is harmless), OFFBOARD or TAKEOFF once we switched to OFFBOARD (at
+        ``offboard_acked_s``). Never raises a LinkError (logged as ``vehicle.hold_failed``); says what was done."""
+        try:
+            if takeoff_sent_s is not None and offboard_acked_s is None:
+                acked = takeoff_acked_s if takeoff_acked_s is not None else clock.now()
+                return await self.hold_if_offboard(reason, ours=("TAKEOFF", "HOLD"), switched_s=acked,
+                                                   switched_to="TAKEOFF")  # fmt: skip
+            return await self.hold_if_offboard(reason, ours=("OFFBOARD", "TAKEOFF"), switched_s=offboard_acked_s)
+        except LinkError as exc:
+            self.log("vehicle.hold_failed", level="error", reason=reason, error=str(exc))
+            return f"failed: {exc}"
+
     async def land_if_offboard(self, reason: str, switched_s: float | None) -> bool:
         """PX4 Land only while it is freshly in OFFBOARD (an envelope fault); True: it lands."""
         return await self.act_if_offboard("land", reason, switched_s=switched_s, event="vehicle.envelope_land")

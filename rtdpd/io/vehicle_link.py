@@ -134,6 +134,13 @@ class VehicleLink(Protocol):
         """Hold, Land or Return only while PX4 is freshly in OFFBOARD (battery.action); never raises
         LinkError (a failure is logged); True: the vehicle is landing."""
 
+    async def hold_after_abort(
+        self, reason: str, *, offboard_acked_s: float | None, takeoff_sent_s: float | None = None,
+        takeoff_acked_s: float | None = None,
+    ) -> str:  # fmt: skip
+        """Hold over the mode our mission put PX4 in (TAKEOFF while ours climbs, else OFFBOARD);
+        never raises LinkError (a failure is logged); says what was done."""
+
     async def land_if_offboard(self, reason: str, switched_s: float | None) -> bool:
         """Land only while PX4 is freshly in OFFBOARD (an envelope fault); True: it lands."""
 
