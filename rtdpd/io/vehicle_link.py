@@ -4,7 +4,8 @@ The MAVSDK link (``rtdpd.io.link.MavsdkLink``) implements it over MAVLink; the v
 the simulator (``rtdpd.sim``) implements it over a PX4-like vehicle stepped in simulated time,
 so the daemon's behaviour tests fly without a wire or a wall clock. The service layer calls only
 these verbs — never MAVSDK's plugins — so the may-we-command policy (Hold only while PX4 is in a
-mode we put it in; nothing on a belief older than the last outage) lives in the link, once.
+mode we put it in; nothing on a belief older than the last outage) lives in the link, once:
+:class:`rtdpd.io.link_policy.LinkPolicy`, which both links subclass.
 
 Every verb that waits on the vehicle is bounded (``link.command_retry_s`` / ``link.call_timeout_s``)
 and raises :class:`rtdpd.errors.LinkError` (a :class:`rtdpd.errors.LinkTimeout` when it timed out).
@@ -12,10 +13,12 @@ and raises :class:`rtdpd.errors.LinkError` (a :class:`rtdpd.errors.LinkTimeout` 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from collections.abc import AsyncIterator, Callable
+from typing import Literal, Protocol, runtime_checkable
 
-from rtdpd.mission.transport import Sample
+from rtdpd.io.realtime import SenderSettings
+from rtdpd.io.vehicle_cache import Battery, VehicleSnapshot
+from rtdpd.mission import Sample
 
 
 @runtime_checkable
@@ -31,6 +34,18 @@ class SetpointStream(Protocol):
     async def wait_first_send(self, timeout_s: float) -> None:
         """Until the first set-point went out (PX4 refuses OFFBOARD before it has one)."""
 
+    @property
+    def sent(self) -> int:
+        """Set-points sent so far (the link's policy starts OFFBOARD after a few)."""
+
+
+class BatteryFeed(Protocol):
+    """The autopilot's BATTERY_STATUS as the ``mavlink`` power backend reads it."""
+
+    async def set_rate_battery(self, rate_hz: float) -> None: ...
+
+    def subscribe_battery(self) -> AsyncIterator[Battery]: ...
+
 
 class VehicleLink(Protocol):
     """The verbs; see the module docstring. ``snapshot`` is cheap and never waits."""
@@ -41,8 +56,8 @@ class VehicleLink(Protocol):
     system: object | None
 
     # -------------------------------------------------------------- reading
-    def snapshot(self, now_s: float | None = None) -> object:
-        """The newest state the vehicle reported (``rtdpd.io.link.VehicleSnapshot``)."""
+    def snapshot(self, now_s: float | None = None) -> VehicleSnapshot:
+        """The newest state the vehicle reported."""
 
     @property
     def sample(self) -> Sample | None:
@@ -53,6 +68,24 @@ class VehicleLink(Protocol):
 
     # -------------------------------------------------------------- connection and parameters
     async def connect(self) -> None: ...
+
+    async def settle_discovery(self) -> None:
+        """Before the daemon is ready: listened long enough to hear any other autopilot on the link."""
+
+    async def watch_systems(self) -> None:
+        """Runs until cancelled, naming systems that appear on the link later."""
+
+    def check_systems(self) -> None:
+        """Raise LinkError if ``link.system_id: auto`` has heard a second autopilot since start."""
+
+    def vanished_port(self) -> str | None:
+        """The serial device of the link if it vanished (USB unplugged), else None."""
+
+    async def reopen_serial(self) -> None:
+        """Open the link's serial device again once it is back."""
+
+    def battery_source(self) -> BatteryFeed:
+        """BATTERY_STATUS for the ``mavlink`` power backend."""
 
     async def wait_healthy(self, timeout_s: float, on_wait: Callable[[str], None] | None = None) -> None: ...
 
@@ -71,7 +104,7 @@ class VehicleLink(Protocol):
     async def takeoff(self, altitude_m: float) -> float:
         """Set PX4's take-off altitude and take off; returns the monotonic time the command went out."""
 
-    async def hold(self, what: str = "Hold", still_wanted: Callable[[object], bool] | None = None) -> None:
+    async def hold(self, what: str = "Hold", still_wanted: Callable[[VehicleSnapshot], bool] | None = None) -> None:
         """Command Hold (unconditionally: the caller decided); done when PX4 reports HOLD."""
 
     async def land(self) -> None:
@@ -94,7 +127,24 @@ class VehicleLink(Protocol):
     def hold_nowait(self, on_result: Callable[[str], None] | None = None, *, switched_s: float | None = None) -> bool:
         """Hold from any thread without waiting, only if PX4 is freshly in OFFBOARD; True if sent."""
 
-    def open_stream(self, sender: object | None = None) -> SetpointStream:
+    async def act_if_offboard(
+        self, action: Literal["hold", "land", "return"], reason: str, *, switched_s: float | None,
+        event: str = "vehicle.end_action",
+    ) -> bool:  # fmt: skip
+        """Hold, Land or Return only while PX4 is freshly in OFFBOARD (battery.action); never raises
+        LinkError (a failure is logged); True: the vehicle is landing."""
+
+    async def hold_after_abort(
+        self, reason: str, *, offboard_acked_s: float | None, takeoff_sent_s: float | None = None,
+        takeoff_acked_s: float | None = None,
+    ) -> str:  # fmt: skip
+        """Hold over the mode our mission put PX4 in (TAKEOFF while ours climbs, else OFFBOARD);
+        never raises LinkError (a failure is logged); says what was done."""
+
+    async def land_if_offboard(self, reason: str, switched_s: float | None) -> bool:
+        """Land only while PX4 is freshly in OFFBOARD (an envelope fault); True: it lands."""
+
+    def open_stream(self, sender: SenderSettings | None = None) -> SetpointStream:
         """A set-point stream for one mission; :meth:`start_offboard` switches PX4 onto it."""
 
     async def start_offboard(self, stream: SetpointStream) -> float:
