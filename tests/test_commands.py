@@ -229,6 +229,7 @@ async def test_the_link_names_every_id_and_refuses_a_second_autopilot() -> None:
 
 def test_the_cli_sends_force_only_when_asked(monkeypatch: pytest.MonkeyPatch) -> None:
     from rtdpd import cli
+    from rtdpd.cli import client
 
     sent: list[dict[str, Any]] = []
 
@@ -236,7 +237,7 @@ def test_the_cli_sends_force_only_when_asked(monkeypatch: pytest.MonkeyPatch) ->
         sent.append(payload)
         return {"ok": True, "gripper": "released", "reply": "RELEASED", "settle_s": 1.2}
 
-    monkeypatch.setattr(cli, "_ask", ask)
+    monkeypatch.setattr(client, "ask", ask)
     assert cli.main(["gripper", "release", "--force"]) == 0 and cli.main(["gripper", "release"]) == 0
     assert sent == [{"cmd": "gripper", "action": "release", "force": True}, {"cmd": "gripper", "action": "release"}]
 

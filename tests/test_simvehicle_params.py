@@ -16,6 +16,7 @@ import pytest
 from support import free_udp_port
 
 from rtdpd import cli
+from rtdpd.cli import client
 from rtdpd.config import Config
 from rtdpd.errors import InvalidArgument
 from rtdpd.sim.vehicle import TestVehicle
@@ -187,7 +188,7 @@ def sent(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
         requests.append(payload)
         return {"ok": True, "state": "taking off"}
 
-    monkeypatch.setattr(cli, "_ask", ask)
+    monkeypatch.setattr(client, "ask", ask)
     return requests
 
 

@@ -317,7 +317,7 @@ def render_cli() -> str:
         top = parser.format_help()
         commands = list(cli_commands(parser))
     out = [
-        _GENERATED.format(src="rtdpd/cli.py"),
+        _GENERATED.format(src="rtdpd/cli/"),
         "",
         "# CLI reference",
         "",
