@@ -61,10 +61,9 @@ def add(sub: Commands) -> None:
     )
     options.add_json_option(p, "one JSON object: parameters before/after/σ, rms_w, samples used and skipped per file")
     options.add_plot_option(p, "draw measured and model power before/after (default: none)")
-    p.add_argument(
-        "--force",
-        action="store_true",
-        help="write the overlay even when a check refuses the fit (each reason then printed as a warning; "
+    options.add_force_option(
+        p,
+        "write the overlay even when a check refuses the fit (each reason then printed as a warning; "
         "default: a refused fit exits 1 and writes no overlay)",
     )
     p.set_defaults(run=run)

@@ -184,9 +184,11 @@ def add_gripper(sub: Commands) -> None:
         epilog="examples:\n  rtdpd gripper status\n  rtdpd gripper release --json\n  rtdpd gripper release --force",
     )
     g.add_argument("action", choices=("grab", "release", "status"), help="what the gripper is to do (or report)")
-    g.add_argument("--force", action="store_true",
-                   help="release even in flight (take-off, transport, hand-back): the payload drops; logged as a "
-                   "warning, and the mission flies on without it (default: refused in flight)")  # fmt: skip
+    options.add_force_option(
+        g,
+        "release even in flight (take-off, transport, hand-back): the payload drops; logged as a "
+        "warning, and the mission flies on without it (default: refused in flight)",
+    )
     options.add_client_options(g)
     g.set_defaults(run=run_gripper)
 

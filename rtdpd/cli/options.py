@@ -29,7 +29,7 @@ def file_arg(action: argparse.Action, directory: bool = False) -> argparse.Actio
 
 def add_config_options(p: argparse.ArgumentParser, config_help: str = DEFAULT_CONFIG_HELP) -> None:
     """--config and --airframe, the same on every command that flies or plans."""
-    file_arg(p.add_argument("--config", metavar="F", help=config_help))
+    add_config_file_option(p, config_help)
     file_arg(
         p.add_argument(
             "--airframe",
@@ -38,6 +38,11 @@ def add_config_options(p: argparse.ArgumentParser, config_help: str = DEFAULT_CO
             "or an airframe YAML file (config/airframes/); default: none, the configuration's own airframe",
         )
     )
+
+
+def add_config_file_option(p: argparse.ArgumentParser, help: str, **extra: Any) -> None:
+    """--config F, the YAML configuration (``help`` says what the command reads from it)."""
+    file_arg(p.add_argument("--config", metavar="F", help=help, **extra))
 
 
 def add_distance_option(
@@ -116,17 +121,12 @@ def add_lambda_option(
     from; ``value`` is it when the command has its own; ``many`` (simulate) takes a comma list,
     repeatable, into ``lams`` (else one λ into ``lam``)."""
     if many:
-        p.add_argument(
-            "--lambda",
-            dest="lams",
-            type=lambdas,
-            action="append",
-            metavar="L[,L...]",
-            help=f"λ in [0, 1]; repeat or comma-separate to overlay several flights (default: {default})",
-        )
+        text = f"λ in [0, 1]; repeat or comma-separate to overlay several flights (default: {default})"
+        how: dict[str, Any] = {"dest": "lams", "type": lambdas, "action": "append", "metavar": "L[,L...]"}
     else:
         text = f"{LAMBDA_MEANING} (default: {default})"
-        p.add_argument("--lambda", dest="lam", type=LAMBDA, default=value, metavar="L", help=text)
+        how = {"dest": "lam", "type": LAMBDA, "default": value, "metavar": "L"}
+    p.add_argument("--lambda", help=text, **how)
 
 
 def add_return_options(p: argparse.ArgumentParser, return_help: str, lambda_help: str) -> None:
@@ -151,9 +151,14 @@ def add_alt_option(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def add_plot_option(p: argparse.ArgumentParser, help: str, flag: str = "--plot") -> None:
-    """--plot PNG (or another figure option): a figure file, its format checked before any work."""
-    file_arg(p.add_argument(flag, metavar="PNG", help=help))
+def add_plot_option(p: argparse.ArgumentParser, help: str) -> None:
+    """--plot PNG: a figure file (``help`` says of what), its format checked before any work."""
+    file_arg(p.add_argument("--plot", metavar="PNG", help=help))
+
+
+def add_force_option(p: argparse.ArgumentParser, help: str) -> None:
+    """--force: do what a check would refuse (``help`` says what, and what the refusal is)."""
+    p.add_argument("--force", action="store_true", help=help)
 
 
 def add_output_option(p: argparse.ArgumentParser, metavar: str, help: str) -> None:
@@ -165,14 +170,11 @@ def add_client_options(p: argparse.ArgumentParser, *, after_action: bool = False
     """--config, --socket and --json of the commands that talk to the daemon, defined once. After
     an action (``mission start ... --socket X``) they do not reset what was given before it."""
     extra: dict[str, Any] = {"default": argparse.SUPPRESS} if after_action else {}
-    file_arg(
-        p.add_argument(
-            "--config",
-            metavar="F",
-            help="YAML configuration whose service.socket_path names the socket "
-            f"(default: the embedded one, {Config().service.socket_path})",
-            **extra,
-        )
+    add_config_file_option(
+        p,
+        "YAML configuration whose service.socket_path names the socket "
+        f"(default: the embedded one, {Config().service.socket_path})",
+        **extra,
     )
     file_arg(
         p.add_argument(

@@ -35,7 +35,8 @@ def add(sub: Commands) -> None:
     options.add_config_options(p)
     options.add_json_option(p, "one JSON object: λ, time, energy, replans and the profile")
     options.add_plot_option(p, "draw the velocity profile to PNG (default: no plot)")
-    options.add_plot_option(p, "draw one sweep's search space (Figure 4) to PNG (default: no plot)", "--sweep-plot")
+    sweep_help = "draw one sweep's search space (Figure 4) to PNG (default: no plot)"
+    options.file_arg(p.add_argument("--sweep-plot", metavar="PNG", help=sweep_help))
     p.add_argument(
         "--initial-speed",
         type=number("--initial-speed", 0.0, 40.0),
