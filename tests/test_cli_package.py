@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 import rtdpd.cli
-from rtdpd.cli import build_parser, client, main
+from rtdpd.cli import build_parser, client, main, root
 
 PACKAGE = Path(rtdpd.cli.__file__).parent
 
@@ -109,3 +109,28 @@ def test_the_old_import_paths_still_work() -> None:
     assert (EXIT_OK, EXIT_FAILED, EXIT_USAGE) == (0, 1, 2) and LAMBDA_MEANING.startswith("energy/time weight λ")
     assert main is root.main and build_parser is root.build_parser
     assert refuse_empty_names is names.refuse_empty_names and print_names_as_typed is names.print_names_as_typed
+
+
+def _choices(parser: argparse.ArgumentParser) -> list[str]:
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return list(sub.choices)
+
+
+def test_main_builds_only_the_command_it_runs_and_the_same_parser_for_it() -> None:
+    assert _choices(build_parser()) == list(root.COMMANDS)  # the order of rtdpd --help
+    full = _commands(build_parser())
+    for name in root.COMMANDS:
+        alone = _commands(build_parser(name))
+        assert _choices(build_parser(name)) == [name]
+        for line, parser in alone.items():
+            if line != "rtdpd":
+                assert parser.format_help() == full[line].format_help(), line
+    assert root._command(["status", "--json"]) == "status"
+    assert root._command(["--help", "status"]) is None and root._command(["statu"]) is None
+    assert root._command([]) is None
+
+
+def test_a_misspelt_command_is_told_with_every_choice(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["statu"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'statu'" in err and all(repr(name) in err for name in root.COMMANDS)

@@ -100,7 +100,7 @@ def test_a_bug_is_one_line_and_critical_in_the_journal(
     journal: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     parser = cli.build_parser()
-    monkeypatch.setattr(root, "build_parser", lambda: parser)
+    monkeypatch.setattr(root, "build_parser", lambda only=None: parser)
     parser.set_defaults(run=_bug)
     assert main([]) == 1
     priority, entry = _entry(journal.readouterr().err, traceback_field=True)
@@ -113,7 +113,7 @@ def test_a_bug_on_a_terminal_says_how_to_see_where(
     capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     parser = cli.build_parser()
-    monkeypatch.setattr(root, "build_parser", lambda: parser)
+    monkeypatch.setattr(root, "build_parser", lambda only=None: parser)
     parser.set_defaults(run=_bug)
     assert main([]) == 1
     err = capfd.readouterr().err

@@ -10,17 +10,33 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from rtdpd import __version__
 from rtdpd.cli import calibrate, completion, logs, mission, plan, serve, sim_vehicle, simulate, status
 from rtdpd.cli.names import print_names_as_typed, refuse_empty_names
-from rtdpd.cli.parser import EXIT_OK, Parser
+from rtdpd.cli.parser import EXIT_OK, Commands, Parser
 from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError, UsageError
 
+#: Every command, in the order ``rtdpd --help`` lists them, and the function that adds it.
+COMMANDS: dict[str, Callable[[Commands], None]] = {
+    "plan": plan.add,
+    "simulate": simulate.add,
+    "sim-vehicle": sim_vehicle.add,
+    "serve": serve.add,
+    "mission": mission.add,
+    "status": status.add,
+    "gripper": mission.add_gripper,
+    "plot": logs.add_plot,
+    "demo": serve.add_demo,
+    "completion": completion.add,
+    "calibrate": calibrate.add,
+}
 
-def build_parser() -> argparse.ArgumentParser:
-    """Every command, in the order ``rtdpd --help`` lists them."""
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Every command; or ``only`` that one (what :func:`main` parses a command's arguments with:
+    ``rtdpd status`` need not build the other ten)."""
     parser = Parser(
         prog="rtdpd",
         description="RTDP velocity-profile transport for multi-rotors. `rtdpd COMMAND --help` for each command.",
@@ -31,23 +47,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"rtdpd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
-    plan.add(sub)
-    simulate.add(sub)
-    sim_vehicle.add(sub)
-    serve.add(sub)
-    mission.add(sub)
-    status.add(sub)
-    mission.add_gripper(sub)
-    logs.add_plot(sub)
-    serve.add_demo(sub)
-    completion.add(sub)
-    calibrate.add(sub)
+    for name, add in COMMANDS.items():
+        if only is None or name == only:
+            add(sub)
     return parser
+
+
+def _command(argv: Sequence[str] | None) -> str | None:
+    """The command when it is the first word (``rtdpd status ...``); else None (``rtdpd --help``,
+    no command, a misspelt one): then every command is built, for the list and the choices."""
+    words = sys.argv[1:] if argv is None else argv
+    return words[0] if words and words[0] in COMMANDS else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; its exit status (see the module's docstring)."""
-    parser = build_parser()
+    parser = build_parser(_command(argv))
     args: argparse.Namespace | None = None
     print_names_as_typed()
     try:
