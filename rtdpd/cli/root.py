@@ -9,29 +9,36 @@ refuses, any other failure; 2 a bad flag or config value (one line naming the fl
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
 from rtdpd import __version__
-from rtdpd.cli import calibrate, completion, logs, mission, plan, serve, sim_vehicle, simulate, status
 from rtdpd.cli.names import print_names_as_typed, refuse_empty_names
 from rtdpd.cli.parser import EXIT_OK, Commands, Parser
 from rtdpd.errors import ConfigError, PlanInfeasible, RtdpdError, UsageError
 
-#: Every command, in the order ``rtdpd --help`` lists them, and the function that adds it.
-COMMANDS: dict[str, Callable[[Commands], None]] = {
-    "plan": plan.add,
-    "simulate": simulate.add,
-    "sim-vehicle": sim_vehicle.add,
-    "serve": serve.add,
-    "mission": mission.add,
-    "status": status.add,
-    "gripper": mission.add_gripper,
-    "plot": logs.add_plot,
-    "demo": serve.add_demo,
-    "completion": completion.add,
-    "calibrate": calibrate.add,
+#: Every command, in the order ``rtdpd --help`` lists them: its module in rtdpd.cli and the
+#: function there that adds it. A module is imported only when its command is built.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("plan", "add"),
+    "simulate": ("simulate", "add"),
+    "sim-vehicle": ("sim_vehicle", "add"),
+    "serve": ("serve", "add"),
+    "mission": ("mission", "add"),
+    "status": ("status", "add"),
+    "gripper": ("mission", "add_gripper"),
+    "plot": ("logs", "add_plot"),
+    "demo": ("serve", "add_demo"),
+    "completion": ("completion", "add"),
+    "calibrate": ("calibrate", "add"),
 }
+
+
+def _adder(name: str) -> Callable[[Commands], None]:
+    module, function = COMMANDS[name]
+    add: Callable[[Commands], None] = getattr(importlib.import_module(f"rtdpd.cli.{module}"), function)
+    return add
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -47,9 +54,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"rtdpd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
-    for name, add in COMMANDS.items():
+    for name in COMMANDS:
         if only is None or name == only:
-            add(sub)
+            _adder(name)(sub)
     return parser
 
 
