@@ -9,7 +9,6 @@ for :func:`rtdpd.cli.names.refuse_empty_names`.
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
 from rtdpd.cli.values import LAMBDA, integer, lambdas, number
 from rtdpd.config import Config, bundled_airframes
@@ -40,9 +39,10 @@ def add_config_options(p: argparse.ArgumentParser, config_help: str = DEFAULT_CO
     )
 
 
-def add_config_file_option(p: argparse.ArgumentParser, help: str, **extra: Any) -> None:
-    """--config F, the YAML configuration (``help`` says what the command reads from it)."""
-    file_arg(p.add_argument("--config", metavar="F", help=help, **extra))
+def add_config_file_option(p: argparse.ArgumentParser, help: str, *, keep_given: bool = False) -> None:
+    """--config F, the YAML configuration (``help`` says what the command reads from it);
+    ``keep_given``: absent, it leaves what an earlier --config set (see add_client_options)."""
+    file_arg(p.add_argument("--config", metavar="F", help=help, default=argparse.SUPPRESS if keep_given else None))
 
 
 def add_distance_option(
@@ -109,9 +109,10 @@ def planner_changes(args: argparse.Namespace) -> dict[str, float | int]:
     return {k: v for k, v in changes.items() if v is not None}
 
 
-def add_json_option(p: argparse.ArgumentParser, what: str, **extra: Any) -> None:
+def add_json_option(p: argparse.ArgumentParser, what: str, *, keep_given: bool = False) -> None:
     """--json: one JSON object for machines instead of the text for people (``what`` it prints)."""
-    p.add_argument("--json", action="store_true", help=f"print {what} (default: text)", **extra)
+    default = argparse.SUPPRESS if keep_given else False
+    p.add_argument("--json", action="store_true", help=f"print {what} (default: text)", default=default)
 
 
 def add_lambda_option(
@@ -122,11 +123,17 @@ def add_lambda_option(
     repeatable, into ``lams`` (else one λ into ``lam``)."""
     if many:
         text = f"λ in [0, 1]; repeat or comma-separate to overlay several flights (default: {default})"
-        how: dict[str, Any] = {"dest": "lams", "type": lambdas, "action": "append", "metavar": "L[,L...]"}
     else:
         text = f"{LAMBDA_MEANING} (default: {default})"
-        how = {"dest": "lam", "type": LAMBDA, "default": value, "metavar": "L"}
-    p.add_argument("--lambda", help=text, **how)
+    p.add_argument(
+        "--lambda",
+        dest="lams" if many else "lam",
+        type=lambdas if many else LAMBDA,
+        action="append" if many else "store",
+        default=None if many else value,
+        metavar="L[,L...]" if many else "L",
+        help=text,
+    )
 
 
 def add_return_options(p: argparse.ArgumentParser, return_help: str, lambda_help: str) -> None:
@@ -169,16 +176,13 @@ def add_output_option(p: argparse.ArgumentParser, metavar: str, help: str) -> No
 def add_client_options(p: argparse.ArgumentParser, *, after_action: bool = False, json_what: str = _REPLY_JSON) -> None:
     """--config, --socket and --json of the commands that talk to the daemon, defined once. After
     an action (``mission start ... --socket X``) they do not reset what was given before it."""
-    extra: dict[str, Any] = {"default": argparse.SUPPRESS} if after_action else {}
     add_config_file_option(
         p,
         "YAML configuration whose service.socket_path names the socket "
         f"(default: the embedded one, {Config().service.socket_path})",
-        **extra,
+        keep_given=after_action,
     )
-    file_arg(
-        p.add_argument(
-            "--socket", metavar="PATH", help="control socket path (default: service.socket_path of --config)", **extra
-        )
-    )
-    add_json_option(p, json_what, **extra)
+    socket_help = "control socket path (default: service.socket_path of --config)"
+    default = argparse.SUPPRESS if after_action else None
+    file_arg(p.add_argument("--socket", metavar="PATH", help=socket_help, default=default))
+    add_json_option(p, json_what, keep_given=after_action)
