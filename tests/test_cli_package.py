@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import argparse
 import ast
+import json
+import subprocess
+import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -134,3 +137,19 @@ def test_a_misspelt_command_is_told_with_every_choice(capsys: pytest.CaptureFixt
     assert main(["statu"]) == 2
     err = capsys.readouterr().err
     assert "invalid choice: 'statu'" in err and all(repr(name) in err for name in root.COMMANDS)
+
+
+def test_a_light_command_imports_only_its_own_family() -> None:
+    probe = (
+        "import contextlib, io, json, sys\n"
+        "from rtdpd.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+        "    code = main(['status', '--socket', '/nonexistent/rtdpd.sock'])\n"
+        "print(json.dumps([code, sorted(m for m in sys.modules if m.startswith('rtdpd.cli.'))]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    code, modules = json.loads(out.stdout.strip().splitlines()[-1])
+    assert code == 1  # no daemon there
+    assert {"rtdpd.cli.status", "rtdpd.cli.client"} <= set(modules)
+    others = {f"rtdpd.cli.{module}" for module, _ in root.COMMANDS.values()} - {"rtdpd.cli.status"}
+    assert sorted(others & set(modules)) == []
