@@ -97,7 +97,7 @@ def _px4_param(text: str) -> tuple[str, int | float]:
     try:
         return parse_assignment(text, default_params())
     except InvalidArgument as exc:
-        raise argparse.ArgumentTypeError(f"--param {text if len(text) <= 60 else text[:57] + '...'}: {exc}") from None
+        raise argparse.ArgumentTypeError(f"--param {text if len(text) <= 60 else text[:57] + '...'}: {exc}") from exc
 
 
 def _loopback(text: str) -> str:
@@ -106,7 +106,7 @@ def _loopback(text: str) -> str:
     try:
         host, port = parse_udp_address(text)
     except VehicleLinkError as exc:
-        raise argparse.ArgumentTypeError(f"--listen: {exc}") from None
+        raise argparse.ArgumentTypeError(f"--listen: {exc}") from exc
     return f"{host}:{port}"
 
 

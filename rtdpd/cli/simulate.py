@@ -29,8 +29,8 @@ def _goal_change(text: str) -> tuple[float, float]:
     try:
         t_text, x_text = text.split(":")
         when, where = float(t_text), float(x_text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--goal-change must be SECONDS:METRES, e.g. 3.5:5; got {text!r}") from None
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--goal-change must be SECONDS:METRES, e.g. 3.5:5; got {text!r}") from exc
     if not (math.isfinite(when) and math.isfinite(where) and when >= 0 and where > 0):
         raise argparse.ArgumentTypeError(f"--goal-change needs a time >= 0 s and a goal > 0 m, got {text!r}")
     return when, where
@@ -43,10 +43,10 @@ def _hellman(text: str) -> float | str:
         return text
     try:
         value = float(text)
-    except ValueError:
+    except ValueError as exc:
         raise argparse.ArgumentTypeError(
             f"--hellman must be a number in [0, 1] or one of {', '.join(HELLMAN_EXPONENTS)}; got {text!r}"
-        ) from None
+        ) from exc
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"--hellman must be within [0, 1], got {text}")
     return value

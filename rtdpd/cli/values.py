@@ -15,8 +15,8 @@ def number(
     def parse(text: str) -> float:
         try:
             value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} must be a number, got {text!r}") from None
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"{flag} must be a number, got {text!r}") from exc
         if not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"{flag} must be a finite number, got {text!r}")
         below = lo is not None and (value <= lo if lo_open else value < lo)
@@ -36,8 +36,8 @@ def integer(flag: str, lo: int, hi: int) -> Callable[[str], int]:
     def parse(text: str) -> int:
         try:
             value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} must be an integer, got {text!r}") from None
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"{flag} must be an integer, got {text!r}") from exc
         if not lo <= value <= hi:
             raise argparse.ArgumentTypeError(f"{flag} must be within [{lo}, {hi}], got {text}")
         return value
@@ -52,8 +52,8 @@ def pair(flag: str) -> Callable[[str], tuple[float, float]]:
         parts = text.split(",")
         try:
             a, b = (float(p) for p in parts)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} must be two numbers NORTH,EAST in metres, got {text!r}") from None
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"{flag} must be two numbers NORTH,EAST in metres, got {text!r}") from exc
         if not (math.isfinite(a) and math.isfinite(b)):
             raise argparse.ArgumentTypeError(f"{flag} must be finite, got {text!r}")
         return a, b
