@@ -11,7 +11,8 @@ from collections.abc import Callable
 
 from rtdpd.cli import client, options
 from rtdpd.cli.parser import EXIT_OK, Commands, Parser
-from rtdpd.cli.values import number, pair
+from rtdpd.cli.values import pair
+from rtdpd.service.request_rules import lambda_arg
 
 
 def add(sub: Commands) -> None:
@@ -105,7 +106,7 @@ def _add_lambda(msub: Commands) -> argparse.ArgumentParser:
         description="Change the energy/time weight of the transport in flight.",
         epilog="examples:\n  rtdpd mission lambda 0.5\n  rtdpd mission lambda 1 --json",
     )
-    lam.add_argument("lam", type=number("lambda", 0.0, 1.0), metavar="L", help="the new λ in [0, 1]")
+    lam.add_argument("lam", type=lambda_arg("lambda"), metavar="L", help="the new λ in [0, 1]")
     return lam
 
 

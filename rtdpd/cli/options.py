@@ -12,6 +12,7 @@ import argparse
 
 from rtdpd.cli.values import LAMBDA, integer, lambdas, number
 from rtdpd.config import Config, bundled_airframes
+from rtdpd.service.request_rules import ALTITUDE, lambda_arg
 
 DEFAULT_CONFIG_HELP = "YAML configuration (default: the embedded DJI F550, config/rtdpd.yaml)"
 _FILE = {"bash": "_shtab_compgen_files", "zsh": "_files", "tcsh": "f"}  # shtab.FILE, without importing shtab
@@ -142,7 +143,7 @@ def add_return_options(p: argparse.ArgumentParser, return_help: str, lambda_help
     p.add_argument(
         "--lambda-return",
         dest="lambda_return",
-        type=number("--lambda-return", 0.0, 1.0),
+        type=lambda_arg("--lambda-return"),
         metavar="L",
         help=lambda_help,
     )
@@ -152,7 +153,7 @@ def add_alt_option(p: argparse.ArgumentParser, what: str) -> None:
     """--alt, the take-off height in m (``what`` it is used for); default service.takeoff_altitude_m."""
     p.add_argument(
         "--alt",
-        type=number("--alt", 1.0, 500.0),
+        type=ALTITUDE.arg_type("--alt"),
         metavar="M",
         help=f"{what} (default: service.takeoff_altitude_m, {Config().service.takeoff_altitude_m:g} embedded)",
     )

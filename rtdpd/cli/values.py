@@ -6,6 +6,8 @@ import argparse
 import math
 from collections.abc import Callable
 
+from rtdpd.service.request_rules import lambda_arg
+
 
 def number(
     flag: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False
@@ -61,8 +63,9 @@ def pair(flag: str) -> Callable[[str], tuple[float, float]]:
     return parse
 
 
-#: λ's type: a finite number in [0, 1], errors naming --lambda
-LAMBDA = number("--lambda", 0.0, 1.0)
+#: λ's type: a finite number in [0, 1], errors naming --lambda (the request rules' λ, as every
+#: way a request arrives has it: rtdpd.service.request_rules)
+LAMBDA = lambda_arg("--lambda")
 
 
 def lambdas(text: str) -> list[float]:
