@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rtdpd.errors import RequestError, RtdpdError
+from rtdpd.errors import ClientGone, RequestError, RtdpdError
 from rtdpd.logtypes import Log
 from rtdpd.service import request_rules as rules
 from rtdpd.service.control.protocol import Reply, parse_request
@@ -42,10 +42,6 @@ def default_log(event: str, **fields: Any) -> None:
     """Fallback when no ``log`` is given: one stdlib line, so internal errors are never silent."""
     fields.pop("traceback", None)
     _stdlib_log.warning("%s %s", event, " ".join(f"{k}={v!r}" for k, v in fields.items()))
-
-
-class _ClientGone(Exception):
-    """The client closed its connection before its command was carried out."""
 
 
 @dataclass(frozen=True)
@@ -201,14 +197,14 @@ async def _answer(daemon: Daemon, decode: Callable[[], Mapping[str, object]], as
         if asker.before_execute is not None:
             await asker.before_execute(cmd)
         if changes and asker.client_alive is not None and not asker.client_alive():
-            raise _ClientGone
+            raise ClientGone
 
     try:
         req = decode()
         command = command_of(req)
         cmd = command.name
         return await command.run(Call(daemon, req, asker.names, asker.origin, ready))
-    except _ClientGone:
+    except ClientGone:  # before RtdpdError: it is one
         reason = "the client closed its connection before it was carried out"
         asker.log("control.dropped", level="warning", cmd=cmd, reason=reason)
         return {"ok": False, "error": f"{cmd} not carried out: the client closed its connection first"}
