@@ -409,9 +409,11 @@ class ReserveWatch:
         now = self.start.at(remaining_pct).available_j
         self.goal_checks += 1
         to = f"the new goal ({to_goal_m:.0f} m from here) needs {wh(need):.1f} Wh"
-        how = (f"{wh(used):.1f} Wh used + {wh(rest):.1f} Wh to come x {self.margin:g} battery.check_margin; "
-               f"the battery had {wh(have):.1f} Wh above the {self.start.reserve_pct:g} % reserve "
-               f"(battery.reserve_pct) of {self.start.capacity_wh:g} Wh (battery.capacity_wh) at the start")
+        how = (
+            f"{wh(used):.1f} Wh used + {wh(rest):.1f} Wh to come x {self.margin:g} battery.check_margin; "
+            f"the battery had {wh(have):.1f} Wh above the {self.start.reserve_pct:g} % reserve "
+            f"(battery.reserve_pct) of {self.start.capacity_wh:g} Wh (battery.capacity_wh) at the start"
+        )
         if need > have:
             return Verdict(False, need, have, f"the battery does not suffice: {to} ({how}). Keep the goal or "
                            "choose a nearer one")  # fmt: skip

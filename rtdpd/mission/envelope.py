@@ -258,8 +258,11 @@ class EnvelopeSupervisor:
         # Ground velocity = air velocity (the reach, the way the thrust pushes) + wind.
         wn, we = vn - reach * un, ve - reach * ue
         wind = math.hypot(wn, we)
-        text = f"{wind:.1f} m/s from {round(math.degrees(math.atan2(-we, -wn))) % 360} deg" if math.isfinite(wind) \
+        text = (
+            f"{wind:.1f} m/s from {round(math.degrees(math.atan2(-we, -wn))) % 360} deg"
+            if math.isfinite(wind)
             else "beyond the airframe's reach"
+        )
         return EnvelopeFault(
             t, "wind", "land",
             f"wind about {text}: {v_thrust:+.1f} m/s the way full tilt ({math.degrees(tilt):.0f} deg) pushes; "
@@ -336,4 +339,3 @@ class EnvelopeSupervisor:
                                      dist, dist, t)  # fmt: skip
         self._since.pop("receding", None)
         return track
-

@@ -14,167 +14,37 @@ once, from the newest (events report every boundary passed).
 from __future__ import annotations
 
 import bisect
-import enum
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from rtdpd.config import Config
-from rtdpd.errors import InvalidArgument, PlanInfeasible
+from rtdpd.errors import PlanInfeasible
 from rtdpd.mission.arrival import TRANSPORT_KI, SettledAtB, StopIntegral, VelocityBias
-from rtdpd.mission.consistency import consistency_settings
-from rtdpd.mission.limits import max_descent_mps
+from rtdpd.mission.braking import Brake, model_drag_table
+from rtdpd.mission.events import (
+    BoundariesPassed,
+    Event,
+    Phase,
+    PhaseChanged,
+    PlanFailed,
+    Replanned,
+    StepResult,
+    TelemetryRejected,
+    WindLearned,
+)
 from rtdpd.mission.reference import ReferenceSmoother, mean_acceleration
-from rtdpd.mission.response import DragTable, Px4VelocityGains, Px4VelocityLead
-from rtdpd.mission.telemetry import GuardSettings, TelemetryGuard
+from rtdpd.mission.response import Px4VelocityLead
+from rtdpd.mission.settings import MissionSettings, check_goal, check_lambda
+from rtdpd.mission.telemetry import TelemetryGuard
 from rtdpd.mission.types import Sample, Setpoint
-from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindRejected, WindSettings
+from rtdpd.mission.wind import AirspeedFromTilt, WindEstimator, WindRejected
 from rtdpd.planner import Environment, Planner, PlanResult, SweepMode
 
-
-class Phase(enum.Enum):
-    IDLE = "idle"
-    TRANSPORT = "transport"  # horizon sweeps with terminal cost
-    FINAL = "final"  # the goal lies within the horizon: finite-stage sweeps
-    ARRIVING = "arriving"  # past the last decision: holding B until settled
-    ARRIVED = "arrived"
-    BRAKING = "braking"  # a sweep failed: braking at the airframe's limits to a stop
-    FAILED = "failed"  # stopped, and no plan from rest either: holding where it stopped
-
-
-@dataclass(frozen=True)
-class Replanned:
-    t_s: float
-    boundary: int  # boundaries passed since the track origin
-    s_m: float  # along-track position of that boundary
-    start_mps: float
-    result: PlanResult
-
-
-@dataclass(frozen=True)
-class BoundariesPassed:
-    t_s: float
-    first: int
-    last: int
-
-
-@dataclass(frozen=True)
-class PhaseChanged:
-    t_s: float
-    old: Phase
-    new: Phase
-    reason: str
-
-
-@dataclass(frozen=True)
-class PlanFailed:
-    t_s: float
-    message: str
-
-
-@dataclass(frozen=True)
-class TelemetryRejected:
-    t_s: float
-    field: str
-    reason: str
-
-
-@dataclass(frozen=True)
-class WindLearned:
-    """The learned head wind moved by a step: whoever owns the planner builds ``env``'s tables
-    (off the event loop) and hands it back with :meth:`TransportMission.set_environment`."""
-
-    t_s: float
-    headwind_mps: float
-    step_mps: float
-    env: Environment
-    source: str = "tilt"  # "tilt" (attitude against the model) or "autopilot" (PX4's WIND_COV)
-
-
-Event = Replanned | BoundariesPassed | PhaseChanged | PlanFailed | TelemetryRejected | WindLearned | WindRejected
-
-
-@dataclass(frozen=True)
-class MissionSettings:
-    """What the mission needs besides the planner."""
-
-    interval_m: float
-    position_kp: float  # K_pp: cross-track and final along-track hold (1/s)
-    altitude_kp: float  # vertical hold (1/s)
-    max_speed_mps: float
-    max_climb_mps: float
-    max_accel_mps2: float  # used by the emergency stopping ramp
-    arrival_tolerance_m: float = 0.3
-    arrival_speed_mps: float = 0.2
-    setpoint_lead_s: float = 0.0  # command the planned speed this far ahead in time
-    guard: GuardSettings = field(default_factory=GuardSettings)  # what telemetry is trusted
-    px4: Px4VelocityGains | None = None  # lead PX4's velocity loop (None: a vehicle that tracks its set-points)
-    approach_kp: float = 1.0  # (1/s) speed per metre to B where that is below the planned stop (PX4 lead only)
-    handback_drift_m: float = 0.1  # hand PX4 the vehicle at B once its own hold would drift less than this
-    wind: WindSettings | None = None  # learn the head wind in flight (None: the environment's only)
-    max_descent_mps: float | None = None  # the altitude hold's descent cap (None: max_climb_mps); PX4 MPC_Z_VEL_MAX_DN
-    handback_dwell_s: float = 2.0  # ... or once it has stayed settled at B this long
-
-    @classmethod
-    def from_config(cls, cfg: Config, controller: str | None = None) -> MissionSettings:
-        """Settings for flying ``controller`` (``cfg.sim.controller`` by default; the daemon flies PX4)."""
-        c = cfg.controller
-        kind = cfg.sim.controller if controller is None else controller
-        px4 = None
-        m = cfg.mission
-        tilt = cfg.px4.MPC_TILTMAX_AIR  # PX4 tilts no further in OFFBOARD: the most head wind it flies against
-        wind = WindSettings(m.wind_tau_s, m.wind_step_mps, m.wind_max_mps, tilt) if m.learn_wind else None
-        if kind == "px4":
-            px4 = Px4VelocityGains(
-                p=cfg.px4.MPC_XY_VEL_P_ACC,
-                i=cfg.px4.MPC_XY_VEL_I_ACC,
-                d=cfg.px4.MPC_XY_VEL_D_ACC,
-                lag_s=cfg.mission.px4_lag_s,
-                xy_p=cfg.px4.MPC_XY_P,
-            )
-        return cls(
-            interval_m=cfg.planner.interval_m,
-            position_kp=c.position_kp,
-            altitude_kp=c.altitude_kp,
-            max_speed_mps=min(c.max_speed_mps, cfg.airframe.max_velocity_mps),
-            max_climb_mps=c.max_climb_mps,
-            max_accel_mps2=cfg.airframe.max_accel_mps2,
-            arrival_tolerance_m=cfg.mission.arrival_tolerance_m,
-            arrival_speed_mps=cfg.mission.arrival_speed_mps,
-            setpoint_lead_s=cfg.mission.setpoint_lead_s,
-            guard=GuardSettings(
-                stale_after_s=cfg.mission.stale_after_s,
-                position_tolerance_m=cfg.mission.position_tolerance_m,
-                position_tolerance_growth_mps=cfg.mission.position_tolerance_growth_mps,
-                frozen_after_m=cfg.mission.frozen_after_m,
-                consistency=consistency_settings(cfg),
-            ),
-            px4=px4,
-            approach_kp=cfg.mission.approach_kp,
-            handback_drift_m=cfg.mission.handback_drift_m,
-            wind=wind,
-            max_descent_mps=max_descent_mps(cfg) if kind == "px4" else None,  # PX4 clamps descent; the paper not
-            handback_dwell_s=cfg.mission.handback_dwell_s,
-        )
-
-
-@dataclass
-class _Brake:
-    """A stop begun when a sweep failed: from ``v0_mps`` at ``t0_s`` at the acceleration limit."""
-
-    t0_s: float
-    v0_mps: float
-    reason: str
-    retried: bool = False
-
-
-@dataclass(frozen=True)
-class StepResult:
-    setpoint: Setpoint
-    events: list[Event] = field(default_factory=list)
-
+__all__ = [  # the names this module has always offered (their homes: events.py, settings.py)
+    "BoundariesPassed", "Event", "MissionSettings", "Phase", "PhaseChanged", "PlanFailed", "PlanFn", "Replanned",
+    "Sample", "Setpoint", "StepResult", "TelemetryRejected", "TransportMission", "WindLearned", "WindRejected",
+]  # fmt: skip
 
 PlanFn = Callable[[float, float, float, Environment], PlanResult]
 
@@ -193,8 +63,8 @@ class TransportMission:
         yaw_deg: float = 0.0,
         plan_fn: PlanFn | None = None,
     ) -> None:
-        _check_lambda(lam)
-        _check_goal(goal_ne_m)
+        check_lambda(lam)
+        check_goal(goal_ne_m)
         self.planner = planner
         self.env = env
         self.settings = settings
@@ -211,14 +81,14 @@ class TransportMission:
         self.plan: PlanResult | None = None
         self.replans = 0
         self.predicted_energy_j = 0.0  # the model's energy for every interval flown so far
-        self._brake: _Brake | None = None
+        self._brake: Brake | None = None
         self._now = 0.0
         self._hold_ne: tuple[float, float] | None = None  # where a failed mission holds
         self.lead: Px4VelocityLead | None = None
         self._smooth = ReferenceSmoother()  # set-points that change smoothly: reference.py
         self._smoothed_replans = 0
         if settings.px4 is not None:
-            self.lead = Px4VelocityLead(settings.px4, _drag_table(planner, env, settings.max_speed_mps))
+            self.lead = Px4VelocityLead(settings.px4, model_drag_table(planner, env, settings.max_speed_mps))
         self.wind: WindEstimator | None = None
         if settings.wind is not None:
             airspeed = AirspeedFromTilt(planner.model, env.air_density_kgm3)
@@ -232,13 +102,13 @@ class TransportMission:
 
     def set_goal(self, goal_ne_m: tuple[float, float]) -> None:
         """New goal, metres north/east of the mission start; takes effect on the next sample."""
-        _check_goal(goal_ne_m)
+        check_goal(goal_ne_m)
         self.goal_rel = goal_ne_m
         self._rebase_pending = True
 
     def set_lambda(self, lam: float) -> None:
         """New λ; replans from the next sample."""
-        _check_lambda(lam)
+        check_lambda(lam)
         self.lam = lam
         self._rebase_pending = True
 
@@ -441,19 +311,13 @@ class TransportMission:
         at the airframe's acceleration limit (a stop already begun goes on)."""
         self.plan = None
         if self._brake is None:
-            self._brake = _Brake(sample.t_s, max(0.0, self._along_speed(sample)), why)
+            self._brake = Brake(sample.t_s, max(0.0, self._along_speed(sample)), why)
         a = self.settings.max_accel_mps2
         self._set_phase(Phase.BRAKING, sample.t_s, f"plan failed: braking to a stop at {a:g} m/s^2", events)
 
     def _braking_speed(self, s: float) -> float:
-        """Along-track speed of the stop: down from the speed at the failure at ``max_accel``,
-        and never faster than a stop at B at that rate allows."""
-        brake = self._brake
-        assert brake is not None
-        a = self.settings.max_accel_mps2
-        v = max(0.0, brake.v0_mps - a * (self._now - brake.t0_s))
-        rem = self.distance_m - s
-        return min(v, math.sqrt(2.0 * a * max(0.0, rem)))
+        assert self._brake is not None
+        return self._brake.speed(self._now, self.settings.max_accel_mps2, self.distance_m - s)
 
     def _plan_point(self, plan: PlanResult, s: float, v_along: float, lead_s: float) -> tuple[float, int]:
         """(distance into the plan, interval index) of the point the vehicle reaches ``lead_s``
@@ -631,25 +495,3 @@ class TransportMission:
             n, e, _ = sample.position_ned_m
             self._hold_ne = (n, e)
             self._set_phase(Phase.FAILED, sample.t_s, f"stopped; no feasible plan: {brake.reason}", events)
-
-
-def _drag_table(planner: Planner, env: Environment, v_max_mps: float) -> DragTable:
-    """The planner model's drag deceleration at the transport air density, level flight."""
-    model = planner.model
-    rho = env.air_density_kgm3
-
-    def accel(v: float) -> float:
-        pitch = model.pitch(0.0, v, rho)
-        return float(model.drag(v, pitch, rho)) / model.mass_kg
-
-    return DragTable(accel, v_max_mps + 15.0)
-
-
-def _check_lambda(lam: float) -> None:
-    if not (isinstance(lam, (int, float)) and math.isfinite(lam) and 0.0 <= lam <= 1.0):
-        raise InvalidArgument(f"lambda must be a number within [0, 1], got {lam!r}")
-
-
-def _check_goal(goal: tuple[float, float]) -> None:
-    if len(goal) != 2 or not all(isinstance(g, (int, float)) and math.isfinite(g) for g in goal):
-        raise InvalidArgument(f"goal must be two finite numbers (metres north, east), got {goal!r}")

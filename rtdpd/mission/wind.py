@@ -190,6 +190,7 @@ class WindEstimator:
 
     def report(self) -> dict[str, object]:
         """For status: what is flown, what each source says, and why PX4's is not used."""
+
         def r(x: float | None) -> float | None:
             return None if x is None else round(x, 2)
 
