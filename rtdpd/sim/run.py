@@ -6,6 +6,7 @@ simulator's velocity loop, exactly as the daemon's set-points drive PX4's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -16,7 +17,17 @@ from numpy.typing import NDArray
 
 from rtdpd.config import Config
 from rtdpd.errors import SimulationError
-from rtdpd.mission import MissionSettings, Phase, PlanFailed, Replanned, Sample, TransportMission, WindLearned
+from rtdpd.mission import (
+    Event,
+    MissionSettings,
+    Phase,
+    PlanFailed,
+    Replanned,
+    Sample,
+    Setpoint,
+    TransportMission,
+    WindLearned,
+)
 from rtdpd.mission.cruise import CruiseMission
 from rtdpd.mission.envelope import EnvelopeFault, EnvelopeSettings, EnvelopeSupervisor
 from rtdpd.mission.limits import Px4Limits, bound_config
@@ -86,6 +97,192 @@ class SimResult:
         return self.log[:, LOG_COLUMNS.index(name)]
 
 
+class SimRig:
+    """The simulated vehicle: the 6-DOF multirotor flown by PX4's control (or the paper's) at the
+    simulator's rates, with the ground under it, its electrical energy and the flight log.
+
+    A runner (a transport, a delivery) sets ``pos_sp``/``vel_sp``/``yaw_sp`` when
+    :meth:`mission_due` and calls :meth:`advance` once per physics step.
+    """
+
+    def __init__(self, cfg: Config, vehicle_cfg: Config, world: Config | None, payload_mass_kg: float | None,
+                 faults: SimFaults | None = None) -> None:  # fmt: skip
+        sim = cfg.sim
+        self.dt = dt = sim.dt_s
+        self.att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
+        self.params = MultirotorParams.from_config(vehicle_cfg, payload_mass_kg)
+        self.bare_mass_kg = vehicle_cfg.airframe.mass_kg
+        self.veh = Multirotor(self.params, Environment6Dof(world or vehicle_cfg), dt, self.att_every * dt)
+        self.ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
+        self.mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
+        self.log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))
+        self.ctrl = make_control(vehicle_cfg, self.veh)
+        self.ground = Ground(world or cfg)
+        self.faults = faults
+        self.pos_sp: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self.vel_sp: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.yaw_sp = 0.0
+        self.energy_j = 0.0
+        self.power_w = self.veh.electrical_power_w()
+        self.max_speed_mps = 0.0
+        self.rows: list[list[float]] = []
+
+    def mission_due(self, k: int) -> bool:
+        return k % self.mission_every == 0
+
+    def sample(self, t: float) -> Sample:
+        """Telemetry now; the simulator's frame is x north / y west / z up (see the test vehicle's ATTITUDE)."""
+        veh = self.veh
+        attitude = (veh.s[6], -veh.s[7], -veh.s[8])
+        sample = Sample(t, veh.ned_position(), veh.ned_velocity(), attitude)
+        return self.faults.reported(sample) if self.faults is not None else sample
+
+    def drop_payload(self) -> None:
+        """The EPM let go: the payload's mass and drag leave the dynamics (as the test vehicle's)."""
+        p = dataclasses.replace(self.veh.p, mass_kg=self.bare_mass_kg, payload_cd_area=0.0)
+        self.veh.set_params(p)
+        if hasattr(self.ctrl, "mass_kg"):
+            self.ctrl.mass_kg = p.mass_kg  # PX4's hover-thrust estimate, taken as converged
+
+    def advance(self, k: int, t: float) -> None:
+        """Control (at its rate), the log, attitude control and one physics step at ``t``."""
+        veh, dt = self.veh, self.dt
+        if k % self.ctrl_every == 0:
+            dt_ctrl = self.ctrl_every * dt
+            self.ctrl.update(veh, self.pos_sp, self.vel_sp, self.yaw_sp, dt_ctrl)
+            self.power_w = veh.electrical_power_w()
+            self.energy_j += self.power_w * dt_ctrl
+            self.max_speed_mps = max(self.max_speed_mps, math.hypot(veh.s[3], veh.s[4]))
+        if k % self.log_every == 0:
+            n, e, d = veh.ned_position()
+            vn, ve, vd = veh.ned_velocity()
+            sp = self.vel_sp
+            self.rows.append([t, n, e, d, vn, ve, vd, sp[0], sp[1], math.degrees(veh.s[7]), math.degrees(veh.s[6]),
+                              veh.drag_force_n(), self.power_w, self.energy_j])  # fmt: skip
+        if k % self.att_every == 0:
+            self.ctrl.attitude(veh, self.att_every * dt)
+        veh.step()
+        self.ground.after_step(veh, t + dt)
+
+
+def _transport_mission(
+    cfg: Config, lam: float, distance_m: float, payload_mass_kg: float | None, cruise_mps: float | None
+) -> tuple[Config, Planner, TransportMission | CruiseMission]:
+    if cfg.sim.controller == "px4":  # plan and command within the PX4 limits the vehicle flies with
+        cfg, _ = bound_config(cfg, Px4Limits.from_config(cfg.px4))
+    planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
+    env = environment_from_config(cfg)
+    settings = MissionSettings.from_config(cfg)
+    if cruise_mps is None:
+        return cfg, planner, TransportMission(planner, env, settings, lam, (distance_m, 0.0))
+    mission = CruiseMission(planner, env, settings, (distance_m, 0.0), cruise_mps, cfg.airframe.max_accel_mps2)
+    return cfg, planner, mission
+
+
+class _TransportRun:
+    """One transport's mission ticks on a :class:`SimRig`: events, the envelope, the ending."""
+
+    def __init__(self, cfg: Config, rig: SimRig, mission: TransportMission | CruiseMission, planner: Planner,
+                 *, goal_change: GoalChange | None, strict: bool, progress: Callable[[float], None] | None,
+                 distance_m: float) -> None:  # fmt: skip
+        self.cfg, self.rig, self.mission, self.strict = cfg, rig, mission, strict
+        env = mission.env
+        self.supervisor = EnvelopeSupervisor(EnvelopeSettings.from_config(cfg, planner.model, env.air_density_kgm3))
+        self.pending_goal = goal_change
+        self.progress, self.distance_m, self.next_progress = progress, distance_m, 0.0
+        self.decisions: list[tuple[float, float, float]] = []
+        self.failures: list[str] = []
+        self.winds: list[tuple[float, float]] = []
+        self.sweep_max = 0.0
+        self.arrived_t: float | None = None
+        self.ending: Ending | None = None
+
+    def tick(self, t: float) -> bool:
+        """One mission tick; True when the run is over."""
+        rig, mission = self.rig, self.mission
+        if self.ending is not None:
+            rig.pos_sp, rig.vel_sp = self.ending.command(self.cfg, t, rig.veh.ned_position(), rig.veh.ned_velocity(),
+                                                         rig.ground)  # fmt: skip
+            return self.ending.finished(t)
+        if self.pending_goal is not None and t >= self.pending_goal.t_s:
+            mission.set_goal(self.pending_goal.goal_ne_m)
+            self.pending_goal = None
+        sample = rig.sample(t)
+        out = mission.step(sample)
+        rig.vel_sp = out.setpoint.velocity_ned_mps
+        rig.pos_sp = out.setpoint.position_ned_m or (math.nan, math.nan, math.nan)
+        rig.yaw_sp = math.radians(out.setpoint.yaw_deg)
+        self._events(t, out.events)
+        if mission.phase is Phase.ARRIVED:
+            self.arrived_t = t
+            return True
+        self._supervise(t, sample, out.setpoint)
+        if self.progress is not None and t >= self.next_progress:
+            self.progress(1.0 - mission.remaining_m / max(self.distance_m, 1e-9))
+            self.next_progress = t + 0.5
+        return False
+
+    def _events(self, t: float, events: list[Event]) -> None:
+        for ev in events:
+            if isinstance(ev, Replanned):
+                self.sweep_max = max(self.sweep_max, ev.result.sweep_s)
+                self.decisions.append((t, ev.s_m, ev.result.decision_mps))
+            elif isinstance(ev, PlanFailed):
+                self.failures.append(ev.message)
+            elif isinstance(ev, WindLearned) and isinstance(self.mission, TransportMission):
+                self.winds.append((t, ev.headwind_mps))
+                self.mission.set_environment(ev.env)  # no event loop here: its next replan builds the tables
+
+    def _supervise(self, t: float, sample: Sample, setpoint: Setpoint) -> None:
+        mission = self.mission
+        fault = None
+        if mission.guard.last_good is sample:
+            fault = self.supervisor.update(mission, sample, setpoint, in_air=not self.rig.ground.landed)
+        elif (why := mission.guard.fault(t)) is not None:  # as the daemon: no trusted position, Hold
+            fault = EnvelopeFault(t, "telemetry", "hold", f"telemetry: {why}")
+        if fault is not None:
+            if self.strict:
+                raise SimulationError(f"envelope at t = {t:.1f} s: {fault}")
+            n, e, _ = self.rig.veh.ned_position()
+            self.ending = Ending(fault, t, (n, e))
+        if mission.phase is Phase.FAILED:
+            raise SimulationError(
+                f"the transport stopped {mission.remaining_m:.1f} m before B at t = {t:.1f} s: "
+                f"no feasible plan ({self.failures[-1] if self.failures else 'no reason given'})"
+            )
+
+    def result(self, lam: float, end_t: float, wall_s: float) -> SimResult:
+        rig, mission, ending = self.rig, self.mission, self.ending
+        if self.arrived_t is None and self.strict:
+            raise SimulationError(
+                f"the transport did not arrive within sim.timeout_s = {self.cfg.sim.timeout_s:g} s "
+                f"({mission.remaining_m:.1f} m short of B)"
+            )
+        goal = mission.goal_ned
+        assert goal is not None
+        n, e, _ = rig.veh.ned_position()
+        return SimResult(
+            lam=lam,
+            time_s=self.arrived_t if self.arrived_t is not None else end_t,
+            energy_j=rig.energy_j,
+            max_speed_mps=rig.max_speed_mps,
+            replans=mission.replans,
+            sweep_ms_max=self.sweep_max * 1e3,
+            final_error_m=math.hypot(goal[0] - n, goal[1] - e),
+            log=np.array(rig.rows),
+            decisions=self.decisions,
+            plan_failures=self.failures,
+            wall_s=wall_s,
+            winds_learned=self.winds,
+            arrived=self.arrived_t is not None,
+            envelope=ending.fault if ending is not None else None,
+            ended_s=end_t if ending is not None else None,
+            flown_after_fault_m=math.dist((n, e), ending.start_ne) if ending is not None else 0.0,
+            ground_contact_s=rig.ground.contact_t_s,
+            ground_contact_mps=rig.ground.contact_mps,
+        )
+
+
 def simulate_transport(
     cfg: Config,
     lam: float,
@@ -122,155 +319,17 @@ def simulate_transport(
     """
     wall = time.perf_counter()
     vehicle_cfg = cfg if vehicle is None else vehicle
-    if cfg.sim.controller == "px4":  # plan and command within the PX4 limits the vehicle flies with
-        cfg, _ = bound_config(cfg, Px4Limits.from_config(cfg.px4))
-    planner = Planner.from_config(cfg, payload_mass_kg=payload_mass_kg)
-    env = environment_from_config(cfg)
-    settings = MissionSettings.from_config(cfg)
-    if cruise_mps is None:
-        mission = TransportMission(planner, env, settings, lam, (distance_m, 0.0))
-    else:
-        mission = CruiseMission(planner, env, settings, (distance_m, 0.0), cruise_mps, cfg.airframe.max_accel_mps2)
-    sim = cfg.sim
-    dt = sim.dt_s
-    att_every = max(1, round(1.0 / (sim.attitude_rate_hz * dt)))
-    params = MultirotorParams.from_config(vehicle_cfg, payload_mass_kg)
-    veh = Multirotor(params, Environment6Dof(world or vehicle_cfg), dt, att_every * dt)
-    ctrl_every = max(1, round(1.0 / (sim.control_rate_hz * dt)))
-    mission_every = max(1, round(1.0 / (sim.mission_rate_hz * dt)))
-    log_every = max(1, round(1.0 / (sim.log_rate_hz * dt)))
-    dt_ctrl = ctrl_every * dt
-    max_steps = int(sim.timeout_s / dt)
-
-    ctrl = make_control(vehicle_cfg, veh)
-    nan3 = (math.nan, math.nan, math.nan)
-    setpoint = (0.0, 0.0, 0.0)
-    pos_sp = nan3
-    yaw_sp = 0.0
-    energy = 0.0
-    power = veh.electrical_power_w()
-    rows: list[list[float]] = []
-    decisions: list[tuple[float, float, float]] = []
-    failures: list[str] = []
-    winds: list[tuple[float, float]] = []
-    sweep_max = 0.0
-    max_speed = 0.0
-    arrived_t: float | None = None
-    pending_goal = goal_change
-    next_progress = 0.0
-    supervisor = EnvelopeSupervisor(EnvelopeSettings.from_config(cfg, planner.model, env.air_density_kgm3))
-    ground = Ground(world or cfg)
-    ending: Ending | None = None
-
+    cfg, planner, mission = _transport_mission(cfg, lam, distance_m, payload_mass_kg, cruise_mps)
+    rig = SimRig(cfg, vehicle_cfg, world, payload_mass_kg, faults)
+    run = _TransportRun(cfg, rig, mission, planner, goal_change=goal_change, strict=strict, progress=progress,
+                        distance_m=distance_m)  # fmt: skip
+    max_steps = int(cfg.sim.timeout_s / rig.dt)
+    k = 0
     for k in range(max_steps + 1):
-        t = k * dt
+        t = k * rig.dt
         if faults is not None and t >= faults.t_s:
-            veh.cap_thrust(faults.thrust_fraction)
-        if ending is not None and k % mission_every == 0:
-            pos_sp, setpoint = ending.command(cfg, t, veh.ned_position(), veh.ned_velocity(), ground)
-            if ending.finished(t):
-                break
-        elif k % mission_every == 0:
-            if pending_goal is not None and t >= pending_goal.t_s:
-                mission.set_goal(pending_goal.goal_ne_m)
-                pending_goal = None
-            # The simulator's frame is x north / y west / z up (see the test vehicle's ATTITUDE).
-            attitude = (veh.s[6], -veh.s[7], -veh.s[8])
-            sample = Sample(t, veh.ned_position(), veh.ned_velocity(), attitude)
-            if faults is not None:
-                sample = faults.reported(sample)
-            out = mission.step(sample)
-            setpoint = out.setpoint.velocity_ned_mps
-            pos_sp = out.setpoint.position_ned_m or nan3
-            yaw_sp = math.radians(out.setpoint.yaw_deg)
-            for ev in out.events:
-                if isinstance(ev, Replanned):
-                    sweep_max = max(sweep_max, ev.result.sweep_s)
-                    decisions.append((t, ev.s_m, ev.result.decision_mps))
-                elif isinstance(ev, PlanFailed):
-                    failures.append(ev.message)
-                elif isinstance(ev, WindLearned) and isinstance(mission, TransportMission):
-                    winds.append((t, ev.headwind_mps))
-                    mission.set_environment(ev.env)  # no event loop here: its next replan builds the tables
-            if mission.phase is Phase.ARRIVED:
-                arrived_t = t
-                break
-            fault = None
-            if mission.guard.last_good is sample:
-                fault = supervisor.update(mission, sample, out.setpoint, in_air=not ground.landed)
-            elif (why := mission.guard.fault(t)) is not None:  # as the daemon: no trusted position, Hold
-                fault = EnvelopeFault(t, "telemetry", "hold", f"telemetry: {why}")
-            if fault is not None:
-                if strict:
-                    raise SimulationError(f"envelope at t = {t:.1f} s: {fault}")
-                n, e, _ = veh.ned_position()
-                ending = Ending(fault, t, (n, e))
-            if mission.phase is Phase.FAILED:
-                raise SimulationError(
-                    f"the transport stopped {mission.remaining_m:.1f} m before B at t = {t:.1f} s: "
-                    f"no feasible plan ({failures[-1] if failures else 'no reason given'})"
-                )
-            if progress is not None and t >= next_progress:
-                progress(1.0 - mission.remaining_m / max(distance_m, 1e-9))
-                next_progress = t + 0.5
-        if k % ctrl_every == 0:
-            ctrl.update(veh, pos_sp, setpoint, yaw_sp, dt_ctrl)
-            power = veh.electrical_power_w()
-            energy += power * dt_ctrl
-            speed = math.hypot(veh.s[3], veh.s[4])
-            max_speed = max(max_speed, speed)
-        if k % log_every == 0:
-            n, e, d = veh.ned_position()
-            vn, ve, vd = veh.ned_velocity()
-            rows.append(
-                [
-                    t,
-                    n,
-                    e,
-                    d,
-                    vn,
-                    ve,
-                    vd,
-                    setpoint[0],
-                    setpoint[1],
-                    math.degrees(veh.s[7]),
-                    math.degrees(veh.s[6]),
-                    veh.drag_force_n(),
-                    power,
-                    energy,
-                ]
-            )
-        if k % att_every == 0:
-            ctrl.attitude(veh, att_every * dt)
-        veh.step()
-        ground.after_step(veh, t + dt)
-
-    if arrived_t is None and strict:
-        raise SimulationError(
-            f"the transport did not arrive within sim.timeout_s = {sim.timeout_s:g} s "
-            f"({mission.remaining_m:.1f} m short of B)"
-        )
-    goal = mission.goal_ned
-    assert goal is not None
-    n, e, _ = veh.ned_position()
-    end_t = k * dt
-    return SimResult(
-        lam=lam,
-        time_s=arrived_t if arrived_t is not None else end_t,
-        energy_j=energy,
-        max_speed_mps=max_speed,
-        replans=mission.replans,
-        sweep_ms_max=sweep_max * 1e3,
-        final_error_m=math.hypot(goal[0] - n, goal[1] - e),
-        log=np.array(rows),
-        decisions=decisions,
-        plan_failures=failures,
-        wall_s=time.perf_counter() - wall,
-        winds_learned=winds,
-        arrived=arrived_t is not None,
-        envelope=ending.fault if ending is not None else None,
-        ended_s=end_t if ending is not None else None,
-        flown_after_fault_m=math.dist((n, e), ending.start_ne) if ending is not None else 0.0,
-        ground_contact_s=ground.contact_t_s,
-        ground_contact_mps=ground.contact_mps,
-    )
+            rig.veh.cap_thrust(faults.thrust_fraction)
+        if rig.mission_due(k) and run.tick(t):
+            break
+        rig.advance(k, t)
+    return run.result(lam, k * rig.dt, time.perf_counter() - wall)
