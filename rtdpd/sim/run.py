@@ -36,6 +36,8 @@ from rtdpd.sim.control import make_control
 from rtdpd.sim.faults import Ending, Ground, SimFaults
 from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 
+__all__ = ["LOG_COLUMNS", "GoalChange", "SimResult", "SimRig", "SimulationError", "simulate_transport"]
+
 LOG_COLUMNS = (
     "t_s",
     "north_m",
