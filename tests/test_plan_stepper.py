@@ -253,3 +253,51 @@ def test_a_leg_that_cannot_be_built_ends_the_mission_safe() -> None:
     assert st.on_sample(Sample(0.1, (0.0, 0.0, -10.0), (0.0, 0.0, 0.0))).setpoint is None  # nothing to fly yet
     end = st.on_event(LegBuildFailed(0.5, 0, "took more than 10 s"))
     assert [type(r) for r in end.requests] == [Hold, Finish] and "took more than 10 s" in (st.outcome or "")
+
+
+def test_commands_while_the_return_leg_is_being_planned_and_at_a() -> None:
+    st, f = _delivery(return_home=True)
+    f.until(lambda: st.stage is Stage.TRANSPORT)
+    built: list[object] = []
+
+    def hold_back(out: Output) -> None:  # the return leg's BuildLeg stays out: the runner is still building
+        for req in out.requests:
+            if isinstance(req, BuildLeg):
+                built.append(req)
+        out.requests[:] = [r for r in out.requests if not isinstance(r, BuildLeg)]
+        Flyer.carry(f, out)
+
+    f.carry = hold_back  # type: ignore[method-assign]
+    f.until(lambda: st.stage is Stage.PREPARING)
+    assert st.leg_name == "outbound"
+    assert "return leg to A is starting" in st.set_goal((30.0, 0.0), f.t).message
+    assert st.set_lambda(0.8, f.t).message == "λ 0.8 is the return leg's"
+    f.tick()  # the hold at B goes on while the tables are built
+    assert st.mission is not None and st.mission.lam == 0.5 and st.stage is Stage.PREPARING
+    (req,) = built
+    assert isinstance(req, BuildLeg) and req.name == "return"
+    del f.carry
+    f.carry(st.on_event(LegBuilt(f.t, req.index, req.build())))
+    f.until(lambda: st.stage is Stage.SETTLING and st.leg_name == "return")
+    back = st.legs_json()[1]
+    assert (back["lambda"], back["lambdas"]) == (0.8, [0.8])  # asked while it was built: its λ from the start
+    assert "arrived back at A" in st.set_lambda(0.3, f.t).message
+    assert st.release(f.t).ok  # hovering at A: the operator may release
+
+
+def test_an_operator_release_at_b_and_px4_leaving_offboard_before_the_stream_are_handled() -> None:
+    st, f = _delivery(return_home=True)
+    assert st.on_event(LeftOffboard(f.t, "HOLD")).requests == []  # not streaming yet: nothing of ours to judge
+    f.until(lambda: st.stage is Stage.SETTLING)
+    reply = st.release(f.t)
+    assert reply.ok and reply.output.requests == [Release("operator")]
+    assert "right now" in st.release(f.t).message
+    f.carry(reply.output)
+    f.until(lambda: st.leg_name == "return")  # the drop waits for the gripper's answer: the return leg is bare
+    assert st.released_where == "at B (operator)" and st.legs_json()[0]["released"] is True
+    f.until(lambda: st.stage is Stage.DONE)
+    assert st.legs_json()[1]["payload"] is False
+    st, f = _delivery()
+    f.until(lambda: st.stage is Stage.TRANSPORT)
+    reply = st.abort(f.t, "envelope: land", hold=False)
+    assert [type(r) for r in reply.output.requests] == [Finish] and st.outcome == "aborted: envelope: land"

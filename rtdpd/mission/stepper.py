@@ -150,7 +150,7 @@ class PlanStepper:
             self._built(ev, out)
         elif isinstance(ev, LegBuildFailed) and ev.index == self._building:
             self._building = None
-            if self.stage is Stage.PREPARING:  # an in-flight rebuild that failed: the leg flies on as it was
+            if self.stage is Stage.PREPARING:  # (an in-flight rebuild that failed: the leg flies on as it was)
                 self._end(ev.t_s, out, "abort", f"mission failed: building the leg's tables: {ev.message}", hold=True)
         elif isinstance(ev, OffboardStarted) and self.stage is Stage.STARTING:
             assert self.mission is not None and self.leg_index is not None
@@ -198,7 +198,8 @@ class PlanStepper:
             self._begin_settle(sample.t_s, out, "the EPM has settled")
         elif self.stage is Stage.SETTLING:
             assert self._settle_t0 is not None
-            if m.handback_ready or sample.t_s - self._settle_t0 >= self.settle_max_s:
+            settled = m.handback_ready or sample.t_s - self._settle_t0 >= self.settle_max_s
+            if settled and self._release_by is None:  # an operator's release decides the next leg's payload
                 self._advance(sample.t_s, out, "settled" if m.handback_ready else "settle limit reached")
         return out
 
@@ -279,6 +280,7 @@ class PlanStepper:
 
     def release(self, t_s: float, *, force: bool = False) -> Reply:
         """The operator's release: allowed hovering at a goal; in flight only with ``force``."""
+        self.now_s = t_s
         s = self.stage
         if s is Stage.RELEASING or self._release_by is not None:
             return Reply(False, "the payload is being released right now")
@@ -289,13 +291,14 @@ class PlanStepper:
         self._release_by = "operator"
         return Reply(True, "releasing", Output(requests=[Release("operator")]))
 
-    def abort(self, t_s: float, reason: str = "abort requested") -> Reply:
-        """End now with PX4 Hold (the runner commands it only while PX4 is in a mode we put it in)."""
+    def abort(self, t_s: float, reason: str = "abort requested", *, hold: bool = True) -> Reply:
+        """End now: with PX4 Hold (the runner commands it only while PX4 is in a mode we put it in),
+        or with ``hold=False`` leaving the action to the runner (an envelope fault's Land, a battery action)."""
         out = Output()
         self.now_s = t_s
         if not self.active:
             return Reply(False, "no mission in flight", out)
-        self._end(t_s, out, "abort", f"aborted: {reason}", hold=True)
+        self._end(t_s, out, "abort", f"aborted: {reason}", hold=hold)
         return Reply(True, self.outcome or "aborted", out)
 
     # ------------------------------------------------------------------ internals
@@ -363,6 +366,9 @@ class PlanStepper:
     def _fly_next(self, sample: Sample, out: Output) -> None:
         m = self._next
         assert m is not None
+        if self._pending_lambda is not None:  # asked while the leg was being built: its λ from the start
+            m.set_lambda(self._pending_lambda)
+            self._pending_lambda = None
         self._step(m, sample, out)
         if out.rejected:
             return  # the old leg's hold goes on until a trusted sample starts the new one
