@@ -42,6 +42,7 @@ async def fly_daemon(tmp: Path, args: argparse.Namespace) -> tuple[dict[str, Any
                                    "return": args.return_home, "land": args.land}  # fmt: skip
             if args.lambda_return is not None:
                 req["lambda_return"] = args.lambda_return
+            wall0, sim0 = time.monotonic(), b.vehicle.sim_s
             reply = await b.request(req)
             if not reply.get("ok"):
                 raise SystemExit(f"the daemon refused the mission: {reply}")
@@ -52,8 +53,11 @@ async def fly_daemon(tmp: Path, args: argparse.Namespace) -> tuple[dict[str, Any
                     raise SystemExit(f"the daemon's delivery did not end within {args.max_s:g} s")
                 await asyncio.sleep(0.1)
             summary = b.daemon.last_summary
+            # The test vehicle paces its simulation on the wall clock but slows down when its thread is
+            # starved (a loaded machine): the daemon's times are wall time, the vehicle flew less sim time.
+            pace = (b.vehicle.sim_s - sim0) / max(time.monotonic() - wall0, 1e-9)
     assert summary is not None
-    return summary, b.cfg
+    return summary | {"vehicle_pace": round(pace, 4)}, b.cfg
 
 
 def fly_sim(cfg: Any, args: argparse.Namespace) -> dict[str, Any]:
@@ -102,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     ok = len(rows) == len(daemon["legs"]) == len(sim["legs"]) and all(
         x is not None and abs(x - 1.0) <= args.tolerance for x in checked)  # fmt: skip
     report = {"ok": ok, "tolerance": args.tolerance, "legs": rows, "daemon_outcome": daemon["outcome"],
-              "sim_outcome": sim["outcome"], "daemon_wall_s": round(daemon_wall, 1), "sim_wall_s": round(sim_wall, 1),
+              "sim_outcome": sim["outcome"], "vehicle_pace": daemon["vehicle_pace"],
+              "daemon_wall_s": round(daemon_wall, 1), "sim_wall_s": round(sim_wall, 1),
               "daemon": daemon, "sim": sim}  # fmt: skip
     if args.json:
         print(json.dumps(report, indent=1, default=str))
@@ -114,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                 c = r[f]
                 ratio = "-" if c["ratio"] is None else f"{c['ratio']:.4f}"
                 print(f"{r['leg']:9} {f:20} {c['daemon']!s:>10} {c['sim']!s:>10} {ratio:>11}")
+        print(f"test vehicle's pace: {daemon['vehicle_pace']:.4f} simulated s per wall s (1: real time)")
         print(f"within {100 * args.tolerance:g} % (time, measured energy, every leg): {'yes' if ok else 'NO'}")
     return 0 if ok else 1
 

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import SimulationError
-from rtdpd.mission import FlightPlan, MissionSettings, PlanStepper, Sample, Stage
+from rtdpd.mission import FlightPlan, MissionSettings, PlanStepper, Sample, Stage, WindLearned
 from rtdpd.mission.leg_factory import ConfigLegs
 from rtdpd.mission.limits import Px4Limits, bound_config
 from rtdpd.mission.model_energy import ModelEnergy
@@ -69,6 +69,7 @@ class DeliveryResult:
     log: NDArray[np.float64]  # rows of LOG_COLUMNS, the take-off and the landing included
     stages: list[tuple[float, str, str]] = field(default_factory=list)  # (t, stage, why)
     landed_s: float | None = None  # on the ground after our Land (simulated s from the start)
+    winds_learned: list[tuple[float, float]] = field(default_factory=list)  # (t, head wind), with mission.learn_wind
     wall_s: float = 0.0
 
     def to_json(self) -> dict[str, object]:
@@ -114,6 +115,7 @@ class _Runner:
         self.model_energy: ModelEnergy | None = None
         self.stages: list[tuple[float, str, str]] = []
         self.landed_s: float | None = None
+        self.winds: list[tuple[float, float]] = []  # (t, head wind) learned in flight
 
     def carry(self, t: float, out: Output) -> None:
         if out.setpoint is not None and not out.rejected and self.stepper.stage in STREAMING:
@@ -121,6 +123,11 @@ class _Runner:
         for ev in out.events:
             if isinstance(ev, StageChanged):
                 self.stages.append((ev.t_s, ev.new.value, ev.reason))
+            elif isinstance(ev, WindLearned) and self.stepper.mission is not None:
+                self.winds.append((ev.t_s, ev.headwind_mps))
+                self.stepper.mission.set_environment(ev.env)  # as the daemon, once its tables exist: its next replan
+                if self.model_energy is not None:
+                    self.model_energy.headwind_mps = ev.env.headwind_mps
             elif isinstance(ev, LegStarted):
                 m = self.stepper.mission
                 assert m is not None
@@ -294,5 +301,6 @@ def _result(runner: _Runner, settings: dict[str, object], wall_s: float) -> Deli
         log=np.array(runner.rig.rows),
         stages=runner.stages,
         landed_s=runner.landed_s,
+        winds_learned=runner.winds,
         wall_s=wall_s,
     )
