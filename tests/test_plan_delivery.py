@@ -65,3 +65,16 @@ def test_a_return_without_release_keeps_the_payloads_model() -> None:
     out, back = r.legs
     assert back["payload"] is True and back["mass_kg"] == out["mass_kg"] and r.released is None
     assert back["lambda"] == 0.5  # λ of the return leg: the outbound's without lambda_return
+
+
+def test_the_outbound_leg_is_the_transport_simulate_transport_flies() -> None:
+    from rtdpd.sim.run import simulate_transport
+
+    cfg = _cfg()
+    alone = simulate_transport(cfg, 0.7, 40.0)
+    (leg,) = simulate_delivery(cfg, distance_m=40.0, lam=0.7).legs
+    assert leg["arrived_after_s"] == pytest.approx(alone.time_s, abs=0.021)  # one mission tick
+    # ... and the leg goes on holding B until PX4 could hold it: the same flight, then the hover.
+    hover_s = leg["time_s"] - leg["arrived_after_s"]  # type: ignore[operator]
+    hover_w = float(alone.column("power_w")[-1])
+    assert leg["energy_measured_j"] == pytest.approx(alone.energy_j + hover_w * hover_s, rel=0.01)

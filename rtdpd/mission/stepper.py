@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rtdpd.errors import InvalidArgument
+from rtdpd.mission import stepper_rules as rules
 from rtdpd.mission.events import Phase
 from rtdpd.mission.legs import LegBook
 from rtdpd.mission.plan import Drop, FlightPlan, HandBack, TakeOff, TransportLeg
@@ -49,6 +50,7 @@ from rtdpd.mission.stepper_io import (
     VehicleFailed,
 )
 from rtdpd.mission.stepper_io import HandBack as HandBackRequest
+from rtdpd.mission.stepper_rules import CommandView
 from rtdpd.mission.transport import TransportMission
 from rtdpd.mission.types import Sample
 
@@ -212,14 +214,27 @@ class PlanStepper:
 
     # ------------------------------------------------------------------ operator commands
 
+    def view(self) -> CommandView:
+        """What the command rules read (rtdpd.mission.stepper_rules)."""
+        leg = self.leg
+        return CommandView(
+            stage=self.stage,
+            planned=self.mission is not None and self.leg_index is not None,
+            retarget=leg.retarget if leg is not None else True,
+            next_starting=self._next is not None or (self._building is not None and self.stage is Stage.PREPARING),
+            released_here=self.released is True and self.released_where == "at B",
+            later_leg=self._later_leg() is not None,
+            releasing=self._release_by is not None,
+        )
+
     def set_goal(self, goal_ne_m: tuple[float, float], t_s: float) -> Reply:
         """A new goal (m north, east of home) for the leg flying, or the one just arrived at."""
         check_goal(goal_ne_m)
-        why = self._refuse_goal()
+        why = rules.refuse_goal(self.view())
         if why is not None:
             return Reply(False, why)
         m = self.mission
-        assert m is not None and self.leg_index is not None  # _refuse_goal: a leg is flying or at its goal
+        assert m is not None and self.leg_index is not None  # refuse_goal: a leg is flying or at its goal
         m.set_goal(goal_ne_m)
         out = Output()
         if self.stage in (Stage.AT_GOAL, Stage.SETTLING):  # the leg goes on to the new goal
@@ -231,63 +246,29 @@ class PlanStepper:
             self._to(Stage.TRANSPORT, t_s, f"goal changed at {self._goal_word()}", out)
         return Reply(True, f"goal {goal_ne_m[0]:g} N {goal_ne_m[1]:g} E flown", out)
 
-    def _refuse_goal(self) -> str | None:
-        s = self.stage
-        if s in (Stage.READY, Stage.DONE):
-            return "no transport in flight"
-        if s is Stage.TAKING_OFF or self.mission is None or self.leg_index is None:
-            return "the vehicle is still taking off: change the goal once the transport has begun"
-        if s is Stage.HANDBACK:
-            return "the mission is over (handing the vehicle back to PX4); start a new mission for another goal"
-        leg = self.leg
-        if leg is not None and not leg.retarget:
-            return "the return leg flies back to A (--return); abort and start a new mission for another goal"
-        if s is Stage.PREPARING or self._next is not None:
-            return "the return leg to A is starting; start a new mission for another goal"
-        if s is Stage.RELEASING or (s is Stage.SETTLING and self.released is True and self._release_by is None):
-            then = "returns to A" if self._later_leg() is not None else "hands back"
-            return (
-                f"the payload was released at B (delivered): the mission {then}; start a new mission for another goal"
-            )
-        return None
-
     def set_lambda(self, lam: float, t_s: float) -> Reply:
-        """A new λ: the leg flying's, or at a drop the next leg's."""
+        """A new λ: the leg flying's, or at a drop (or while it is built) the next leg's from its start."""
         check_lambda(lam)
-        s = self.stage
-        if s in (Stage.READY, Stage.DONE):
-            return Reply(False, "no transport in flight")
-        if s is Stage.TAKING_OFF or (s is Stage.PREPARING and self.mission is None):
-            return Reply(False, "the vehicle is still taking off: change λ once the transport has begun")
-        if s is Stage.HANDBACK:
-            return Reply(
-                False, "the mission is over (handing the vehicle back to PX4): there is no transport left for λ"
-            )
-        m = self.mission
-        if s in (Stage.STARTING, Stage.TRANSPORT) and m is not None and self._next is None:
+        target = rules.lambda_target(self.view())
+        if target == "this leg":
+            m = self.mission
+            assert m is not None
             m.set_lambda(lam)
             rec = self.book.current
             if rec is not None and rec.mission is m:
                 rec.lambdas.append(lam)
             return Reply(True, f"λ {lam:g} flown")
-        if self._later_leg() is None and s is not Stage.PREPARING and self._next is None:
-            if self.leg is not None and not self.leg.retarget:
-                return Reply(False, "arrived back at A: there is no transport left for λ")
-            return Reply(False, "arrived at B (no --return): there is no transport left for λ; it holds B until the "
-                                "hand-back")  # fmt: skip
-        self._pending_lambda = lam
-        return Reply(True, f"λ {lam:g} is the return leg's")
+        if target == "next leg":
+            self._pending_lambda = lam
+            return Reply(True, f"λ {lam:g} is the return leg's")
+        return Reply(False, target)
 
     def release(self, t_s: float, *, force: bool = False) -> Reply:
         """The operator's release: allowed hovering at a goal; in flight only with ``force``."""
         self.now_s = t_s
-        s = self.stage
-        if s is Stage.RELEASING or self._release_by is not None:
-            return Reply(False, "the payload is being released right now")
-        moving = s in (Stage.TAKING_OFF, Stage.STARTING, Stage.TRANSPORT, Stage.HANDBACK) or (
-            s is Stage.PREPARING and self.mission is None)  # fmt: skip
-        if moving and not force:
-            return Reply(False, "the vehicle is flying: a release now drops the payload in flight; add --force")
+        why = rules.refuse_release(self.view(), force)
+        if why is not None:
+            return Reply(False, why)
         self._release_by = "operator"
         return Reply(True, "releasing", Output(requests=[Release("operator")]))
 
