@@ -78,3 +78,25 @@ def test_the_outbound_leg_is_the_transport_simulate_transport_flies() -> None:
     hover_s = leg["time_s"] - leg["arrived_after_s"]  # type: ignore[operator]
     hover_w = float(alone.column("power_w")[-1])
     assert leg["energy_measured_j"] == pytest.approx(alone.energy_j + hover_w * hover_s, rel=0.01)
+
+
+def test_a_goal_changed_hovering_at_b_is_flown_and_the_return_leg_still_goes_to_a() -> None:
+    """Last round's bug: a goal change at B was acknowledged and dropped, or became the return leg's goal."""
+    from rtdpd.sim.delivery import OperatorCommand
+
+    cfg = _cfg()
+    first = simulate_delivery(cfg, distance_m=20.0, lam=0.5, return_home=True)
+    at_b = next(t for t, stage, _ in first.stages if stage == "hover at goal")
+    moved = simulate_delivery(cfg, distance_m=20.0, lam=0.5, return_home=True,
+                              commands=[OperatorCommand(at_b + 0.1, goal_ne_m=(30.0, 5.0))])  # fmt: skip
+    ((_, ok, message),) = moved.replies
+    assert ok and "flown" in message
+    out, back = moved.legs
+    assert out["goal_ne_m"] == [30.0, 5.0] and out["remaining_m"] < 0.5  # type: ignore[operator]
+    assert back["goal_ne_m"] == [0.0, 0.0] and back["remaining_m"] < 0.5  # type: ignore[operator]
+    assert out["time_s"] > first.legs[0]["time_s"]  # type: ignore[operator]
+    # λ at B is the return leg's; a goal on the return leg is refused.
+    asks = [OperatorCommand(at_b + 0.1, lam=0.9), OperatorCommand(first.stages[-1][0] - 1.0, goal_ne_m=(5.0, 0.0))]
+    late = simulate_delivery(cfg, distance_m=20.0, lam=0.5, return_home=True, commands=asks)
+    assert [ok for _, ok, _ in late.replies] == [True, False] and "back to A" in late.replies[1][2]
+    assert late.legs[1]["lambda"] == 0.9 and late.legs[0]["lambdas"] == [0.5]

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import collections
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import SimulationError
-from rtdpd.mission import FlightPlan, MissionSettings, PlanStepper, Sample, Stage, WindLearned
+from rtdpd.mission import FlightPlan, MissionSettings, PlanStepper, Reply, Sample, Stage, WindLearned
 from rtdpd.mission.leg_factory import ConfigLegs
 from rtdpd.mission.limits import Px4Limits, bound_config
 from rtdpd.mission.model_energy import ModelEnergy
@@ -49,7 +49,29 @@ from rtdpd.sim.delivery_px4 import Px4Modes
 from rtdpd.sim.faults import ACTION_MAX_S
 from rtdpd.sim.run import LOG_COLUMNS, SimRig
 
-__all__ = ["LOG_COLUMNS", "DeliveryResult", "simulate_delivery"]
+__all__ = ["LOG_COLUMNS", "DeliveryResult", "OperatorCommand", "simulate_delivery"]
+
+
+@dataclass(frozen=True)
+class OperatorCommand:
+    """What an operator asks at ``t_s`` (simulated s): a goal (m north, east of A), a λ, a release
+    (``force`` in flight) or an abort; the stepper answers it in the stage it arrives in."""
+
+    t_s: float
+    goal_ne_m: tuple[float, float] | None = None
+    lam: float | None = None
+    release: bool = False
+    force: bool = False
+    abort: str | None = None
+
+    def send(self, stepper: PlanStepper) -> Reply:
+        if self.goal_ne_m is not None:
+            return stepper.set_goal(self.goal_ne_m, self.t_s)
+        if self.lam is not None:
+            return stepper.set_lambda(self.lam, self.t_s)
+        if self.release:
+            return stepper.release(self.t_s, force=self.force)
+        return stepper.abort(self.t_s, self.abort or "abort requested")
 
 
 @dataclass
@@ -70,6 +92,7 @@ class DeliveryResult:
     stages: list[tuple[float, str, str]] = field(default_factory=list)  # (t, stage, why)
     landed_s: float | None = None  # on the ground after our Land (simulated s from the start)
     winds_learned: list[tuple[float, float]] = field(default_factory=list)  # (t, head wind), with mission.learn_wind
+    replies: list[tuple[OperatorCommand, bool, str]] = field(default_factory=list)  # each command's answer
     wall_s: float = 0.0
 
     def to_json(self) -> dict[str, object]:
@@ -116,6 +139,8 @@ class _Runner:
         self.stages: list[tuple[float, str, str]] = []
         self.landed_s: float | None = None
         self.winds: list[tuple[float, float]] = []  # (t, head wind) learned in flight
+        self.commands: list[OperatorCommand] = []  # still to send, in time order
+        self.replies: list[tuple[OperatorCommand, bool, str]] = []
 
     def carry(self, t: float, out: Output) -> None:
         if out.setpoint is not None and not out.rejected and self.stepper.stage in STREAMING:
@@ -168,6 +193,11 @@ class _Runner:
         """One mission tick: due events, a sample, PX4's own mode switches, the counters."""
         while self.queue:
             self.carry(t, self.stepper.on_event(self.queue.popleft()))
+        while self.commands and self.commands[0].t_s <= t and self.stepper.active:
+            cmd = self.commands.pop(0)
+            reply = cmd.send(self.stepper)
+            self.replies.append((cmd, reply.ok, reply.message))
+            self.carry(t, reply.output)
         sample = self.rig.sample(t)
         if self.stepper.active:
             self.carry(t, self.stepper.on_sample(sample))
@@ -226,6 +256,7 @@ def simulate_delivery(
     world: Config | None = None,
     vehicle: Config | None = None,
     progress: Callable[[str], None] | None = None,
+    commands: Sequence[OperatorCommand] = (),
 ) -> DeliveryResult:
     """Fly a delivery to B ``distance_m`` north of A in simulated time, as the daemon flies it.
 
@@ -233,7 +264,8 @@ def simulate_delivery(
     ``takeoff_altitude_m`` the vehicle starts on the ground and PX4 takes off; otherwise it hovers
     at A in PX4 Hold. ``payload_mass_kg`` overrides ``cfg.payload.mass_kg``; the release at B (with
     ``release_at_goal``) drops the payload from the dynamics and waits the EPM's ``gripper.release_s``.
-    ``SimulationError`` if the plan has not ended by ``sim.timeout_s``.
+    ``commands`` are an operator's, each sent at its time. ``SimulationError`` if the plan has not
+    ended by ``sim.timeout_s``.
     """
     wall = time.perf_counter()
     if payload_mass_kg is not None:
@@ -251,6 +283,7 @@ def simulate_delivery(
     if takeoff_altitude_m is not None:
         _start_on_ground(rig)
     runner = _Runner(cfg, rig, stepper, px4)
+    runner.commands = sorted(commands, key=lambda c: c.t_s)
     px4.set_mode("hold", rig.veh.ned_position())
     runner.carry(0.0, stepper.start(0.0))
     _fly(rig, runner, progress)
@@ -302,5 +335,6 @@ def _result(runner: _Runner, settings: dict[str, object], wall_s: float) -> Deli
         stages=runner.stages,
         landed_s=runner.landed_s,
         winds_learned=runner.winds,
+        replies=runner.replies,
         wall_s=wall_s,
     )
