@@ -128,7 +128,7 @@ def test_a_plan_is_a_list_of_steps_built_from_the_request() -> None:
 
 def test_a_whole_delivery_takes_off_flies_both_legs_releases_and_lands() -> None:
     st, f = _delivery(takeoff_altitude_m=10.0, release_at_goal=True, return_home=True, lambda_return=0.3, land=True)
-    assert st.stage is Stage.TAKING_OFF and f.kinds() == ["ArmAndTakeOff"]
+    assert st.stage is Stage.TAKING_OFF and f.kinds() == ["ArmAndTakeOff"] and not st.streaming
     assert st.set_goal((30.0, 0.0), f.t).ok is False  # still taking off
     assert "taking off" in st.set_lambda(0.2, f.t).message
     f.until(lambda: st.stage is Stage.TRANSPORT)
@@ -269,7 +269,7 @@ def test_commands_while_the_return_leg_is_being_planned_and_at_a() -> None:
 
     f.carry = hold_back  # type: ignore[method-assign]
     f.until(lambda: st.stage is Stage.PREPARING)
-    assert st.leg_name == "outbound"
+    assert st.leg_name == "outbound" and st.streaming  # the hold at B flies (and counts) while the leg is built
     assert "return leg to A is starting" in st.set_goal((30.0, 0.0), f.t).message
     assert st.set_lambda(0.8, f.t).message == "λ 0.8 is the return leg's"
     f.tick()  # the hold at B goes on while the tables are built

@@ -119,6 +119,12 @@ class PlanStepper:
     def active(self) -> bool:
         return self.stage not in (Stage.READY, Stage.DONE)
 
+    @property
+    def streaming(self) -> bool:
+        """Our set-points fly the vehicle (PX4 acknowledged OFFBOARD, no hand-back or end yet): the
+        stages whose energy the legs count, the planning of a later leg included."""
+        return self._streaming and self.stage not in (Stage.HANDBACK, Stage.DONE)
+
     def legs_json(self, now_s: float | None = None) -> list[dict[str, object]]:
         """Every leg's summary fields (the daemon's ``legs``)."""
         return self.book.figures(self.now_s if now_s is None else now_s)

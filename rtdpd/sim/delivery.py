@@ -25,7 +25,6 @@ from rtdpd.mission.leg_factory import ConfigLegs
 from rtdpd.mission.limits import Px4Limits, bound_config
 from rtdpd.mission.model_energy import ModelEnergy
 from rtdpd.mission.stepper_io import (
-    STREAMING,
     ArmAndTakeOff,
     BuildLeg,
     Finish,
@@ -143,7 +142,7 @@ class _Runner:
         self.replies: list[tuple[OperatorCommand, bool, str]] = []
 
     def carry(self, t: float, out: Output) -> None:
-        if out.setpoint is not None and not out.rejected and self.stepper.stage in STREAMING:
+        if out.setpoint is not None and not out.rejected:  # PX4 flies it in OFFBOARD
             self.px4.offboard_sp = out.setpoint
         for ev in out.events:
             if isinstance(ev, StageChanged):
@@ -214,7 +213,7 @@ class _Runner:
     def _account(self, t: float, sample: Sample) -> None:
         """The daemon's counters: measured and model energy over the streaming stages."""
         st = self.stepper
-        if self.transport_s is None or st.stage not in STREAMING:
+        if self.transport_s is None or not st.streaming:
             return
         m = st.mission
         me = self.model_energy
