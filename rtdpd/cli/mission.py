@@ -63,16 +63,8 @@ def _add_start(msub: Commands) -> argparse.ArgumentParser:
     start.add_argument(
         "--takeoff", action="store_true", help="arm and take off first (default: the vehicle is already in the air)"
     )
-    start.add_argument(
-        "--release-at-goal",
-        action="store_true",
-        help="release the payload at B (default: keep it; needs gripper.backend)",
-    )
-    start.add_argument(
-        "--land",
-        action="store_true",
-        help="land at the end: at B, or at A with --return (default: hand back to PX4 in Hold)",
-    )
+    options.add_release_option(start, "release the payload at B (default: keep it; needs gripper.backend)")
+    options.add_land_option(start, "land at the end: at B, or at A with --return (default: hand back to PX4 in Hold)")
     options.add_return_options(
         start,
         "fly back to A after B, replanned without the payload once it was released (default: stay at B)",

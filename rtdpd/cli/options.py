@@ -149,6 +149,16 @@ def add_return_options(p: argparse.ArgumentParser, return_help: str, lambda_help
     )
 
 
+def add_release_option(p: argparse.ArgumentParser, help: str) -> None:
+    """--release-at-goal: the payload released at B (``help`` says what else it means there)."""
+    p.add_argument("--release-at-goal", action="store_true", help=help)
+
+
+def add_land_option(p: argparse.ArgumentParser, help: str) -> None:
+    """--land: land at the end of a mission (at B, or at A with --return)."""
+    p.add_argument("--land", action="store_true", help=help)
+
+
 def add_alt_option(p: argparse.ArgumentParser, what: str) -> None:
     """--alt, the take-off height in m (``what`` it is used for); default service.takeoff_altitude_m."""
     p.add_argument(

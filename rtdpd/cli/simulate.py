@@ -62,11 +62,13 @@ def add(sub: Commands) -> None:
         epilog="examples:\n"
         "  rtdpd simulate --lambda 0.7 --distance 250\n"
         "  rtdpd simulate --lambda 0.2,0.5,0.7 --plot figure8.png --csv flights.csv\n"
-        "  rtdpd simulate --wind 3 --hellman neutral-coast --goal-change 3.5:5 --controller paper --json",
+        "  rtdpd simulate --wind 3 --hellman neutral-coast --goal-change 3.5:5 --controller paper --json\n"
+        "  rtdpd simulate --distance 250 --lambda 0.7 --release-at-goal --return --land --json",
     )
     options.add_lambda_option(p, f"planner.default_lambda, {d.planner.default_lambda:g} embedded", many=True)
     options.add_planner_options(p, payload=True)
     _add_world_options(p, d)
+    _add_delivery_options(p)
     options.add_config_options(p)
     p.add_argument(
         "--controller",
@@ -109,6 +111,36 @@ def _add_world_options(p: argparse.ArgumentParser, d: Config) -> None:
         metavar="T:X",
         help="at T s move the goal to X m along the track (default: no change)",
     )
+
+
+def _add_delivery_options(p: argparse.ArgumentParser) -> None:
+    """A whole delivery as the daemon flies it: take-off, B, the drop, the way home, the landing."""
+    options.add_release_option(
+        p,
+        "fly the whole delivery as the daemon does (take-off to service.takeoff_altitude_m, the "
+        "transport, the release at B) in simulated time; reports each leg (default: the transport alone)",
+    )
+    options.add_return_options(
+        p,
+        "with the delivery: fly back to A after B, without the payload once it was released (default: stay at B)",
+        "the return leg's λ (default: the outbound λ)",
+    )
+    options.add_land_option(p, "with the delivery: land at the end, at B or at A with --return (default: Hold)")
+
+
+def _delivery(args: argparse.Namespace) -> bool:
+    """Whether the flags ask for a whole delivery; refuses the transport-only flags with one."""
+    if not (args.release_at_goal or args.return_home or args.land):
+        if args.lambda_return is not None:
+            raise UsageError("--lambda-return needs --return (it is the return leg's λ)")
+        return False
+    if args.lambda_return is not None and not args.return_home:
+        raise UsageError("--lambda-return needs --return (it is the return leg's λ)")
+    for flag, value in (("--goal-change", args.goal_change), ("--csv", args.csv), ("--plot", args.plot)):
+        if value:
+            raise UsageError(f"{flag} flies the transport alone: leave it out of a delivery "
+                             "(--release-at-goal, --return, --land)")  # fmt: skip
+    return True
 
 
 def simulate_config(args: argparse.Namespace) -> Config:
@@ -164,10 +196,38 @@ def run(args: argparse.Namespace) -> int:
     lams = [lam for group in (args.lams or [[cfg.planner.default_lambda]]) for lam in group]
     if not lams:
         raise UsageError("--lambda needs at least one value")
+    if _delivery(args):
+        _deliver(cfg, lams, args)
+        return EXIT_OK
     change = GoalChange(args.goal_change[0], (args.goal_change[1], 0.0)) if args.goal_change else None
     results = [fly(cfg, lam, args, change) for lam in lams]
     _write(args, cfg, change, results)
     return EXIT_OK
+
+
+def _deliver(cfg: Config, lams: list[float], args: argparse.Namespace) -> None:
+    """Whole deliveries, one per λ, with the daemon's summary and legs (one JSON document with --json)."""
+    from rtdpd.sim.delivery import DeliveryResult, simulate_delivery
+
+    def one(lam: float) -> DeliveryResult:
+        return simulate_delivery(
+            cfg, distance_m=args.distance, lam=lam, release_at_goal=args.release_at_goal,
+            return_home=args.return_home, land=args.land, lambda_return=args.lambda_return,
+            takeoff_altitude_m=cfg.service.takeoff_altitude_m,
+        )  # fmt: skip
+
+    results = [one(lam) for lam in lams]
+    if args.json:
+        print(json.dumps({"distance_m": args.distance, "runs": [r.to_json() for r in results]}))
+        return
+    for lam, r in zip(lams, results, strict=True):
+        print(f"λ = {lam:g}: {r.outcome}   time {r.time_s:.2f} s   energy {r.energy_measured_j / 1000:.2f} kJ")
+        for leg in r.legs:
+            energy = leg.get("energy_measured_j")
+            kj = f"{energy / 1000:.2f} kJ" if isinstance(energy, int | float) else "unknown"
+            note = f"   {leg['note']}" if leg.get("note") else ""
+            print(f"  {leg['leg']!s:<9} λ {leg['lambda']}   time {leg['time_s']} s   energy {kj}   "
+                  f"payload {'on' if leg.get('payload') else 'off'}{note}")  # fmt: skip
 
 
 def _write(args: argparse.Namespace, cfg: Config, change: GoalChange | None, results: list[SimResult]) -> None:
