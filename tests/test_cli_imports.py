@@ -1,4 +1,5 @@
-"""The light commands start fast: they import neither numpy, mavsdk, the planner nor the daemon."""
+"""The light commands start fast: they import neither numpy, mavsdk, the planner, the daemon, structlog,
+yaml nor asyncio."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 
 import pytest
 
-HEAVY = ("numpy", "mavsdk", "matplotlib", "rtdpd.planner", "rtdpd.service.daemon")
+HEAVY = ("numpy", "mavsdk", "matplotlib", "rtdpd.planner", "rtdpd.service.daemon", "structlog", "yaml", "asyncio")
 
 _PROBE = """
 import contextlib, io, json, sys

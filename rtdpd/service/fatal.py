@@ -17,8 +17,6 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-import structlog
-
 from rtdpd.service.logs import _dumps, _priority_prefix, stderr_is_journal
 
 #: Exit status and the words before the message, per kind of fatal error.
@@ -70,6 +68,8 @@ def report(
             fields["traceback"] = "".join(traceback.format_exception(exc))
         elif (cause := root_cause(exc)) is not None:
             fields["cause"] = cause
+    import structlog  # service mode only: a terminal's one line needs none of it
+
     renderer = structlog.processors.JSONRenderer(serializer=_dumps)
     processors = [
         structlog.processors.add_log_level,

@@ -16,8 +16,6 @@ import os
 import sys
 from typing import Any
 
-import structlog
-
 from rtdpd.service.mavsdk_noise import mavsdk_level
 
 _LEVELS = {"debug", "info", "warning", "error", "critical"}
@@ -62,6 +60,8 @@ def _priority_prefix(renderer: Any) -> Any:
 
 def configure(json_lines: bool | None = None, *, journal: bool | None = None, level: str = "info") -> Any:
     """Configure structlog once and return a bound logger; ``level`` is the least level logged."""
+    import structlog  # here, not at import: a CLI error's one line on a terminal needs no structlog
+
     if journal is None:
         journal = stderr_is_journal()
     if json_lines is None:
