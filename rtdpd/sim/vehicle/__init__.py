@@ -4,7 +4,9 @@ from rtdpd.sim.vehicle.link import (
     LinkFaults,
     SerialEndpoint,
     SerialLink,
+    UdpLink,
     VehicleLinkError,
+    VirtualPort,
     parse_serial_address,
     parse_udp_address,
 )
@@ -21,8 +23,10 @@ __all__ = [
     "SerialEndpoint",
     "SerialLink",
     "TestVehicle",
+    "UdpLink",
     "VehicleFaults",
     "VehicleLinkError",
+    "VirtualPort",
     "parse_serial_address",
     "parse_udp_address",
 ]

@@ -1,5 +1,6 @@
 """The test vehicle's MAVLink endpoints with switchable link faults: UDP (PX4 SITL's offboard and GCS
-links) or a pseudo-terminal that behaves like a USB/UART link at a given baud rate."""
+links), a pseudo-terminal that behaves like a USB/UART link at a given baud rate, a virtual port
+(message objects in the same process, no wire) or none at all (offline replays)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import socket
 import termios
 import threading
 import tty
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,7 +82,7 @@ class LinkFaults:
     delay_s: float = 0.0  # extra latency of every packet
 
 
-class VehicleLink:
+class UdpLink:
     """Sends to a client's UDP endpoint from an ephemeral port and answers whoever replies,
     as PX4 SITL's onboard link does (a MAVSDK client uses ``udpin://HOST:PORT``)."""
 
@@ -152,6 +155,10 @@ class VehicleLink:
 
     def close(self) -> None:
         self._conn.close()
+
+
+#: The old name of :class:`UdpLink` (it clashed with :class:`rtdpd.io.vehicle_link.VehicleLink`).
+VehicleLink = UdpLink
 
 
 class SerialLink:
@@ -306,3 +313,135 @@ class OfflineLink:
 
     def close(self) -> None:
         return None
+
+
+#: What a virtual port hands each message the vehicle sends to (instead of a wire).
+MessageSink = Callable[[Any], None]
+
+
+class VirtualPort:
+    """A MAVLink port with no wire, for a vehicle stepped in simulated time in the caller's process.
+
+    Vehicle → caller: every message the vehicle sends is packed (its header, sequence and ids set as
+    on a wire) and decoded again, so the caller gets the pymavlink object a receiver would parse; it
+    goes to :attr:`on_message` when set, else into a queue :meth:`drain` empties. Caller → vehicle:
+    :meth:`deliver` a message (encoded with :attr:`client` when it was never packed, so the vehicle
+    sees a sender's ids); the vehicle handles it at its next step. :attr:`faults` apply as on the UDP
+    port, on :func:`rtdpd.clock.now`: nothing passes either way before ``down_until``, each message is
+    lost with ``drop_fraction``, and arrives ``delay_s`` later (at the first step or delivery from then
+    on). :meth:`unplug` cuts the port until :meth:`replug`, as a pulled cable.
+    """
+
+    def __init__(
+        self,
+        system_id: int = 1,
+        component_id: int = 1,
+        seed: int = 0,
+        *,
+        on_message: MessageSink | None = None,
+        client_system: int = 245,
+        client_component: int = 190,
+    ) -> None:
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        #: Encodes what the caller delivers (MAVSDK's ids by default: system 245, component 190).
+        self.client = mavlink.MAVLink(None, srcSystem=client_system, srcComponent=client_component)
+        self._parser = mavlink.MAVLink(None)
+        self.on_message = on_message
+        self.faults = LinkFaults()
+        self.unplugged = False
+        self.sent = 0  # messages that reached the caller
+        self.delivered = 0  # messages that reached the vehicle
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._outgoing: list[tuple[float, int, Any]] = []
+        self._incoming: list[tuple[float, int, Any]] = []
+        self._outbox: deque[Any] = deque()
+        self._seq = itertools.count()
+
+    def _blocked(self, now: float) -> bool:
+        f = self.faults
+        return self.unplugged or now < f.down_until or (f.drop_fraction > 0 and self._rng.random() < f.drop_fraction)
+
+    # ---------------------------------------------------------------- the vehicle's side
+
+    def send(self, msg: Any, *, stream: bool = False) -> None:
+        """The vehicle sends ``msg`` (subject to the faults); ``stream`` is telemetry (never shed here)."""
+        now = clock.now()
+        with self._lock:
+            if self._blocked(now):
+                return
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            heapq.heappush(self._outgoing, (now + self.faults.delay_s, next(self._seq), bytes(buf)))
+        self._flush(now)
+
+    def send_raw(self, buf: bytes) -> None:
+        """A message another port received, forwarded as it came (its sender's ids and sequence)."""
+        now = clock.now()
+        with self._lock:
+            if self._blocked(now):
+                return
+            heapq.heappush(self._outgoing, (now + self.faults.delay_s, next(self._seq), bytes(buf)))
+        self._flush(now)
+
+    def receive(self) -> list[Any]:
+        """What the caller delivered that is due now (the vehicle's loop or step calls this)."""
+        now = clock.now()
+        self._flush(now)
+        with self._lock:
+            out = []
+            while self._incoming and self._incoming[0][0] <= now:
+                out.append(heapq.heappop(self._incoming)[2])
+            self.delivered += len(out)
+            return out
+
+    def _flush(self, now: float) -> None:
+        """Hand the caller what is due: outside the lock, so a sink may deliver in turn."""
+        with self._lock:
+            due = []
+            while self._outgoing and self._outgoing[0][0] <= now:
+                due.append(heapq.heappop(self._outgoing)[2])
+        for buf in due:
+            msg = self._parser.decode(bytearray(buf))
+            self.sent += 1
+            sink = self.on_message
+            if sink is None:
+                self._outbox.append(msg)
+            else:
+                sink(msg)
+
+    # ---------------------------------------------------------------- the caller's side
+
+    def deliver(self, msg: Any) -> None:
+        """Give the vehicle ``msg`` (a pymavlink message, e.g. ``port.client.command_long_encode(...)``)."""
+        buf = msg.get_msgbuf()
+        if not buf:
+            buf = msg.pack(self.client)
+            self.client.seq = (self.client.seq + 1) % 256
+        now = clock.now()
+        with self._lock:
+            if self._blocked(now):
+                return
+            parsed = self._parser.decode(bytearray(buf))
+            heapq.heappush(self._incoming, (now + self.faults.delay_s, next(self._seq), parsed))
+
+    def drain(self) -> list[Any]:
+        """Every message the vehicle sent since the last call that is due (when no sink is set)."""
+        self._flush(clock.now())
+        out = list(self._outbox)
+        self._outbox.clear()
+        return out
+
+    def unplug(self) -> None:
+        """Nothing passes either way until :meth:`replug`; what was in flight is lost."""
+        with self._lock:
+            self.unplugged = True
+            self._outgoing.clear()
+            self._incoming.clear()
+
+    def replug(self) -> None:
+        with self._lock:
+            self.unplugged = False
+
+    def close(self) -> None:
+        self.unplug()

@@ -78,7 +78,16 @@ from rtdpd.sim.multirotor import Environment6Dof, Multirotor, MultirotorParams
 from rtdpd.sim.px4_control import Px4Control, Px4Gains
 from rtdpd.sim.vehicle import px4
 from rtdpd.sim.vehicle.estimator import EstimatorModel
-from rtdpd.sim.vehicle.link import OfflineLink, SerialEndpoint, SerialLink, VehicleLink, mavlink, parse_serial_address
+from rtdpd.sim.vehicle.link import (
+    MessageSink,
+    OfflineLink,
+    SerialEndpoint,
+    SerialLink,
+    UdpLink,
+    VirtualPort,
+    mavlink,
+    parse_serial_address,
+)
 from rtdpd.sim.vehicle.px4 import BatteryWarning, Mode
 from rtdpd.sim.vehicle.routing import Routes
 
@@ -205,7 +214,7 @@ class _Battery:
         self.soc = max(0.0, self.soc - used / self.capacity_mah - extra_soc_per_s * dt)
 
 
-Link = VehicleLink | SerialLink | OfflineLink
+Link = UdpLink | SerialLink | VirtualPort | OfflineLink
 
 
 @dataclass
@@ -285,12 +294,17 @@ class TestVehicle:
         headwind_mps: float | None = None,
         wind_estimate: bool = False,
         system_id: int = 1,
+        virtual: bool = False,
+        on_message: MessageSink | None = None,
     ) -> None:
         """``headwind_mps`` replaces ``environment.wind_speed_mps`` for this vehicle alone (the
         wind near the ground, from ``wind_from_deg``; negative: from the opposite side), so
         the daemon's config can know a different wind than the one flown in. With
         ``wind_estimate`` it sends WIND_COV in flight, as a PX4 whose EKF2 estimates the wind
-        (drag or airspeed fusion) does: here the true air velocity at its height."""
+        (drag or airspeed fusion) does: here the true air velocity at its height.
+
+        ``virtual``: the offboard link is a :class:`VirtualPort` (no wire; ``address`` and ``serial``
+        are ignored) whose messages go to ``on_message`` or its queue; step it with :meth:`step_to`."""
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
@@ -302,16 +316,18 @@ class TestVehicle:
         if serial is None and address is not None and address.startswith("serial:"):
             serial = parse_serial_address(address)
         self.link: Link
-        if serial is not None:
+        if virtual:
+            self.link = VirtualPort(system_id, seed=seed, on_message=on_message)
+        elif serial is not None:
             self.link = SerialLink(serial, system_id, seed=seed)
         else:
-            self.link = OfflineLink() if address is None else VehicleLink(address, system_id, seed=seed)
-        self.gcs_link: VehicleLink | None = None
+            self.link = OfflineLink() if address is None else UdpLink(address, system_id, seed=seed)
+        self.gcs_link: UdpLink | None = None
         rates = DEFAULT_RATES_HZ | ({mavlink.MAVLINK_MSG_ID_WIND_COV: WIND_COV_HZ} if wind_estimate else {})
         self._ports = [_Port("offboard", self.link, rates)]
         if gcs_address is not None:
             try:
-                self.gcs_link = VehicleLink(gcs_address, seed=seed + 1)
+                self.gcs_link = UdpLink(gcs_address, seed=seed + 1)
             except VehicleLinkError:
                 self.link.close()
                 raise
@@ -363,6 +379,44 @@ class TestVehicle:
         )
 
     # ------------------------------------------------------------------ lifecycle
+
+    @classmethod
+    def virtual(cls, cfg: Config, *, on_message: MessageSink | None = None, **kwargs: Any) -> TestVehicle:
+        """A vehicle on a :class:`VirtualPort` (no wire, no thread), stepped by :meth:`step_to`; every
+        keyword of the constructor but ``address``/``serial`` applies."""
+        return cls(cfg, None, virtual=True, on_message=on_message, **kwargs)
+
+    @property
+    def port(self) -> VirtualPort:
+        """The virtual offboard port (:meth:`VirtualPort.deliver`, :meth:`VirtualPort.drain`)."""
+        if not isinstance(self.link, VirtualPort):
+            raise VehicleLinkError("this test vehicle has a wire: only a virtual one has a port to deliver to")
+        return self.link
+
+    def sim_clock(self) -> float:
+        """The vehicle's simulated seconds, as a clock to install (``clock.installed(vehicle.sim_clock)``)
+        so that its streams, link faults and stamps run on simulated time while it is stepped."""
+        return self.sim_s
+
+    def step_to(self, sim_s: float) -> None:
+        """Run the vehicle without its thread up to ``sim_s`` of simulated time, one physics step at a
+        time: what arrived is handled, control (the commander's failsafes, PX4's loops) and physics
+        advance, and the streams that are due by :func:`rtdpd.clock.now` go out (so a clock that does
+        not move during the call sends each stream at most once). Called with the current ``sim_s``, it
+        only handles what arrived and sends what is due (acks go out at once)."""
+        if self._thread is not None:
+            raise VehicleLinkError("the test vehicle runs on its own thread: stop it before stepping it")
+        if not math.isfinite(sim_s):
+            raise InvalidArgument(f"simulated time must be finite, got {sim_s!r}")
+        last_step = math.floor(sim_s / self.cfg.sim.dt_s + 1e-6)  # step_to(k * dt) reaches k * dt exactly
+        while True:
+            self._receive_all(clock.now())
+            with self._lock:
+                if self._steps < last_step:
+                    self._one_step()
+                self._send_due(clock.now())
+            if self._steps >= last_step:
+                return
 
     def start(self) -> TestVehicle:
         if self._thread is not None:
@@ -430,11 +484,16 @@ class TestVehicle:
             return [s for s in self.setpoints if s.wall_s >= wall_s]
 
     def drop_link(self, seconds: float) -> None:
-        """Nothing passes either way on the offboard link for ``seconds`` of wall time (the link is real)."""
+        """Nothing passes either way on the offboard link for ``seconds`` of :func:`rtdpd.clock.now`
+        (wall time on a real link; a virtual one's caller may run a simulated clock)."""
         self.link.faults.down_until = clock.now() + seconds
 
     def unplug(self) -> None:
-        """The serial port vanishes, as a USB cable pulled mid-flight: the vehicle flies on, alone."""
+        """The serial port vanishes, as a USB cable pulled mid-flight: the vehicle flies on, alone
+        (a virtual port passes nothing until :meth:`replug`)."""
+        if isinstance(self.link, VirtualPort):
+            self.link.unplug()
+            return
         if not isinstance(self.link, SerialLink):
             raise VehicleLinkError("only a serial link can be unplugged; use drop_link for UDP")
         self.link.unplug()
@@ -442,6 +501,9 @@ class TestVehicle:
     def replug(self) -> None:
         """The port comes back under the same name (a new pty, as a re-enumerated USB device)."""
         old = self.link
+        if isinstance(old, VirtualPort) and old.unplugged:
+            old.replug()
+            return
         if not isinstance(old, SerialLink) or not old.unplugged:
             raise VehicleLinkError("replug needs an unplugged serial link")
         with self._lock:
@@ -491,17 +553,21 @@ class TestVehicle:
 
     # ------------------------------------------------------------------ the loop
 
+    def _receive_all(self, now: float) -> None:
+        """Handle what every port received, answering on the port each message came from."""
+        for port in self._ports:
+            for msg in port.link.receive():
+                with self._lock:
+                    self._forward(port, msg)
+                    self._reply = port
+                    self._handle(msg, now)
+                    self._reply = self._ports[0]
+
     def _run(self) -> None:
         wall0 = clock.now()
         while self._running.is_set():
             now = clock.now()
-            for port in self._ports:
-                for msg in port.link.receive():
-                    with self._lock:
-                        self._forward(port, msg)
-                        self._reply = port
-                        self._handle(msg, now)
-                        self._reply = self._ports[0]
+            self._receive_all(now)
             target = (now - wall0) * self.speed_factor
             if target - self.sim_s > _MAX_CATCH_UP_S:
                 wall0 += (target - self.sim_s - _MAX_CATCH_UP_S) / self.speed_factor
@@ -513,18 +579,22 @@ class TestVehicle:
 
     def _step_to(self, target_sim_s: float) -> None:
         """Control and physics, step by step, up to ``target_sim_s`` of simulated time."""
+        while self.sim_s + self.cfg.sim.dt_s <= target_sim_s:
+            self._one_step()
+
+    def _one_step(self) -> None:
+        """One physics step, preceded by a control period when one is due."""
         dt = self.cfg.sim.dt_s
         ctrl_every = max(1, round(1.0 / (self.cfg.sim.control_rate_hz * dt)))
-        while self.sim_s + dt <= target_sim_s:
-            if self._steps % ctrl_every == 0:
-                self._control(ctrl_every * dt)
-                if self.track is not None:
-                    n, e, d = self._hex.ned_position()
-                    vn, ve, vd = self._hex.ned_velocity()
-                    self.track.append((self.sim_s, n, e, d, vn, ve, vd, self.mode.name))
-            self._physics_step(dt, self._steps)
-            self._steps += 1
-            self.sim_s = self._steps * dt
+        if self._steps % ctrl_every == 0:
+            self._control(ctrl_every * dt)
+            if self.track is not None:
+                n, e, d = self._hex.ned_position()
+                vn, ve, vd = self._hex.ned_velocity()
+                self.track.append((self.sim_s, n, e, d, vn, ve, vd, self.mode.name))
+        self._physics_step(dt, self._steps)
+        self._steps += 1
+        self.sim_s = self._steps * dt
 
     # ------------------------------------------------------------------ offline (replays)
 
@@ -554,7 +624,11 @@ class TestVehicle:
         self._offboard.last_setpoint_sim = self.sim_s
 
     def advance(self, seconds: float) -> None:
-        """Run ``seconds`` of simulated time now, with no clock: for an offline vehicle (a replay)."""
+        """Run ``seconds`` of simulated time now: a virtual vehicle as :meth:`step_to` (messages and
+        streams too); an offline one (a replay) only its control and physics, with no clock."""
+        if isinstance(self.link, VirtualPort):
+            self.step_to(self.sim_s + seconds)
+            return
         with self._lock:
             self._step_to(self.sim_s + seconds)
 
