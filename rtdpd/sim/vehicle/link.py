@@ -445,3 +445,23 @@ class VirtualPort:
 
     def close(self) -> None:
         self.unplug()
+
+
+def open_link(
+    address: str | None,
+    serial: SerialEndpoint | None,
+    system_id: int = 1,
+    seed: int = 0,
+    *,
+    virtual: bool = False,
+    on_message: MessageSink | None = None,
+) -> UdpLink | SerialLink | VirtualPort | OfflineLink:
+    """The vehicle's offboard link: a virtual port, the serial port (``serial`` or a ``serial:``
+    address), UDP to ``address``, or none at all when there is no address."""
+    if virtual:
+        return VirtualPort(system_id, seed=seed, on_message=on_message)
+    if serial is None and address is not None and address.startswith("serial:"):
+        serial = parse_serial_address(address)
+    if serial is not None:
+        return SerialLink(serial, system_id, seed=seed)
+    return OfflineLink() if address is None else UdpLink(address, system_id, seed=seed)
