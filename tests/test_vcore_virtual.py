@@ -61,6 +61,11 @@ class Client:
                 return
 
 
+def mode(vehicle: TestVehicle) -> Mode:
+    """The vehicle's mode now (a call, so a type checker does not keep an earlier narrowing)."""
+    return vehicle.mode
+
+
 @pytest.fixture
 def client() -> Iterator[Client]:
     vehicle = TestVehicle.virtual(paper_config(), warmup_s=1.0)
@@ -77,7 +82,7 @@ def test_arm_takeoff_offboard_land_through_the_virtual_port(client: Client) -> N
     assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == ACCEPTED
     assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == ACCEPTED
     client.fly(10.0, until="HOLD")
-    assert veh.mode is Mode.HOLD and -2.7 < veh.position_ned[2] < -2.3  # MIS_TAKEOFF_ALT 2.5 m
+    assert mode(veh) is Mode.HOLD and -2.7 < veh.position_ned[2] < -2.3  # MIS_TAKEOFF_ALT 2.5 m
     takeoff_s = veh.sim_s
     assert 1.5 < takeoff_s - 1.5 < 5.0  # climbed at MPC_TKO_SPEED
 
@@ -87,7 +92,7 @@ def test_arm_takeoff_offboard_land_through_the_virtual_port(client: Client) -> N
     assert client.command(mavlink.MAV_CMD_DO_SET_MODE, float(MODE_FLAG_CUSTOM), float(main), float(sub)) == ACCEPTED
     client.fly(8.0)
     n, e, d = veh.position_ned
-    assert veh.mode is Mode.OFFBOARD and 8.0 < n < 16.0 and abs(e) < 0.5 and abs(d + 2.5) < 0.5
+    assert mode(veh) is Mode.OFFBOARD and 8.0 < n < 16.0 and abs(e) < 0.5 and abs(d + 2.5) < 0.5
     assert 1.5 < veh.velocity_ned[0] < 2.1  # PX4's velocity loop lags a little (drag, slow integrator)
     assert len(veh.setpoints_since(takeoff_s)) == pytest.approx(8.3 / SETPOINT_PERIOD_S, abs=3)
 
@@ -130,19 +135,19 @@ def test_link_faults_apply_on_the_virtual_port(client: Client) -> None:
     veh.drop_link(3.0)  # on the installed clock: 3 s of simulated time
     client.fly(2.0)
     assert len(client.received) == seen  # nothing reaches the companion ...
-    assert veh.mode is Mode.POSCTL  # ... nor the vehicle: offboard loss after COM_OF_LOSS_T (COM_OBL_RC_ACT 0)
+    assert mode(veh) is Mode.POSCTL  # ... nor the vehicle: offboard loss after COM_OF_LOSS_T (COM_OBL_RC_ACT 0)
     loss = veh.mode_log[-1]
     assert loss.reason.startswith("offboard loss")
     assert 0.95 <= loss.sim_s - cut_s < 1.1  # the last set-point came up to 50 ms before the cut
     client.fly(1.5)
-    assert veh.mode is Mode.OFFBOARD  # set-points arrive again: PX4 goes back to OFFBOARD by itself
+    assert mode(veh) is Mode.OFFBOARD  # set-points arrive again: PX4 goes back to OFFBOARD by itself
     assert veh.mode_log[-1].reason == "offboard setpoints resumed" and veh.mode_log[-1].sim_s >= cut_s + 3.0
 
     veh.port.faults.delay_s = 0.2  # latency: the ack comes 0.2 s after the command, both ways
     veh.port.deliver(veh.port.client.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))
     sent_s = veh.sim_s
     client.fly(0.5)
-    assert veh.mode is Mode.LAND
+    assert mode(veh) is Mode.LAND
     acks = [t for t, m in client.received if m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_NAV_LAND]
     ack_s = acks[0]
     assert 0.39 < ack_s - sent_s < 0.45

@@ -198,35 +198,8 @@ class Px4Control:
         g = self.g
         s = veh.s
         pos = (s[0], -s[1], -s[2])
-        vel_raw = (s[3], -s[4], -s[5])
-        a_v = _lp_alpha(g.vel_lp_hz, dt)
-        prev = self._vel_f
-        if prev is None:
-            prev = list(vel_raw)
-        vel = [prev[i] + a_v * (vel_raw[i] - prev[i]) for i in range(3)]
-        a_d = _lp_alpha(g.veld_lp_hz, dt)
-        acc = self._acc_f
-        for i in range(3):
-            acc[i] += a_d * ((vel[i] - prev[i]) / dt - acc[i])
-        self._vel_f = vel
-
-        # Position P loop; NaN components of either set-point give way to the other.
-        gains_p = (g.xy_p, g.xy_p, g.z_p)
-        vsp = list(vel_sp_ned)
-        vpos = [0.0, 0.0, 0.0]
-        for i in range(3):
-            corr = (pos_sp_ned[i] - pos[i]) * gains_p[i]
-            if math.isfinite(corr):
-                vpos[i] = corr
-                vsp[i] = vsp[i] + corr if math.isfinite(vsp[i]) else corr
-        if math.isfinite(vsp[0]) and math.isfinite(vsp[1]):
-            vsp[0], vsp[1] = constrain_xy((vpos[0], vpos[1]), (vsp[0] - vpos[0], vsp[1] - vpos[1]), g.vel_max_xy)
-        else:
-            vsp[0] = vsp[1] = 0.0  # no horizontal set-point at all: brake (PX4's failsafe set-point)
-        if not math.isfinite(vsp[2]):
-            vsp[2] = 0.0
-        vsp[2] = max(-g.vel_max_up, min(g.vel_max_down, vsp[2]))
-        self.vel_sp_ned = (vsp[0], vsp[1], vsp[2])
+        vel, acc = self._filtered_velocity((s[3], -s[4], -s[5]), dt)
+        vsp = self._velocity_setpoint(pos, pos_sp_ned, vel_sp_ned)
 
         # Velocity PID.
         vi = self.vel_int
@@ -265,8 +238,51 @@ class Px4Control:
         for i in range(3):
             vi[i] += err[i] * ki[i] * dt
         self.thrust_sp_ned = (tx, ty, tz)
+        self._attitude_setpoint(tx, ty, tz, yaw_sp_ned_rad)
 
-        # Thrust vector + yaw → attitude set-point, in the airframe's x-north/y-west/z-up frame.
+    def _filtered_velocity(self, vel_raw: tuple[float, float, float], dt: float) -> tuple[list[float], list[float]]:
+        """PX4's MPC_VEL_LP on the velocity and MPC_VELD_LP on its derivative (state kept)."""
+        g = self.g
+        a_v = _lp_alpha(g.vel_lp_hz, dt)
+        prev = self._vel_f
+        if prev is None:
+            prev = list(vel_raw)
+        vel = [prev[i] + a_v * (vel_raw[i] - prev[i]) for i in range(3)]
+        a_d = _lp_alpha(g.veld_lp_hz, dt)
+        acc = self._acc_f
+        for i in range(3):
+            acc[i] += a_d * ((vel[i] - prev[i]) / dt - acc[i])
+        self._vel_f = vel
+        return vel, acc
+
+    def _velocity_setpoint(
+        self,
+        pos: tuple[float, float, float],
+        pos_sp_ned: tuple[float, float, float],
+        vel_sp_ned: tuple[float, float, float],
+    ) -> list[float]:
+        """The position P loop; NaN components of either set-point give way to the other; PX4's limits."""
+        g = self.g
+        gains_p = (g.xy_p, g.xy_p, g.z_p)
+        vsp = list(vel_sp_ned)
+        vpos = [0.0, 0.0, 0.0]
+        for i in range(3):
+            corr = (pos_sp_ned[i] - pos[i]) * gains_p[i]
+            if math.isfinite(corr):
+                vpos[i] = corr
+                vsp[i] = vsp[i] + corr if math.isfinite(vsp[i]) else corr
+        if math.isfinite(vsp[0]) and math.isfinite(vsp[1]):
+            vsp[0], vsp[1] = constrain_xy((vpos[0], vpos[1]), (vsp[0] - vpos[0], vsp[1] - vpos[1]), g.vel_max_xy)
+        else:
+            vsp[0] = vsp[1] = 0.0  # no horizontal set-point at all: brake (PX4's failsafe set-point)
+        if not math.isfinite(vsp[2]):
+            vsp[2] = 0.0
+        vsp[2] = max(-g.vel_max_up, min(g.vel_max_down, vsp[2]))
+        self.vel_sp_ned = (vsp[0], vsp[1], vsp[2])
+        return vsp
+
+    def _attitude_setpoint(self, tx: float, ty: float, tz: float, yaw_sp_ned_rad: float) -> None:
+        """Thrust vector + yaw → attitude set-point, in the airframe's x-north/y-west/z-up frame."""
         mag = math.sqrt(tx * tx + ty * ty + tz * tz)
         self.collective_n = mag * self.max_thrust_n
         fx, fy, fz = tx / mag, -ty / mag, -tz / mag  # thrust direction

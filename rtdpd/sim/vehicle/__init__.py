@@ -1,11 +1,11 @@
 """The PX4-like MAVLink test vehicle: the 6-DOF simulator behind PX4's wire behaviour."""
 
+from rtdpd.errors import VehicleLinkError
 from rtdpd.sim.vehicle.link import (
     LinkFaults,
     SerialEndpoint,
     SerialLink,
     UdpLink,
-    VehicleLinkError,
     VirtualPort,
     parse_serial_address,
     parse_udp_address,

@@ -18,7 +18,10 @@ flown through :meth:`to_true`.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rtdpd.sim.vehicle.records import VehicleFaults
 
 #: A healthy EKF2 with GPS: attitude, horizontal and vertical velocity, horizontal position
 #: (relative and absolute), vertical position, and both predicted horizontal positions.
@@ -33,7 +36,7 @@ class EstimatorModel:
         self.reset_counter = 0
         self._next_step_sim: float | None = None
 
-    def update(self, sim_s: float, dt: float, faults: Any) -> None:
+    def update(self, sim_s: float, dt: float, faults: VehicleFaults) -> None:
         """Advance the faults by one control period ``dt`` ending at ``sim_s``."""
         drift = faults.position_drift_mps
         if any(drift):
@@ -71,6 +74,6 @@ class EstimatorModel:
         return (north, east, down)
 
     @staticmethod
-    def flags(faults: Any) -> int:
+    def flags(faults: VehicleFaults) -> int:
         override = faults.estimator_flags
         return HEALTHY_FLAGS if override is None else int(override)

@@ -69,7 +69,8 @@ class Mode(enum.Enum):
     @property
     def base_flags(self) -> int:
         """base_mode without the armed bit, as PX4 reports it for this state."""
-        if self.value[0] == 4:
+        main: int = self.value[0]
+        if main == 4:
             return 29  # custom | stabilize | guided | auto
         if self is Mode.OFFBOARD:
             return 17
@@ -154,7 +155,7 @@ class Param:
     def wire_value(self) -> float:
         """PARAM_VALUE's float field: INT32 bytes reinterpreted (PX4 encodes bytewise)."""
         if self.type == PARAM_INT32:
-            return struct.unpack("<f", struct.pack("<i", int(self.value)))[0]
+            return float(struct.unpack("<f", struct.pack("<i", int(self.value)))[0])
         return float(self.value)
 
     def set_from_wire(self, raw: float, raw_type: int) -> bool:
