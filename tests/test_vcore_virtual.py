@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Iterator
 from typing import Any
 
@@ -174,3 +175,68 @@ def test_virtual_vehicle_without_sink_queues_and_refuses_a_thread_while_stepping
         assert [m.get_type() for m in vehicle.port.drain()].count("HEARTBEAT") == 1
     with pytest.raises(VehicleLinkError):
         TestVehicle(paper_config(), None).port  # noqa: B018  (an offline vehicle has no port)
+
+
+def _fly_offboard(client: Client, velocity: tuple[float, float, float]) -> None:
+    """Arm, take off and be in OFFBOARD at ``velocity`` (set-points streaming)."""
+    client.fly(1.5)
+    assert client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == ACCEPTED
+    assert client.command(mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == ACCEPTED
+    client.fly(10.0, until="HOLD")
+    client.velocity = velocity
+    client.fly(0.3)
+    main, sub = Mode.OFFBOARD.value
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, float(MODE_FLAG_CUSTOM), float(main), float(sub)) == ACCEPTED
+
+
+def test_battery_failsafe_holds_then_returns_and_set_points_do_not_take_it_back(client: Client) -> None:
+    veh = client.vehicle
+    veh.set_param("COM_LOW_BAT_ACT", 3)  # Return at critical, Land at emergency
+    _fly_offboard(client, (2.0, 0.0, 0.0))
+    client.fly(4.0)  # away from home, so that Return has somewhere to fly
+    veh._battery.soc = 0.10  # below BAT_LOW_THR 0.15: a warning only
+    client.fly(0.5)
+    assert mode(veh) is Mode.OFFBOARD and not veh.battery_failsafe_active
+    assert any(m.text.startswith("Low battery level") for m in client.of_type("STATUSTEXT"))
+    veh._battery.soc = 0.068  # below BAT_CRIT_THR 0.07 (and above BAT_EMERGEN_THR 0.05 for a while)
+    client.fly(0.5)
+    hold = veh.mode_log[-1]
+    assert mode(veh) is Mode.HOLD and veh.battery_failsafe_active and "then RTL" in hold.reason
+    client.fly(5.0)  # COM_FAIL_ACT_T: the Hold lasts 5 s of simulated time, set-points or not
+    assert mode(veh) is Mode.RTL and veh.mode_log[-1].sim_s == pytest.approx(hold.sim_s + 5.0, abs=0.02)
+    client.fly(1.0)
+    assert mode(veh) is Mode.RTL  # set-points keep coming: PX4 stays in the failsafe's Return
+    assert client.of_type("HEARTBEAT")[-1].system_status == 5  # MAV_STATE_CRITICAL during a failsafe
+    assert veh.mode_change_from_gcs(Mode.HOLD) == ACCEPTED  # a user's mode change takes over
+    client.fly(0.5)
+    assert mode(veh) is Mode.HOLD and not veh.battery_failsafe_active
+
+
+def test_parameters_and_stream_rates_over_the_virtual_port(client: Client) -> None:
+    veh, port = client.vehicle, client.port
+    assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_HOME_POSITION)) == 2  # DENIED
+    client.fly(1.5)  # warmed up: home is set
+    assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_HOME_POSITION)) == ACCEPTED
+    assert client.of_type("HOME_POSITION")
+
+    # PX4 encodes INT32 parameters bytewise in PARAM_SET's float: 4 is the float whose bytes are int 4.
+    as_float = struct.unpack("<f", struct.pack("<i", 4))[0]
+    port.deliver(port.client.param_set_encode(1, 1, b"COM_OBL_RC_ACT", as_float, 6))
+    veh.step_to(veh.sim_s)
+    echo = client.of_type("PARAM_VALUE")[-1]
+    assert echo.param_id == "COM_OBL_RC_ACT" and veh.params["COM_OBL_RC_ACT"].value == 4
+    port.deliver(port.client.param_set_encode(1, 1, b"COM_OBL_RC_ACT", 3.0, 9))  # wrong type: PX4 stays silent
+    veh.step_to(veh.sim_s)
+    assert len(client.of_type("PARAM_VALUE")) == 1 and veh.params["COM_OBL_RC_ACT"].value == 4
+
+    interval = client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 1e5)
+    assert interval == ACCEPTED
+    start, before = veh.sim_s, len(client.of_type("ATTITUDE"))
+    client.fly(2.0)
+    assert len(client.of_type("ATTITUDE")) - before == pytest.approx(2.0 / 0.1, abs=1)  # 10 Hz now
+    assert veh.sim_s == pytest.approx(start + 2.0)
+
+    _fly_offboard(client, (0.0, 0.0, 0.0))
+    client.velocity = None  # the companion stops: COM_OBL_RC_ACT 4 lands
+    client.fly(1.5)
+    assert mode(veh) is Mode.LAND and veh.mode_log[-1].reason == "offboard loss, COM_OBL_RC_ACT=4"
