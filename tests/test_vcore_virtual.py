@@ -240,3 +240,29 @@ def test_parameters_and_stream_rates_over_the_virtual_port(client: Client) -> No
     client.velocity = None  # the companion stops: COM_OBL_RC_ACT 4 lands
     client.fly(1.5)
     assert mode(veh) is Mode.LAND and veh.mode_log[-1].reason == "offboard loss, COM_OBL_RC_ACT=4"
+
+
+def test_a_virtual_ground_station_link_beside_the_offboard_one() -> None:
+    veh = TestVehicle.virtual(paper_config(), warmup_s=0.0, gcs_virtual=True)
+    companion, gcs = veh.port, veh.gcs_port
+    with clock.installed(veh.sim_clock):
+        veh.step_to(1.0)
+        gcs_kinds = [m.get_type() for m in gcs.drain()]
+        assert gcs_kinds.count("HEARTBEAT") == 1 and gcs_kinds.count("ATTITUDE") == 15  # GCS rates: 15 Hz
+        assert [m.get_type() for m in companion.drain()].count("ATTITUDE") == 50
+        main, sub = Mode.POSCTL.value
+        gcs.deliver(gcs.client.command_long_encode(1, 1, 176, 0, 1.0, main, sub, 0, 0, 0, 0))
+        veh.step_to(veh.sim_s)
+        acks = [m for m in gcs.drain() if m.get_type() == "COMMAND_ACK"]
+        assert [(a.result, a.target_system) for a in acks] == [(ACCEPTED, 255)]  # answered on the GCS link
+        assert mode(veh) is Mode.POSCTL
+        assert not [m for m in companion.drain() if m.get_type() == "COMMAND_ACK"]
+
+        # PX4's forwarding: a message for the ground station reaches it once it has been heard (it has).
+        companion.deliver(companion.client.command_ack_encode(31000, 0, 0, 0, 255, 190))
+        veh.step_to(veh.sim_s)
+        forwarded = [m for m in gcs.drain() if m.get_type() == "COMMAND_ACK"]
+        assert [(m.command, m.get_srcSystem(), m.get_srcComponent()) for m in forwarded] == [(31000, 245, 190)]
+    veh.stop()
+    with pytest.raises(VehicleLinkError):
+        TestVehicle.virtual(paper_config()).gcs_port  # noqa: B018  (no GCS link asked for)

@@ -90,6 +90,13 @@ class Commands:
             return px4.TEMPORARILY_REJECTED
         return self.v.commander.mode_request(mode)
 
+    def set_mode_message(self, mode: Mode) -> Any:
+        """The MAV_CMD_DO_SET_MODE a ground station sends for ``mode`` (PX4's custom main/sub mode)."""
+        main, sub = mode.value
+        return self.v.link.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, float(px4.MODE_FLAG_CUSTOM), float(main), float(sub), 0, 0, 0, 0
+        )
+
     def request(self, msg_id: int) -> int:
         """REQUEST_MESSAGE: the message at once on the link that asked."""
         v = self.v

@@ -35,6 +35,7 @@ class EstimatorModel:
         self.offset: Vec = (0.0, 0.0, 0.0)
         self.reset_counter = 0
         self._next_step_sim: float | None = None
+        self._last_reported: Vec = (0.0, 0.0, 0.0)
 
     def update(self, sim_s: float, dt: float, faults: VehicleFaults) -> None:
         """Advance the faults by one control period ``dt`` ending at ``sim_s``."""
@@ -66,6 +67,19 @@ class EstimatorModel:
     def reported(self, true_ned: Vec) -> Vec:
         o = self.offset
         return (true_ned[0] + o[0], true_ned[1] + o[1], true_ned[2] + o[2])
+
+    def telemetry(self, true_ned: Vec, faults: VehicleFaults) -> Vec:
+        """The position telemetry reports, with the faults of the report itself: frozen at the last
+        one, north NaN, or north jumped by ``jump_m``."""
+        pos = self.reported(true_ned)
+        if faults.freeze_position:
+            return self._last_reported
+        if faults.corrupt_position == "nan":
+            return (math.nan, pos[1], pos[2])
+        if faults.corrupt_position == "jump":
+            pos = (pos[0] + faults.jump_m, pos[1], pos[2])
+        self._last_reported = pos
+        return pos
 
     def to_true(self, setpoint_ned: Vec) -> Vec:
         """A position set-point in the estimate's frame as the true position PX4 ends up flying to."""

@@ -465,3 +465,13 @@ def open_link(
     if serial is not None:
         return SerialLink(serial, system_id, seed=seed)
     return OfflineLink() if address is None else UdpLink(address, system_id, seed=seed)
+
+
+def open_gcs_link(address: str | None, seed: int, *, virtual: bool = False) -> UdpLink | VirtualPort:
+    """A ground station's link beside the offboard one: UDP to ``address`` (as PX4's 14550), or a
+    virtual port whose client speaks as QGroundControl does (system 255, component 190)."""
+    if virtual:
+        return VirtualPort(seed=seed, client_system=255, client_component=190)
+    if address is None:
+        raise VehicleLinkError("a GCS link needs a HOST:PORT address, or gcs_virtual for a virtual one")
+    return UdpLink(address, seed=seed)

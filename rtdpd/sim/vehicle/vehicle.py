@@ -44,6 +44,7 @@ from rtdpd.sim.vehicle.link import (
     UdpLink,
     VirtualPort,
     mavlink,
+    open_gcs_link,
     open_link,
 )
 from rtdpd.sim.vehicle.navigator import TYPE_MASK_POSITION_VELOCITY, TYPE_MASK_VELOCITY, Navigator
@@ -108,6 +109,7 @@ class TestVehicle:
         system_id: int = 1,
         virtual: bool = False,
         on_message: MessageSink | None = None,
+        gcs_virtual: bool = False,
     ) -> None:
         """``headwind_mps`` replaces ``environment.wind_speed_mps`` for this vehicle alone (the
         wind near the ground, from ``wind_from_deg``; negative: from the opposite side), so
@@ -116,7 +118,8 @@ class TestVehicle:
         (drag or airspeed fusion) does: here the true air velocity at its height.
 
         ``virtual``: the offboard link is a :class:`VirtualPort` (no wire; ``address`` and ``serial``
-        are ignored) whose messages go to ``on_message`` or its queue; step it with :meth:`step_to`."""
+        are ignored) whose messages go to ``on_message`` or its queue; step it with :meth:`step_to`.
+        ``gcs_virtual``: the GCS link is a virtual port too (:attr:`gcs_port`), instead of UDP."""
         if not (math.isfinite(speed_factor) and 0.1 <= speed_factor <= 50.0):
             raise InvalidArgument(f"speed factor must be within [0.1, 50], got {speed_factor!r}")
         vc = cfg.vehicle
@@ -126,12 +129,12 @@ class TestVehicle:
         self.warmup_s = vc.warmup_s if warmup_s is None else warmup_s
         self.report_current = vc.report_current if report_current is None else report_current
         self.link: Link = open_link(address, serial, system_id, seed, virtual=virtual, on_message=on_message)
-        self.gcs_link: UdpLink | None = None
+        self.gcs_link: UdpLink | VirtualPort | None = None
         rates = DEFAULT_RATES_HZ | ({mavlink.MAVLINK_MSG_ID_WIND_COV: WIND_COV_HZ} if wind_estimate else {})
         ports = [Port("offboard", self.link, rates)]
-        if gcs_address is not None:
+        if gcs_address is not None or gcs_virtual:
             try:
-                self.gcs_link = UdpLink(gcs_address, seed=seed + 1)
+                self.gcs_link = open_gcs_link(gcs_address, seed + 1, virtual=gcs_virtual)
             except VehicleLinkError:
                 self.link.close()
                 raise
@@ -188,7 +191,6 @@ class TestVehicle:
         self._takeoff_alt_down = 0.0
         self._landed_since: float | None = None
         self._offboard = OffboardState()
-        self._last_position: Vec3 = (0.0, 0.0, 0.0)
         self._energy_j = 0.0
         self._boot_wall = clock.now()
         self._steps = 0
@@ -211,6 +213,13 @@ class TestVehicle:
         if not isinstance(self.link, VirtualPort):
             raise VehicleLinkError("this test vehicle has a wire: only a virtual one has a port to deliver to")
         return self.link
+
+    @property
+    def gcs_port(self) -> VirtualPort:
+        """The virtual GCS port (``gcs_virtual=True``): a ground station's side of PX4's second link."""
+        if not isinstance(self.gcs_link, VirtualPort):
+            raise VehicleLinkError("this test vehicle has no virtual GCS link (construct it with gcs_virtual=True)")
+        return self.gcs_link
 
     def sim_clock(self) -> float:
         """The vehicle's simulated seconds, as a clock to install (``clock.installed(vehicle.sim_clock)``)
@@ -341,17 +350,7 @@ class TestVehicle:
 
     def _telemetry_position(self) -> Vec3 | None:
         """NED position as the estimator reports it (faults applied), or None before warm-up."""
-        if not self.healthy:
-            return None
-        pos = self.estimator.reported(self._hex.ned_position())
-        if self.faults.freeze_position:
-            return self._last_position
-        if self.faults.corrupt_position == "nan":
-            return (math.nan, pos[1], pos[2])
-        if self.faults.corrupt_position == "jump":
-            pos = (pos[0] + self.faults.jump_m, pos[1], pos[2])
-        self._last_position = pos
-        return pos
+        return self.estimator.telemetry(self._hex.ned_position(), self.faults) if self.healthy else None
 
     # ------------------------------------------------------------------ what tests do to it
 
@@ -410,12 +409,8 @@ class TestVehicle:
         """
         if not isinstance(mode, Mode):
             raise InvalidArgument(f"mode must be a Mode, got {mode!r}")
-        main, sub = mode.value
-        msg = self.link.mav.command_long_encode(
-            1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, float(px4.MODE_FLAG_CUSTOM), float(main), float(sub), 0, 0, 0, 0
-        )
         with self._lock:
-            return self.commands.set_mode(msg)
+            return self.commands.set_mode(self.commands.set_mode_message(mode))
 
     def set_param(self, name: str, value: float | int) -> None:
         """Set a parameter as PX4's ``param set`` does: in its own type (INT32 or FLOAT), the
