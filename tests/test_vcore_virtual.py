@@ -154,6 +154,12 @@ def test_link_faults_apply_on_the_virtual_port(client: Client) -> None:
     assert 0.39 < ack_s - sent_s < 0.45
 
     veh.port.faults.delay_s = 0.0
+    client.fly(0.3)  # what was sent with the latency still arrives
+    veh.port.faults.drop_fraction = 1.0  # every message lost, both ways
+    seen, delivered = len(client.received), veh.port.delivered
+    client.fly(1.0)  # the companion keeps streaming set-points: none arrives
+    assert len(client.received) == seen and veh.port.delivered == delivered
+    veh.port.faults.drop_fraction = 0.0
     veh.unplug()
     seen = len(client.received)
     client.fly(1.0)
