@@ -3,6 +3,8 @@
 from rtdpd.errors import VehicleLinkError
 from rtdpd.sim.vehicle.link import (
     LinkFaults,
+    Message,
+    MessageSink,
     SerialEndpoint,
     SerialLink,
     UdpLink,
@@ -17,6 +19,8 @@ __all__ = [
     "BatteryWarning",
     "GripperCommand",
     "LinkFaults",
+    "Message",
+    "MessageSink",
     "Mode",
     "ModeChange",
     "ReceivedSetpoint",

@@ -315,8 +315,10 @@ class OfflineLink:
         return None
 
 
+#: A pymavlink message object (``MAVLink_message``; pymavlink ships no type information, so Any to mypy).
+Message = Any
 #: What a virtual port hands each message the vehicle sends to (instead of a wire).
-MessageSink = Callable[[Any], None]
+MessageSink = Callable[[Message], None]
 
 
 class VirtualPort:
@@ -353,9 +355,9 @@ class VirtualPort:
         self.delivered = 0  # messages that reached the vehicle
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
-        self._outgoing: list[tuple[float, int, Any]] = []
-        self._incoming: list[tuple[float, int, Any]] = []
-        self._outbox: deque[Any] = deque()
+        self._outgoing: list[tuple[float, int, Message]] = []
+        self._incoming: list[tuple[float, int, Message]] = []
+        self._outbox: deque[Message] = deque()
         self._seq = itertools.count()
 
     def _blocked(self, now: float) -> bool:
@@ -364,7 +366,7 @@ class VirtualPort:
 
     # ---------------------------------------------------------------- the vehicle's side
 
-    def send(self, msg: Any, *, stream: bool = False) -> None:
+    def send(self, msg: Message, *, stream: bool = False) -> None:
         """The vehicle sends ``msg`` (subject to the faults); ``stream`` is telemetry (never shed here)."""
         now = clock.now()
         with self._lock:
@@ -384,7 +386,7 @@ class VirtualPort:
             heapq.heappush(self._outgoing, (now + self.faults.delay_s, next(self._seq), bytes(buf)))
         self._flush(now)
 
-    def receive(self) -> list[Any]:
+    def receive(self) -> list[Message]:
         """What the caller delivered that is due now (the vehicle's loop or step calls this)."""
         now = clock.now()
         self._flush(now)
@@ -412,7 +414,7 @@ class VirtualPort:
 
     # ---------------------------------------------------------------- the caller's side
 
-    def deliver(self, msg: Any) -> None:
+    def deliver(self, msg: Message) -> None:
         """Give the vehicle ``msg`` (a pymavlink message, e.g. ``port.client.command_long_encode(...)``)."""
         buf = msg.get_msgbuf()
         if not buf:
@@ -425,7 +427,7 @@ class VirtualPort:
             parsed = self._parser.decode(bytearray(buf))
             heapq.heappush(self._incoming, (now + self.faults.delay_s, next(self._seq), parsed))
 
-    def drain(self) -> list[Any]:
+    def drain(self) -> list[Message]:
         """Every message the vehicle sent since the last call that is due (when no sink is set)."""
         self._flush(clock.now())
         out = list(self._outbox)
