@@ -1,10 +1,14 @@
 """The PX4-like MAVLink test vehicle: the 6-DOF simulator behind PX4's wire behaviour."""
 
+from rtdpd.errors import VehicleLinkError
 from rtdpd.sim.vehicle.link import (
     LinkFaults,
+    Message,
+    MessageSink,
     SerialEndpoint,
     SerialLink,
-    VehicleLinkError,
+    UdpLink,
+    VirtualPort,
     parse_serial_address,
     parse_udp_address,
 )
@@ -15,14 +19,18 @@ __all__ = [
     "BatteryWarning",
     "GripperCommand",
     "LinkFaults",
+    "Message",
+    "MessageSink",
     "Mode",
     "ModeChange",
     "ReceivedSetpoint",
     "SerialEndpoint",
     "SerialLink",
     "TestVehicle",
+    "UdpLink",
     "VehicleFaults",
     "VehicleLinkError",
+    "VirtualPort",
     "parse_serial_address",
     "parse_udp_address",
 ]

@@ -18,7 +18,10 @@ flown through :meth:`to_true`.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rtdpd.sim.vehicle.records import VehicleFaults
 
 #: A healthy EKF2 with GPS: attitude, horizontal and vertical velocity, horizontal position
 #: (relative and absolute), vertical position, and both predicted horizontal positions.
@@ -32,8 +35,9 @@ class EstimatorModel:
         self.offset: Vec = (0.0, 0.0, 0.0)
         self.reset_counter = 0
         self._next_step_sim: float | None = None
+        self._last_reported: Vec = (0.0, 0.0, 0.0)
 
-    def update(self, sim_s: float, dt: float, faults: Any) -> None:
+    def update(self, sim_s: float, dt: float, faults: VehicleFaults) -> None:
         """Advance the faults by one control period ``dt`` ending at ``sim_s``."""
         drift = faults.position_drift_mps
         if any(drift):
@@ -64,6 +68,19 @@ class EstimatorModel:
         o = self.offset
         return (true_ned[0] + o[0], true_ned[1] + o[1], true_ned[2] + o[2])
 
+    def telemetry(self, true_ned: Vec, faults: VehicleFaults) -> Vec:
+        """The position telemetry reports, with the faults of the report itself: frozen at the last
+        one, north NaN, or north jumped by ``jump_m``."""
+        pos = self.reported(true_ned)
+        if faults.freeze_position:
+            return self._last_reported
+        if faults.corrupt_position == "nan":
+            return (math.nan, pos[1], pos[2])
+        if faults.corrupt_position == "jump":
+            pos = (pos[0] + faults.jump_m, pos[1], pos[2])
+        self._last_reported = pos
+        return pos
+
     def to_true(self, setpoint_ned: Vec) -> Vec:
         """A position set-point in the estimate's frame as the true position PX4 ends up flying to."""
         o = self.offset
@@ -71,6 +88,6 @@ class EstimatorModel:
         return (north, east, down)
 
     @staticmethod
-    def flags(faults: Any) -> int:
+    def flags(faults: VehicleFaults) -> int:
         override = faults.estimator_flags
         return HEALTHY_FLAGS if override is None else int(override)
