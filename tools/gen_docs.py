@@ -4,9 +4,9 @@
     tools/gen_docs.py            write both pages
     tools/gen_docs.py --check    exit 1 (naming the page) if either differs from what the code generates
 
-The configuration reference walks the ``Config`` dataclasses of rtdpd/config.py: every key, its
-type, default, unit and range (the fields' metadata), its meaning from the comment beside the
-field in rtdpd/config.py or, failing that, beside the key in config/rtdpd.yaml. The CLI reference
+The configuration reference walks the ``Config`` dataclasses of rtdpd/config/schema.py: every key,
+its type, default, unit and range (the fields' metadata), its meaning from the comment beside the
+field in rtdpd/config/schema.py or, failing that, beside the key in config/rtdpd.yaml. The CLI reference
 walks ``rtdpd.cli.build_parser()``: every command and sub-command with its ``--help`` at a fixed
 width of 100 columns. Nothing depends on this machine (no dates, no paths, no terminal size).
 """
@@ -229,7 +229,7 @@ def render_configuration() -> str:
     yaml_notes = yaml_comments(yaml_path.read_text(encoding="utf-8")) if yaml_path.is_file() else {}
     root = config_module.Config()
     out = [
-        _GENERATED.format(src="rtdpd/config.py and config/rtdpd.yaml"),
+        _GENERATED.format(src="rtdpd/config/schema.py and config/rtdpd.yaml"),
         "",
         "# Configuration reference",
         "",
