@@ -1,5 +1,5 @@
 """The documented path, as a user types it: ``rtdpd sim-vehicle --param COM_OBL_RC_ACT=4``, then
-``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/_notes/simvehicle.md).
+``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/test-vehicle.md).
 
 Real time: the two commands are processes of their own (the real MAVSDK between them), the mission
 is started through the CLI's entry point. Judged on the daemon's status and its flight log.
