@@ -28,6 +28,7 @@ from rtdpd import clock
 from rtdpd.config import PowerConfig
 from rtdpd.errors import PowerSensorError
 from rtdpd.io.device import Device, DeviceHealth
+from rtdpd.mission.trapezoid import trapezoid_j
 
 __all__ = [
     "DeviceHealth",
@@ -120,8 +121,9 @@ class EnergyCounter:
         last = self._last
         if last is not None and last.power_w is not None:
             dt = sample.t_s - last.t_s
-            if 0 < dt <= self.max_gap_s:
-                self.energy_j += 0.5 * (p + last.power_w) * dt
+            step = trapezoid_j(last.power_w, p, dt, self.max_gap_s)
+            if step is not None:
+                self.energy_j += step
                 self.covered_s += dt
         self._last = sample
 

@@ -44,7 +44,7 @@ def released(daemon: Any, run: Any, *, in_flight: bool) -> None:
                remaining_m=round(rem, 1) if math.isfinite(rem) else None)  # fmt: skip
     daemon._log_row(f"payload released {where}")
     if in_flight and state is not State.HANDBACK and daemon.cfg.payload.carried:
-        daemon._tasks.append(asyncio.create_task(_replan_without(daemon, run), name="payload-free-replan"))
+        daemon._tasks.spawn(_replan_without(daemon, run), "payload-free-replan", key="payload-free-replan")
 
 
 async def _replan_without(daemon: Any, run: Any) -> None:

@@ -45,6 +45,9 @@ ACTIVE = frozenset({State.TAKEOFF, State.STARTING, State.TRANSPORT, State.FINAL,
                     State.HANDBACK})  # fmt: skip
 #: States in which our set-points stream and PX4 is meant to be in OFFBOARD.
 STREAMING = frozenset({State.STARTING, State.TRANSPORT, State.FINAL, State.AT_GOAL, State.RELEASING})
+#: States whose energy is counted, measured and predicted alike: the transport and the hover at
+#: its goal (the EPM's release there included).
+COUNTED = frozenset({State.TRANSPORT, State.FINAL, State.AT_GOAL, State.RELEASING})
 #: States from which a new mission may start.
 READY = frozenset({State.IDLE, State.ABORTED, State.HANDED_OVER})
 

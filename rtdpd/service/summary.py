@@ -17,6 +17,7 @@ from rtdpd import clock
 from rtdpd.config import Config
 from rtdpd.io.power import EnergyCounter
 from rtdpd.mission import Sample
+from rtdpd.mission.trapezoid import trapezoid_j
 from rtdpd.physics.trim import ReducedModel
 
 
@@ -106,9 +107,11 @@ class ModelEnergy:
             self._last_t = None
             return
         last_t, last_p = self._last_t, self.power_w
-        if last_t is not None and last_p is not None and 0 < t_s - last_t <= self.max_gap_s:
-            self.energy_j += 0.5 * (p + last_p) * (t_s - last_t)
-            self.covered_s += t_s - last_t
+        if last_t is not None and last_p is not None:
+            step = trapezoid_j(last_p, p, t_s - last_t, self.max_gap_s)
+            if step is not None:
+                self.energy_j += step
+                self.covered_s += t_s - last_t
         self._last_t, self.power_w = t_s, p
 
     def use(self, model: ReducedModel, rho_kgm3: float, headwind_mps: float) -> None:
@@ -209,10 +212,10 @@ class MissionRun:
     offboard_acked_s: float | None = None  # PX4 acknowledged our offboard start
     offboard_seen: bool = False  # a heartbeat has reported OFFBOARD since
     pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
-    pending_lambda: float | None = None
+    pending_lambda: float | None = None  # this leg's λ, for its worker
+    return_lambda: float | None = None  # λ asked at B for the return leg (--return), for that leg alone
     pending_env: Any = None  # a learned wind's Environment whose tables are built, for the worker
     wanted_env: Any = None  # the newest learned wind's Environment
-    wind_task: Any = None  # building the tables of wanted_env
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
