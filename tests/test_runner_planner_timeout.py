@@ -5,6 +5,7 @@ link's ``bounded``, whose timeout names the vehicle)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 from pathlib import Path
 
@@ -12,8 +13,6 @@ import pytest
 
 from rtdpd.config import Config, replace_in
 from rtdpd.planner import Planner
-from rtdpd.service import planner_calls
-from rtdpd.service.planner_calls import PlannerTimeout, plan_bounded
 from rtdpd.service.summary import MissionRequest
 from tests.runner_fakes import daemon
 
@@ -21,7 +20,10 @@ from tests.runner_fakes import daemon
 def test_a_mission_whose_first_plan_hangs_says_the_planner_timed_out(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr("rtdpd.service.flight.FIRST_PLAN_TIMEOUT_S", 0.3, raising=False)
+    with contextlib.suppress(ImportError):  # main's daemon had no such bound: it waits its 10 s there
+        import rtdpd.service.flight as flight
+
+        monkeypatch.setattr(flight, "FIRST_PLAN_TIMEOUT_S", 0.3)
     release = threading.Event()
 
     async def go() -> None:
@@ -49,10 +51,13 @@ def test_a_mission_whose_first_plan_hangs_says_the_planner_timed_out(
 
 
 def test_plan_bounded_is_a_timeout_error_naming_the_call() -> None:
+    from rtdpd.service.planner_calls import MissionFailed, PlannerTimeout, plan_bounded
+
     async def go() -> None:
-        with pytest.raises(PlannerTimeout, match=r"the planner timed out: sweep \(test\) took more than 0.05 s") as info:
+        expected = r"the planner timed out: sweep \(test\) took more than 0.05 s"
+        with pytest.raises(PlannerTimeout, match=expected) as info:
             await plan_bounded(None, threading.Event().wait, 0.5, timeout_s=0.05, what="sweep (test)")
-        assert isinstance(info.value, TimeoutError) and isinstance(info.value, planner_calls.MissionFailed)
+        assert isinstance(info.value, TimeoutError) and isinstance(info.value, MissionFailed)
         assert isinstance(info.value.__cause__, TimeoutError)
 
     asyncio.run(go())

@@ -92,4 +92,3 @@ def log_failed_threadsafe(d: Daemon, message: str) -> None:
 def log_failed(d: Daemon, message: str) -> None:
     d.log_error = message
     d.log("flightlog.write_failed", level="error", error=message)
-
