@@ -7,10 +7,10 @@ import asyncio
 import math
 
 import pytest
+from runner_fakes import daemon
 
 from rtdpd.errors import MissionRefused
 from rtdpd.service.summary import MissionRequest
-from tests.runner_fakes import daemon
 
 
 def _check(req: MissionRequest, *, altitude_m: float, placed: bool) -> tuple[str | None, dict | None]:

@@ -8,11 +8,12 @@ import asyncio
 import json
 from pathlib import Path
 
+from runner_fakes import FakeStream, daemon
+
 from rtdpd import clock
 from rtdpd.config import Config, replace_in
 from rtdpd.service.state import State
 from rtdpd.service.summary import MissionRequest, MissionRun
-from tests.runner_fakes import FakeStream, daemon
 
 
 def _flying(tmp: Path, *, hold_hangs: bool) -> tuple:

@@ -10,11 +10,11 @@ import threading
 from pathlib import Path
 
 import pytest
+from runner_fakes import daemon
 
 from rtdpd.config import Config, replace_in
 from rtdpd.planner import Planner
 from rtdpd.service.summary import MissionRequest
-from tests.runner_fakes import daemon
 
 
 def test_a_mission_whose_first_plan_hangs_says_the_planner_timed_out(

@@ -20,12 +20,11 @@ from rtdpd.service.flight_rows import log_row
 from rtdpd.service.legs import begin_leg, end_leg
 from rtdpd.service.planner_calls import plan_bounded
 from rtdpd.service.state import State
-from rtdpd.service.summary import MissionRun, ModelEnergy
+from rtdpd.service.summary import MissionRun, ModelEnergy, RunStream
 from rtdpd.service.ticker import rounded
 from rtdpd.service.worker import Worker
 
 if TYPE_CHECKING:
-    from rtdpd.io.vehicle_link import SetpointStream
     from rtdpd.service.daemon import Daemon
 
 #: The first plan's table build (this journey's distance, λ and wind), before the stream starts.
@@ -130,13 +129,13 @@ class Flight:
             raise LinkError(f"no position telemetry: cannot start {what}")
         return sample
 
-    async def _transport(self, mission: TransportMission) -> SetpointStream:
+    async def _transport(self, mission: TransportMission) -> RunStream:
         """The stream's first set-point, PX4's switch to OFFBOARD, the outbound leg to B."""
         d, run = self.d, self.run
         first = await self.worker.step(await self.first_sample("the transport"))
         if mission.guard.last_good is None:
             raise LinkError(f"position telemetry cannot be trusted: {mission.guard.last_rejection}")
-        stream: SetpointStream = d.link.open_stream(sender_settings(d.cfg))
+        stream: RunStream = d.link.open_stream(sender_settings(d.cfg))
         run.stream = stream
         d.setpoint = first.setpoint
         stream.post(first.setpoint.velocity_ned_mps, first.setpoint.yaw_deg)

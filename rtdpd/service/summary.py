@@ -10,15 +10,41 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
+from collections.abc import Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from rtdpd import clock
 from rtdpd.config import Config
+from rtdpd.io.flightlog import FlightLog
 from rtdpd.io.power import EnergyCounter
-from rtdpd.mission import Sample
+from rtdpd.mission import Sample, TransportMission
+from rtdpd.mission.energy_budget import ReserveWatch
 from rtdpd.mission.trapezoid import trapezoid_j
 from rtdpd.physics.trim import ReducedModel
+from rtdpd.planner.tables import Environment
+
+
+class RunStream(Protocol):
+    """What the daemon reads of a mission's set-point stream (rtdpd.io.link.OffboardStream)."""
+
+    silenced: bool
+    last_send_s: float | None
+    repeats: int
+    priority: object
+
+    @property
+    def send_times(self) -> Sequence[float]: ...
+
+    @property
+    def post_times(self) -> Sequence[float]: ...
+
+    def post(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None: ...
+
+    def silence(self) -> None: ...
+
+    async def wait_first_send(self, timeout_s: float) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -33,7 +59,7 @@ class MissionRequest:
     lambda_return: float | None = None  # λ of the return leg (None: ``lam``)
 
 
-def gap_stats(times: list[float]) -> dict[str, float]:
+def gap_stats(times: Sequence[float]) -> dict[str, float]:
     """Set-point send gaps (ms) of the daemon's own sends (not MAVSDK's re-sends)."""
     gaps = sorted((b - a) * 1000.0 for a, b in itertools.pairwise(times))
     if not gaps:
@@ -47,7 +73,7 @@ def gap_stats(times: list[float]) -> dict[str, float]:
     }
 
 
-def _loop_posts(stream: Any) -> dict[str, Any]:
+def _loop_posts(stream: RunStream | None) -> dict[str, Any]:
     """The set-point loop's own posts (fresh set-points) beside the sends: how many sends only
     repeated the newest set-point because the loop was late, and the loop's largest gap."""
     if stream is None:
@@ -125,7 +151,7 @@ class Leg:
     energy counters stood when it began and ended, so each leg reports its own share."""
 
     name: str
-    mission: Any  # its TransportMission
+    mission: TransportMission
     payload: bool  # the leg's model carries the payload
     mass_kg: float  # the planner model's mass for this leg
     started_s: float  # monotonic: its transport began
@@ -140,7 +166,7 @@ class Leg:
     lambdas: list[float] = field(default_factory=list)  # λ as flown: the leg's first, then each change in flight
 
     @classmethod
-    def begin(cls, run: MissionRun, name: str, mission: Any, *, payload: bool, mass_kg: float) -> Leg:
+    def begin(cls, run: MissionRun, name: str, mission: TransportMission, *, payload: bool, mass_kg: float) -> Leg:
         """A leg that starts now, from where the mission's counters stand."""
         return cls(name, mission, payload, mass_kg, clock.now(), _counter(run.energy), _counter(run.model_energy),
                    lambdas=[mission.lam] if mission is not None else [])  # fmt: skip
@@ -154,7 +180,7 @@ class Leg:
         self.predicted1 = _counter(run.model_energy)
 
 
-def _counter(c: Any) -> tuple[float, float]:
+def _counter(c: EnergyCounter | ModelEnergy | None) -> tuple[float, float]:
     return (c.energy_j, c.covered_s) if c is not None else (0.0, 0.0)
 
 
@@ -197,16 +223,16 @@ class MissionRun:
     request: MissionRequest
     accepted_s: float = field(default_factory=clock.now)
     transport_s: float | None = None  # offboard started
-    mission: Any = None  # the TransportMission, once built
-    stream: Any = None  # the OffboardStream, once opened
-    log: Any = None  # the FlightLog
+    mission: TransportMission | None = None  # once built
+    stream: RunStream | None = None  # the OffboardStream, once opened
+    log: FlightLog | None = None
     energy: EnergyCounter = field(default_factory=EnergyCounter)
     model_energy: ModelEnergy | None = None  # the model's energy over the same ticks (see ModelEnergy)
     landed_s: float | None = None  # when PX4 reported the vehicle down after our Land
     replan_latency_ms: list[float] = field(default_factory=list)
     rejected_samples: int = 0
     battery_start_pct: float | None = None
-    executor: Any = None  # the mission's own one-thread executor
+    executor: Executor | None = None  # the mission's own one-thread executor
     start_mode: str = "HOLD"  # PX4's mode when the mission was accepted
     takeoff_seen: bool = False  # PX4 reported TAKEOFF after our command
     offboard_acked_s: float | None = None  # PX4 acknowledged our offboard start
@@ -214,16 +240,17 @@ class MissionRun:
     pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
     pending_lambda: float | None = None  # this leg's λ, for its worker
     return_lambda: float | None = None  # λ asked at B for the return leg (--return), for that leg alone
-    pending_env: Any = None  # a learned wind's Environment whose tables are built, for the worker
-    wanted_env: Any = None  # the newest learned wind's Environment
+    pending_env: Environment | None = None  # a learned wind whose tables are built, for the worker
+    wanted_env: Environment | None = None  # the newest learned wind
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
-    battery: Any = None  # the ReserveWatch of the battery check (rtdpd.mission.energy_budget), if it ran
+    battery: ReserveWatch | None = None  # the battery check's (rtdpd.mission.energy_budget), if it ran
     summary: dict[str, Any] | None = None
     legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
     released_where: str | None = None  # "at B", or where a forced release dropped it in flight
-    pending_mission: Any = None  # the leg's mission replanned payload-free after a release in flight
+    #: (the leg's mission, it replanned payload-free) after a release in flight, for the worker
+    pending_mission: tuple[TransportMission, TransportMission] | None = None
     closed_for: str | None = None  # why goal changes are over (rtdpd.service.admission)
     takeoff_sent_s: float | None = None  # our take-off command went out (monotonic)
     takeoff_acked_s: float | None = None  # PX4 acknowledged it (or showed it carried out)
