@@ -19,7 +19,6 @@ from runner_fakes import daemon
 from support import until
 
 from rtdpd.service import control
-from rtdpd.service.flight_return import return_lambda
 from rtdpd.service.state import State
 from rtdpd.service.summary import Leg, MissionRequest, MissionRun
 
@@ -39,6 +38,8 @@ def _at_b(req: MissionRequest) -> tuple:
 
 
 def test_lambda_at_b_is_the_return_legs_and_a_goal_after_it_is_the_outbound_legs() -> None:
+    from rtdpd.service.flight_return import return_lambda
+
     d, run, events = _at_b(MissionRequest(0.7, (20.0, 0.0), return_home=True, lambda_return=0.9))
     d.set_lambda(0.3)
     d.set_goal((32.0, 0.0))
@@ -49,6 +50,8 @@ def test_lambda_at_b_is_the_return_legs_and_a_goal_after_it_is_the_outbound_legs
 
 
 def test_lambda_after_a_goal_change_at_b_goes_on_with_the_outbound_leg() -> None:
+    from rtdpd.service.flight_return import return_lambda
+
     d, run, _ = _at_b(MissionRequest(0.7, (20.0, 0.0), return_home=True))
     d.set_goal((32.0, 0.0))
     d.set_lambda(0.4)  # admission: "the leg goes on to the new goal with it"
