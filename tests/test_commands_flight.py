@@ -40,10 +40,11 @@ async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_pa
         await until(lambda: bool(b.log.named("leg.payload_free")) or not b.daemon.sm.active, 10.0, "the replan")
         outbound = run.legs[0]
         assert not outbound.payload and outbound.mission.planner.model.mass_kg == pytest.approx(airframe_kg)
-        # Hovering at B: the goal moves on 8 m; λ given there is the return leg's.
+        # Hovering at B: λ given there is the return leg's; then the goal moves on 8 m (the outbound
+        # leg goes on with its own λ: a λ asked once it flies again would be that leg's).
         await until(lambda: b.daemon.state is State.AT_GOAL or not b.daemon.sm.active, 30.0, "hover at B")
-        assert (await b.request({"cmd": "mission.goal", "goal": [32.0, 0.0]}))["ok"]
         assert (await b.request({"cmd": "mission.lambda", "lambda": 0.4}))["ok"]
+        assert (await b.request({"cmd": "mission.goal", "goal": [32.0, 0.0]}))["ok"]
         closest = math.inf
 
         def went_on() -> bool:

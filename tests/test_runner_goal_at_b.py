@@ -18,6 +18,8 @@ from fault_scenarios import Bench
 from runner_fakes import daemon
 from support import until
 
+from rtdpd.errors import MissionRefused
+from rtdpd.mission.stepper_io import Reply
 from rtdpd.service import control
 from rtdpd.service.state import State
 from rtdpd.service.summary import Leg, MissionRequest, MissionRun
@@ -37,26 +39,36 @@ def _at_b(req: MissionRequest) -> tuple:
     return d, run, events
 
 
-def test_lambda_at_b_is_the_return_legs_and_a_goal_after_it_is_the_outbound_legs() -> None:
-    from rtdpd.service.flight_return import return_lambda
+class _Plan:
+    """The plan runner's command seam: takes what it is given, or refuses the goal."""
 
+    def __init__(self, refuse_goal: str | None = None) -> None:
+        self.taken: list[tuple[str, object]] = []
+        self.refuse_goal = refuse_goal
+
+    def command(self, kind: str, value: object) -> Reply:
+        if kind == "goal" and self.refuse_goal is not None:
+            return Reply(False, self.refuse_goal)
+        self.taken.append((kind, value))
+        return Reply(True, "λ 0.3 is the return leg's" if kind == "lambda" else "taken")
+
+
+def test_commands_at_b_reach_the_plan_once_in_the_order_accepted() -> None:
     d, run, events = _at_b(MissionRequest(0.7, (20.0, 0.0), return_home=True, lambda_return=0.9))
+    d._runner = plan = _Plan()  # type: ignore[assignment]
     d.set_lambda(0.3)
     d.set_goal((32.0, 0.0))
-    assert run.pending_goal == (32.0, 0.0)  # the outbound worker's
-    assert run.pending_lambda is None  # not the outbound leg's
-    assert return_lambda(run, run.mission) == 0.3  # over --lambda-return
+    assert plan.taken == [("lambda", 0.3), ("goal", (32.0, 0.0))]
+    assert run.pending_goal == (32.0, 0.0)  # admission sees the goal pending until the runner flies it
     assert events.named("mission.lambda")[-1]["leg"] == "return"
 
 
-def test_lambda_after_a_goal_change_at_b_goes_on_with_the_outbound_leg() -> None:
-    from rtdpd.service.flight_return import return_lambda
-
-    d, run, _ = _at_b(MissionRequest(0.7, (20.0, 0.0), return_home=True))
-    d.set_goal((32.0, 0.0))
-    d.set_lambda(0.4)  # admission: "the leg goes on to the new goal with it"
-    assert run.pending_lambda == 0.4 and run.return_lambda is None
-    assert return_lambda(run, run.mission) == 0.7  # the outbound leg's, as flown so far
+def test_a_goal_the_plan_refuses_is_refused_to_the_operator_not_acknowledged() -> None:
+    d, run, events = _at_b(MissionRequest(0.7, (20.0, 0.0), return_home=True))
+    d._runner = _Plan(refuse_goal="the return leg to A is starting")  # type: ignore[assignment]
+    with pytest.raises(MissionRefused, match="the return leg to A is starting"):
+        d.set_goal((32.0, 0.0))
+    assert run.pending_goal is None and not events.named("mission.goal")
 
 
 @pytest.mark.realtime

@@ -21,9 +21,9 @@ def test_a_mission_whose_first_plan_hangs_says_the_planner_timed_out(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     with contextlib.suppress(ImportError):  # main's daemon had no such bound: it waits its 10 s there
-        import rtdpd.service.flight as flight
+        import rtdpd.service.plan_requests as plan_requests
 
-        monkeypatch.setattr(flight, "FIRST_PLAN_TIMEOUT_S", 0.3)
+        monkeypatch.setattr(plan_requests, "LEG_BUILD_TIMEOUT_S", 0.3)
     release = threading.Event()
 
     async def go() -> None:

@@ -15,12 +15,23 @@ from rtdpd.mission.energy_budget import energy_used
 from rtdpd.physics.geo import GeoReference
 from rtdpd.service import admission, payload_gone
 from rtdpd.service.payload_state import payload_heard
-from rtdpd.service.state import State
 from rtdpd.service.summary import MissionRun, energy_figures
 from rtdpd.service.ticker import rounded
 
 if TYPE_CHECKING:
     from rtdpd.service.daemon import Daemon
+
+
+def _to_plan(d: Daemon, kind: str, value: object) -> str:
+    """The command to its one consumer, the flight plan's stepper (rtdpd.service.plan_runner), which
+    takes it now or refuses it (MissionRefused, its reason); what it did."""
+    runner = d._runner
+    if runner is None:
+        raise MissionRefused(f"no transport in flight ({d.sm.state.value})")
+    reply = runner.command(kind, value)
+    if not reply.ok:
+        raise MissionRefused(reply.message)
+    return reply.message
 
 
 def view(d: Daemon) -> admission.MissionView:
@@ -54,6 +65,7 @@ def set_goal(d: Daemon, goal_ne_m: tuple[float, float]) -> None:
                 f"{d.cfg.mission.max_goal_distance_m:g} m (mission.max_goal_distance_m)"
             )
     _goal_battery_check(d, run, goal_ne_m, dist)  # refuses a goal the battery cannot reach
+    _to_plan(d, "goal", goal_ne_m)
     run.pending_goal = goal_ne_m
     d.log("mission.goal", goal_ne_m=list(goal_ne_m), old_goal_ne_m=list(m.goal_rel),
           distance_m=round(dist, 1) if math.isfinite(dist) else None)  # fmt: skip
@@ -84,11 +96,8 @@ def set_lambda(d: Daemon, lam: float) -> None:
         raise MissionRefused(refusal or f"no transport in flight ({d.sm.state.value})")
     if not (math.isfinite(lam) and 0.0 <= lam <= 1.0):
         raise MissionRefused(f"lambda must be within [0, 1], got {lam!r}")
-    at_b = v.state in (State.AT_GOAL, State.RELEASING) and v.leg == "outbound" and not v.goal_pending
-    if at_b:  # hovering at B with --return: the return leg's, whatever happens at B meanwhile
-        run.return_lambda = lam
-    else:  # this leg's worker
-        run.pending_lambda = lam
+    said = _to_plan(d, "lambda", lam)  # at B with --return the plan makes it the return leg's
+    at_b = "return leg" in said
     rem = run.mission.remaining_m
     d.log("mission.lambda", **{"lambda": lam, "old_lambda": run.mission.lam},
           remaining_m=round(rem, 1) if math.isfinite(rem) else None,

@@ -48,11 +48,11 @@ from rtdpd.planner.tables import Environment
 from rtdpd.service import commands, connect, mission_start
 from rtdpd.service.ending import Ending
 from rtdpd.service.envelope_watch import EnvelopeWatch
-from rtdpd.service.flight import fly_mission
 from rtdpd.service.flight_rows import log_failed_threadsafe, log_row
 from rtdpd.service.ground import tee
 from rtdpd.service.ground_mode import GroundModeReset
 from rtdpd.service.payload_state import PayloadOnBoard
+from rtdpd.service.plan_runner import PlanRunner, fly_mission
 from rtdpd.service.planner_calls import MissionFailed, PlannerTimeout
 from rtdpd.service.power_watch import PowerWatch
 from rtdpd.service.px4_limits import LimitsReading
@@ -103,7 +103,8 @@ class Daemon:
         self._planner: Planner | None = None
         self._env: Environment | None = None
         self._settings = MissionSettings.from_config(cfg, "px4")  # PX4 flies; its own gains replace these
-        self._fly_task: asyncio.Task[None] | None = None  # the plan runner (rtdpd.service.flight)
+        self._fly_task: asyncio.Task[None] | None = None  # the plan runner's task (rtdpd.service.plan_runner)
+        self._runner: PlanRunner | None = None  # the plan runner, while it flies: the commands' one consumer
         self._ending = Ending(self)  # the one owner of a mission's end
         self._ticker = Ticker(self)  # the set-point loop and its checks
         self._tasks = TaskSet(self.log)  # background tasks, closed by close()

@@ -237,9 +237,7 @@ class MissionRun:
     takeoff_seen: bool = False  # PX4 reported TAKEOFF after our command
     offboard_acked_s: float | None = None  # PX4 acknowledged our offboard start
     offboard_seen: bool = False  # a heartbeat has reported OFFBOARD since
-    pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
-    pending_lambda: float | None = None  # this leg's λ, for its worker
-    return_lambda: float | None = None  # λ asked at B for the return leg (--return), for that leg alone
+    pending_goal: tuple[float, float] | None = None  # a goal the plan took whose change the runner has not carried out
     pending_env: Environment | None = None  # a learned wind whose tables are built, for the worker
     wanted_env: Environment | None = None  # the newest learned wind
     arrived: bool = False
@@ -249,8 +247,6 @@ class MissionRun:
     summary: dict[str, Any] | None = None
     legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
     released_where: str | None = None  # "at B", or where a forced release dropped it in flight
-    #: (the leg's mission, it replanned payload-free) after a release in flight, for the worker
-    pending_mission: tuple[TransportMission, TransportMission] | None = None
     closed_for: str | None = None  # why goal changes are over (rtdpd.service.admission)
     takeoff_sent_s: float | None = None  # our take-off command went out (monotonic)
     takeoff_acked_s: float | None = None  # PX4 acknowledged it (or showed it carried out)
