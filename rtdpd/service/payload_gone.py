@@ -14,13 +14,10 @@ from typing import Any
 
 from rtdpd.service.state import State
 
-#: The payload-free tables of the rest of a leg (as the return leg's): built within this, or not adopted.
-_BUILD_TIMEOUT_S = 10.0
-
 
 def released(daemon: Any, run: Any, *, in_flight: bool) -> None:
-    """The operator's release was confirmed by the gripper: record it on the mission, and
-    (in flight, the leg's model carrying the payload) start replanning the leg without it."""
+    """The operator's release was confirmed by the gripper: record it on the mission and tell the
+    flight plan (in flight, the leg's model carrying the payload, it rebuilds the leg without it)."""
     state = daemon.sm.state
     m = run.mission
     rem = m.remaining_m if m is not None else math.nan
