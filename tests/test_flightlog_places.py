@@ -2,7 +2,7 @@
 (within a second of flight time at the daemon's ≥ 1 Hz log rate, judged on the rows' own t_s,
 not on a clock), put back with the rows so far when it can be, and its rows lost said in the
 journal and status even when the summary cannot be written (the daemon's side is
-``Daemon._log_closed``, checked here on a stand-in)."""
+``rtdpd.service.flight_rows.log_closed``, checked here on a stand-in)."""
 
 from __future__ import annotations
 
@@ -73,11 +73,11 @@ def test_a_directory_that_cannot_be_made_again_is_reported_once_and_its_rows_cou
 
 
 def test_the_daemon_says_rows_lost_in_the_journal_and_status_when_the_summary_fails(tmp_path: Path) -> None:
-    from rtdpd.service.daemon import Daemon
+    from rtdpd.service.flight_rows import log_closed
 
     events: list[tuple[str, str, dict[str, Any]]] = []
 
-    class Stand:  # the few attributes Daemon._log_closed uses
+    class Stand:  # the few attributes of the daemon log_closed uses
         log_error: str | None = None
         last_summary: dict[str, Any] | None = None
 
@@ -94,7 +94,7 @@ def test_the_daemon_says_rows_lost_in_the_journal_and_status_when_the_summary_fa
     stand = Stand()
     stand.last_summary = summary
     ok = log.close(summary)
-    Daemon._log_closed(stand, log, run, ok)  # type: ignore[arg-type]
+    log_closed(stand, log, run, ok)  # type: ignore[arg-type]
     (event, level, fields), = events
     assert event == "flightlog.summary_failed" and level == "error"
     assert fields["log_rows_lost"] == 20 and "cannot write the flight summary" in fields["reason"]
@@ -104,7 +104,7 @@ def test_the_daemon_says_rows_lost_in_the_journal_and_status_when_the_summary_fa
 
 
 def test_a_full_disk_whose_summary_cannot_be_written_still_says_the_rows_lost(tmp_path: Path) -> None:
-    from rtdpd.service.daemon import Daemon
+    from rtdpd.service.flight_rows import log_closed
 
     events: list[tuple[str, str, dict[str, Any]]] = []
     stand = type("Stand", (), {"log_error": None, "last_summary": None})()
@@ -119,7 +119,7 @@ def test_a_full_disk_whose_summary_cannot_be_written_still_says_the_rows_lost(tm
     summary = {"outcome": "arrived"}
     run = type("Run", (), {"summary": summary})()
     stand.last_summary = summary
-    Daemon._log_closed(stand, log, run, log.close(summary))  # type: ignore[arg-type]
+    log_closed(stand, log, run, log.close(summary))  # type: ignore[arg-type]
     (event, level, fields), = events
     assert (event, level) == ("flightlog.summary_failed", "error") and fields["log_rows_lost"] == lost_in_flight
     assert fields["log_rows_written"] + fields["log_rows_lost"] == 600 and "No space" in fields["log_error"]
