@@ -46,11 +46,11 @@ class _Plan:
         self.taken: list[tuple[str, object]] = []
         self.refuse_goal = refuse_goal
 
-    def command(self, kind: str, value: object) -> Reply:
+    def command(self, kind: str, value: object) -> tuple[Reply, bool]:
         if kind == "goal" and self.refuse_goal is not None:
-            return Reply(False, self.refuse_goal)
+            return Reply(False, self.refuse_goal), False
         self.taken.append((kind, value))
-        return Reply(True, "λ 0.3 is the return leg's" if kind == "lambda" else "taken")
+        return Reply(True, "taken"), False  # hovering at B: not the leg flying now
 
 
 def test_commands_at_b_reach_the_plan_once_in_the_order_accepted() -> None:

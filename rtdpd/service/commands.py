@@ -22,16 +22,16 @@ if TYPE_CHECKING:
     from rtdpd.service.daemon import Daemon
 
 
-def _to_plan(d: Daemon, kind: str, value: object) -> str:
+def _to_plan(d: Daemon, kind: str, value: object) -> bool:
     """The command to its one consumer, the flight plan's stepper (rtdpd.service.plan_runner), which
-    takes it now or refuses it (MissionRefused, its reason); what it did."""
+    takes it now or refuses it (MissionRefused, its reason); whether the leg flying now took it."""
     runner = d._runner
     if runner is None:
         raise MissionRefused(f"no transport in flight ({d.sm.state.value})")
-    reply = runner.command(kind, value)
+    reply, flying = runner.command(kind, value)
     if not reply.ok:
         raise MissionRefused(reply.message)
-    return reply.message
+    return flying
 
 
 def view(d: Daemon) -> admission.MissionView:
@@ -96,8 +96,7 @@ def set_lambda(d: Daemon, lam: float) -> None:
         raise MissionRefused(refusal or f"no transport in flight ({d.sm.state.value})")
     if not (math.isfinite(lam) and 0.0 <= lam <= 1.0):
         raise MissionRefused(f"lambda must be within [0, 1], got {lam!r}")
-    said = _to_plan(d, "lambda", lam)  # at B with --return the plan makes it the return leg's
-    at_b = "return leg" in said
+    at_b = not _to_plan(d, "lambda", lam)  # at B with --return the plan makes it the return leg's
     rem = run.mission.remaining_m
     d.log("mission.lambda", **{"lambda": lam, "old_lambda": run.mission.lam},
           remaining_m=round(rem, 1) if math.isfinite(rem) else None,

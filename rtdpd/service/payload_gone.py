@@ -39,6 +39,6 @@ def released(daemon: Any, run: Any, *, in_flight: bool) -> None:
     # (its tables in a thread; the leg flies on meanwhile), and later legs fly without it.
     runner = daemon._runner
     if state is not State.HANDBACK and runner is not None:
-        reply = runner.command("released", True)
+        reply, _ = runner.command("released", True)
         if not reply.ok:
             daemon.log("payload.release_unplanned", level="warning", reason=reply.message)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from rtdpd import clock
 from rtdpd.mission import Sample, TransportMission
 from rtdpd.mission.leg_factory import ConfigLegs
+from rtdpd.mission.model_energy import ModelEnergy
 from rtdpd.mission.plan import FlightPlan
 from rtdpd.mission.stepper import PlanStepper
 from rtdpd.mission.stepper_io import (
@@ -46,7 +47,7 @@ from rtdpd.service import plan_requests
 from rtdpd.service.flight_rows import log_row
 from rtdpd.service.legs import begin_leg, end_leg
 from rtdpd.service.state import State
-from rtdpd.service.summary import MissionRun, ModelEnergy
+from rtdpd.service.summary import MissionRun
 from rtdpd.service.worker import MissionEvents
 
 if TYPE_CHECKING:
@@ -146,17 +147,18 @@ class PlanRunner:
     #: A command waits this long for a step in progress (a replan: milliseconds) before it is refused.
     COMMAND_WAIT_S = 1.0
 
-    def command(self, kind: str, value: Any) -> Reply:
+    def command(self, kind: str, value: Any) -> tuple[Reply, bool]:
         """An operator's command, from the loop, taken or refused by the stepper now (between two
-        steps: a step in progress is waited for, briefly). Its changes are carried out by the loop."""
+        steps: a step in progress is waited for, briefly); and whether the leg flying now took it
+        (a λ at B is the next leg's). Its changes are carried out by the loop."""
         st, run = self.stepper, self.run
         if not self.idle.wait(self.COMMAND_WAIT_S):
-            return Reply(False, "the planner is busy with a replan; try again in a moment")
+            return Reply(False, "the planner is busy with a replan; try again in a moment"), False
         now = clock.now()
+        flying = st.stage in (Stage.STARTING, Stage.TRANSPORT) and st.mission is not None
         if kind == "goal":
             reply = st.set_goal(value, now)
         elif kind == "lambda":
-            flying = st.stage in (Stage.STARTING, Stage.TRANSPORT) and st.mission is not None
             reply = st.set_lambda(value, now)
             if reply.ok and flying and run.leg is not None:
                 run.leg.lambdas.append(value)  # λ as flown, per leg (status, the summary)
@@ -165,19 +167,13 @@ class PlanRunner:
             if reply.ok:
                 reply = Reply(True, reply.message, st.on_event(Released(now, True)))
         if reply.ok:
-            self.outputs.append(self._noted(kind, value, reply))
+            if kind == "goal":
+                log_row(self.d, f"goal changed to {value[0]:g} N {value[1]:g} E")
+            elif kind == "lambda":
+                log_row(self.d, f"lambda changed to {value:g}" if flying else f"lambda {value:g} for the next leg")
+            self.outputs.append(reply.output)
             self.wake.set()
-        return reply
-
-    def _noted(self, kind: str, value: Any, reply: Reply) -> Output:
-        if kind == "goal":
-            log_row(self.d, f"goal changed to {value[0]:g} N {value[1]:g} E")
-        elif kind == "lambda":
-            log_row(
-                self.d,
-                f"lambda changed to {value:g}" if "flown" in reply.message else f"lambda {value:g}: {reply.message}",
-            )
-        return reply.output
+        return reply, flying
 
     async def next_sample(self, stale_s: float) -> Sample | None:
         """The next telemetry sample, or None as soon as an answer or a command's output is waiting."""

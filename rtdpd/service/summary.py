@@ -24,6 +24,9 @@ from rtdpd.mission.energy_budget import ReserveWatch
 from rtdpd.mission.model_energy import ModelEnergy
 from rtdpd.planner.tables import Environment
 
+__all__ = ["ENERGY_KEYS", "Leg", "MissionRequest", "MissionRun", "ModelEnergy", "RunStream", "build_summary",
+           "energy_figures", "gap_stats", "leg_figures"]  # fmt: skip  (ModelEnergy: rtdpd.mission.model_energy's)
+
 
 class RunStream(Protocol):
     """What the daemon reads of a mission's set-point stream (rtdpd.io.link.OffboardStream)."""
