@@ -87,12 +87,12 @@ class PlanInfeasible(RtdpdError):
     """No velocity profile satisfies the airframe's limits for the requested sweep."""
 
 
-class PlannerTimeout(RtdpdError, TimeoutError):
-    """The planner did not finish in time (its tables, a re-plan); the message names what it built."""
-
-
 class MissionFailed(RtdpdError):
     """The mission logic cannot go on (no feasible plan from rest); the message says why."""
+
+
+class PlannerTimeout(MissionFailed, TimeoutError):
+    """The planner did not finish in time (its tables, a re-plan); the message names what it built."""
 
 
 class SimulationError(RtdpdError):

@@ -3,15 +3,12 @@ air" believed only once it has said "in air", and Land sent only while PX4 is in
 
 from __future__ import annotations
 
-import math
-from dataclasses import replace
 from typing import Any
 
 from rtdpd.config import Config
-from rtdpd.io.link import VehicleSnapshot
 from rtdpd.mission import MissionSettings, Sample, TransportMission
 from rtdpd.planner import Planner, environment_from_config
-from rtdpd.service.envelope_watch import END_HOLD, END_LAND, EnvelopeWatch, end_kind, land_if_offboard
+from rtdpd.service.envelope_watch import END_LAND, EnvelopeWatch, end_kind
 
 
 def _mission(cfg: Config) -> TransportMission:
@@ -54,31 +51,3 @@ def test_disabled_watches_nothing() -> None:
     assert _feed(watch, m, 0.0, 1.0, True) is None and _feed(watch, m, 1.0, 2.0, False) is None
 
 
-class _Link:
-    def __init__(self, mode: str, mode_t_s: float) -> None:
-        self.snap = replace(VehicleSnapshot(100.0, 1.5), sample=Sample(99.9, (0, 0, 0), (0, 0, 0)),
-                            flight_mode=mode, mode_t_s=mode_t_s, regained_t_s=0.0)  # fmt: skip
-        self.commands: list[str] = []
-
-    def snapshot(self) -> VehicleSnapshot:
-        return self.snap
-
-    async def land(self) -> None:
-        self.commands.append("land")
-
-
-async def test_land_only_from_offboard() -> None:
-    logged: list[tuple[str, dict[str, Any]]] = []
-
-    def log(event: str, **kw: Any) -> None:
-        logged.append((event, kw))
-
-    link = _Link("OFFBOARD", 99.0)
-    assert await land_if_offboard(link, log, "envelope: test", switched_s=50.0) is True
-    assert link.commands == ["land"]
-    pilot = _Link("POSCTL", 99.0)  # a pilot's (or a failsafe's) mode since our switch: theirs stands
-    assert await land_if_offboard(pilot, log, "envelope: test", switched_s=50.0) is False
-    assert pilot.commands == [] and logged[-1][0] == "vehicle.left_alone"
-    early = _Link("HOLD", 40.0)  # heard before PX4 acknowledged OFFBOARD: the mode it has left
-    assert await land_if_offboard(early, log, "envelope: test", switched_s=50.0) is True
-    assert END_HOLD != END_LAND and math.isfinite(link.snap.telemetry_age_s)

@@ -6,11 +6,9 @@ answer, sent only while PX4 is still in OFFBOARD (its own failsafe or a pilot's 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 from rtdpd.config import Config
-from rtdpd.errors import LinkError
 from rtdpd.mission.envelope import EnvelopeFault, EnvelopeSettings, EnvelopeSupervisor
 from rtdpd.mission.types import Setpoint
 
@@ -52,18 +50,3 @@ def end_kind(fault: EnvelopeFault) -> str:
     return END_LAND if fault.action == "land" else END_HOLD
 
 
-async def land_if_offboard(link: Any, log: Callable[..., None], reason: str, switched_s: float | None) -> bool:
-    """PX4 Land, only while PX4 is (freshly known to be) in OFFBOARD; ``switched_s``: when PX4
-    acknowledged our switch to it (a mode heard before is the one it left). True: it lands."""
-    snap = link.snapshot()
-    believed = snap.mode_trusted and switched_s is not None and snap.mode_t_s <= switched_s
-    if not (snap.in_mode("OFFBOARD") or believed):
-        log("vehicle.left_alone", level="warning", reason=reason, flight_mode=snap.flight_mode)
-        return False
-    log("vehicle.envelope_land", level="warning", reason=reason)
-    try:
-        await link.land()
-    except LinkError as exc:
-        log("vehicle.land_failed", level="error", reason=reason, error=str(exc))
-        return False
-    return True

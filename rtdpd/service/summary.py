@@ -10,18 +10,47 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
+from collections.abc import Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from rtdpd import clock
 from rtdpd.config import Config
+from rtdpd.io.flightlog import FlightLog
 from rtdpd.io.power import EnergyCounter
-from rtdpd.mission import Sample
-from rtdpd.physics.trim import ReducedModel
+from rtdpd.mission import TransportMission
+from rtdpd.mission.energy_budget import ReserveWatch
+from rtdpd.mission.model_energy import ModelEnergy
+from rtdpd.planner.tables import Environment
 from rtdpd.service.request_rules import MissionRequest as MissionRequest  # its home; imported from here too
 
+__all__ = ["ENERGY_KEYS", "Leg", "MissionRequest", "MissionRun", "ModelEnergy", "RunStream", "build_summary",
+           "energy_figures", "gap_stats", "leg_figures"]  # fmt: skip  (ModelEnergy: rtdpd.mission.model_energy's)
 
-def gap_stats(times: list[float]) -> dict[str, float]:
+
+class RunStream(Protocol):
+    """What the daemon reads of a mission's set-point stream (rtdpd.io.link.OffboardStream)."""
+
+    silenced: bool
+    last_send_s: float | None
+    repeats: int
+    priority: object
+
+    @property
+    def send_times(self) -> Sequence[float]: ...
+
+    @property
+    def post_times(self) -> Sequence[float]: ...
+
+    def post(self, velocity_ned: tuple[float, float, float], yaw_deg: float) -> None: ...
+
+    def silence(self) -> None: ...
+
+    async def wait_first_send(self, timeout_s: float) -> None: ...
+
+
+def gap_stats(times: Sequence[float]) -> dict[str, float]:
     """Set-point send gaps (ms) of the daemon's own sends (not MAVSDK's re-sends)."""
     gaps = sorted((b - a) * 1000.0 for a, b in itertools.pairwise(times))
     if not gaps:
@@ -35,7 +64,7 @@ def gap_stats(times: list[float]) -> dict[str, float]:
     }
 
 
-def _loop_posts(stream: Any) -> dict[str, Any]:
+def _loop_posts(stream: RunStream | None) -> dict[str, Any]:
     """The set-point loop's own posts (fresh set-points) beside the sends: how many sends only
     repeated the newest set-point because the loop was late, and the loop's largest gap."""
     if stream is None:
@@ -49,69 +78,13 @@ def _loop_posts(stream: Any) -> dict[str, Any]:
     }
 
 
-class ModelEnergy:
-    """The planner's power model (Algorithm 1's pitch, Eq. 20 with the thrust ratio) at the speed
-    and acceleration the vehicle really flies, integrated (trapezoid) over the same ticks and
-    phases as the measured energy, so that predicted and measured compare like for like.
-
-    The plan's own energy (``TransportMission.predicted_energy_j``) counts only the intervals
-    as planned: not the hover at B, not the approach that creeps onto it, not the speeds PX4
-    really flew. Acceleration is the along-track speed's slope over ``accel_window_s`` (one
-    telemetry step would be noise); vertical motion is outside the model (it holds altitude).
-    """
-
-    def __init__(
-        self, model: ReducedModel, rho_kgm3: float, headwind_mps: float = 0.0, *,
-        max_gap_s: float = 2.0, accel_window_s: float = 0.5,
-    ) -> None:  # fmt: skip
-        self.model = model
-        self.rho_kgm3 = rho_kgm3
-        self.headwind_mps = headwind_mps
-        self.max_gap_s = max_gap_s
-        self.accel_window_s = accel_window_s
-        self.energy_j = 0.0
-        self.covered_s = 0.0
-        self.power_w: float | None = None  # at the last tick
-        self._last_t: float | None = None
-        self._speeds: list[tuple[float, float]] = []  # (sample time, ground speed) over the window
-
-    def power_of(self, sample: Sample) -> float:
-        """Model power (W) for one telemetry sample (and the ones before it, for the acceleration)."""
-        speed = math.hypot(sample.velocity_ned_mps[0], sample.velocity_ned_mps[1])
-        speeds = self._speeds
-        if not speeds or sample.t_s > speeds[-1][0]:
-            speeds.append((sample.t_s, speed))
-        while len(speeds) > 2 and speeds[-1][0] - speeds[1][0] >= self.accel_window_s:
-            speeds.pop(0)
-        (t0, v0), (t1, v1) = speeds[0], speeds[-1]
-        accel = (v1 - v0) / (t1 - t0) if t1 - t0 >= 0.5 * self.accel_window_s else 0.0
-        power, _ = self.model.power(accel, speed + self.headwind_mps, self.rho_kgm3)
-        return float(power)
-
-    def add(self, t_s: float, sample: Sample) -> None:
-        """Integrate up to ``t_s`` (a tick) at the power of ``sample`` (the newest good one)."""
-        p = self.power_of(sample)
-        if not math.isfinite(p):
-            self._last_t = None
-            return
-        last_t, last_p = self._last_t, self.power_w
-        if last_t is not None and last_p is not None and 0 < t_s - last_t <= self.max_gap_s:
-            self.energy_j += 0.5 * (p + last_p) * (t_s - last_t)
-            self.covered_s += t_s - last_t
-        self._last_t, self.power_w = t_s, p
-
-    def use(self, model: ReducedModel, rho_kgm3: float, headwind_mps: float) -> None:
-        """Go on integrating with another model: the return leg flies without the released payload."""
-        self.model, self.rho_kgm3, self.headwind_mps = model, rho_kgm3, headwind_mps
-
-
 @dataclass
 class Leg:
     """One leg of a mission (``outbound`` A→B, ``return`` B→A): its mission and where the mission's
     energy counters stood when it began and ended, so each leg reports its own share."""
 
     name: str
-    mission: Any  # its TransportMission
+    mission: TransportMission
     payload: bool  # the leg's model carries the payload
     mass_kg: float  # the planner model's mass for this leg
     started_s: float  # monotonic: its transport began
@@ -126,7 +99,7 @@ class Leg:
     lambdas: list[float] = field(default_factory=list)  # λ as flown: the leg's first, then each change in flight
 
     @classmethod
-    def begin(cls, run: MissionRun, name: str, mission: Any, *, payload: bool, mass_kg: float) -> Leg:
+    def begin(cls, run: MissionRun, name: str, mission: TransportMission, *, payload: bool, mass_kg: float) -> Leg:
         """A leg that starts now, from where the mission's counters stand."""
         return cls(name, mission, payload, mass_kg, clock.now(), _counter(run.energy), _counter(run.model_energy),
                    lambdas=[mission.lam] if mission is not None else [])  # fmt: skip
@@ -140,7 +113,7 @@ class Leg:
         self.predicted1 = _counter(run.model_energy)
 
 
-def _counter(c: Any) -> tuple[float, float]:
+def _counter(c: EnergyCounter | ModelEnergy | None) -> tuple[float, float]:
     return (c.energy_j, c.covered_s) if c is not None else (0.0, 0.0)
 
 
@@ -183,33 +156,30 @@ class MissionRun:
     request: MissionRequest
     accepted_s: float = field(default_factory=clock.now)
     transport_s: float | None = None  # offboard started
-    mission: Any = None  # the TransportMission, once built
-    stream: Any = None  # the OffboardStream, once opened
-    log: Any = None  # the FlightLog
+    mission: TransportMission | None = None  # once built
+    stream: RunStream | None = None  # the OffboardStream, once opened
+    log: FlightLog | None = None
     energy: EnergyCounter = field(default_factory=EnergyCounter)
     model_energy: ModelEnergy | None = None  # the model's energy over the same ticks (see ModelEnergy)
     landed_s: float | None = None  # when PX4 reported the vehicle down after our Land
     replan_latency_ms: list[float] = field(default_factory=list)
     rejected_samples: int = 0
     battery_start_pct: float | None = None
-    executor: Any = None  # the mission's own one-thread executor
+    executor: Executor | None = None  # the mission's own one-thread executor
     start_mode: str = "HOLD"  # PX4's mode when the mission was accepted
     takeoff_seen: bool = False  # PX4 reported TAKEOFF after our command
     offboard_acked_s: float | None = None  # PX4 acknowledged our offboard start
     offboard_seen: bool = False  # a heartbeat has reported OFFBOARD since
-    pending_goal: tuple[float, float] | None = None  # changes asked over the socket, applied by the worker
-    pending_lambda: float | None = None
-    pending_env: Any = None  # a learned wind's Environment whose tables are built, for the worker
-    wanted_env: Any = None  # the newest learned wind's Environment
-    wind_task: Any = None  # building the tables of wanted_env
+    pending_goal: tuple[float, float] | None = None  # a goal the plan took whose change the runner has not carried out
+    pending_env: Environment | None = None  # a learned wind whose tables are built, for the worker
+    wanted_env: Environment | None = None  # the newest learned wind
     arrived: bool = False
     released: bool | None = None
     outcome: str | None = None  # set once, when the mission ends
-    battery: Any = None  # the ReserveWatch of the battery check (rtdpd.mission.energy_budget), if it ran
+    battery: ReserveWatch | None = None  # the battery check's (rtdpd.mission.energy_budget), if it ran
     summary: dict[str, Any] | None = None
     legs: list[Leg] = field(default_factory=list)  # outbound, then return (with --return)
     released_where: str | None = None  # "at B", or where a forced release dropped it in flight
-    pending_mission: Any = None  # the leg's mission replanned payload-free after a release in flight
     closed_for: str | None = None  # why goal changes are over (rtdpd.service.admission)
     takeoff_sent_s: float | None = None  # our take-off command went out (monotonic)
     takeoff_acked_s: float | None = None  # PX4 acknowledged it (or showed it carried out)
