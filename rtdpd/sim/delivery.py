@@ -98,7 +98,7 @@ class DeliveryResult:
         """The daemon's summary fields this flight has (``legs`` as its summary's)."""
         first = self.legs[0] if self.legs else {}
         last = self.legs[-1] if self.legs else {}
-        replans = sum(int(leg["replans"]) for leg in self.legs)  # type: ignore[call-overload]
+        replans = sum(int(str(leg["replans"])) for leg in self.legs)
         return {
             "outcome": self.outcome,
             "arrived": self.kind == "complete",
