@@ -1,4 +1,14 @@
-"""Shared fixtures: the default configuration and its planner."""
+"""Shared fixtures (the default configuration and its planner) and the test tiers.
+
+Every test gets exactly one tier marker here, by what it is marked with or which file it is in,
+so nobody has to remember one:
+
+* ``sitl``: against a real PX4 SITL (``px4_sitl``; skipped without ``RTDPD_PX4_URL``);
+* ``e2e``: whole flights through the real MAVSDK and the MAVLink test vehicle in real time
+  (marked ``realtime`` or ``e2e``: the slow tier, kept few);
+* ``virtual``: the daemon flying the test vehicle in simulated time (rtdpd.sim.virtual_*);
+* ``unit``: everything else (fast, no flight): ``pytest -m unit``.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +17,30 @@ import pytest
 from rtdpd.config import Config
 from rtdpd.paper import paper_config
 from rtdpd.planner import Environment, Planner, environment_from_config
+
+#: files whose every test is of one tier (beside the markers a test carries itself)
+TIER_BY_FILE = {
+    "test_px4_sitl.py": "sitl",
+}
+
+#: the marker a test carries -> its tier, first match wins
+TIER_BY_MARKER = (("sitl", "sitl"), ("px4_sitl", "sitl"), ("e2e", "e2e"), ("realtime", "e2e"), ("virtual", "virtual"))
+
+
+def tier_of(item: pytest.Item) -> str:
+    """The one tier of a collected test."""
+    by_file = TIER_BY_FILE.get(item.path.name)
+    if by_file is not None:
+        return by_file
+    carried = {m.name for m in item.iter_markers()}
+    return next((tier for marker, tier in TIER_BY_MARKER if marker in carried), "unit")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        tier = tier_of(item)
+        if tier not in {m.name for m in item.iter_markers()}:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 @pytest.fixture(scope="session")

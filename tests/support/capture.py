@@ -5,9 +5,10 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
-import time
 from collections.abc import Callable
 from typing import Any
+
+from rtdpd import clock
 
 LEVELS = ["debug", "info", "warning", "error", "critical"]
 
@@ -26,7 +27,7 @@ class EventLog:
         self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = []
 
     def __call__(self, event: str, level: str = "info", **fields: Any) -> None:
-        self.events.append((time.monotonic(), event, level, fields))
+        self.events.append((clock.now(), event, level, fields))
         if self.echo and level in ("warning", "error", "critical"):
             print(f"[{level}] {event} {fields}", file=sys.stderr)
         for loop, changed in list(self._waiters):

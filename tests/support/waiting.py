@@ -1,5 +1,8 @@
 """Bounded waits. Each polls a condition that another task or thread makes true and fails
-naming what it waited for; the bound is a guard against hanging, never a measurement."""
+naming what it waited for; the bound is a guard against hanging, never a measurement.
+
+The async waits count their bound on the running loop's clock: real seconds on an ordinary
+loop, simulated seconds on rtdpd.sim.virtual_time's (where a poll costs no wall time)."""
 
 from __future__ import annotations
 
@@ -10,9 +13,10 @@ from collections.abc import Awaitable, Callable
 
 async def until(check: Callable[[], bool], timeout_s: float, what: str, period_s: float = 0.02) -> None:
     """Wait for ``check()``; fail naming ``what`` after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
     while not check():
-        if time.monotonic() > deadline:
+        if loop.time() > deadline:
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
         await asyncio.sleep(period_s)
 
@@ -37,9 +41,10 @@ async def wait_for(
 
     With ``call_s`` each call is bounded too (at most ``call_s``, at least 0.5 s, never past the
     overall bound by more than that): a vehicle that stops answering fails instead of hanging."""
-    start = time.monotonic()
+    loop = asyncio.get_running_loop()
+    start = loop.time()
     while True:
-        left = timeout_s - (time.monotonic() - start)
+        left = timeout_s - (loop.time() - start)
         if left <= 0:
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
         if call_s is None:
@@ -51,5 +56,5 @@ async def wait_for(
             except TimeoutError:
                 raise AssertionError(f"{what}: no answer within {bound:g} s") from None
         if done:
-            return time.monotonic() - start
+            return loop.time() - start
         await asyncio.sleep(period_s)
