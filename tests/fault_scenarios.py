@@ -19,29 +19,24 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
-from support import EventLog, free_udp_port, until
+from support import free_udp_port, until
+from support.bench import Bench, bench_config, new_vehicle
 from support.serve import wait_status
 
-from rtdpd.config import Config, config_from_dict
+from rtdpd import clock
+from rtdpd.config import Config
 from rtdpd.errors import ControlError
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.paper import paper_config
 from rtdpd.service import control
-from rtdpd.service.control import ControlServer
-from rtdpd.service.daemon import Daemon
-from rtdpd.service.process import configure_process
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
-
-TAKEOFF_M = 5.0
-
 
 # --------------------------------------------------------------------------- results and logs
 
@@ -60,25 +55,6 @@ class FaultResult:
         return asdict(self)
 
 
-def bench_config(tmp: Path, port: int, overrides: dict[str, dict[str, Any]] | None = None) -> Config:
-    data: dict[str, dict[str, Any]] = {
-        "link": {"url": f"udpin://127.0.0.1:{port}", "health_timeout_s": 20.0, "connect_timeout_s": 10.0},
-        "service": {
-            "socket_path": str(tmp / "rtdpd.sock"),
-            "log_dir": str(tmp / "flights"),
-            "takeoff_altitude_m": TAKEOFF_M,
-            # The bench's vehicle shares this process: on a loaded 2-core machine the whole process
-            # stops for ~1 s at times, which the 0.5 s default rightly calls a stall. The watchdog's
-            # own tests set their bound; the rest test what they name, not the machine's load.
-            "watchdog_s": 2.0,
-        },
-        "payload": {"attached": True},  # the paper's weightless cube with its drag, as the rows were measured
-    }
-    for section, values in (overrides or {}).items():
-        data.setdefault(section, {}).update(values)
-    return config_from_dict(data)
-
-
 def write_config(tmp: Path, cfg: Config) -> Path:
     """The YAML a separate ``rtdpd serve`` process reads for this bench."""
     path = tmp / "rtdpd.yaml"
@@ -92,101 +68,6 @@ def write_config(tmp: Path, cfg: Config) -> Path:
     return path
 
 
-def new_vehicle(cfg: Config, port: int, **kw: Any) -> TestVehicle:
-    kw.setdefault("record_track", True)  # arrival figures come from the vehicle's own track
-    vehicle = TestVehicle(cfg, f"127.0.0.1:{port}", warmup_s=0.5, report_current=True, **kw)
-    vehicle.params["COM_OBL_RC_ACT"].value = 4  # Land: the daemon refuses PX4's default (hover)
-    vehicle.params["MPC_TKO_SPEED"].value = 3.0  # shorter tests; PX4 allows it
-    return vehicle
-
-
-class Bench:
-    """A test vehicle, the daemon and its control socket in this process, on loopback."""
-
-    def __init__(
-        self,
-        tmp: Path,
-        *,
-        overrides: dict[str, dict[str, Any]] | None = None,
-        plan_fn: Any = None,
-        vehicle_setup: Callable[[TestVehicle], None] | None = None,
-        echo: bool = True,
-        vehicle_kw: dict[str, Any] | None = None,
-    ) -> None:
-        self.tmp = tmp
-        self.port = free_udp_port()
-        self.cfg = bench_config(tmp, self.port, overrides)
-        self.log = EventLog(echo)
-        self.vehicle = new_vehicle(self.cfg, self.port, **(vehicle_kw or {}))  # e.g. serial=, gcs_address=
-        if vehicle_setup is not None:
-            vehicle_setup(self.vehicle)
-        self.daemon = Daemon(self.cfg, log=self.log, plan_fn=plan_fn)
-        self.server = ControlServer(self.daemon, self.cfg.service.socket_path, log=self.log)
-
-    async def __aenter__(self) -> Bench:
-        loop = asyncio.get_running_loop()
-        loop.set_exception_handler(self.log.loop_handler)
-        configure_process(loop)
-        self.vehicle.start()
-        try:
-            await self.server.start()
-            await self.daemon.start()
-        except BaseException:
-            await self.__aexit__(None, None, None)
-            raise
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        with contextlib.suppress(Exception):
-            await self.daemon.close()
-        with contextlib.suppress(Exception):
-            await self.server.close()
-        self.vehicle.stop()
-
-    @property
-    def socket(self) -> str:
-        return self.cfg.service.socket_path
-
-    async def request(self, payload: dict[str, Any]) -> dict[str, Any]:
-        return await asyncio.to_thread(control.request, self.socket, payload)
-
-    async def start(self, goal: tuple[float, float], lam: float = 0.5, *, takeoff: bool = True, **kw: Any) -> None:
-        reply = await self.request(
-            {"cmd": "mission.start", "lambda": lam, "goal": list(goal), "takeoff": takeoff, **kw}
-        )
-        assert reply.get("ok"), reply
-        await until(lambda: self.daemon.state is State.TRANSPORT or not self.daemon.sm.active, 60.0, "the transport")
-        assert self.daemon.state is State.TRANSPORT, self.daemon.reason
-
-    def north(self) -> float:
-        return self.vehicle.position_ned[0]
-
-    def speed(self) -> float:
-        v = self.vehicle.velocity_ned
-        return math.hypot(v[0], v[1])
-
-    async def settle(self) -> None:
-        await until(lambda: self.speed() < 0.3, 30.0, "the vehicle to come to rest")
-
-    async def telemetry_true(self) -> None:
-        """After a telemetry fault is switched off: wait until the daemon sees the true position."""
-
-        def agrees() -> bool:
-            s = self.daemon.link.sample
-            return s is not None and math.dist(s.position_ned_m, self.vehicle.position_ned) < 0.5
-
-        await until(agrees, 5.0, "telemetry to agree with the vehicle again")
-
-    def setpoints_after(self, wall_s: float) -> list[Any]:
-        return self.vehicle.setpoints_since(wall_s)
-
-    def modes_after(self, wall_s: float) -> list[Mode]:
-        return [c.mode for c in self.vehicle.mode_log if c.wall_s > wall_s]
-
-    def sim_time_of_mode(self, mode: Mode, after_wall_s: float) -> float | None:
-        return next((c.sim_s for c in self.vehicle.mode_log if c.mode is mode and c.wall_s > after_wall_s), None)
-
-
 # --------------------------------------------------------------------------- telemetry
 
 
@@ -198,7 +79,7 @@ async def telemetry_faults(tmp: Path) -> list[FaultResult]:
         # 1. Frozen for 5 s, 30 m before B.
         await b.start((60.0, 0.0), lam=0.2)
         await until(lambda: b.north() > 30.0, 40.0, "30 m flown")
-        onset_wall, onset_sim, n0 = time.monotonic(), v.sim_s, b.north()
+        onset_wall, onset_sim, n0 = clock.now(), v.sim_s, b.north()
         v.faults.freeze_position = True
         await until(lambda: b.daemon.state is State.ABORTED, 5.0, "the daemon to end the mission")
         await until(lambda: v.mode is Mode.HOLD, 5.0, "PX4 Hold")
@@ -223,7 +104,7 @@ async def telemetry_faults(tmp: Path) -> list[FaultResult]:
         await b.start((60.0, 0.0), lam=0.5, takeoff=False)
         await until(lambda: b.north() > start_n + 15.0, 30.0, "15 m flown")
         true_max = b.north()
-        onset_wall, onset_sim = time.monotonic(), v.sim_s
+        onset_wall, onset_sim = clock.now(), v.sim_s
         v.faults.jump_m, v.faults.corrupt_position = 50.0, "jump"
         await until(lambda: b.daemon.state is State.ABORTED, 5.0, "the daemon to end the mission")
         await until(lambda: v.mode is Mode.HOLD, 5.0, "PX4 Hold")
@@ -251,7 +132,7 @@ async def telemetry_faults(tmp: Path) -> list[FaultResult]:
         start_n = b.north()
         await b.start((60.0, 0.0), lam=0.5, takeoff=False)
         await until(lambda: b.north() > start_n + 10.0, 30.0, "10 m flown")
-        onset_wall, onset_sim = time.monotonic(), v.sim_s
+        onset_wall, onset_sim = clock.now(), v.sim_s
         v.faults.corrupt_position = "nan"
         await until(lambda: b.daemon.state is State.ABORTED, 5.0, "the daemon to end the mission")
         v.faults.jump_m, v.faults.corrupt_position = 500.0, "jump"
@@ -356,7 +237,7 @@ async def takeovers(tmp: Path) -> list[FaultResult]:
         v = b.vehicle
         await b.start((80.0, 0.0), lam=0.5)
         await until(lambda: b.north() > 15.0, 30.0, "15 m flown")
-        t_change = time.monotonic()
+        t_change = clock.now()
         change_sim = v.sim_s
         v.mode_change_from_gcs(Mode.HOLD)
         await until(lambda: b.daemon.state is State.HANDED_OVER, 5.0, "the daemon to hand over")
@@ -382,7 +263,7 @@ async def takeovers(tmp: Path) -> list[FaultResult]:
         await b.start((80.0, 0.0), lam=0.5, takeoff=False)
         status = (await b.request({"cmd": "status"}))["status"]
         v.faults.battery_drain_per_s = 0.15
-        t_drain = time.monotonic()
+        t_drain = clock.now()
         await until(lambda: b.daemon.state is State.HANDED_OVER, 30.0, "the daemon to hand over to the failsafe")
         handover_sim = v.sim_s
         await until(lambda: v.mode in (Mode.RTL, Mode.LAND), 20.0, "PX4's Return")
@@ -417,11 +298,11 @@ async def link_drop_and_new_mission(tmp: Path) -> list[FaultResult]:
         await b.start((100.0, 0.0), lam=0.5)
         await until(lambda: b.north() > 15.0, 30.0, "15 m flown")
         v.drop_link(3.0)
-        t_drop = time.monotonic()
+        t_drop = clock.now()
         await until(lambda: b.daemon.state is State.ABORTED, 5.0, "the daemon to end the mission")
         refused = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [50, 0], "takeoff": False})
-        await until(lambda: time.monotonic() > v.link.faults.down_until, 5.0, "the link to come back")
-        t_back = time.monotonic()
+        await until(lambda: clock.now() > v.link.faults.down_until, 5.0, "the link to come back")
+        t_back = clock.now()
         await until(lambda: b.daemon.status()["connected"], 5.0, "telemetry to resume")
         back_sim = v.sim_s
         await until(lambda: v.sim_s > back_sim + 5.0, 10.0, "5 s after the link came back")
@@ -541,7 +422,7 @@ async def sigkill_restart(tmp: Path) -> FaultResult:
             await _start_over(cfg.service.socket_path, 80.0)
             await until(lambda: v.mode is Mode.OFFBOARD and v.position_ned[0] > 10.0, 40.0, "the transport")
             first.send_signal(signal.SIGKILL)
-            killed_wall, killed_sim = time.monotonic(), v.sim_s
+            killed_wall, killed_sim = clock.now(), v.sim_s
         await until(lambda: v.mode is not Mode.OFFBOARD, 5.0, "PX4's offboard-loss action")
         land_sim = v.sim_s - killed_sim
         await until(lambda: v.sim_s > killed_sim + 2.0, 5.0, "2 s after the kill")
@@ -572,10 +453,10 @@ async def sigterm(tmp: Path) -> list[FaultResult]:
     async with _process(config_file) as proc:
         await until(lambda: Path(cfg.service.socket_path).exists(), 20.0, "the control socket")
         status = await _status(cfg.service.socket_path)
-        t0 = time.monotonic()
+        t0 = clock.now()
         proc.send_signal(signal.SIGTERM)
         code = await asyncio.to_thread(proc.wait, 10)
-        seconds = time.monotonic() - t0
+        seconds = clock.now() - t0
     results.append(
         FaultResult(
             "SIGTERM while serve waits for the autopilot",
@@ -591,10 +472,10 @@ async def sigterm(tmp: Path) -> list[FaultResult]:
             await _wait_idle(cfg.service.socket_path, proc)
             await _start_over(cfg.service.socket_path, 50.0)
             await until(lambda: v.mode is Mode.TAKEOFF and v.position_ned[2] < -1.0, 20.0, "the take-off")
-            t0 = time.monotonic()
+            t0 = clock.now()
             proc.send_signal(signal.SIGTERM)
             code = await asyncio.to_thread(proc.wait, 10)
-            seconds = time.monotonic() - t0
+            seconds = clock.now() - t0
         summaries = [json.loads(p.read_text()) for p in Path(cfg.service.log_dir).glob("*.json")]
         await until(lambda: v.mode is not Mode.TAKEOFF, 5.0, "the take-off to stop")
     outcome = summaries[0].get("outcome", "") if summaries else None
@@ -780,14 +661,14 @@ async def config_files(tmp: Path) -> FaultResult:
     worst = 0.0
     for path in hostile_config_files(tmp):
         for cmd in (["plan", "--distance", "20"], ["serve"]):
-            t0 = time.monotonic()
+            t0 = clock.now()
             proc = await asyncio.to_thread(
                 subprocess.run,
                 [sys.executable, "-m", "rtdpd", *cmd, "--config", str(path)],
                 capture_output=True,
                 timeout=60,
             )
-            worst = max(worst, time.monotonic() - t0)
+            worst = max(worst, clock.now() - t0)
             lines = proc.stderr.decode(errors="replace").strip().splitlines()
             if proc.returncode != 2 or len(lines) != 1 or b"Traceback" in proc.stderr:
                 bad.append(f"{cmd[0]} {path.name}: exit {proc.returncode}, {len(lines)} lines")
@@ -921,8 +802,8 @@ async def planner_hang(tmp: Path) -> FaultResult:
                         30.0, "PX4 Hold")  # fmt: skip
             await until(lambda: v.mode is Mode.HOLD, 10.0, "PX4 Hold")
             hung_planner = not release.is_set()
-            t0 = time.monotonic()
-        closed_s = time.monotonic() - t0
+            t0 = clock.now()
+        closed_s = clock.now() - t0
     finally:
         release.set()
     return FaultResult(

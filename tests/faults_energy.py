@@ -14,7 +14,6 @@ import math
 import os
 import re
 import threading
-import time
 import tty
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from typing import Any
 from fault_scenarios import Bench, FaultResult, Scenario, bench_config
 from support import until
 
+from rtdpd import clock
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.mission.energy_budget import VerticalSpeeds, predict_mission
 from rtdpd.service.state import State
@@ -168,9 +168,9 @@ async def sensor_garbage_then_gone(tmp: Path) -> FaultResult:
             await until(lambda: bool(b.log.named("power.garbage")), 5.0, "the garbage to be named")
             await until(lambda: bool(b.log.named("power.implausible")), 5.0, "the 100 MW reading to be rejected")
             sensor.unplug()
-            t_gone = time.monotonic()
+            t_gone = clock.now()
             await until(lambda: bool(b.log.named("power.lost")), 10.0, "the loss to be warned")
-            lost_after = time.monotonic() - t_gone
+            lost_after = clock.now() - t_gone
             status = b.daemon.status()
             summary = await _flown(b)
             log = read_flight_log(b.daemon.last_log_path)

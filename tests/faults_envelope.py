@@ -9,13 +9,13 @@ Figures are simulated seconds (the vehicle's clock) and metres; waits are bounde
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 from fault_scenarios import Bench, FaultResult, Scenario
 from support import until
 
+from rtdpd import clock
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode
 
@@ -52,7 +52,7 @@ async def thrust_cap(tmp: Path, fraction: float = 0.3) -> FaultResult:
         v = b.vehicle
         await b.start((80.0, 0.0), lam=0.5)
         await until(lambda: b.north() > 15.0, 30.0, "15 m flown")
-        onset_wall, onset_sim, n0, h0 = time.monotonic(), v.sim_s, b.north(), _height(b)
+        onset_wall, onset_sim, n0, h0 = clock.now(), v.sim_s, b.north(), _height(b)
         v.faults.max_thrust_fraction = fraction
         end = await _ended_by_envelope(b, onset_wall, 15.0)
         lost = h0 - _height(b)
@@ -81,7 +81,7 @@ async def head_wind(tmp: Path, wind_mps: float = 20.0) -> FaultResult:
     async with Bench(tmp, vehicle_kw={"headwind_mps": wind_mps}) as b:
         v = b.vehicle
         await b.start((150.0, 0.0), lam=0.5)
-        onset_wall, onset_sim, n0 = time.monotonic(), v.sim_s, b.north()
+        onset_wall, onset_sim, n0 = clock.now(), v.sim_s, b.north()
         end = await _ended_by_envelope(b, onset_wall, 30.0)
         back = n0 - b.north()
         detect = None if end["mode_sim_s"] is None else end["mode_sim_s"] - onset_sim
@@ -119,7 +119,7 @@ async def height_drift(tmp: Path, drift_mps: float = 0.4) -> FaultResult:
 
         v._telemetry_position = drifting  # type: ignore[method-assign]
         await b.start((100.0, 0.0), lam=0.7)
-        onset_wall = time.monotonic()
+        onset_wall = clock.now()
         start["t"] = v.sim_s
         end = await _ended_by_envelope(b, onset_wall, 40.0)
         v._telemetry_position = real  # type: ignore[method-assign]

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
 from fault_scenarios import Bench, FaultResult, FullDisk
 from support import until
+
+from rtdpd import clock
 
 GOAL = (40.0, 0.0)
 _VIRTUAL = {"gripper": {"backend": "virtual"}}
@@ -30,7 +31,7 @@ _VIRTUAL = {"gripper": {"backend": "virtual"}}
 def _flight_time(b: Bench) -> float:
     run = b.daemon.run
     assert run is not None
-    return time.monotonic() - run.accepted_s
+    return clock.now() - run.accepted_s
 
 
 async def _rows(b: Bench, n: int) -> None:

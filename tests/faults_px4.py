@@ -14,12 +14,12 @@ reproduces what a real PX4 v1.15 SITL does.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from fault_scenarios import Bench, FaultResult, Scenario
 from support import until
 
+from rtdpd import clock
 from rtdpd.service.state import State
 from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode
@@ -33,7 +33,7 @@ async def offboard_after_land(tmp: Path) -> FaultResult:
                                  "land": True})  # fmt: skip
         assert reply.get("ok"), reply
         await until(lambda: not b.daemon.sm.active, 60.0, "the first mission to end")
-        t_end = time.monotonic()
+        t_end = clock.now()
         await until(lambda: not v.armed, 60.0, "PX4 to land and disarm")
         await until(lambda: any(c.reason.startswith("disarmed") for c in v.mode_log if c.wall_s >= t_end), 5.0,
                     "the mode PX4 shows once disarmed")  # fmt: skip
@@ -81,7 +81,9 @@ async def biased_wind_estimate(tmp: Path) -> FaultResult:
             f"({refused[0]['reason'] if refused else '-'}); status wind {wind}; outcome {summary.get('outcome')}",
             "largest adopted head wind (m/s)",
             round(top, 2),
-            passed=top <= 1.0 and bool(refused) and wind.get("autopilot_rejected") is not None
+            passed=top <= 1.0
+            and bool(refused)
+            and wind.get("autopilot_rejected") is not None
             and summary.get("outcome") == "arrived",
         )
 
@@ -108,7 +110,9 @@ async def stop_at_b(tmp: Path) -> FaultResult:
             "from B",
             "past B (m)",
             round(fig["overshoot_m"], 2),
-            passed=fig["overshoot_m"] <= 0.5 and within <= 1.10 and fig["side_m"] <= 0.3
+            passed=fig["overshoot_m"] <= 0.5
+            and within <= 1.10
+            and fig["side_m"] <= 0.3
             and fig["hold_s"] <= 0.8 * cap + 2.0,
             details={k: round(v, 3) for k, v in fig.items()},
         )

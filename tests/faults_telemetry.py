@@ -16,7 +16,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ from fault_scenarios import (
 )
 from support import free_udp_port, until
 
+from rtdpd import clock
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.vehicle.estimator import HEALTHY_FLAGS
@@ -80,7 +80,7 @@ async def _flight(tmp: Path, goal_m: float, onset_m: float, inject: Callable[[Te
             reply = await asyncio.to_thread(control.request, sock, start)
             assert reply.get("ok"), reply
             await until(lambda: v.mode is Mode.OFFBOARD and v.position_ned[0] > onset_m, 90.0, "the onset")
-            onset_sim, onset_wall = v.sim_s, time.monotonic()
+            onset_sim, onset_wall = v.sim_s, clock.now()
             task = inject(v, proc.pid)
             await until(lambda: v.mode is not Mode.OFFBOARD, 60.0 + goal_m / 2.0, "PX4 to leave OFFBOARD")
             left_sim = next((c.sim_s for c in v.mode_log if c.wall_s > onset_wall), v.sim_s)
@@ -131,7 +131,9 @@ async def walk(tmp: Path, pythonpath: str | None = None) -> FaultResult:
         f"{f['reason']}; PX4 {f['mode_after']} {f['seconds_to_leave_offboard_sim']} s after the onset",
         "true distance off the track when PX4 left OFFBOARD (m)",
         f["off_track_m"],
-        passed=f["inconsistent"] and f["mode_after"] == "HOLD" and abs(f["off_track_m"]) < 9.0
+        passed=f["inconsistent"]
+        and f["mode_after"] == "HOLD"
+        and abs(f["off_track_m"]) < 9.0
         and f["short_of_b_m"] > 5.0,
         details=f,
     )

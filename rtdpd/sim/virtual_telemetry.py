@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from rtdpd.io import stamps
-from rtdpd.io.link import VehicleCache
+from rtdpd.io.vehicle_cache import VehicleCache
 
 # PX4's custom mode (commander/px4_custom_mode.h) as (main, sub) -> MAVSDK's FlightMode name.
 _MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
@@ -104,6 +104,7 @@ class TelemetryDecoder:
         self.cache = cache
         self.health = Health()
         self.on_boot_s: list[Callable[[float], None]] = []  # watch_autopilot_clock's observers
+        self.on_battery: list[Callable[[object], None]] = []  # the mavlink power backend's readings
         self._home = False
         self._handlers: dict[str, Callable[[dict[str, object]], None]] = {
             "HEARTBEAT": self._heartbeat,
@@ -158,13 +159,14 @@ class TelemetryDecoder:
         mv = [c for c in cells if isinstance(c, int) and c != 65535] if isinstance(cells, list) else []
         current = _f(d, "current_battery")
         remaining = _f(d, "battery_remaining")
-        self.cache.battery(
-            _Battery(
-                remaining if remaining >= 0 else math.nan,
-                sum(mv) * 1e-3 if mv else math.nan,
-                current * 1e-2 if current >= 0 else math.nan,
-            )
+        battery = _Battery(
+            remaining if remaining >= 0 else math.nan,
+            sum(mv) * 1e-3 if mv else math.nan,
+            current * 1e-2 if current >= 0 else math.nan,
         )
+        self.cache.battery(battery)
+        for observe in self.on_battery:
+            observe(battery)
 
     def _attitude(self, d: dict[str, object]) -> None:
         roll, pitch, yaw = (math.degrees(_f(d, k)) for k in ("roll", "pitch", "yaw"))
