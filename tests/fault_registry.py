@@ -4,9 +4,12 @@ without touching another's file).
 
 An area module defines ``SCENARIOS: dict[str, Scenario]`` and may define
 ``SIMULATED_IN_SUITE: dict[str, str]``: scenario name -> the test (``file::name``) that asserts
-the same behaviour in simulated time. ``tools/fault_matrix.py`` flies every scenario through the
-real MAVSDK; ``tests/test_faults.py`` flies the others and checks that each simulated
-stand-in exists, so the suite covers every row without flying all of them in real time.
+the same behaviour in simulated time, and ``REALTIME_ONLY``: rows that cannot fly on the virtual
+link (another process, the control socket, the watchdog thread). ``tests/test_faults.py`` flies
+the others in simulated time (the same scenario code on rtdpd.sim.virtual_time's loop), the
+real-time-only ones through the real MAVSDK, and checks that each stand-in exists;
+``tools/fault_matrix.py`` flies every scenario, virtual where the row allows (``--realtime``:
+all through the real MAVSDK).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ def _areas() -> list[str]:
 
 SCENARIOS: dict[str, Scenario] = dict(fault_scenarios.SCENARIOS)
 SIMULATED_IN_SUITE: dict[str, str] = {}
+REALTIME_ONLY: set[str] = set(fault_scenarios.REALTIME_ONLY)
 for _name in _areas():
     _module = importlib.import_module(_name)
     _clash = set(_module.SCENARIOS) & set(SCENARIOS)
@@ -33,5 +37,9 @@ for _name in _areas():
         raise RuntimeError(f"{_name}: fault scenario names already taken: {sorted(_clash)}")
     SCENARIOS.update(_module.SCENARIOS)
     SIMULATED_IN_SUITE.update(getattr(_module, "SIMULATED_IN_SUITE", {}))
+    REALTIME_ONLY.update(getattr(_module, "REALTIME_ONLY", ()))
 
 FLOWN_IN_SUITE = [name for name in SCENARIOS if name not in SIMULATED_IN_SUITE]
+#: the suite's rows in simulated time, and the few through the real MAVSDK in real time
+FLOWN_VIRTUAL = [name for name in FLOWN_IN_SUITE if name not in REALTIME_ONLY]
+FLOWN_REALTIME = [name for name in FLOWN_IN_SUITE if name in REALTIME_ONLY]

@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 from support import free_udp_port, until
-from support.bench import Bench, bench_config, new_vehicle
+from support.bench import TAKEOFF_M, Bench, bench_config, new_vehicle  # noqa: F401  (the rows import them from here)
 from support.serve import wait_status
 
 from rtdpd import clock
@@ -823,6 +823,11 @@ async def planner_hang(tmp: Path) -> FaultResult:
 # --------------------------------------------------------------------------- the matrix
 
 Scenario = Callable[[Path], Awaitable[FaultResult | list[FaultResult]]]
+
+#: Rows that cannot fly in simulated time: a daemon in another process (signals, restarts, a second
+#: serve), the control socket itself, or the watchdog thread catching a hung planner. Every other
+#: row flies the same code through the virtual link (tests/support/bench.py).
+REALTIME_ONLY = frozenset({"sigkill", "sigterm", "second_serve", "control", "planner_hang"})
 
 SCENARIOS: dict[str, Scenario] = {
     "telemetry": telemetry_faults,

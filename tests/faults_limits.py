@@ -17,8 +17,6 @@ from fault_scenarios import Bench, FaultResult, Scenario, bench_config
 from support import until
 
 from rtdpd.config import load_config, replace_in
-from rtdpd.service.control import ControlServer
-from rtdpd.service.daemon import Daemon
 from rtdpd.service.state import State
 from rtdpd.service.status_text import format_status
 from rtdpd.sim import simulate_transport
@@ -31,9 +29,7 @@ DISTANCE_M = 60.0
 async def xy_vel_max(tmp: Path) -> FaultResult:
     """λ 0 to 60 m with PX4's MPC_XY_VEL_MAX at 6 (the daemon's config: 12)."""
     b = Bench(tmp, overrides={"px4": {"MPC_XY_VEL_MAX": CAP_MPS}})  # the vehicle's parameters
-    b.cfg = bench_config(tmp, b.port)  # the daemon's: PX4's default 12 m/s
-    b.daemon = Daemon(b.cfg, log=b.log)
-    b.server = ControlServer(b.daemon, b.cfg.service.socket_path, log=b.log)
+    b.use_config(bench_config(tmp, b.port))  # the daemon's: PX4's default 12 m/s
     async with b:
         status_line = next((ln for ln in format_status(b.daemon.status()).splitlines() if ln.startswith("limits")), "")
         await b.start((DISTANCE_M, 0.0), lam=0.0)

@@ -116,14 +116,21 @@ class Bench:
         if self.virtual:
             self.vehicle = new_virtual_vehicle(self.cfg, **kw)
             self.sim = VirtualVehicle(self.vehicle)
-            link = VirtualLink.factory(self.sim)
-            self.daemon = Daemon(self.cfg, log=self.log, plan_fn=plan_fn, link=link, pool=InlineExecutor.factory)
         else:
             self.vehicle = new_vehicle(self.cfg, self.port, **kw)
-            self.daemon = Daemon(self.cfg, log=self.log, plan_fn=plan_fn)
-            self.server = ControlServer(self.daemon, self.cfg.service.socket_path, log=self.log)
+        self.use_config(self.cfg, plan_fn=plan_fn)
         if vehicle_setup is not None:
             vehicle_setup(self.vehicle)
+
+    def use_config(self, cfg: Config, *, plan_fn: Any = None) -> None:
+        """A daemon with ``cfg`` instead (before entering): the vehicle keeps the bench's config."""
+        self.cfg = cfg
+        if self.sim is not None:
+            link = VirtualLink.factory(self.sim)
+            self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn, link=link, pool=InlineExecutor.factory)
+        else:
+            self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn)
+            self.server = ControlServer(self.daemon, cfg.service.socket_path, log=self.log)
 
     async def __aenter__(self) -> Bench:
         loop = asyncio.get_running_loop()
