@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import selectors
-from collections.abc import Callable, Coroutine, Mapping
+import threading
+import time
+from collections.abc import Callable, Coroutine, Iterator, Mapping
 from typing import Any, ParamSpec, TypeVar
 
 from rtdpd import clock
@@ -31,6 +34,7 @@ class VirtualClock:
     def __init__(self, start_s: float = 0.0) -> None:
         self._now = float(start_s)
         self.jumps = 0  #: how many times the loop jumped to its next timer
+        self.real_time_depth = 0  #: > 0: the clock follows the wall clock (see :func:`in_real_thread`)
 
     def now(self) -> float:
         return self._now
@@ -50,6 +54,11 @@ class _JumpingSelector(selectors.DefaultSelector):
         self._virtual = virtual
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
+        if self._virtual.real_time_depth > 0:  # a real thread is at work: wait for it as a real loop would
+            start = time.monotonic()
+            events = super().select(timeout)
+            self._virtual.advance(time.monotonic() - start)
+            return events
         if timeout is None:
             return super().select(None)  # no timer at all: only another thread or a socket can wake us
         events = super().select(0)
@@ -101,6 +110,46 @@ class InlineExecutor(concurrent.futures.ThreadPoolExecutor):
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         return None  # no threads, nothing queued
+
+
+async def in_real_thread(fn: Callable[P, T], /, *args: P.args, **kwargs: P.kwargs) -> T:
+    """``fn(*args)`` on a thread of its own (a blocking client of the loop's sockets, such as the
+    CLI), with the loop's clock following the wall clock meanwhile: the loop waits for the thread
+    instead of jumping ahead of it. Outside a virtual-time loop this is ``asyncio.to_thread``."""
+    loop = asyncio.get_running_loop()
+    if not isinstance(loop, VirtualTimeLoop):
+        return await asyncio.to_thread(fn, *args, **kwargs)
+    done: asyncio.Future[T] = loop.create_future()
+
+    def work() -> None:
+        try:
+            result = fn(*args, **kwargs)
+        except BaseException as exc:
+            loop.call_soon_threadsafe(_settle, done, None, exc)
+        else:
+            loop.call_soon_threadsafe(_settle, done, result, None)
+
+    with _real_time(loop.virtual):
+        threading.Thread(target=work, name="virtual-time-real-thread", daemon=True).start()
+        return await done
+
+
+def _settle(future: asyncio.Future[T], result: T | None, exc: BaseException | None) -> None:
+    if future.done():
+        return
+    if exc is not None:
+        future.set_exception(exc)
+    else:
+        future.set_result(result)  # type: ignore[arg-type]
+
+
+@contextlib.contextmanager
+def _real_time(virtual: VirtualClock) -> Iterator[None]:
+    virtual.real_time_depth += 1
+    try:
+        yield
+    finally:
+        virtual.real_time_depth -= 1
 
 
 def run_virtual(

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import json
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from pathlib import Path
 from typing import Any
 from unittest import mock
+
+import pytest
 
 from rtdpd.config import Config, config_from_dict
 from rtdpd.service import control
@@ -28,13 +31,24 @@ from rtdpd.service.state import State
 from rtdpd.service.watchdog import Watchdog
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.virtual_link import VirtualLink
-from rtdpd.sim.virtual_time import InlineExecutor, VirtualTimeLoop
+from rtdpd.sim.virtual_time import InlineExecutor, VirtualTimeLoop, in_real_thread, run_virtual
 from rtdpd.sim.virtual_vehicle import VirtualVehicle
 from support.capture import EventLog
 from support.ports import free_udp_port
 from support.waiting import until
 
 TAKEOFF_M = 5.0
+
+
+def simulated_time(test: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
+    """An ``async def`` test run on a virtual-time loop (``run_virtual``), marked ``virtual``: a
+    Bench inside it is virtual. Its fixtures are the test's own (the signature is kept)."""
+
+    @functools.wraps(test)
+    def run(*args: Any, **kwargs: Any) -> None:
+        run_virtual(test(*args, **kwargs), start_s=1000.0)
+
+    return pytest.mark.virtual(run)  # type: ignore[no-any-return]
 
 
 def in_virtual_time() -> bool:
@@ -112,7 +126,6 @@ class Bench:
         self.log = EventLog(echo)
         kw = vehicle_kw or {}  # e.g. serial=, gcs_address=
         self.sim: VirtualVehicle | None = None
-        self.server: ControlServer | None = None
         if self.virtual:
             self.vehicle = new_virtual_vehicle(self.cfg, **kw)
             self.sim = VirtualVehicle(self.vehicle)
@@ -130,7 +143,7 @@ class Bench:
             self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn, link=link, pool=InlineExecutor.factory)
         else:
             self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn)
-            self.server = ControlServer(self.daemon, cfg.service.socket_path, log=self.log)
+        self.server = ControlServer(self.daemon, cfg.service.socket_path, log=self.log)
 
     async def __aenter__(self) -> Bench:
         loop = asyncio.get_running_loop()
@@ -138,12 +151,12 @@ class Bench:
         try:
             if self.sim is not None:
                 self.sim.start()
+                await self.server.start()
                 with _no_watchdog_thread():
                     await self.daemon.start()
             else:
                 configure_process(loop)
                 self.vehicle.start()
-                assert self.server is not None
                 await self.server.start()
                 await self.daemon.start()
         except BaseException:
@@ -154,9 +167,8 @@ class Bench:
     async def __aexit__(self, *exc: object) -> None:
         with contextlib.suppress(Exception):
             await self.daemon.close()
-        if self.server is not None:
-            with contextlib.suppress(Exception):
-                await self.server.close()
+        with contextlib.suppress(Exception):
+            await self.server.close()
         if self.sim is not None:
             await self.sim.stop()
         else:
@@ -165,6 +177,13 @@ class Bench:
     @property
     def socket(self) -> str:
         return self.cfg.service.socket_path
+
+    async def cli(self, *args: str) -> int:
+        """``rtdpd COMMAND --socket S ARGS...`` on a thread, as a pilot's terminal would run it
+        (in simulated time the loop follows the wall clock meanwhile: rtdpd.sim.virtual_time.in_real_thread)."""
+        from rtdpd.cli import main
+
+        return await in_real_thread(main, [*args[:1], "--socket", self.socket, *args[1:]])
 
     async def request(self, payload: dict[str, Any]) -> dict[str, Any]:
         """One request as the control socket carries it out (in the loop when virtual)."""
