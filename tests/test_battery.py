@@ -9,15 +9,15 @@ from pathlib import Path
 import pytest
 from fault_scenarios import Bench
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.service.daemon import State
 from rtdpd.sim.vehicle import Mode, TestVehicle
 
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
-
 NUMBERS = re.compile(r"needs (\d+\.\d) Wh .* the battery has (\d+\.\d) Wh above the 20 % reserve")
 
 
+@simulated_time
 async def test_a_mission_the_battery_cannot_fly_is_refused_with_both_numbers(tmp_path: Path) -> None:
     # A 300 mAh 4S pack (4.4 Wh): 80 m with take-off, hover at B and landing needs more than its 80 %.
     small = {"battery": {"capacity_wh": 4.4}, "vehicle": {"battery_capacity_mah": 300.0}}
@@ -46,6 +46,7 @@ def _half_charged(v: TestVehicle) -> None:
 
 
 @pytest.mark.parametrize("action", ["land", "return"])
+@simulated_time
 async def test_a_battery_drained_in_flight_ends_the_transport_with_the_action(tmp_path: Path, action: str) -> None:
     async with Bench(tmp_path, overrides={"battery": {"action": action}}, vehicle_setup=_half_charged) as b:
         await b.start((100.0, 0.0), lam=0.5)

@@ -5,14 +5,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from rtdpd.config import Config, config_from_dict
 from rtdpd.sim.epm import SimulatedEpm
 from rtdpd.sim.vehicle import TestVehicle
-
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 PAYLOAD = config_from_dict({"payload": {"mass_kg": 0.586}})  # a mass: carried (payload.attached auto)
 

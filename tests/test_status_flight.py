@@ -7,16 +7,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 from fault_scenarios import Bench
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.service.status_text import format_status
 from rtdpd.sim.vehicle import Mode
 
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
-
+@simulated_time
 async def test_px4s_own_landing_is_named_while_idle_and_the_journal_says_landed(tmp_path: Path) -> None:
     b = Bench(tmp_path, vehicle_setup=lambda v: v.hover((0.0, 0.0, -2.0), Mode.HOLD))
     async with b:

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 from fault_scenarios import TAKEOFF_M, Bench
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.config import Config, replace_in
 from rtdpd.errors import InvalidArgument
@@ -91,8 +92,9 @@ def test_implausible_winds_are_rejected_and_the_estimate_capped() -> None:
     assert steady(est, 11.5, 2.0, 10.0) == [10.0]
 
 
-def fly_with_autopilot(est: WindEstimator, true_wind: float, px4_wind: float, speed: float, seconds: float,
-                       *, attitude: bool = True) -> list[float]:
+def fly_with_autopilot(
+    est: WindEstimator, true_wind: float, px4_wind: float, speed: float, seconds: float, *, attitude: bool = True
+) -> list[float]:
     """Fly north at ``speed`` in ``true_wind`` (the tilt says so) while PX4's WIND_COV says ``px4_wind``."""
     pitch = float(MODEL.pitch(0.0, speed + true_wind, RHO))
     out = []
@@ -209,8 +211,8 @@ def test_calm_air_learns_no_wind() -> None:
     assert r.winds_learned == [] and r.energy_j == calm.energy_j
 
 
-@pytest.mark.realtime
 @pytest.mark.parametrize("source", ["tilt", "autopilot"])
+@simulated_time
 async def test_daemon_learns_the_test_vehicles_wind(tmp_path: Path, source: str) -> None:
     """The daemon's config knows no wind; the vehicle flies in 5 m/s (at 10 m), reporting it in
     WIND_COV or not: the learned head wind is logged and close to the wind at the flight height."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import inspect
 import math
 import struct
 from collections.abc import AsyncIterator, Callable
@@ -48,21 +49,59 @@ _CMD_ARM, _CMD_TAKEOFF, _CMD_LAND, _CMD_RTL, _CMD_SET_MODE, _CMD_INTERVAL = 400,
 _MSG_LOCAL_POSITION_NED, _MSG_GLOBAL_POSITION_INT, _MSG_BATTERY_STATUS = 32, 33, 147
 _RESULTS = {0: "SUCCESS", 1: "COMMAND_DENIED", 2: "COMMAND_DENIED", 3: "UNSUPPORTED", 4: "FAILED", 6: "CANCELLED"}
 _IN_PROGRESS = 5
+_CMD_REQUEST_MESSAGE, _MSG_AUTOPILOT_VERSION, _MAV_AUTOPILOT_PX4 = 512, 148, 12
 _PARAM_INT32 = 6
 _NAN7 = (math.nan,) * 7
 
 
 @dataclass(frozen=True)
+class _Named:
+    name: str
+
+
+#: MAV_TYPE -> MAVSDK's vehicle type name, for the multi-rotors the test vehicle flies
+_MULTICOPTER_TYPES = frozenset({2, 3, 4, 13, 14, 15})
+
+
+@dataclass(frozen=True)
 class VirtualSystem:
-    """What the daemon reads of MAVSDK's System: the autopilot is there, and what it is."""
+    """What the daemon reads of MAVSDK's System: the autopilot is there, and what it is (from its
+    HEARTBEAT, as MAVSDK has it)."""
 
     system_id: int
+    decoder: TelemetryDecoder
 
     def get_system_id(self) -> int:
         return self.system_id
 
     def has_autopilot(self) -> bool:
         return True
+
+    def autopilot_type(self) -> _Named:
+        return _Named("PX4" if self.decoder.autopilot == _MAV_AUTOPILOT_PX4 else "UNKNOWN")
+
+    def vehicle_type(self) -> _Named:
+        return _Named("MULTICOPTER" if self.decoder.mav_type in _MULTICOPTER_TYPES else "UNKNOWN")
+
+
+@dataclass(frozen=True)
+class FirmwareVersion:
+    """MAVSDK's Info.Version, as far as rtdpd.io.vehicle_info reads it."""
+
+    flight_sw_major: int
+    flight_sw_minor: int
+    flight_sw_patch: int
+    flight_sw_git_hash: str
+
+
+class VirtualInfo:
+    """MAVSDK's Info plugin over the virtual port: AUTOPILOT_VERSION on request."""
+
+    def __init__(self, link: VirtualLink) -> None:
+        self._link = link
+
+    async def get_version(self) -> FirmwareVersion:
+        return await self._link.autopilot_version()
 
 
 class VirtualLink(LinkPolicy):
@@ -81,6 +120,7 @@ class VirtualLink(LinkPolicy):
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._nowait: dict[int, Callable[[str], None]] = {}
         self._params: dict[str, list[asyncio.Future[tuple[float, int]]]] = {}
+        self._versions: list[asyncio.Future[FirmwareVersion]] = []
         self._connected = False
 
     @classmethod
@@ -96,10 +136,16 @@ class VirtualLink(LinkPolicy):
         kind = msg.get_type()
         if kind == "COMMAND_ACK":
             self._ack(int(msg.command), int(msg.result))
+        elif kind == "AUTOPILOT_VERSION":
+            version = _version(msg)
+            for asked in self._versions:
+                if not asked.done():
+                    asked.set_result(version)
+            self._versions.clear()
         elif kind == "PARAM_VALUE":
-            for future in self._params.pop(str(msg.param_id), []):
-                if not future.done():
-                    future.set_result((float(msg.param_value), int(msg.param_type)))
+            for waiting in self._params.pop(str(msg.param_id), []):
+                if not waiting.done():
+                    waiting.set_result((float(msg.param_value), int(msg.param_type)))
         else:
             self.decoder.feed(msg)
 
@@ -267,7 +313,7 @@ class VirtualLink(LinkPolicy):
             await self.pause(0.1)
         self.system_id = self.vehicle.system_id
         self.heard.add(self.system_id, True)
-        self.system = VirtualSystem(self.system_id)
+        self.system = VirtualSystem(self.system_id, self.decoder)
         self.log("link.autopilot", system_id=self.system_id, link_system_id=self.cfg.system_id or "auto",
                  systems=self.heard.named())  # fmt: skip
 
@@ -317,8 +363,29 @@ class VirtualLink(LinkPolicy):
             self.texts.append((level, text))
 
     async def call(self, fn: Callable[..., object], *args: object, what: str, timeout_s: float | None = None) -> object:
-        """MAVSDK's plugins (the firmware version's Info) are not there."""
+        """What rtdpd.io.vehicle_info asks of MAVSDK: its Info plugin (served here over the port,
+        AUTOPILOT_VERSION on request) and that plugin's calls. No other MAVSDK call exists here."""
+        if getattr(fn, "__module__", "").startswith("mavsdk.plugins.info") and getattr(fn, "__name__", "") == "Info":
+            return VirtualInfo(self)
+        if getattr(fn, "__self__", None).__class__ is VirtualInfo:
+            result = fn(*args)
+            if inspect.isawaitable(result):
+                bound = self.cfg.call_timeout_s if timeout_s is None else timeout_s
+                try:
+                    async with asyncio.timeout(bound):
+                        return await result
+                except TimeoutError:
+                    raise LinkTimeout(f"{what}: no answer from the vehicle within {bound:g} s") from None
+            return result
         raise LinkError(f"{what}: not on a virtual link (no MAVSDK)")
+
+    async def autopilot_version(self) -> FirmwareVersion:
+        """AUTOPILOT_VERSION, asked for by MAV_CMD_REQUEST_MESSAGE (as MAVSDK's Info does)."""
+        future: asyncio.Future[FirmwareVersion] = asyncio.get_running_loop().create_future()
+        self._versions.append(future)
+        await self._command(_CMD_REQUEST_MESSAGE, (float(_MSG_AUTOPILOT_VERSION),), what="requesting AUTOPILOT_VERSION",
+                            timeout_s=self.cfg.call_timeout_s)  # fmt: skip
+        return await future
 
     def battery_source(self) -> VirtualBatterySource:
         return VirtualBatterySource(self)
@@ -334,6 +401,12 @@ class VirtualLink(LinkPolicy):
         for future in self._acks.values():
             future.cancel()
         self._acks.clear()
+
+
+def _version(msg: Any) -> FirmwareVersion:
+    sw = int(msg.flight_sw_version)
+    custom = bytes(int(b) & 0xFF for b in msg.flight_custom_version)
+    return FirmwareVersion((sw >> 24) & 0xFF, (sw >> 16) & 0xFF, (sw >> 8) & 0xFF, custom.hex())
 
 
 class VirtualBatterySource:

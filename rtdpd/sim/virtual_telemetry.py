@@ -106,6 +106,8 @@ class TelemetryDecoder:
         self.on_boot_s: list[Callable[[float], None]] = []  # watch_autopilot_clock's observers
         self.on_battery: list[Callable[[object], None]] = []  # the mavlink power backend's readings
         self._home = False
+        self.autopilot: int | None = None  # the HEARTBEAT's MAV_AUTOPILOT and MAV_TYPE
+        self.mav_type: int | None = None
         self._handlers: dict[str, Callable[[dict[str, object]], None]] = {
             "HEARTBEAT": self._heartbeat,
             "EXTENDED_SYS_STATE": self._extended_sys_state,
@@ -127,6 +129,7 @@ class TelemetryDecoder:
             self.cache.reports.on_message(name, msg.to_dict())
 
     def _heartbeat(self, d: dict[str, object]) -> None:
+        self.autopilot, self.mav_type = _i(d, "autopilot"), _i(d, "type")
         base = _i(d, "base_mode")
         self.cache.armed(bool(base & _MODE_FLAG_ARMED))
         self.cache.flight_mode(_Mode(flight_mode_name(base, _i(d, "custom_mode"))))
