@@ -11,15 +11,15 @@ from pathlib import Path
 import pytest
 from fault_scenarios import Bench
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.service.state import State
 from rtdpd.sim.vehicle import Mode
 
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
-
 PAYLOAD_KG = 0.586  # Table 1's cube
 
 
+@pytest.mark.e2e  # the MAVLink gripper is MAVSDK's plugin: through the real MAVSDK
 async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_path: Path) -> None:
     b = Bench(tmp_path, overrides={"gripper": {"backend": "mavlink"}, "payload": {"mass_kg": PAYLOAD_KG}})
     airframe_kg = b.cfg.airframe.mass_kg
@@ -67,6 +67,7 @@ async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_pa
     assert out["lambdas"][0] == 0.7 and ret["lambdas"] == [0.4]  # λ as flown, per leg
 
 
+@simulated_time
 async def test_abort_0_9_s_into_the_take_off_holds(tmp_path: Path) -> None:
     async with Bench(tmp_path) as b:
         reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [20.0, 0.0], "takeoff": True,

@@ -1,5 +1,7 @@
-"""The daemon end to end: the real MAVSDK, the test vehicle on loopback, the CLI over the
-control socket. Faults live in test_faults.py; these are the flights that should go well."""
+"""The daemon end to end: the test vehicle, the CLI over the control socket — through the real
+MAVSDK on loopback in real time (``e2e``: one whole transport, which a virtual twin must match,
+the start-up refusals, serve under systemd), or through the virtual link in simulated time.
+Faults live in test_faults.py; these are the flights that should go well."""
 
 from __future__ import annotations
 
@@ -11,13 +13,14 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
 from fault_scenarios import Bench, bench_config, write_config
 from support import free_udp_port, until
+from support.bench import simulated_time
 
-from rtdpd.cli import main
 from rtdpd.config import replace_in
 from rtdpd.errors import LinkError, UnsafeVehicleConfig
 from rtdpd.io.flightlog import read_flight_log
@@ -26,17 +29,36 @@ from rtdpd.service.daemon import Daemon, State
 from rtdpd.sim import simulate_transport
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.vehicle.track import transport_figures
-
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
+from rtdpd.sim.virtual_time import run_virtual
 
 PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
 
 
 async def cli(b: Bench, command: str, *args: str) -> int:
     """``rtdpd COMMAND --socket S ARGS...`` in a thread, as a pilot's terminal would run it."""
-    return await asyncio.to_thread(main, [command, "--socket", b.socket, *args])
+    return await b.cli(command, *args)
 
 
+async def _whole_transport(tmp: Path) -> tuple[dict[str, Any], float]:
+    """250 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
+    loop = asyncio.get_running_loop()
+    async with Bench(tmp, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
+        t0 = loop.time()
+        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", "250,0", "--takeoff", "--alt", "10") == 0
+        await until(lambda: not b.daemon.sm.active, 160.0, "the mission to end")
+        return dict(b.daemon.last_summary or {}), loop.time() - t0
+
+
+def _kinds(value: Any) -> Any:
+    """A summary's shape: its keys and the type of each value (None, numbers alike)."""
+    if isinstance(value, dict):
+        return {k: _kinds(v) for k, v in value.items() if k != "log_path"}
+    if isinstance(value, list):
+        return [_kinds(v) for v in value]
+    return "number" if isinstance(value, (int, float)) and not isinstance(value, bool) else type(value).__name__
+
+
+@pytest.mark.e2e
 async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) -> None:
     async with Bench(tmp_path, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
         assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", "250,0", "--takeoff", "--alt", "10") == 0
@@ -69,8 +91,15 @@ async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) 
         boot = [a for a in log["autopilot_time_s"] if a is not None]  # the vehicle's sim clock, real time here
         assert len(boot) > 0.9 * len(log["t_s"]) and boot == sorted(boot)
         assert b.log.tracebacks == 0
+    # The same mission through the virtual link in simulated time (on a thread of its own: its
+    # loop is not this one) reports the same fields, and flies the same transport within 3 %.
+    virtual, _ = await asyncio.to_thread(run_virtual, _whole_transport(tmp_path / "virtual"), start_s=1000.0)
+    assert _kinds(virtual) == _kinds(summary)
+    assert virtual["time_s"] == pytest.approx(summary["time_s"], rel=0.03)
+    assert virtual["energy_measured_j"] == pytest.approx(summary["energy_measured_j"], rel=0.03)
 
 
+@simulated_time
 async def test_landing_is_logged_until_the_vehicle_is_down(tmp_path: Path) -> None:
     async with Bench(tmp_path) as b:
         assert await cli(b, "mission", "start", "--lambda", "0.5", "--goal", "20,0", "--takeoff", "--land") == 0
@@ -86,6 +115,7 @@ async def test_landing_is_logged_until_the_vehicle_is_down(tmp_path: Path) -> No
         assert log["t_s"] == sorted(log["t_s"])
 
 
+@simulated_time
 async def test_goal_change_abort_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     async with Bench(tmp_path) as b:
         assert await cli(b, "mission", "start", "--lambda", "0.2", "--goal", "80,0", "--takeoff") == 0
@@ -117,6 +147,7 @@ async def test_goal_change_abort_and_refusals(tmp_path: Path, capsys: pytest.Cap
     assert {"A (start)", "B, first goal", "B, moved", "goal changed"} <= labels
 
 
+@pytest.mark.e2e
 async def test_refusals_at_start_name_what_to_fix(tmp_path: Path) -> None:
     port = free_udp_port()
     cfg = replace_in(bench_config(tmp_path, port), "link", health_timeout_s=1.0)
@@ -138,6 +169,7 @@ async def test_refusals_at_start_name_what_to_fix(tmp_path: Path) -> None:
         await daemon.close()
 
 
+@pytest.mark.e2e
 async def test_serve_tells_systemd_and_stops_on_sigterm(tmp_path: Path) -> None:
     import socket as _socket
 

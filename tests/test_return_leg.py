@@ -4,7 +4,6 @@ it lets go), the CLI over the control socket."""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 import re
@@ -13,8 +12,8 @@ from pathlib import Path
 import pytest
 from fault_scenarios import Bench
 from support import until
+from support.bench import simulated_time
 
-from rtdpd.cli import main
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.daemon import State
 from rtdpd.service.ground import mission_text
@@ -26,14 +25,14 @@ PAYLOAD_KG = 0.586  # Table 1's cube
 
 
 async def cli(b: Bench, *args: str) -> int:
-    return await asyncio.to_thread(main, [*args[:1], "--socket", b.socket, *args[1:]])
+    return await b.cli(*args)
 
 
 def _index(events: list[str], prefix: str) -> int:
     return next(i for i, e in enumerate(events) if e.startswith(prefix))
 
 
-@pytest.mark.realtime
+@simulated_time
 async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(tmp_path: Path) -> None:
     port = tmp_path / "ttyACM0"
     gripper = {"backend": "serial", "port": str(port), "reply_timeout_s": 0.5, "reopen_interval_s": 0.0}
@@ -64,6 +63,7 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
             assert back.planner.model.mass_kg == pytest.approx(airframe_kg)
             assert back.planner.model.payload_cd_area_m2 == 0.0 < outbound.planner.model.payload_cd_area_m2
             a_ne = outbound.start_ned[:2]
+
             def at_a() -> bool:
                 return b.daemon.state is State.AT_GOAL and run.leg is not None and run.leg.name == "return"
 
@@ -148,7 +148,7 @@ async def test_delivery_releases_at_b_through_the_serial_gripper_and_lands_at_a(
     assert not any("goal changed" in t for t in texts), texts
 
 
-@pytest.mark.realtime
+@simulated_time
 async def test_failed_release_comes_home_with_the_payload_and_says_so(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -200,7 +200,7 @@ def test_status_says_which_leg_and_from_where() -> None:
     assert format_status({"state": "idle", "reason": "mission complete", "last_flight": last}).endswith("0.10 m from A")
 
 
-@pytest.mark.realtime
+@simulated_time
 async def test_return_without_release_keeps_the_payload_and_lambda_and_abort_act_on_the_return_leg(
     tmp_path: Path,
 ) -> None:
