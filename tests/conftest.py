@@ -36,11 +36,18 @@ def tier_of(item: pytest.Item) -> str:
     return next((tier for marker, tier in TIER_BY_MARKER if marker in carried), "unit")
 
 
+#: the order tests run in: the long real-time flights first, so that two xdist workers finish
+#: together instead of one flying the last of them alone (each tier keeps its own order)
+RUN_ORDER = {"e2e": 0, "sitl": 1, "virtual": 2, "unit": 3}
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    tiers = {}
     for item in items:
-        tier = tier_of(item)
+        tier = tiers[item.nodeid] = tier_of(item)
         if tier not in {m.name for m in item.iter_markers()}:
             item.add_marker(getattr(pytest.mark, tier))
+    items.sort(key=lambda item: RUN_ORDER[tiers[item.nodeid]])  # stable: files keep their order
 
 
 @pytest.fixture(scope="session")
