@@ -14,7 +14,7 @@ from support import until
 from support.bench import Bench
 
 from rtdpd import clock
-from rtdpd.errors import LinkError
+from rtdpd.errors import LinkError, SimulationError
 from rtdpd.io.link_policy import VehicleAction
 from rtdpd.io.vehicle_link import SetpointStream
 from rtdpd.service.state import State
@@ -126,3 +126,19 @@ def test_the_verbs_under_the_shared_policy(tmp_path: Path) -> None:
     assert out["hold"] == "not sent: PX4 in LAND"
     assert out["modes"] == ["TAKEOFF", "HOLD", "OFFBOARD", "LAND"]
     assert out["late"] == 0  # a silenced stream never reaches PX4 again
+
+
+def test_a_vehicle_that_fails_in_its_step_fails_the_flight_loudly(tmp_path: Path) -> None:
+    """A bug in the simulation must not pass for a lost link: stopping the bench raises it."""
+
+    async def main() -> None:
+        async with Bench(tmp_path, echo=False) as b:
+
+            def broken(sim_s: float) -> None:
+                raise ZeroDivisionError("a bug in the physics")
+
+            b.vehicle.step_to = broken  # type: ignore[method-assign]
+            await until(lambda: not b.daemon.link.snapshot().alive, 5.0, "the daemon to lose telemetry")
+
+    with pytest.raises(SimulationError, match="a bug in the physics"):
+        run_virtual(main())

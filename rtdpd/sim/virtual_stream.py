@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rtdpd import clock
-from rtdpd.errors import LinkTimeout
+from rtdpd.errors import LinkError, LinkTimeout
 from rtdpd.io.realtime import Priority, SenderClock, SenderSettings
 
 #: MAVSDK's offboard plugin re-sends the last set-point this often (s) until it is destroyed.
@@ -86,16 +86,22 @@ class VirtualSetpointStream:
         except TimeoutError:
             raise LinkTimeout(f"the first set-point did not go out within {timeout_s:g} s") from None
 
-    def _send(self, item: tuple[tuple[float, float, float], float]) -> None:
+    def _send(self, item: tuple[tuple[float, float, float], float]) -> bool:
+        """One set-point to the vehicle; False (counted, never fatal) when the link cannot send."""
         (vn, ve, vd), yaw_deg = item
         t_ms = int(clock.now() * 1000) & 0xFFFFFFFF
         zero = (0.0, 0.0, 0.0)
-        self._deliver(
-            self._mav.set_position_target_local_ned_encode(
-                t_ms, self._target, 1, _MAV_FRAME_LOCAL_NED, VELOCITY_YAW_MASK, *zero, vn, ve, vd, *zero,
-                math.radians(yaw_deg), 0.0,
-            )
+        msg = self._mav.set_position_target_local_ned_encode(
+            t_ms, self._target, 1, _MAV_FRAME_LOCAL_NED, VELOCITY_YAW_MASK, *zero, vn, ve, vd, *zero,
+            math.radians(yaw_deg), 0.0,
         )  # fmt: skip
+        try:
+            self._deliver(msg)
+        except LinkError as exc:  # the link was closed under the stream
+            self.errors += 1
+            self.last_error = str(exc)
+            return False
+        return True
 
     async def _run(self) -> None:
         last_any = -math.inf
@@ -108,8 +114,9 @@ class VirtualSetpointStream:
                 self._pending = None
                 if item is not None:
                     self._newest = item
-                    self._sched.sent(now, fresh)
-                    self._send(item)
+                    self._sched.sent(now, fresh)  # the schedule follows attempts, failed ones too
+                    if not self._send(item):
+                        continue
                     self.repeats += not fresh
                     self.last_send_s = now
                     self.send_times.append(now)

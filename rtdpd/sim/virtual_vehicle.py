@@ -13,6 +13,7 @@ import contextlib
 from collections.abc import Callable
 from typing import Any
 
+from rtdpd.errors import SimulationError
 from rtdpd.sim.vehicle import TestVehicle, VirtualPort
 
 #: How often the task steps the vehicle (s): PX4's fastest stream here (ATTITUDE) is 50 Hz, and a
@@ -73,13 +74,21 @@ class VirtualVehicle:
         return loop_time_s - self._offset_s
 
     async def stop(self) -> None:
+        """Stop stepping and close the port; an error the vehicle's step raised is raised here
+        (a simulation that stopped on a bug must fail the test that flew it, not look like a
+        lost link)."""
         task, self._task = self._task, None
-        if task is not None:
+        failed: BaseException | None = None
+        if task is not None and task.done():
+            failed = None if task.cancelled() else task.exception()
+        elif task is not None:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
         self._listeners.clear()
         self.vehicle.stop()
+        if failed is not None:
+            raise SimulationError(f"the virtual vehicle stopped: {failed!r}") from failed
 
     @property
     def running(self) -> bool:
