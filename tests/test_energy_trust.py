@@ -8,16 +8,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from fault_scenarios import Bench
 from faults_energy import BOTH_NUMBERS, PtyPowerSensor, serial_overrides
 from support import until
-from support.bench import simulated_time
 
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.status_text import format_status
 
 
-@simulated_time
+@pytest.mark.e2e  # its power sensor is a thread on a real pty, paced by the wall clock: real time
 async def test_a_bad_power_sensor_and_a_goal_beyond_the_battery(tmp_path: Path) -> None:
     sensor = PtyPowerSensor(tmp_path, scale=100.0)
     overrides = serial_overrides(sensor)  # the 74 Wh pack: 59 Wh above the reserve
