@@ -82,11 +82,7 @@ class Ending:
     done_t_s: float | None = None
 
     def command(
-        self,
-        cfg: Config,
-        t_s: float,
-        ned: tuple[float, float, float],
-        v_ned: tuple[float, float, float],
+        self, cfg: Config, t_s: float, ned: tuple[float, float, float], v_ned: tuple[float, float, float],
         ground: Ground,
     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(position, velocity) set-point for PX4 now, NaN where not controlled."""
