@@ -81,9 +81,7 @@ async def biased_wind_estimate(tmp: Path) -> FaultResult:
             f"({refused[0]['reason'] if refused else '-'}); status wind {wind}; outcome {summary.get('outcome')}",
             "largest adopted head wind (m/s)",
             round(top, 2),
-            passed=top <= 1.0
-            and bool(refused)
-            and wind.get("autopilot_rejected") is not None
+            passed=top <= 1.0 and bool(refused) and wind.get("autopilot_rejected") is not None
             and summary.get("outcome") == "arrived",
         )
 
@@ -110,9 +108,7 @@ async def stop_at_b(tmp: Path) -> FaultResult:
             "from B",
             "past B (m)",
             round(fig["overshoot_m"], 2),
-            passed=fig["overshoot_m"] <= 0.5
-            and within <= 1.10
-            and fig["side_m"] <= 0.3
+            passed=fig["overshoot_m"] <= 0.5 and within <= 1.10 and fig["side_m"] <= 0.3
             and fig["hold_s"] <= 0.8 * cap + 2.0,
             details={k: round(v, 3) for k, v in fig.items()},
         )

@@ -64,7 +64,8 @@ async def cpu_hogs(tmp: Path) -> list[FaultResult]:
         FaultResult(
             "6 CPU-bound processes on the computer during a mission",
             "no flight aborts",
-            f"gap max {six['setpoint_gap_ms_max']} ms, aborts: {_why(six)}; load average {six['loadavg_after'][0]:.1f}",
+            f"gap max {six['setpoint_gap_ms_max']} ms, aborts: {_why(six)}; "
+            f"load average {six['loadavg_after'][0]:.1f}",
             "aborted flights",
             six["aborts"],
             passed=six["aborts"] == 0,

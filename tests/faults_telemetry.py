@@ -131,9 +131,7 @@ async def walk(tmp: Path, pythonpath: str | None = None) -> FaultResult:
         f"{f['reason']}; PX4 {f['mode_after']} {f['seconds_to_leave_offboard_sim']} s after the onset",
         "true distance off the track when PX4 left OFFBOARD (m)",
         f["off_track_m"],
-        passed=f["inconsistent"]
-        and f["mode_after"] == "HOLD"
-        and abs(f["off_track_m"]) < 9.0
+        passed=f["inconsistent"] and f["mode_after"] == "HOLD" and abs(f["off_track_m"]) < 9.0
         and f["short_of_b_m"] > 5.0,
         details=f,
     )
