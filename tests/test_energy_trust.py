@@ -16,9 +16,8 @@ from support import until
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.status_text import format_status
 
-pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
-
+@pytest.mark.e2e  # its power sensor is a thread on a real pty, paced by the wall clock: real time
 async def test_a_bad_power_sensor_and_a_goal_beyond_the_battery(tmp_path: Path) -> None:
     sensor = PtyPowerSensor(tmp_path, scale=100.0)
     overrides = serial_overrides(sensor)  # the 74 Wh pack: 59 Wh above the reserve
