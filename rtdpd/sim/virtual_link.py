@@ -349,6 +349,10 @@ class VirtualLink(LinkPolicy):
     async def watch_systems(self) -> None:
         """No other system can appear on a virtual port."""
 
+    def check_systems(self) -> None:
+        """One autopilot on a virtual port: the same check as MAVSDK's link, on what was heard."""
+        self.heard.check()
+
     def vanished_port(self) -> str | None:
         return None  # no device to vanish
 
