@@ -88,6 +88,7 @@ class LinkPolicy(ABC):
         self.cfg = cfg
         self.log: Log = log or _quiet
         self.cache = cache
+        self._sample_event: asyncio.Event | None = None  # set by the link for each new sample, once connected
 
     # ------------------------------------------------------------------ primitives (each link's own)
 
@@ -124,6 +125,23 @@ class LinkPolicy(ABC):
     @property
     def sample(self) -> Sample | None:
         return self.cache.snapshot().sample
+
+    async def next_sample(self, timeout_s: float) -> Sample | None:
+        """A sample newer than the one seen when called (None on timeout)."""
+        if self._sample_event is None:
+            raise LinkError("not connected to the autopilot")
+        before = self.cache.samples
+        self._sample_event.clear()
+        if self.cache.samples != before:
+            return self.sample
+        try:
+            # asyncio.timeout, not wait_for: Python 3.11's wait_for loses a cancellation that
+            # arrives as the event fires, which would leave a mission worker uncancellable.
+            async with asyncio.timeout(timeout_s):
+                await self._sample_event.wait()
+        except TimeoutError:
+            return None
+        return self.sample
 
     # ------------------------------------------------------------------ the retry loop
 

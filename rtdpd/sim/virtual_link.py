@@ -116,7 +116,6 @@ class VirtualLink(LinkPolicy):
         self.heard = Heard(cfg.url, cfg.system_id)
         self.texts: list[tuple[str, str]] = []  # STATUSTEXTs for the ground station, as (level, text)
         self.mavsdk: object | None = None  # no MAVSDK here (the ground-station server needs one)
-        self._sample_event: asyncio.Event | None = None
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._nowait: dict[int, Callable[[str], None]] = {}
         self._params: dict[str, list[asyncio.Future[tuple[float, int]]]] = {}
@@ -166,21 +165,6 @@ class VirtualLink(LinkPolicy):
     @property
     def sample(self) -> Sample | None:
         return self.cache.snapshot().sample
-
-    async def next_sample(self, timeout_s: float) -> Sample | None:
-        """A sample newer than the one seen when called (None on timeout)."""
-        if self._sample_event is None:
-            raise LinkError("not connected to the autopilot")
-        before = self.cache.samples
-        self._sample_event.clear()
-        if self.cache.samples != before:
-            return self.sample
-        try:
-            async with asyncio.timeout(timeout_s):
-                await self._sample_event.wait()
-        except TimeoutError:
-            return None
-        return self.sample
 
     # ------------------------------------------------------------------ primitives
 

@@ -38,7 +38,6 @@ from rtdpd.io.mavsdk.telemetry import Subscription, health_failing, subscribe_ca
 from rtdpd.io.realtime import SenderSettings
 from rtdpd.io.vehicle_cache import VehicleCache
 from rtdpd.logtypes import Log
-from rtdpd.mission import Sample
 
 
 class MavsdkLink(LinkPolicy):
@@ -47,7 +46,6 @@ class MavsdkLink(LinkPolicy):
     def __init__(self, cfg: LinkConfig, log: Log | None = None) -> None:
         super().__init__(cfg, log, VehicleCache(cfg.lost_after_s, self._wake_loop))
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._sample_event: asyncio.Event | None = None
         self._wake_pending = threading.Event()
         self._pool = DaemonThreadPool(4, "rtdpd-mavsdk")
         self._mavsdk: Any = None
@@ -128,22 +126,6 @@ class MavsdkLink(LinkPolicy):
         self._wake_pending.clear()
         if self._sample_event is not None:
             self._sample_event.set()
-
-    async def next_sample(self, timeout_s: float) -> Sample | None:
-        """Wait for a sample newer than the one seen when called (None on timeout)."""
-        assert self._sample_event is not None
-        before = self.cache.samples
-        self._sample_event.clear()
-        if self.cache.samples != before:
-            return self.sample
-        try:
-            # asyncio.timeout, not wait_for: Python 3.11's wait_for loses a cancellation that
-            # arrives as the event fires, which would leave a mission worker uncancellable.
-            async with asyncio.timeout(timeout_s):
-                await self._sample_event.wait()
-        except TimeoutError:
-            return None
-        return self.sample
 
     # ------------------------------------------------------------------ calls
 
