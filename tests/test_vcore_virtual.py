@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
 
 from rtdpd import clock
-from rtdpd.errors import VehicleLinkError
+from rtdpd.errors import InvalidArgument, VehicleLinkError
 from rtdpd.paper import paper_config
-from rtdpd.sim.vehicle import Mode, TestVehicle, VirtualPort
+from rtdpd.sim.vehicle import BatteryWarning, Mode, ModeChange, TestVehicle, VirtualPort
 from rtdpd.sim.vehicle.link import mavlink
 from rtdpd.sim.vehicle.px4 import ACCEPTED, MODE_FLAG_ARMED, MODE_FLAG_CUSTOM, TEMPORARILY_REJECTED
 
@@ -44,9 +44,9 @@ class Client:
         assert [a.command for a in acks] == [command]
         return int(acks[0].result)
 
-    def fly(self, seconds: float, until: str | None = None) -> None:
+    def fly(self, seconds: float, until: str | Callable[[], bool] | None = None) -> None:
         """Step ``seconds`` of simulated time in 10 ms ticks, streaming the current set-point at 20 Hz;
-        stop early once the vehicle is in mode ``until``."""
+        stop early once the vehicle is in mode ``until`` (a name) or ``until()`` holds."""
         end = self.vehicle.sim_s + seconds
         while self.vehicle.sim_s < end - 1e-9:
             if self.velocity is not None and self.vehicle.sim_s >= self._next_setpoint - 1e-9:
@@ -58,8 +58,20 @@ class Client:
                 self.port.deliver(setpoint)
                 self._next_setpoint = self.vehicle.sim_s + SETPOINT_PERIOD_S
             self.vehicle.step_to(min(end, self.vehicle.sim_s + 0.01))
-            if until is not None and self.vehicle.mode.name == until:
+            if isinstance(until, str) and self.vehicle.mode.name == until:
                 return
+            if callable(until) and until():
+                return
+
+    def fly_until(self, check: Callable[[], bool], within_s: float, what: str) -> None:
+        """``fly`` until ``check()`` holds; fail after ``within_s`` simulated seconds."""
+        self.fly(within_s, until=check)
+        assert check(), f"{what} within {within_s} s of simulated time"
+
+    def heartbeat_mode(self) -> Mode | None:
+        """The mode the last HEARTBEAT showed the companion (what MAVSDK's flight_mode decodes)."""
+        custom = self.of_type("HEARTBEAT")[-1].custom_mode
+        return next((m for m in Mode if m.custom_mode == custom), None)
 
 
 def mode(vehicle: TestVehicle) -> Mode:
@@ -243,9 +255,22 @@ def test_parameters_and_stream_rates_over_the_virtual_port(client: Client) -> No
     assert veh.sim_s == pytest.approx(start + 2.0)
 
     _fly_offboard(client, (0.0, 0.0, 0.0))
-    client.velocity = None  # the companion stops: COM_OBL_RC_ACT 4 lands
+    client.fly(1.0)
+    client.velocity = None  # the companion is gone: COM_OBL_RC_ACT 4 lands, COM_OF_LOSS_T after its last set-point
     client.fly(1.5)
-    assert mode(veh) is Mode.LAND and veh.mode_log[-1].reason == "offboard loss, COM_OBL_RC_ACT=4"
+    lost = veh.mode_log[-1]
+    assert mode(veh) is Mode.LAND and lost.reason == "offboard loss, COM_OBL_RC_ACT=4"
+    assert 1.0 <= lost.sim_s - veh.setpoints[-1].sim_s <= 1.0 + 0.05
+    client.fly(1.0)  # PX4's heartbeat is 1 Hz
+    assert client.heartbeat_mode() is Mode.LAND
+    client.velocity = (0.0, 0.0, 0.0)  # it is back: PX4 v1.15 returns to OFFBOARD by itself
+    client.fly(0.5)
+    assert mode(veh) is Mode.OFFBOARD and veh.mode_log[-1].reason == "offboard setpoints resumed"
+    main, sub = Mode.HOLD.value  # a commanded mode ends that intention, set-points or not
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, float(MODE_FLAG_CUSTOM), float(main), float(sub)) == ACCEPTED
+    client.fly(2.0)
+    assert mode(veh) is Mode.HOLD and client.heartbeat_mode() is Mode.HOLD
+    assert [c.mode for c in veh.mode_log[-3:]] == [Mode.LAND, Mode.OFFBOARD, Mode.HOLD]
 
 
 def test_a_virtual_ground_station_link_beside_the_offboard_one() -> None:
@@ -272,3 +297,109 @@ def test_a_virtual_ground_station_link_beside_the_offboard_one() -> None:
     veh.stop()
     with pytest.raises(VehicleLinkError):
         TestVehicle.virtual(paper_config()).gcs_port  # noqa: B018  (no GCS link asked for)
+
+
+def _changes_since(vehicle: TestVehicle, change: ModeChange) -> list[Mode]:
+    """The modes entered from ``change`` on (inclusive), in order."""
+    first = next(i for i, c in enumerate(vehicle.mode_log) if c is change)
+    return [c.mode for c in vehicle.mode_log[first:]]
+
+
+def test_a_ground_stations_mode_change_stands_while_setpoints_continue(client: Client) -> None:
+    veh = client.vehicle
+    _fly_offboard(client, (0.0, 0.0, 0.0))
+    client.fly(1.0)
+    assert veh.mode_change_from_gcs(Mode.HOLD) == ACCEPTED
+    to_hold = veh.mode_log[-1]
+    assert to_hold.mode is Mode.HOLD
+    client.fly(3.0)
+    assert client.heartbeat_mode() is Mode.HOLD
+    assert veh.setpoints[-1].sim_s > to_hold.sim_s + 2.0  # the set-points did continue
+    assert veh.mode_change_from_gcs(Mode.POSCTL) == ACCEPTED  # the pilot takes Position
+    client.fly(1.0)
+    assert client.heartbeat_mode() is Mode.POSCTL
+    assert _changes_since(veh, to_hold) == [Mode.HOLD, Mode.POSCTL]
+    # After an offboard *loss* resumed set-points bring OFFBOARD back, unless the pilot switched meanwhile.
+    main, sub = Mode.OFFBOARD.value
+    assert client.command(mavlink.MAV_CMD_DO_SET_MODE, float(MODE_FLAG_CUSTOM), float(main), float(sub)) == ACCEPTED
+    veh.faults.ignore_setpoints = True
+    client.fly_until(lambda: mode(veh) is not Mode.OFFBOARD, 3.0, "the offboard loss")
+    assert veh.mode_log[-1].mode is Mode.POSCTL  # COM_OBL_RC_ACT = 0
+    assert veh.mode_change_from_gcs(Mode.HOLD) == ACCEPTED
+    to_hold = veh.mode_log[-1]
+    veh.faults.ignore_setpoints = False
+    client.fly(3.0)
+    assert veh.setpoints[-1].sim_s > to_hold.sim_s + 2.0
+    assert _changes_since(veh, to_hold) == [Mode.HOLD] and client.heartbeat_mode() is Mode.HOLD
+    with pytest.raises(InvalidArgument):
+        veh.mode_change_from_gcs("HOLD")  # type: ignore[arg-type]
+
+
+def _drain_until(client: Client, per_s: float, check: Callable[[], bool], within_s: float, what: str) -> None:
+    """Drain the battery at ``per_s`` of charge per simulated second until ``check`` holds, then stop draining."""
+    client.vehicle.faults.battery_drain_per_s = per_s
+    try:
+        client.fly_until(check, within_s, what)
+    finally:
+        client.vehicle.faults.battery_drain_per_s = 0.0
+
+
+def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(client: Client) -> None:
+    veh = client.vehicle
+    veh.set_param("COM_LOW_BAT_ACT", 3)  # Return at critical, Land at emergency
+    veh.set_param("MPC_XY_CRUISE", 1.0)  # a slow Return, long enough to be seen
+    _fly_offboard(client, (2.0, 0.0, 0.0))  # north, throughout
+    client.fly_until(lambda: veh.position_ned[0] > 5.0, 15.0, "5 m north")
+    _drain_until(client, 0.25, lambda: veh.battery_warning >= BatteryWarning.LOW, 5.0, "low")
+    assert mode(veh) is Mode.OFFBOARD  # low only warns
+    _drain_until(client, 0.01, lambda: veh.battery_failsafe_active, 15.0, "critical")
+    hold = veh.mode_log[-1]
+    assert hold.mode is Mode.HOLD and veh.battery_warning is BatteryWarning.CRITICAL
+    client.fly_until(lambda: mode(veh) is Mode.RTL, 6.0, "Return after COM_FAIL_ACT_T")
+    rtl = veh.mode_log[-1]
+    assert rtl.sim_s - hold.sim_s == pytest.approx(5.0, abs=0.05)  # COM_FAIL_ACT_T of sim time
+    north_at_rtl = veh.position_ned[0]
+    client.fly(2.0)
+    assert client.heartbeat_mode() is Mode.RTL
+    assert mode(veh) is Mode.RTL and veh.position_ned[0] < north_at_rtl  # homeward, set-points or not
+    _drain_until(client, 0.05, lambda: mode(veh) is Mode.LAND, 5.0, "emergency")
+    land = veh.mode_log[-1]
+    assert "emergency" in land.reason and veh.battery_warning is BatteryWarning.EMERGENCY
+    client.fly(1.0)  # PX4's heartbeat is 1 Hz
+    assert client.heartbeat_mode() is Mode.LAND
+    client.fly_until(lambda: not veh.armed, 20.0, "landing and disarm")
+    assert veh.setpoints[-1].sim_s > land.sim_s  # the companion never stopped
+    # Disarmed: PX4 shows the last mode a user chose (OFFBOARD), not the failsafe's.
+    assert _changes_since(veh, hold) == [Mode.HOLD, Mode.RTL, Mode.LAND, Mode.OFFBOARD]
+    wanted = [
+        "Low battery level, return advised",
+        "Critical battery level: switching to Return",
+        "Failsafe activated: entering Hold for 5 seconds",
+        "Emergency battery level: switching to Land",
+    ]
+    texts = [m.text for m in client.of_type("STATUSTEXT")]
+    assert [t for t in texts if t in wanted] == wanted
+
+
+def test_battery_failsafe_lands_and_a_pilot_can_take_over_until_a_worse_level(client: Client) -> None:
+    veh = client.vehicle
+    veh.set_param("COM_LOW_BAT_ACT", 2)  # Land
+    veh.set_param("COM_FAIL_ACT_T", 0.0)  # no Hold first
+    _fly_offboard(client, (0.0, 0.0, 0.0))
+    _drain_until(client, 0.25, lambda: veh.battery_warning >= BatteryWarning.LOW, 5.0, "low")
+    _drain_until(client, 0.01, lambda: veh.battery_failsafe_active, 15.0, "critical")
+    land = veh.mode_log[-1]
+    assert land.mode is Mode.LAND and "critical" in land.reason  # at once, no Hold
+    assert veh.mode_change_from_gcs(Mode.HOLD) == ACCEPTED  # the pilot takes over
+    to_hold = veh.mode_log[-1]
+    assert not veh.battery_failsafe_active
+    client.fly(2.0)
+    assert mode(veh) is Mode.HOLD and client.heartbeat_mode() is Mode.HOLD  # the failsafe does not take it back
+    _drain_until(client, 0.01, lambda: mode(veh) is Mode.LAND, 15.0, "emergency")
+    again = veh.mode_log[-1]
+    assert "emergency" in again.reason and again.sim_s > to_hold.sim_s + 2.0
+    client.fly(1.0)  # PX4's heartbeat is 1 Hz
+    assert client.heartbeat_mode() is Mode.LAND
+    client.fly_until(lambda: not veh.armed, 20.0, "landing and disarm")
+    assert veh.setpoints[-1].sim_s > again.sim_s  # set-points flowed throughout
+    assert _changes_since(veh, land) == [Mode.LAND, Mode.HOLD, Mode.LAND, Mode.HOLD]
