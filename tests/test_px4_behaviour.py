@@ -42,7 +42,7 @@ def test_the_reset_is_rate_limited() -> None:
     assert not r.due(_snap("HOLD"), 200.0)
 
 
-@pytest.mark.realtime
+@pytest.mark.virtual  # an offline vehicle in simulated time
 def test_vehicle_shows_offboard_after_a_land_from_offboard_and_is_not_armable() -> None:
     """PX4 v1.15's UserModeIntention: disarming returns to the last user mode that allows arming."""
     v = TestVehicle(CFG, None, warmup_s=0.0)
@@ -61,7 +61,7 @@ def test_vehicle_shows_offboard_after_a_land_from_offboard_and_is_not_armable() 
     assert health & px4_wire.PREARM_CHECK
 
 
-@pytest.mark.realtime
+@pytest.mark.virtual
 def test_a_hold_ended_by_hold_then_land_disarms_into_hold() -> None:
     v = TestVehicle(CFG, None, warmup_s=0.0)
     v.params["COM_DISARM_LAND"].value = 0.5

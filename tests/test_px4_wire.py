@@ -64,7 +64,7 @@ def _step_answer(veh: object, speed: float, seconds: float) -> list[float]:
     return out
 
 
-@pytest.mark.realtime
+@pytest.mark.virtual  # an offline vehicle in simulated time
 def test_offboard_velocity_is_flown_by_pxs_loop_late_and_short() -> None:
     from rtdpd.paper import paper_config
     from rtdpd.sim.vehicle import TestVehicle
@@ -77,7 +77,7 @@ def test_offboard_velocity_is_flown_by_pxs_loop_late_and_short() -> None:
     assert abs(veh._ctrl.vel_int[0]) > 0.5  # which is where the drag compensation sits
 
 
-@pytest.mark.realtime
+@pytest.mark.virtual
 def test_px4_velocity_gains_are_parameters() -> None:
     from rtdpd.config import Config
     from rtdpd.sim.vehicle import TestVehicle
@@ -114,7 +114,7 @@ def test_battery_warning_thresholds_and_defaults() -> None:
     assert battery_warning(0.0, low, crit, emerg) is BatteryWarning.EMERGENCY
 
 
-@pytest.mark.realtime
+@pytest.mark.virtual
 def test_px4_timers_run_on_the_simulated_clock() -> None:
     """Offboard loss and the failsafe Hold count simulated seconds, however little wall time passed; after
     the loss a battery failsafe, and then a user's mode change, keep resumed set-points from restoring OFFBOARD."""
@@ -155,7 +155,6 @@ def test_px4_timers_run_on_the_simulated_clock() -> None:
         veh.stop()
 
 
-@pytest.mark.realtime
 @pytest.mark.parametrize(
     ("airframe", "rotors", "mav_type"),
     [("f550", None, 13), ("sih_quadx", None, 2), ("sih_quadx", 8, 14), ("sih_quadx", 6, 13)],

@@ -1,5 +1,6 @@
 """The documented path, as a user types it: ``rtdpd sim-vehicle --param COM_OBL_RC_ACT=4``, then
-``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/test-vehicle.md).
+``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/test-vehicle.md),
+here with a shorter mission (40 m south, taken off to 4 m) to keep the real-time tier short.
 
 Real time: the two commands are processes of their own (the real MAVSDK between them), the mission
 is started through the CLI's entry point. Judged on the daemon's status and its flight log.
@@ -26,7 +27,8 @@ from rtdpd.io.flightlog import read_flight_log
 
 pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
-GUARD_S = 90.0  # bound on each wait; a healthy run needs ~45 s in all
+GUARD_S = 90.0  # bound on each wait; a healthy run needs ~25 s in all
+GOAL_N = -40.0  # m: south of A
 
 
 def _spawn(args: list[str], out: Path) -> subprocess.Popen[bytes]:
@@ -57,7 +59,11 @@ def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.P
         yaml.safe_dump(
             {
                 "link": {"url": f"udpin://127.0.0.1:{port}"},
-                "service": {"socket_path": str(tmp_path / "rtdpd.sock"), "log_dir": str(tmp_path / "flights")},
+                "service": {
+                    "socket_path": str(tmp_path / "rtdpd.sock"),
+                    "log_dir": str(tmp_path / "flights"),
+                    "takeoff_altitude_m": 4.0,
+                },
             }
         )
     )
@@ -85,7 +91,7 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     said = (tmp / "sim-vehicle.out").read_text()
     assert "parameters set: COM_OBL_RC_ACT = 4 (INT32)" in said and "note: COM_OBL_RC_ACT" not in said
 
-    assert main(["mission", "start", "--goal", "-200,0", "--takeoff", "--land", "--config", config]) == 0
+    assert main(["mission", "start", "--goal", f"{GOAL_N:g},0", "--takeoff", "--land", "--config", config]) == 0
     assert capsys.readouterr().out.startswith("mission started")
     wait_status(sock, lambda s: s["state"] != "idle", "the mission to start", GUARD_S, procs)
     done = wait_status(
@@ -104,8 +110,9 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     log = read_flight_log(logs[0])
     rows = [r for r in zip(log["north_m"], log["east_m"], log["down_m"], strict=True) if None not in r]
     north, east, down = rows[-1]
-    assert math.hypot(north + 200.0, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 200 m south of A
-    assert min(r[0] for r in rows) > -201.0, min(r[0] for r in rows)  # no overshoot past B to speak of
+    assert math.hypot(north - GOAL_N, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 40 m south of A
+    assert min(r[0] for r in rows) > GOAL_N - 1.0, min(r[0] for r in rows)  # no overshoot past B to speak of
+    assert min(r[2] for r in rows) < -3.5, min(r[2] for r in rows)  # flown at the take-off altitude
 
 
 def _journal(path: Path) -> list[dict[str, Any]]:

@@ -90,7 +90,6 @@ def test_typed_value_keeps_each_type() -> None:
     assert typed_value(TABLE["BAT_LOW_THR"], "0.2") == pytest.approx(0.2, rel=1e-7)
 
 
-@pytest.mark.realtime
 def test_set_param_changes_what_the_vehicle_flies_and_serves() -> None:
     vehicle = TestVehicle(Config(), None)
     try:

@@ -16,6 +16,8 @@ from rtdpd.sim.vehicle import BatteryWarning, Mode, ModeChange, TestVehicle, Vir
 from rtdpd.sim.vehicle.link import mavlink
 from rtdpd.sim.vehicle.px4 import ACCEPTED, MODE_FLAG_ARMED, MODE_FLAG_CUSTOM, TEMPORARILY_REJECTED
 
+pytestmark = pytest.mark.virtual  # the test vehicle flown in simulated time
+
 SETPOINT_PERIOD_S = 0.05  # MAVSDK's offboard plugin re-sends at 20 Hz
 VELOCITY_MASK = 0x09C7  # set_velocity_ned
 

@@ -78,25 +78,6 @@ async def start_offboard(drone: Drone) -> None:
     await wait_for(lambda: mode_is(drone, FlightMode.OFFBOARD), 3.0, "OFFBOARD in the heartbeat")
 
 
-@contextlib.asynccontextmanager
-async def streaming_velocity(drone: Drone, velocity: VelocityNedYaw, rate_hz: float = 20.0) -> AsyncIterator[None]:
-    """Send ``velocity`` at ``rate_hz`` as a companion's control loop does, whatever the flight mode: MAVSDK's
-    own re-send stops once a HEARTBEAT shows the vehicle out of OFFBOARD (offboard_impl.cpp)."""
-
-    async def send() -> None:
-        while True:
-            await drone.offboard.set_velocity_ned(velocity)
-            await asyncio.sleep(1.0 / rate_hz)
-
-    task = asyncio.create_task(send())
-    try:
-        yield
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-
-
 async def fly_north_and_hold(drone: Drone, metres: float, hold_s: float = 3.0) -> list[tuple[float, float, float]]:
     """Velocity set-points with position feedback to ``metres`` north of the start, then hold;
     returns the positions seen during the hold."""
