@@ -74,24 +74,6 @@ async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: Test
 
 
 @pytest.mark.realtime
-async def test_offboard_needs_setpoints(vehicle: TestVehicle) -> None:
-    async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
-        await wait_healthy(drone, 10.0)
-        await drone.action.arm()
-        await wait_for(drone.telemetry.armed, 3.0, "armed")
-        with pytest.raises(OffboardError) as no_setpoint:  # MAVSDK's own check
-            await drone.offboard.start()
-        assert no_setpoint.value.result.name == "NO_SETPOINT_SET"
-        vehicle.faults.ignore_setpoints = True  # the vehicle never sees them
-        await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        with pytest.raises(OffboardError) as refused:
-            await drone.offboard.start()
-        assert refused.value.result.name == "COMMAND_DENIED"
-        assert vehicle.mode is not Mode.OFFBOARD
-        await drone.action.disarm()
-
-
-@pytest.mark.realtime
 @pytest.mark.speed(5.0)
 async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
@@ -109,7 +91,7 @@ async def test_gripper_command_is_acknowledged_and_visible(vehicle: TestVehicle)
 
 
 @pytest.mark.realtime
-async def test_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
+async def test_refusals_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
     async with connect(vehicle.url) as drone:  # type: ignore[attr-defined]
         await wait_healthy(drone, 10.0)
         battery = await drone.telemetry.battery()
@@ -138,11 +120,24 @@ async def test_faults_and_telemetry_details(vehicle: TestVehicle) -> None:
 
         await wait_for(nan_north, 3.0, "a NaN position in telemetry")
         vehicle.faults.corrupt_position = None
-        vehicle.faults.refuse_offboard = True
         await drone.action.arm()
-        await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        with pytest.raises(OffboardError):
+        await wait_for(drone.telemetry.armed, 3.0, "armed")
+        with pytest.raises(OffboardError) as no_setpoint:  # MAVSDK's own check
             await drone.offboard.start()
+        assert no_setpoint.value.result.name == "NO_SETPOINT_SET"
+        vehicle.faults.ignore_setpoints = True  # the vehicle never sees them
+        await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        with pytest.raises(OffboardError) as refused:
+            await drone.offboard.start()
+        assert refused.value.result.name == "COMMAND_DENIED"
+        assert vehicle.mode is not Mode.OFFBOARD
+        vehicle.faults.ignore_setpoints = False
+        vehicle.faults.refuse_offboard = True  # set-points seen, the mode change refused all the same
+        await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        with pytest.raises(OffboardError) as denied:
+            await drone.offboard.start()
+        assert denied.value.result.name == "COMMAND_DENIED"
+        assert vehicle.mode is not Mode.OFFBOARD
         vehicle.faults.refuse_offboard = False
         await drone.action.disarm()
         vehicle.link.faults.delay_s = 0.3  # the parameter protocol survives 0.3 s each way
