@@ -81,6 +81,11 @@ def mode(vehicle: TestVehicle) -> Mode:
     return vehicle.mode
 
 
+def warning(vehicle: TestVehicle) -> BatteryWarning:
+    """The vehicle's battery warning now (a call, as ``mode``)."""
+    return vehicle.battery_warning
+
+
 @pytest.fixture
 def client() -> Iterator[Client]:
     vehicle = TestVehicle.virtual(paper_config(), warmup_s=1.0)
@@ -366,7 +371,7 @@ def test_battery_failsafe_returns_at_critical_and_lands_at_emergency(client: Cli
     assert mode(veh) is Mode.RTL and veh.position_ned[0] < north_at_rtl  # homeward, set-points or not
     _drain_until(client, 0.05, lambda: mode(veh) is Mode.LAND, 5.0, "emergency")
     land = veh.mode_log[-1]
-    assert "emergency" in land.reason and veh.battery_warning is BatteryWarning.EMERGENCY
+    assert "emergency" in land.reason and warning(veh) is BatteryWarning.EMERGENCY
     client.fly(1.0)  # PX4's heartbeat is 1 Hz
     assert client.heartbeat_mode() is Mode.LAND
     client.fly_until(lambda: not veh.armed, 20.0, "landing and disarm")

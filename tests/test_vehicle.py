@@ -130,14 +130,14 @@ async def test_refusals_faults_and_telemetry_details(vehicle: TestVehicle) -> No
         with pytest.raises(OffboardError) as refused:
             await drone.offboard.start()
         assert refused.value.result.name == "COMMAND_DENIED"
-        assert vehicle.mode is not Mode.OFFBOARD
+        assert _mode(vehicle) is not Mode.OFFBOARD
         vehicle.faults.ignore_setpoints = False
         vehicle.faults.refuse_offboard = True  # set-points seen, the mode change refused all the same
         await drone.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
         with pytest.raises(OffboardError) as denied:
             await drone.offboard.start()
         assert denied.value.result.name == "COMMAND_DENIED"
-        assert vehicle.mode is not Mode.OFFBOARD
+        assert _mode(vehicle) is not Mode.OFFBOARD
         vehicle.faults.refuse_offboard = False
         await drone.action.disarm()
         vehicle.link.faults.delay_s = 0.3  # the parameter protocol survives 0.3 s each way
@@ -156,6 +156,11 @@ async def test_refusals_faults_and_telemetry_details(vehicle: TestVehicle) -> No
             return (await drone.telemetry.battery()).remaining_percent < 80.0
 
         await wait_for(drained, 6.0, "the battery to drain")
+
+
+def _mode(vehicle: TestVehicle) -> Mode:
+    """The vehicle's mode now (a call, so a type checker does not keep an earlier narrowing)."""
+    return vehicle.mode
 
 
 def test_vehicle_refuses_non_loopback_addresses() -> None:
