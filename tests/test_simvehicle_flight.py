@@ -1,6 +1,6 @@
 """The documented path, as a user types it: ``rtdpd sim-vehicle --param COM_OBL_RC_ACT=4``, then
 ``rtdpd serve``, then ``rtdpd mission start --goal -200,0 --takeoff --land`` (docs/test-vehicle.md),
-here with a shorter mission (30 m south at 3 m, a 0.5 s dwell at B) to keep the real-time tier short.
+here with a shorter mission (20 m south at 2.5 m, a 0.5 s dwell at B) to keep the real-time tier short.
 
 Real time: the two commands are processes of their own (the real MAVSDK between them), the mission
 is started through the CLI's entry point. Judged on the daemon's status and its flight log.
@@ -28,7 +28,7 @@ from rtdpd.io.flightlog import read_flight_log
 pytestmark = pytest.mark.realtime  # flies the test vehicle through MAVSDK in real time
 
 GUARD_S = 90.0  # bound on each wait; a healthy run needs ~20 s in all
-GOAL_N = -30.0  # m: south of A
+GOAL_N = -20.0  # m: south of A
 
 
 def _spawn(args: list[str], out: Path) -> subprocess.Popen[bytes]:
@@ -62,7 +62,7 @@ def sim_and_serve(tmp_path: Path) -> Iterator[tuple[str, Path, list[subprocess.P
                 "service": {
                     "socket_path": str(tmp_path / "rtdpd.sock"),
                     "log_dir": str(tmp_path / "flights"),
-                    "takeoff_altitude_m": 3.0,
+                    "takeoff_altitude_m": 2.5,
                 },
                 "mission": {"handback_dwell_s": 0.5},
             }
@@ -111,9 +111,9 @@ def test_sim_vehicle_param_serve_and_a_mission_south(
     log = read_flight_log(logs[0])
     rows = [r for r in zip(log["north_m"], log["east_m"], log["down_m"], strict=True) if None not in r]
     north, east, down = rows[-1]
-    assert math.hypot(north - GOAL_N, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 30 m south of A
+    assert math.hypot(north - GOAL_N, east) < 1.0 and abs(down) < 0.5, rows[-1]  # down at B, 20 m south of A
     assert min(r[0] for r in rows) > GOAL_N - 1.0, min(r[0] for r in rows)  # no overshoot past B to speak of
-    assert min(r[2] for r in rows) < -2.5, min(r[2] for r in rows)  # flown at the take-off altitude
+    assert min(r[2] for r in rows) < -2.0, min(r[2] for r in rows)  # flown at the take-off altitude
 
 
 def _journal(path: Path) -> list[dict[str, Any]]:
