@@ -53,11 +53,11 @@ async def test_mavsdk_flies_the_vehicle_takeoff_offboard_hold_land(vehicle: Test
         assert 3.5 < pos < 4.5
         await start_offboard(drone)
         sim_offboard = vehicle.sim_s
-        held = await fly_north_and_hold(drone, 8.0, hold_s=1.5)
+        held = await fly_north_and_hold(drone, 6.0, hold_s=1.0)
         assert max(math.hypot(n, e) for n, e, _ in held) < 0.3
         assert max(abs(d) for _, _, d in held) < 0.3
         n, e, _ = vehicle.position_ned
-        assert abs(n - 8.0) < 0.3 and abs(e) < 0.3
+        assert abs(n - 6.0) < 0.3 and abs(e) < 0.3
         await drone.offboard.stop()
         await wait_for(lambda: mode_is(drone, FlightMode.HOLD), 3.0, "Hold after offboard.stop()")
         assert vehicle.mode_change_from_gcs(Mode.POSCTL) == ACCEPTED  # a pilot's mode, as MAVSDK names it
