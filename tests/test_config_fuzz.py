@@ -17,6 +17,7 @@ import re
 import subprocess
 import sys
 import tracemalloc
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ import pytest
 from support import free_udp_port
 
 import rtdpd.config.bounded_yaml as bounded_yaml
+from rtdpd.cli import main
 from rtdpd.config import MAX_FILE_BYTES, MAX_NODES, Config, load_config
 from rtdpd.errors import ConfigError, PlanInfeasible
 from rtdpd.planner import validate_config
@@ -443,7 +445,7 @@ CLI_LABELS = ("bomb-lists", "top-level-number", "unsafe-obl", "no-tilt", "bytes-
 
 
 def _run_all(commands: list[list[str]]) -> list[subprocess.CompletedProcess[str]]:
-    """Run the CLI commands side by side; a hang fails the test through the timeout."""
+    """Run the CLI commands side by side as processes; a hang fails the test through the timeout."""
     env = {**os.environ, "PYTHONWARNINGS": "default"}
     procs = [
         subprocess.Popen(
@@ -464,7 +466,38 @@ def _run_all(commands: list[list[str]]) -> list[subprocess.CompletedProcess[str]
     return done
 
 
-def test_real_cli_refuses_bad_files_with_one_line(tmp_path: Path) -> None:
+class _Live(BaseException):
+    """serve got past every check of its configuration (not an Exception: main lets it through)."""
+
+
+def _run_in_process(
+    commands: list[list[str]], capsys: pytest.CaptureFixture[str]
+) -> list[subprocess.CompletedProcess[str]]:
+    """Each command through ``rtdpd.cli.main`` in this process, every warning recorded (a warning
+    is a second line on a real run's stderr)."""
+    done = []
+    for cmd in commands:
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("default")
+            code = main(cmd)
+        out, err = capsys.readouterr()
+        err += "".join(f"{w.category.__name__}: {w.message}\n" for w in seen)
+        done.append(subprocess.CompletedProcess(cmd, code, out, err))
+    return done
+
+
+def test_real_cli_refuses_bad_files_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every file through the CLI's ``main`` in-process; one refused ``serve`` and the good
+    ``plan`` also as real processes (the entry point, its streams and exit status)."""
+    import rtdpd.service.serve
+
+    async def live(*_a: object, **_k: object) -> None:
+        raise _Live
+
+    monkeypatch.setattr(rtdpd.service.serve, "serve", live)  # a refused file never gets here
+    monkeypatch.delenv("JOURNAL_STREAM", raising=False)
     by_label = {label.split("-", 1)[1]: data for label, data in CASES}
     port = free_udp_port()
     commands: list[list[str]] = []
@@ -487,7 +520,11 @@ def test_real_cli_refuses_bad_files_with_one_line(tmp_path: Path) -> None:
     good.write_bytes(_loopback(BASE.encode(), tmp_path, port))
     commands.append(["plan", "--config", str(good), "--distance", "20"])
 
-    results = _run_all(commands)
+    results = _run_in_process(commands, capsys)
+    real = _run_all([commands[1], commands[-1]])  # serve of the first bad file; the good plan
+    assert [(r.returncode, r.stdout, r.stderr) for r in real] == [
+        (r.returncode, r.stdout, r.stderr) for r in (results[1], results[-1])
+    ]
     *bad, control = results
     assert control.returncode == 0 and control.stderr == "", control.stderr
     for run in bad:

@@ -306,7 +306,7 @@ def test_sim_flown_into_the_ground_lands() -> None:
     cfg = Config()
     drift = SimFaults(t_s=2.0, reported_up_drift_mps=0.4)
     blind = replace_in(cfg, "telemetry", height_tolerance_m=100.0, height_growth_mps=10.0)
-    off = replace_in(replace_in(blind, "envelope", enabled=False), "sim", timeout_s=80.0)
+    off = replace_in(replace_in(blind, "envelope", enabled=False), "sim", timeout_s=32.0)  # contact at 28 s
     before = simulate_transport(off, 0.7, 250.0, faults=drift, strict=False)
     assert not before.arrived and before.ground_contact_s is not None
     r = simulate_transport(blind, 0.7, 250.0, faults=drift, strict=False)

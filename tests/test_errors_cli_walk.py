@@ -157,9 +157,26 @@ def _run(argv: list[str]) -> tuple[int | str, str]:
     return status, err.buffer.getvalue().decode("utf-8", "replace")
 
 
+@pytest.mark.fuzz
 def test_every_argument_refuses_every_bad_value_in_one_line(offline: Path) -> None:
+    """The whole walk (the fuzz tier; the unit tier runs the one below)."""
     cases = list(_cases(offline))
     assert len(cases) > 500  # the parser's ~80 value-taking arguments, each with every bad value
+    _check(cases)
+
+
+def test_every_argument_refuses_a_bad_value_in_one_line(offline: Path) -> None:
+    """The unit tier's share of the walk: every argument once, the bad values taken in turn (the
+    k-th argument gets the (k mod n)-th value, each value goes to several arguments)."""
+    n = len(_values(offline))
+    cases = list(_cases(offline))
+    chosen = [case for i, case in enumerate(cases) if i % n == (i // n) % n]
+    assert len(chosen) == len({what for _, what in cases}) > 60
+    _check(chosen)
+
+
+def _check(cases: list[tuple[list[str], str]]) -> None:
+    """Each case refused in one line naming rtdpd, or accepted; most refused."""
     wrong = []
     accepted: list[str] = []
     refused = 0

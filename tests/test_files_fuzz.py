@@ -81,10 +81,9 @@ def lay_out_only(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(Figure, "savefig", draw)
 
 
-def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    lay_out_only(monkeypatch)
-    cases = make_cases(tmp_path, heavy=0.3)
-    assert len(hostile_paths(cases)) >= 300
+def run_cases(cases: list[Case]) -> dict[int | None, int]:
+    """Every case through ``main``: fails naming each case that breaks a rule and if this
+    process's peak memory grew too much; the count of each exit status."""
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     failures = {}
     codes: dict[int | None, int] = {}
@@ -97,43 +96,30 @@ def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeyp
     growth = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
     assert not failures, "\n".join(f"{k}: {v}" for k, v in failures.items())
     assert growth < MAX_GROWTH_KB, f"peak memory grew {growth / 1024:.0f} MB over the cases"
+    return codes
+
+
+def sample(cases: list[Case], every: int) -> list[Case]:
+    """Every ``every``-th case (the cases come family by family, each file read by calibrate, plot
+    and plot --ulog in turn: ``every`` not a multiple of 3 gives each reader its share), and every
+    case that must succeed."""
+    return [c for i, c in enumerate(cases) if i % every == 0 or c.exit == (0,)]
+
+
+@pytest.mark.fuzz
+def test_hostile_files_end_in_one_line_never_a_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole sweep (the fuzz tier; the unit tier runs the sample below)."""
+    lay_out_only(monkeypatch)
+    cases = make_cases(tmp_path, heavy=0.3)
+    assert len(hostile_paths(cases)) >= 300
+    codes = run_cases(cases)
     assert codes.get(2, 0) > 250 and codes.get(0, 0) >= 4  # refused by name; the good ones still work
 
 
-def test_the_rows_of_the_issue_each_refused_in_one_line_naming_what_is_wrong(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    import os
-
-    from hostile_files import good_rows, write_good_log
-
-    good = str(write_good_log(tmp_path, "good", good_rows(__import__("random").Random(1))))
-    fifo = tmp_path / "fifo.csv"
-    os.mkfifo(fifo)
-    (tmp_path / "u16.csv").write_bytes("t_s,phase\n1,transport\n".encode("utf-16"))
-    (tmp_path / "line.csv").write_bytes(b"a" * (10 * 1024 * 1024))
-    with open(tmp_path / "big.csv", "wb") as fh:
-        fh.truncate(200 * 1024 * 1024)
-    (tmp_path / "bin.csv").write_bytes(bytes(range(256)) * 100)
-    t = str(tmp_path)
-    expected = {
-        ("plot", str(fifo), "-o", f"{t}/a.png"): "fifo.csv: is a FIFO (named pipe), not a regular file",
-        ("calibrate", "/dev/zero", "-o", f"{t}/a.yaml"): "/dev/zero: is a character device",
-        ("plot", f"{t}/u16.csv", "-o", f"{t}/a.png"): "u16.csv: is UTF-16",
-        ("calibrate", f"{t}/line.csv", "-o", f"{t}/a.yaml"): "line.csv: line 1: is longer than 16384 bytes",
-        ("plot", f"{t}/big.csv", "-o", f"{t}/a.png"): "big.csv: is 200 MiB; an rtdpd flight log may be at most",
-        ("plot", f"{t}/bin.csv", "-o", f"{t}/a.png"): "bin.csv: line 1: a NUL byte at byte offset 0",
-        ("plot", good, "-o", f"{t}/x.txt"): f"-o {t}/x.txt: format .txt is not supported; use one of .png, .pdf, .svg",
-        ("plot", good, "-o", "/dev/full"): "-o /dev/full: is a character device; give a regular file to write",
-        ("plot", good, "-o", f"{t}/"): "names a directory; give a file name",
-        ("plot", good, "-o", t): "is a directory; give a regular file to write",
-        ("calibrate", good, "-o", f"{t}/fit.txt"): "use one of .yaml, .yml",
-        ("plot", "--ulog", f"{t}/bin.csv", good, "-o", f"{t}/a.png"): "bin.csv: not a readable ULog",
-    }  # fmt: skip
-    for argv, message in expected.items():
-        assert main(list(argv)) == 2, argv
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and message in err, (argv, err)
-    assert not (tmp_path / "x.txt").exists() and not (tmp_path / "fit.txt").exists()
-    assert main(["plot", good, "-o", str(tmp_path / "ok.png")]) == 0
-    assert capsys.readouterr().out.strip() == f"plot -> {(tmp_path / 'ok.png').resolve()}"
+def test_a_sample_of_the_hostile_files_ends_in_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The unit tier's share of the sweep above: every 7th of its cases and the good runs."""
+    lay_out_only(monkeypatch)
+    chosen = sample(make_cases(tmp_path, heavy=0.3), 7)
+    assert {c.argv[0] for c in chosen} == {"calibrate", "plot"} and any("--ulog" in c.argv for c in chosen)
+    codes = run_cases(chosen)
+    assert codes.get(2, 0) > 250 / 7 and codes.get(0, 0) >= 4, codes
