@@ -205,9 +205,9 @@ def _texts(rng: random.Random, good: str, heavy: float = 1.0) -> dict[str, bytes
         "one-row": (header + body[0]).encode(),
         "two-rows": (header + "".join(body[100:102])).encode(),
         "nul-in-header": u.replace(b"phase", b"ph\x00ase", 1),
-        "binary-after-header": header.encode() + bytes(rng.randrange(256) for _ in range(20_000)),
-        "elf-like": b"\x7fELF\x02\x01\x01" + bytes(rng.randrange(256) for _ in range(5000)),
-        "png-like": b"\x89PNG\r\n\x1a\n" + bytes(rng.randrange(256) for _ in range(5000)),
+        "binary-after-header": header.encode() + rng.randbytes(20_000),
+        "elf-like": b"\x7fELF\x02\x01\x01" + rng.randbytes(5000),
+        "png-like": b"\x89PNG\r\n\x1a\n" + rng.randbytes(5000),
         "json-not-csv": json.dumps({"t_s": [1, 2, 3]}).encode(),
         "huge-exponents": (header + "".join(_replace_cells(rng, x, ["1e308", "-1e308"], 1.0) for x in body)).encode(),
         "positions-extreme": (header + "".join(_set_cells(x, {2: "1e300", 3: "-1e300"}) for x in body)).encode(),
@@ -215,7 +215,7 @@ def _texts(rng: random.Random, good: str, heavy: float = 1.0) -> dict[str, bytes
         "all-inf": (header + "".join(_replace_cells(rng, x, ["inf", "-inf"], 1.0) for x in body)).encode(),
     }  # fmt: skip
     for k in range(20 + round(20 * (1 - heavy))):
-        out[f"binary-{k}"] = bytes(rng.randrange(256) for _ in range(rng.choice((1, 17, 4096, 65_536, 300_000))))
+        out[f"binary-{k}"] = rng.randbytes(rng.choice((1, 17, 4096, 65_536, 300_000)))
     for k in range(30 + round(30 * (1 - heavy))):
         at = rng.randrange(len(u))
         out[f"stray-byte-{k}"] = u[:at] + bytes([rng.choice((0x80, 0xC3, 0xFF, 0xFE, 0xED))]) + u[at:]
@@ -273,7 +273,7 @@ def _ulogs(rng: random.Random, heavy: float = 1.0) -> dict[str, bytes]:
         "ulog-nan-values": good.replace(struct.pack("<ff", 3.0, 4.0), struct.pack("<ff", math.nan, math.inf)),
         "ulog-other-topics": header + _msg("B", bytes(40)) + _msg("F", b"x:uint64_t timestamp;")
         + _msg("A", struct.pack("<BH", 0, 0) + b"x") + _msg("D", struct.pack("<HQ", 0, 1)),
-        "ulog-garbage-body": header + bytes(rng.randrange(256) for _ in range(200_000)),
+        "ulog-garbage-body": header + rng.randbytes(200_000),
         "ulog-zero-body": header + bytes(200_000),
         "ulog-ff-body": header + b"\xff" * 200_000,
         "ulog-bad-string": header + _msg("B", bytes(40)) + _msg("F", b"battery_status\xff\xfe:uint64_t timestamp;")
