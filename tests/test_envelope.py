@@ -267,7 +267,7 @@ def test_sim_thrust_cap_lands_within_seconds() -> None:
     """The field's "thrust capped: ground contact at 9 m/s, still 'transport' 64 s later"."""
     cfg = Config()
     cap = SimFaults(t_s=5.0, thrust_fraction=0.3)
-    off = replace_in(replace_in(cfg, "envelope", enabled=False), "sim", timeout_s=60.0)
+    off = replace_in(replace_in(cfg, "envelope", enabled=False), "sim", timeout_s=20.0)  # contact at 8 s
     before = simulate_transport(off, 0.5, 150.0, faults=cap, strict=False)
     assert not before.arrived and before.envelope is None and before.ground_contact_mps is not None
     r = simulate_transport(cfg, 0.5, 150.0, faults=cap, strict=False)

@@ -20,6 +20,27 @@ from matplotlib.text import Annotation
 
 from rtdpd.plots import plot_flight_log
 
+
+@pytest.fixture(autouse=True)
+def laid_out_not_rasterised(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``savefig`` lays the figure out as a save does (text sizes, legends, constrained layout at
+    the save's dpi) but paints no pixels: the geometry is what these tests read, the PNG itself
+    is test_flightplot's."""
+    from matplotlib.figure import Figure
+
+    def save(self: Figure, fh: Any, *, dpi: float | None = None, **_: Any) -> None:
+        saved = self.dpi
+        if dpi is not None:
+            self.set_dpi(dpi)
+        try:
+            self.draw_without_rendering()
+        finally:
+            self.set_dpi(saved)
+        fh.write(b"laid out, not rasterised")
+
+    monkeypatch.setattr(Figure, "savefig", save)
+
+
 DATA = Path(__file__).parent / "data"
 #: A delivery the daemon flew on the test vehicle (40 m north, release at B, return leg to A,
 #: land): the flight log as written, replans on both legs.
@@ -93,8 +114,6 @@ def mission_rows(*, goal: tuple[float, float] = (60.0, 0.0), release: str | None
     return rows
 
 
-
-
 def _renderer(fig: Any) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -139,8 +158,11 @@ def assert_no_legend_covers_data(fig: Any) -> None:
         box = legend.get_window_extent(renderer)
         assert fig_box.x0 <= box.x0 and box.x1 <= fig_box.x1 and fig_box.y0 <= box.y0, "legend cut off"
         for what, pts, r in _drawn_points(fig):
-            hit = (pts[:, 0] >= box.x0 - r) & (pts[:, 0] <= box.x1 + r) & (pts[:, 1] >= box.y0 - r) & (
-                pts[:, 1] <= box.y1 + r
+            hit = (
+                (pts[:, 0] >= box.x0 - r)
+                & (pts[:, 0] <= box.x1 + r)
+                & (pts[:, 1] >= box.y0 - r)
+                & (pts[:, 1] <= box.y1 + r)
             )
             assert not hit.any(), f"a legend covers {what} at {pts[hit][:3]}"
         for ax in fig.axes:  # nor any panel, its labels or the texts on it (A, B, the changes)
@@ -234,8 +256,11 @@ def assert_change_labels_clear_of_progress(fig: Any) -> None:
     for text in labels:
         box = text.get_window_extent(renderer)
         for what, pts, r in drawn:
-            hit = (pts[:, 0] >= box.x0 - r) & (pts[:, 0] <= box.x1 + r) & (pts[:, 1] >= box.y0 - r) & (
-                pts[:, 1] <= box.y1 + r
+            hit = (
+                (pts[:, 0] >= box.x0 - r)
+                & (pts[:, 0] <= box.x1 + r)
+                & (pts[:, 1] >= box.y0 - r)
+                & (pts[:, 1] <= box.y1 + r)
             )
             assert not hit.any(), f"the label {text.get_text()!r} covers {what}"
 
