@@ -21,7 +21,7 @@ from rtdpd.calibration import fit_airframe, load_flight
 from rtdpd.calibration.checks import MAX_TURN_DEG, assess, turn_deg
 from rtdpd.calibration.fit import FRONTAL, TOP
 from rtdpd.cli import main
-from rtdpd.config import Config, config_from_dict
+from rtdpd.config import Config, config_from_dict, replace_in
 from rtdpd.io.flightlog import COLUMNS
 from rtdpd.sim import GoalChange, SimResult, simulate_transport
 from rtdpd.sim.run import LOG_COLUMNS
@@ -73,7 +73,7 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[str]]:
     for lam in (0.3, 0.9):
         r = simulate_transport(base, lam, 150.0, vehicle=true)
         out["good"].append(str(write_sim_log(d / f"good-{lam}.csv", r)))
-    r = simulate_transport(base, 0.5, 150.0)
+    r = simulate_transport(replace_in(base, "sim", timeout_s=8.0), 0.5, 150.0, strict=False)  # 7 s are used
     out["aborted"] = [str(write_sim_log(d / "aborted.csv", r, transport_until_s=7.0))]
     for lam in (0.3, 0.5, 0.9):  # the goal moved 6 s in: a turn of about 45° at speed
         r = simulate_transport(base, lam, 150.0, goal_change=GoalChange(6.0, (-40.0, 90.0)))

@@ -4,6 +4,7 @@ with the two commands CI runs, and every relative link in README.md and docs/*.m
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.util
 import re
 import sys
@@ -31,6 +32,12 @@ def _gen_docs() -> ModuleType:
 gen_docs = _gen_docs()
 
 
+@functools.cache
+def _pages() -> dict[str, str]:
+    """The generated pages, rendered once for the tests that read them (the checks render anew)."""
+    return dict(gen_docs.render())
+
+
 def test_generated_references_match_the_code() -> None:
     assert gen_docs.stale() == [], "run tools/gen_docs.py and commit docs/configuration.md and docs/cli.md"
 
@@ -41,7 +48,7 @@ def test_check_command_passes_in_process(capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_check_flag_fails_on_a_drifted_page(tmp_path: Path) -> None:
-    for page, text in gen_docs.render().items():
+    for page, text in _pages().items():
         (tmp_path / page).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / page).write_text(text, encoding="utf-8")
     assert gen_docs.stale(tmp_path) == []
@@ -50,7 +57,7 @@ def test_check_flag_fails_on_a_drifted_page(tmp_path: Path) -> None:
 
 
 def test_generator_is_deterministic(monkeypatch: pytest.MonkeyPatch) -> None:
-    first = gen_docs.render()
+    first = _pages()  # rendered earlier in this process, under other state
     monkeypatch.setenv("COLUMNS", "37")
     assert gen_docs.render() == first
     text = "\n".join(first.values())
@@ -69,7 +76,7 @@ def _leaves(obj: object, prefix: str = "") -> list[str]:
 
 
 def test_configuration_reference_has_every_key_once() -> None:
-    page = gen_docs.render()[gen_docs.CONFIG_PAGE]
+    page = _pages()[gen_docs.CONFIG_PAGE]
     rows = re.findall(r"^\| `([^`]+)` \|", page, flags=re.M)
     assert rows == _leaves(Config())
     # the meaning of a key comes from its comment; the well-commented sections keep theirs
@@ -91,7 +98,7 @@ def _commands(parser: object, prefix: str = "rtdpd") -> list[str]:
 
 
 def test_cli_reference_has_every_command_and_flag() -> None:
-    page = gen_docs.render()[gen_docs.CLI_PAGE]
+    page = _pages()[gen_docs.CLI_PAGE]
     headings = re.findall(r"^## (rtdpd.*)$", page, flags=re.M)
     assert headings == ["rtdpd", *_commands(build_parser())]
     for flag in ("--lambda", "--goal", "--takeoff", "--airframe", "--json", "--socket"):
