@@ -24,6 +24,25 @@ pytest.importorskip("matplotlib")
 from rtdpd.plots import plot_flight_log
 
 
+def without_pixels(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``savefig`` lays the figure out as a save does (text sizes, legends, layout at the save's
+    dpi) but paints no pixels: for the tests that read the figure's artists, not its PNG
+    (test_plot_of_a_flight_with_a_goal_change and the CLI runs render for real)."""
+    from matplotlib.figure import Figure
+
+    def save(self: Figure, fh: Any, *, dpi: float | None = None, **_: Any) -> None:
+        saved = self.dpi
+        if dpi is not None:
+            self.set_dpi(dpi)
+        try:
+            self.draw_without_rendering()
+        finally:
+            self.set_dpi(saved)
+        fh.write(b"laid out, not rasterised")
+
+    monkeypatch.setattr(Figure, "savefig", save)
+
+
 def flight_rows(*, current: bool, goal_change: bool) -> list[dict[str, Any]]:
     """A 100 m transport north, logged at 10 Hz: take-off, transport, landing; optionally B moved
     10 m east and λ changed half-way."""
@@ -108,7 +127,10 @@ def test_plot_of_a_flight_with_a_goal_change(tmp_path: Path) -> None:
     assert len(change_lines) == 2
 
 
-def test_plot_with_the_current_unknown_says_so_and_draws_no_measured_power(tmp_path: Path) -> None:
+def test_plot_with_the_current_unknown_says_so_and_draws_no_measured_power(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    without_pixels(monkeypatch)
     path = write_log(tmp_path, "sitl", flight_rows(current=False, goal_change=False))
     fig = plot_flight_log(read_flight_log(path), tmp_path / "sitl.png", source=str(path))
     assert (tmp_path / "sitl.png").exists()
@@ -119,7 +141,10 @@ def test_plot_with_the_current_unknown_says_so_and_draws_no_measured_power(tmp_p
     assert "current unknown: energy is the model's prediction" in texts(fig)
 
 
-def test_an_older_log_without_the_new_columns_still_reads_and_plots(tmp_path: Path) -> None:
+def test_an_older_log_without_the_new_columns_still_reads_and_plots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    without_pixels(monkeypatch)
     old = COLUMNS[: COLUMNS.index("battery_pct") + 1]
     path = tmp_path / "old.csv"
     path.write_text(",".join(old) + "\n" + ",".join(["1", "transport", "2"] + [""] * (len(old) - 3)) + "\n")
@@ -154,7 +179,9 @@ def _ulog(path: Path, boot_offset_s: float, t_s: list[float], utc_minus_boot_s: 
     path.write_bytes(out)
 
 
-def test_plot_overlays_px4s_ulog_lined_up_on_the_autopilot_clock(tmp_path: Path) -> None:
+def test_plot_overlays_px4s_ulog_lined_up_on_the_autopilot_clock(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     pytest.importorskip("pyulog", reason="the ULog overlay needs pyulog (rtdpd[ulog])")
     from rtdpd.io.ulog import read_ulog
 
@@ -165,6 +192,7 @@ def test_plot_overlays_px4s_ulog_lined_up_on_the_autopilot_clock(tmp_path: Path)
     assert overlay.power_w[0] == pytest.approx(600.0) and overlay.speed_mps[0] == pytest.approx(5.0)
     png = tmp_path / "out.png"
     assert main(["plot", "--ulog", str(ulg), str(flight), "-o", str(png)]) == 0 and png.exists()
+    without_pixels(monkeypatch)  # the overlay drawn for real above; now its artists are read
     fig = plot_flight_log(read_flight_log(flight), tmp_path / "again.png", ulog=overlay)
     assert {"PX4 battery (px4.ulg)", "PX4 (px4.ulg)"} <= legend_labels(fig)
     speed = next(ln for ln in fig.axes[1].lines if ln.get_label() == "PX4 (px4.ulg)")
@@ -222,7 +250,10 @@ def test_a_missing_pyulog_says_what_to_install(tmp_path: Path, monkeypatch: pyte
     assert "pip install 'rtdpd[ulog]'" in capsys.readouterr().err
 
 
-def test_a_log_without_autopilot_time_lines_up_by_utc_with_the_ulogs_gps_time(tmp_path: Path) -> None:
+def test_a_log_without_autopilot_time_lines_up_by_utc_with_the_ulogs_gps_time(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    without_pixels(monkeypatch)
     pytest.importorskip("pyulog", reason="the ULog overlay needs pyulog (rtdpd[ulog])")
     from rtdpd.io.ulog import read_ulog
 

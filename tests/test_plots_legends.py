@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_flightplot import write_log  # the flight-plot tests' own log writer
+from test_flightplot import without_pixels, write_log  # the flight-plot tests' own helpers
 
 from rtdpd.io.flightlog import read_flight_log
 
@@ -23,22 +23,8 @@ from rtdpd.plots import plot_flight_log
 
 @pytest.fixture(autouse=True)
 def laid_out_not_rasterised(monkeypatch: pytest.MonkeyPatch) -> None:
-    """``savefig`` lays the figure out as a save does (text sizes, legends, constrained layout at
-    the save's dpi) but paints no pixels: the geometry is what these tests read, the PNG itself
-    is test_flightplot's."""
-    from matplotlib.figure import Figure
-
-    def save(self: Figure, fh: Any, *, dpi: float | None = None, **_: Any) -> None:
-        saved = self.dpi
-        if dpi is not None:
-            self.set_dpi(dpi)
-        try:
-            self.draw_without_rendering()
-        finally:
-            self.set_dpi(saved)
-        fh.write(b"laid out, not rasterised")
-
-    monkeypatch.setattr(Figure, "savefig", save)
+    """The geometry is what these tests read; the PNG itself is test_flightplot's."""
+    without_pixels(monkeypatch)
 
 
 DATA = Path(__file__).parent / "data"
