@@ -359,7 +359,16 @@ def test_enough_cases_of_every_kind() -> None:
     assert {"bomb", "value", "key", "bytes", "deep", "empty", "over", "random"} <= kinds
 
 
-@pytest.mark.parametrize(("label", "data"), CASES, ids=[label for label, _ in CASES])
+#: the unit tier runs the written cases (the base, the bombs, the specials) and every 6th random
+#: mutation (each kind among them); the fuzz tier the rest of the sweep
+WRITTEN = 1 + len(_bombs()) + len(_specials())
+SWEEP = [
+    pytest.param(label, data, id=label, marks=() if k < WRITTEN or k % 6 == 0 else pytest.mark.fuzz)
+    for k, (label, data) in enumerate(CASES)
+]
+
+
+@pytest.mark.parametrize(("label", "data"), SWEEP)
 def test_generated_file_loads_or_is_a_config_error(label: str, data: bytes, scratch: Path, meter: Meter) -> None:
     path = scratch / "rtdpd.yaml"
     path.write_bytes(data)
