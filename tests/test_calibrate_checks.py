@@ -10,8 +10,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -62,23 +63,44 @@ def write_sim_log(path: Path, r: SimResult, *, transport_until_s: float | None =
     return path
 
 
+def _good(d: Path) -> list[str]:
+    """Two straight 150 m transports of the true vehicle at λ 0.3 and 0.9."""
+    true = true_vehicle(Config())
+    return [str(write_sim_log(d / f"good-{lam}.csv", simulate_transport(Config(), lam, 150.0, vehicle=true)))
+            for lam in (0.3, 0.9)]  # fmt: skip
+
+
+def _aborted(d: Path) -> list[str]:
+    """7 s of a transport (simulated for the 8 s used), the rest of the log Hold."""
+    r = simulate_transport(replace_in(Config(), "sim", timeout_s=8.0), 0.5, 150.0, strict=False)
+    return [str(write_sim_log(d / "aborted.csv", r, transport_until_s=7.0))]
+
+
+def _turned(d: Path) -> list[str]:
+    """Three transports whose goal moved 6 s in: a turn of about 45° at speed."""
+    return [str(write_sim_log(d / f"turned-{lam}.csv", simulate_transport(
+        Config(), lam, 150.0, goal_change=GoalChange(6.0, (-40.0, 90.0))))) for lam in (0.3, 0.5, 0.9)]  # fmt: skip
+
+
+class _Flights(dict[str, list[str]]):
+    """The simulated logs by kind, each kind simulated when a test first asks for it (a worker
+    that runs only the aborted-flight tests flies no 150 m transport)."""
+
+    MAKERS: ClassVar[dict[str, Callable[[Path], list[str]]]] = {"good": _good, "aborted": _aborted, "turned": _turned}
+
+    def __init__(self, directory: Path) -> None:
+        super().__init__()
+        self.directory = directory
+
+    def __missing__(self, kind: str) -> list[str]:
+        self[kind] = self.MAKERS[kind](self.directory)
+        return self[kind]
+
+
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[str]]:
-    """Simulated flight logs (about 6 s of CPU): good (two straight 150 m transports of the true
-    vehicle at λ 0.3 and 0.9), aborted (7 s of a transport) and turned (three with a goal change)."""
-    d = tmp_path_factory.mktemp("calib-flights")
-    base = Config()
-    true = true_vehicle(base)
-    out: dict[str, list[str]] = {"good": [], "turned": []}
-    for lam in (0.3, 0.9):
-        r = simulate_transport(base, lam, 150.0, vehicle=true)
-        out["good"].append(str(write_sim_log(d / f"good-{lam}.csv", r)))
-    r = simulate_transport(replace_in(base, "sim", timeout_s=8.0), 0.5, 150.0, strict=False)  # 7 s are used
-    out["aborted"] = [str(write_sim_log(d / "aborted.csv", r, transport_until_s=7.0))]
-    for lam in (0.3, 0.5, 0.9):  # the goal moved 6 s in: a turn of about 45° at speed
-        r = simulate_transport(base, lam, 150.0, goal_change=GoalChange(6.0, (-40.0, 90.0)))
-        out["turned"].append(str(write_sim_log(d / f"turned-{lam}.csv", r)))
-    return out
+    """Simulated flight logs (about 6 s of CPU in all): good, aborted and turned."""
+    return _Flights(tmp_path_factory.mktemp("calib-flights"))
 
 
 def run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
