@@ -24,7 +24,10 @@ TIER_BY_FILE = {
 }
 
 #: the marker a test carries -> its tier, first match wins
-TIER_BY_MARKER = (("sitl", "sitl"), ("px4_sitl", "sitl"), ("e2e", "e2e"), ("realtime", "e2e"), ("virtual", "virtual"))
+TIER_BY_MARKER = (
+    ("sitl", "sitl"), ("px4_sitl", "sitl"), ("e2e", "e2e"), ("realtime", "e2e"), ("virtual", "virtual"),
+    ("fuzz", "fuzz"),
+)  # fmt: skip
 
 
 def tier_of(item: pytest.Item) -> str:
@@ -38,7 +41,7 @@ def tier_of(item: pytest.Item) -> str:
 
 #: the order tests run in: the long real-time flights first, so that two xdist workers finish
 #: together instead of one flying the last of them alone (each tier keeps its own order)
-RUN_ORDER = {"e2e": 0, "sitl": 1, "virtual": 2, "unit": 3}
+RUN_ORDER = {"e2e": 0, "sitl": 1, "virtual": 2, "fuzz": 3, "unit": 4}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
