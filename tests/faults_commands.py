@@ -310,10 +310,11 @@ SCENARIOS: dict[str, Scenario] = {
 
 _FLIGHT = "test_commands_flight.py::"
 SIMULATED_IN_SUITE: dict[str, str] = {
-    "commands_release_mid_transport": _FLIGHT + "test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a",
+    "commands_release_mid_transport": _FLIGHT + "test_forced_release_then_a_goal_at_b_and_home_to_a",
     "commands_epm_wrong_reply": "test_commands.py::test_anything_else_is_not_a_release",
-    "commands_goal_at_b": _FLIGHT + "test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a",
+    "commands_goal_at_b": _FLIGHT + "test_forced_release_then_a_goal_at_b_and_home_to_a",
     "commands_abort_takeoff": _FLIGHT + "test_abort_0_9_s_into_the_take_off_holds",
     "commands_two_autopilots": "test_commands.py::test_the_link_names_every_id_and_refuses_a_second_autopilot",
-    "commands_mavlink_gripper": _FLIGHT + "test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a",
 }
+#: MAVSDK's gripper plugin: serve's start-up with it and a release on the ground, through the real MAVSDK
+REALTIME_ONLY = frozenset({"commands_mavlink_gripper"})

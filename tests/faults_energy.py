@@ -2,13 +2,14 @@
 through the real MAVSDK. ``tools/fault_matrix.py`` flies them; the suite covers each at unit
 level (SIMULATED_IN_SUITE) and flies all four at once in ``test_energy_trust.py``.
 
-The serial power sensor's far end is a pty (as tests/test_devices.py): a thread writes one
-line per 0.1 s from the test vehicle's own battery (its voltage and current), scaled, or
+The serial power sensor's far end is a pty (as tests/test_devices.py): one line per 0.1 s
+(on the loop's clock in simulated time) from the test vehicle's own battery (its voltage and current), scaled, or
 garbage, or nothing (unplugged).
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import math
 import os
@@ -20,6 +21,7 @@ from typing import Any
 
 from fault_scenarios import Bench, FaultResult, Scenario, bench_config
 from support import until
+from support.bench import in_virtual_time
 
 from rtdpd import clock
 from rtdpd.io.flightlog import read_flight_log
@@ -34,7 +36,13 @@ BOTH_NUMBERS = re.compile(r"needs (\d+\.\d) Wh .*the battery had (\d+\.\d) Wh ab
 class PtyPowerSensor:
     """The serial power sensor's far end: ``mode`` is ``scaled`` (the vehicle's current x
     ``scale``), ``garbage`` (a burst of junk lines and one 100 MW reading, then scaled again)
-    or ``gone`` (the pty closed: unplugged)."""
+    or ``gone`` (the pty closed: unplugged).
+
+    One line per 0.1 s: on the loop's clock in simulated time (a task of the virtual loop: the
+    daemon's reader thread sees each line at its simulated moment), else from a thread paced by
+    the wall clock, as a real sensor is."""
+
+    PERIOD_S = 0.1
 
     def __init__(self, tmp: Path, scale: float = 1.0) -> None:
         self.master, self.slave = os.openpty()
@@ -46,25 +54,39 @@ class PtyPowerSensor:
         self.vehicle: TestVehicle | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pty-power", daemon=True)
+        self._task: asyncio.Task[None] | None = None
 
     def start(self, vehicle: TestVehicle) -> None:
         self.vehicle = vehicle
-        self._thread.start()
+        if in_virtual_time():
+            self._task = asyncio.get_running_loop().create_task(self._paced_by_the_loop())
+        else:
+            self._thread.start()
+
+    def _write_one(self) -> bool:
+        """One line as the mode says; False once the pty is gone."""
+        v = self.vehicle
+        if v is None or self.mode == "gone":
+            return True
+        battery = v._battery
+        line = f"{battery.voltage():.3f},{battery.current_a * self.scale:.3f}\n".encode()
+        if self.mode == "garbage":
+            line = b"V=16.0 A=\n\x00\xff\xfe#!%garbage\n16.0,6250000\n"
+            self.mode = "scaled"
+        try:
+            os.write(self.master, line)
+        except OSError:
+            return False
+        return True
 
     def _run(self) -> None:
-        while not self._stop.wait(0.1):
-            v = self.vehicle
-            if v is None or self.mode == "gone":
-                continue
-            battery = v._battery
-            line = f"{battery.voltage():.3f},{battery.current_a * self.scale:.3f}\n".encode()
-            if self.mode == "garbage":
-                line = b"V=16.0 A=\n\x00\xff\xfe#!%garbage\n16.0,6250000\n"
-                self.mode = "scaled"
-            try:
-                os.write(self.master, line)
-            except OSError:
+        while not self._stop.wait(self.PERIOD_S):
+            if not self._write_one():
                 return
+
+    async def _paced_by_the_loop(self) -> None:
+        while self._write_one():
+            await asyncio.sleep(self.PERIOD_S)
 
     def unplug(self) -> None:
         self.mode = "gone"
@@ -72,7 +94,10 @@ class PtyPowerSensor:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(1.0)
+        if self._task is not None:
+            self._task.cancel()
+        if self._thread.is_alive():
+            self._thread.join(1.0)
         for fd in (self.master, self.slave):
             with contextlib.suppress(OSError):
                 os.close(fd)

@@ -1,7 +1,7 @@
-"""Commands do what their reply says, flown (issue 16, items 7 and 10's MAVLink gripper): the real
-MAVSDK, the test vehicle, the daemon's own MAVLink gripper path. Two short flights; the rules
-themselves are unit tests in test_commands.py. Waits are bounded waits for events; figures are
-positions and the vehicle's simulated time."""
+"""Commands do what their reply says, flown (issue 16, items 7 and 10) in simulated time: the test
+vehicle, the daemon, the serial gripper on a pty. Two short flights; the rules themselves are unit
+tests in test_commands.py, the MAVLink gripper's path the e2e row commands_mavlink_gripper. Waits
+are bounded waits for events; figures are positions and the vehicle's simulated time."""
 
 from __future__ import annotations
 
@@ -14,16 +14,28 @@ from support import until
 from support.bench import simulated_time
 
 from rtdpd.service.state import State
+from rtdpd.sim.epm import SimulatedEpm
 from rtdpd.sim.vehicle import Mode
 
 PAYLOAD_KG = 0.586  # Table 1's cube
 
 
-@pytest.mark.e2e  # the MAVLink gripper is MAVSDK's plugin: through the real MAVSDK
-async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_path: Path) -> None:
-    b = Bench(tmp_path, overrides={"gripper": {"backend": "mavlink"}, "payload": {"mass_kg": PAYLOAD_KG}})
+@simulated_time
+async def test_forced_release_then_a_goal_at_b_and_home_to_a(tmp_path: Path) -> None:
+    # The serial gripper on a pty (the simulated EPM drops the payload from the vehicle when it lets
+    # go). The MAVLink backend's own path (serve's start-up with it, a release over MAVLink, PX4's
+    # denial) is the e2e row commands_mavlink_gripper (test_faults.py) and test_gripper.py's.
+    port = tmp_path / "ttyACM0"
+    gripper = {"backend": "serial", "port": str(port), "reply_timeout_s": 0.5, "reopen_interval_s": 0.0}
+    b = Bench(tmp_path, overrides={"gripper": gripper, "payload": {"mass_kg": PAYLOAD_KG}})
     airframe_kg = b.cfg.airframe.mass_kg
-    async with b:  # serve's own start-up with gripper.backend mavlink (a plain System for the plugin)
+    hooks = {"on_release": b.vehicle.drop_payload, "on_grab": b.vehicle.attach_payload}
+    with SimulatedEpm(port, b.cfg.gripper, held=True, **hooks) as epm:
+        await _forced_release_flight(b, epm, airframe_kg)
+
+
+async def _forced_release_flight(b: Bench, epm: SimulatedEpm, airframe_kg: float) -> None:
+    async with b:
         assert b.daemon.gripper_error is None
         await b.start((24.0, 0.0), 0.7, **{"return": True})
         run = b.daemon.run
@@ -35,7 +47,7 @@ async def test_forced_release_over_mavlink_then_a_goal_at_b_and_home_to_a(tmp_pa
         assert b.log.named("gripper.refused")
         forced = await b.request({"cmd": "gripper", "action": "release", "force": True})
         assert forced["ok"] and forced["gripper"] == "released", forced
-        assert not b.vehicle.payload_attached and [c.grab for c in b.vehicle.gripper_commands] == [False]
+        assert not b.vehicle.payload_attached and epm.held is False
         assert b.log.named("gripper.forced_release")
         await until(lambda: bool(b.log.named("leg.payload_free")) or not b.daemon.sm.active, 10.0, "the replan")
         outbound = run.legs[0]

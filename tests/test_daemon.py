@@ -32,6 +32,8 @@ from rtdpd.sim.vehicle.track import transport_figures
 from rtdpd.sim.virtual_time import run_virtual
 
 PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
+LEG_M = 100.0  # the whole transport's leg: accelerate, cruise, brake and arrive, as 250 m shows
+GOAL = f"{LEG_M:.0f},0"
 
 
 async def cli(b: Bench, command: str, *args: str) -> int:
@@ -40,11 +42,11 @@ async def cli(b: Bench, command: str, *args: str) -> int:
 
 
 async def _whole_transport(tmp: Path) -> tuple[dict[str, Any], float]:
-    """250 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
+    """100 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
     loop = asyncio.get_running_loop()
     async with Bench(tmp, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
         t0 = loop.time()
-        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", "250,0", "--takeoff", "--alt", "10") == 0
+        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "10") == 0
         await until(lambda: not b.daemon.sm.active, 160.0, "the mission to end")
         return dict(b.daemon.last_summary or {}), loop.time() - t0
 
@@ -61,19 +63,19 @@ def _kinds(value: Any) -> Any:
 @pytest.mark.e2e
 async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) -> None:
     async with Bench(tmp_path, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
-        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", "250,0", "--takeoff", "--alt", "10") == 0
+        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "10") == 0
         await until(lambda: b.daemon.state is State.TRANSPORT, 40.0, "the transport")
         await until(lambda: not b.daemon.sm.active, 120.0, "the mission to end")
         assert b.daemon.state is State.IDLE, b.daemon.reason
         summary = b.daemon.last_summary
         assert summary is not None and summary["arrived"] and summary["outcome"] == "arrived"
         n, e, _ = b.vehicle.position_ned
-        assert abs(n - 250.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
+        assert abs(n - LEG_M) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
         # The arrival, from the vehicle's own track (simulated time): PX4's modelled loops, led.
-        fig = transport_figures(b.vehicle.track, (250.0, 0.0))
+        fig = transport_figures(b.vehicle.track, (LEG_M, 0.0))
         assert fig["overshoot_m"] <= 0.5 and fig["settle_s"] <= 3.0
         # The same settings in the simulator (PX4's control, as the test vehicle flies).
-        sim = simulate_transport(b.cfg, 0.7, 250.0)
+        sim = simulate_transport(b.cfg, 0.7, LEG_M)
         assert fig["transport_s"] <= 1.1 * sim.time_s
         assert summary["energy_source"] == "measured"
         assert summary["energy_measured_j"] == pytest.approx(sim.energy_j, rel=0.08)
@@ -85,7 +87,7 @@ async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) 
         log = read_flight_log(b.daemon.last_log_path)
         assert len(log["t_s"]) > 100 and any(isinstance(e, str) and e.startswith("replan") for e in log["event"])
         assert any(p is not None for p in log["battery_pct"])
-        assert min(log["t_s"]) >= 0 and log["phase"][0] == "takeoff" and "goal 250 N 0 E" in log["event"][0]
+        assert min(log["t_s"]) >= 0 and log["phase"][0] == "takeoff" and f"goal {LEG_M:.0f} N 0 E" in log["event"][0]
         assert log["predicted_energy_j"][-1] == pytest.approx(summary["energy_predicted_j"], rel=0.01)
         assert all(isinstance(u, str) and u.endswith("Z") for u in log["utc"])
         boot = [a for a in log["autopilot_time_s"] if a is not None]  # the vehicle's sim clock, real time here

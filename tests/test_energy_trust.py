@@ -1,23 +1,23 @@
-"""Energy you can trust, end to end in one short flight through the real MAVSDK: a serial power
+"""Energy you can trust, end to end in one short flight in simulated time: a serial power
 sensor that reads 100 x the current, then sends garbage, then is unplugged; and a goal moved
 to 4,500 m on the way. The tight budget (issue 16 ended a mission 15 ms into its transport) is
-at unit level (tests/test_energy_budget.py) and in tools/fault_matrix.py: flown here, a loaded
-computer's late telemetry inflates the model's count past a 0.09 Wh spare."""
+at unit level (tests/test_energy_budget.py) and in tools/fault_matrix.py: flown in real time, a
+loaded computer's late telemetry inflates the model's count past a 0.09 Wh spare."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 from fault_scenarios import Bench
 from faults_energy import BOTH_NUMBERS, PtyPowerSensor, serial_overrides
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.io.flightlog import read_flight_log
 from rtdpd.service.status_text import format_status
 
 
-@pytest.mark.e2e  # its power sensor is a thread on a real pty, paced by the wall clock: real time
+@simulated_time  # the pty's far end writes on the loop's clock; the daemon's reader thread reads it
 async def test_a_bad_power_sensor_and_a_goal_beyond_the_battery(tmp_path: Path) -> None:
     sensor = PtyPowerSensor(tmp_path, scale=100.0)
     overrides = serial_overrides(sensor)  # the 74 Wh pack: 59 Wh above the reserve

@@ -88,14 +88,14 @@ async def test_whole_mission_through_a_serial_link_at_921600(tmp_path: Path) -> 
     tty = tmp_path / "ttyACM0"
     async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
         assert isinstance(b.vehicle.link, SerialLink) and tty.is_symlink()
-        await b.start((80.0, 0.0), 0.5)
+        await b.start((60.0, 0.0), 0.5)
         await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
         assert b.daemon.state is State.IDLE, b.daemon.reason
         summary = b.daemon.last_summary
         assert summary is not None and summary["outcome"] == "arrived"
         n, e, _ = b.vehicle.position_ned
-        assert abs(n - 80.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
-        fig = transport_figures(b.vehicle.track, (80.0, 0.0))
+        assert abs(n - 60.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
+        fig = transport_figures(b.vehicle.track, (60.0, 0.0))
         assert fig["overshoot_m"] <= 0.5
         print(f"serial 921600: {fig}, bytes {b.vehicle.link.sent_bytes}, shed {b.vehicle.link.shed}")
         assert b.vehicle.link.shed == 0  # 921600 baud carries PX4's onboard streams whole

@@ -17,6 +17,7 @@ import pytest
 from fault_scenarios import Bench
 from runner_fakes import daemon
 from support import until
+from support.bench import simulated_time
 
 from rtdpd.errors import MissionRefused
 from rtdpd.mission.stepper_io import Reply
@@ -71,7 +72,7 @@ def test_a_goal_the_plan_refuses_is_refused_to_the_operator_not_acknowledged() -
     assert run.pending_goal is None and not events.named("mission.goal")
 
 
-@pytest.mark.realtime
+@simulated_time  # the daemon and the test vehicle through the virtual link
 async def test_lambda_then_goal_at_b_fly_the_new_b_then_home_with_that_lambda(tmp_path: Path) -> None:
     b = Bench(tmp_path, overrides={"mission": {"handback_drift_m": 0.01}})  # the hover at B lasts
     async with b:

@@ -80,9 +80,13 @@ class Daemon:
         plan_fn: Any = None,
         link: Callable[[LinkConfig, Log], VehicleLink] | None = None,
         pool: Callable[[int, str], Executor] = DaemonThreadPool,
+        watchdog: bool = True,
     ) -> None:
         """``link`` makes the vehicle link (MAVSDK by default; a virtual link in simulated time);
-        ``pool`` makes the mission's one-thread executor (an inline one in simulated time)."""
+        ``pool`` makes the mission's one-thread executor (an inline one in simulated time);
+        ``watchdog=False`` leaves the watchdog thread unstarted (simulated time: the loop's clock
+        jumps while a thread sleeps, so the thread would call a loop that runs every callback in
+        order late)."""
         self.cfg = cfg
         # Every event is logged; mission milestones also go to the ground station (STATUSTEXT).
         self.log: Log = tee(log or _quiet_log, self._status_text)
@@ -124,6 +128,7 @@ class Daemon:
         self._watchdog = Watchdog(
             cfg.service.watchdog_s, self._beats, self._watchdog_hold, self._watchdog_fire, self.log
         )
+        self._watchdog_on = watchdog
 
     # ------------------------------------------------------------------ views
 
@@ -175,7 +180,8 @@ class Daemon:
         self._tasks.spawn(connect.identify(self), "vehicle-info")
         await connect.watch_autopilot_clock(self)
         self._tasks.spawn(self._ticker.run(), "setpoint-loop")
-        self._watchdog.start()
+        if self._watchdog_on:
+            self._watchdog.start()
         self.sm.to(State.CONNECTING, "waiting for health")
         await self.link.wait_healthy(cfg.link.health_timeout_s, on_wait=self._waiting_for)
         params = await self.link.check_offboard_safety()

@@ -15,10 +15,9 @@ import contextlib
 import functools
 import json
 import math
-from collections.abc import Callable, Coroutine, Iterator
+from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Any
-from unittest import mock
 
 import pytest
 
@@ -28,7 +27,6 @@ from rtdpd.service.control import ControlServer
 from rtdpd.service.daemon import Daemon
 from rtdpd.service.process import configure_process
 from rtdpd.service.state import State
-from rtdpd.service.watchdog import Watchdog
 from rtdpd.sim.vehicle import Mode, TestVehicle
 from rtdpd.sim.virtual_link import VirtualLink
 from rtdpd.sim.virtual_time import InlineExecutor, VirtualTimeLoop, in_real_thread, run_virtual
@@ -96,15 +94,6 @@ def new_virtual_vehicle(cfg: Config, **kw: Any) -> TestVehicle:
     return _px4_for_the_bench(TestVehicle.virtual(cfg, warmup_s=0.5, report_current=True, **kw))
 
 
-@contextlib.contextmanager
-def _no_watchdog_thread() -> Iterator[None]:
-    """The daemon's watchdog is a thread that reads the clock to catch a stuck loop: in simulated
-    time the loop's clock jumps while the thread sleeps, so it stays unstarted (a loop that runs
-    every callback in order is never late; the watchdog's rows fly in real time)."""
-    with mock.patch.object(Watchdog, "start", lambda self: None):
-        yield
-
-
 class Bench:
     """A test vehicle, the daemon and its commands in this process; see the module docstring."""
 
@@ -140,7 +129,12 @@ class Bench:
         self.cfg = cfg
         if self.sim is not None:
             link = VirtualLink.factory(self.sim)
-            self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn, link=link, pool=InlineExecutor.factory)
+            # No watchdog thread: it reads the clock to catch a stuck loop, but in simulated time the
+            # loop's clock jumps while the thread sleeps (a loop that runs every callback in order is
+            # never late; the watchdog's row flies in real time).
+            self.daemon = Daemon(
+                cfg, log=self.log, plan_fn=plan_fn, link=link, pool=InlineExecutor.factory, watchdog=False
+            )
         else:
             self.daemon = Daemon(cfg, log=self.log, plan_fn=plan_fn)
         self.server = ControlServer(self.daemon, cfg.service.socket_path, log=self.log)
@@ -152,8 +146,7 @@ class Bench:
             if self.sim is not None:
                 self.sim.start()
                 await self.server.start()
-                with _no_watchdog_thread():
-                    await self.daemon.start()
+                await self.daemon.start()
             else:
                 configure_process(loop)
                 self.vehicle.start()
