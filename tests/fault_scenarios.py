@@ -417,9 +417,10 @@ async def sigkill_restart(tmp: Path) -> FaultResult:
     cfg = bench_config(tmp, port)
     config_file = write_config(tmp, cfg)
     with new_vehicle(cfg, port) as v:
+        v.params["MPC_LAND_SPEED"].value = 1.5  # PX4 allows up to MPC_Z_VEL_MAX_DN: a shorter wait to disarm
         async with _process(config_file) as first:
             await _wait_idle(cfg.service.socket_path, first)
-            await _start_over(cfg.service.socket_path, 80.0)
+            await _start_over(cfg.service.socket_path, 40.0)
             await until(lambda: v.mode is Mode.OFFBOARD and v.position_ned[0] > 10.0, 40.0, "the transport")
             first.send_signal(signal.SIGKILL)
             killed_wall, killed_sim = clock.now(), v.sim_s

@@ -32,7 +32,7 @@ from rtdpd.sim.vehicle.track import transport_figures
 from rtdpd.sim.virtual_time import run_virtual
 
 PREFIX = re.compile(r"^<([0-7])>(\{.*\})$")
-LEG_M = 100.0  # the whole transport's leg: accelerate, cruise, brake and arrive, as 250 m shows
+LEG_M = 60.0  # the whole transport's leg: accelerate, cruise, brake and arrive, as 250 m shows
 GOAL = f"{LEG_M:.0f},0"
 
 
@@ -42,7 +42,7 @@ async def cli(b: Bench, command: str, *args: str) -> int:
 
 
 async def _whole_transport(tmp: Path) -> tuple[dict[str, Any], float]:
-    """100 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
+    """60 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
     loop = asyncio.get_running_loop()
     async with Bench(tmp, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
         t0 = loop.time()

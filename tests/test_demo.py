@@ -13,12 +13,12 @@ pytestmark = pytest.mark.realtime  # the demo flies the test vehicle through MAV
 
 
 def test_demo_json_has_measured_beside_predicted_and_stderr_is_json_lines(tmp_path: Path) -> None:
-    # The embedded default with a 4 m take-off (not 10 m): the climb and PX4's landing at 0.7 m/s
-    # were most of the demo's wall time; the 40 m leg shows the transport as 250 m would.
+    # The embedded default with a 3 m take-off (not 10 m): the climb and PX4's landing at 0.7 m/s
+    # were most of the demo's wall time; a 20 m leg shows the measured energy beside the predicted as 250 m would.
     config = tmp_path / "rtdpd.yaml"
-    config.write_text("service:\n  takeoff_altitude_m: 4.0\n")
+    config.write_text("service:\n  takeoff_altitude_m: 3.0\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "rtdpd", "demo", "--lambda", "0.5", "--distance", "40", "--json",
+        [sys.executable, "-m", "rtdpd", "demo", "--lambda", "0.5", "--distance", "20", "--json",
          "--config", str(config), "--log-dir", str(tmp_path / "flights")],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip

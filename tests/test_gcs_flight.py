@@ -91,6 +91,12 @@ async def test_a_ground_station_starts_changes_and_aborts_a_mission(tmp_path: Pa
             a = await ack(gcs, START, 2)
             assert (a.result, a.result_param2) == (ACCEPTED, 0)
             await until(lambda: vehicle.position_ned[0] < -5.0, 40.0, "the transport under way south")
+            # The mission's own texts: MAVSDK's (its companion-computer component 1/195), forwarded by PX4.
+            def transport_text() -> list[Any]:
+                return [m for m in gcs.of("STATUSTEXT") if m.text == "rtdpd: transport"]
+
+            await until(lambda: bool(transport_text()), 5.0, "the mission's text from MAVSDK")
+            assert {(m.get_srcSystem(), m.get_srcComponent()) for m in transport_text()} == {(1, 195)}
 
             # A second start while flying: the socket's refusal, as TEMPORARILY_REJECTED with its reason.
             send(gcs, START, 0.5, 100.0, 0.0, 0)

@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 from fault_scenarios import Bench, bench_config
 from support import free_udp_port, until
+from support.bench import simulated_time
 
 from rtdpd.config import config_from_dict, parse_link_url, replace_in
 from rtdpd.errors import ConfigError, LinkError
@@ -88,39 +89,56 @@ async def test_whole_mission_through_a_serial_link_at_921600(tmp_path: Path) -> 
     tty = tmp_path / "ttyACM0"
     async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
         assert isinstance(b.vehicle.link, SerialLink) and tty.is_symlink()
-        await b.start((60.0, 0.0), 0.5)
+        await b.start((30.0, 0.0), 0.5)
         await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
         assert b.daemon.state is State.IDLE, b.daemon.reason
         summary = b.daemon.last_summary
         assert summary is not None and summary["outcome"] == "arrived"
         n, e, _ = b.vehicle.position_ned
-        assert abs(n - 60.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
-        fig = transport_figures(b.vehicle.track, (60.0, 0.0))
+        assert abs(n - 30.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
+        fig = transport_figures(b.vehicle.track, (30.0, 0.0))
         assert fig["overshoot_m"] <= 0.5
         print(f"serial 921600: {fig}, bytes {b.vehicle.link.sent_bytes}, shed {b.vehicle.link.shed}")
         assert b.vehicle.link.shed == 0  # 921600 baud carries PX4's onboard streams whole
         assert b.log.tracebacks == 0
 
 
-@pytest.mark.realtime
+class VirtualGcs:
+    """A ground station on the test vehicle's virtual GCS port (``gcs_virtual=True``), as
+    :class:`Listener` on UDP: every message it receives, in order (system 255, component 190)."""
+
+    def __init__(self, vehicle: TestVehicle) -> None:
+        self.port = vehicle.gcs_port
+        self.messages: list[Any] = []
+        self.port.on_message = self.messages.append
+        self.mav = self.port.client
+
+    def send(self, msg: Any) -> None:
+        self.port.deliver(msg)
+
+    of = Listener.of
+    texts = Listener.texts
+
+
+@simulated_time
 async def test_ground_station_alongside_sees_the_mission_and_takes_over(tmp_path: Path) -> None:
-    gcs_port = free_udp_port()
-    with listening(gcs_port) as gcs:
-        async with Bench(tmp_path, vehicle_kw={"gcs_address": f"127.0.0.1:{gcs_port}"}) as b:
-            await b.start((60.0, 0.0), 0.5)
-            await until(lambda: any(t == "rtdpd: transport" for _, t in gcs.texts()), 10.0, "the text at the GCS")
-            # The ground station hears the autopilot beside the daemon: heartbeat, position.
-            assert any(h.autopilot == 12 for h in gcs.of("HEARTBEAT", 1, 1))
-            assert gcs.of("GLOBAL_POSITION_INT", 1, 1) and gcs.of("LOCAL_POSITION_NED", 1, 1)
-            assert not gcs.of("SET_POSITION_TARGET_LOCAL_NED")  # addressed to the autopilot: not forwarded
-            # A pilot's Hold from the ground station (QGroundControl's DO_SET_MODE) wins.
-            main, sub = Mode.HOLD.value
-            gcs.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
-            await until(lambda: b.daemon.state is State.HANDED_OVER, 10.0, "the daemon to hand over")
-            assert b.vehicle.mode is Mode.HOLD and b.vehicle.mode_log[-1].reason == "commanded"
-            acks = [a for a in gcs.of("COMMAND_ACK", 1, 1) if a.command == mavlink.MAV_CMD_DO_SET_MODE]
-            assert acks and acks[0].result == 0 and acks[0].target_system == 255
-            await until(lambda: any(t.startswith("rtdpd: handed over") for _, t in gcs.texts()), 5.0, "handover text")
+    b = Bench(tmp_path, vehicle_kw={"gcs_virtual": True})
+    gcs = VirtualGcs(b.vehicle)
+    async with b:
+        await b.start((60.0, 0.0), 0.5)
+        await until(lambda: any(t == "rtdpd: transport" for _, t in gcs.texts()), 10.0, "the text at the GCS")
+        # The ground station hears the autopilot beside the daemon: heartbeat, position.
+        assert any(h.autopilot == 12 for h in gcs.of("HEARTBEAT", 1, 1))
+        assert gcs.of("GLOBAL_POSITION_INT", 1, 1) and gcs.of("LOCAL_POSITION_NED", 1, 1)
+        assert not gcs.of("SET_POSITION_TARGET_LOCAL_NED")  # addressed to the autopilot: not forwarded
+        # A pilot's Hold from the ground station (QGroundControl's DO_SET_MODE) wins.
+        main, sub = Mode.HOLD.value
+        gcs.send(gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0))
+        await until(lambda: b.daemon.state is State.HANDED_OVER, 10.0, "the daemon to hand over")
+        assert b.vehicle.mode is Mode.HOLD and b.vehicle.mode_log[-1].reason == "commanded"
+        acks = [a for a in gcs.of("COMMAND_ACK", 1, 1) if a.command == mavlink.MAV_CMD_DO_SET_MODE]
+        assert acks and acks[0].result == 0 and acks[0].target_system == 255
+        await until(lambda: any(t.startswith("rtdpd: handed over") for _, t in gcs.texts()), 5.0, "handover text")
     texts = gcs.texts()
     order = [t for _, t in texts]
     assert order[0] == "rtdpd: mission lambda 0.5, goal 60 N 0 E", order
@@ -130,10 +148,9 @@ async def test_ground_station_alongside_sees_the_mission_and_takes_over(tmp_path
     assert severity["rtdpd: transport"] == mavlink.MAV_SEVERITY_INFO
     assert severity["rtdpd: handed over: PX4 in HOLD"] == mavlink.MAV_SEVERITY_WARNING
     assert all(len(t) <= 50 for t in order)
-    # The companion's texts came from MAVSDK (system 1, component 195) forwarded by the vehicle.
-    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in gcs.of("STATUSTEXT") if m.text.startswith("rtdpd")} == {
-        (1, 195)
-    }
+    # The companion's texts came from the daemon's link (MAVSDK's ids, 1/195), forwarded by the vehicle.
+    sources = {(m.get_srcSystem(), m.get_srcComponent()) for m in gcs.of("STATUSTEXT") if m.text.startswith("rtdpd")}
+    assert sources == {(1, 195)}
 
 
 @pytest.mark.realtime

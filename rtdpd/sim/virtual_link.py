@@ -16,7 +16,8 @@ primitives, speaking MAVLink as MAVSDK does:
 
 The gripper: the ``virtual`` backend works as anywhere; the ``mavlink`` backend goes through
 MAVSDK's gripper plugin and needs the MAVSDK link (the vehicle's MAV_CMD_DO_GRIPPER is flown
-by the end-to-end tests). The ground-station server needs MAVSDK too.
+by the end-to-end tests). The ground-station server needs MAVSDK too; the daemon's STATUSTEXT goes
+to the vehicle as MAVSDK's (:mod:`.virtual_texts`), forwarded to a ground station on its GCS port.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from rtdpd.logtypes import Log
 from rtdpd.mission import Sample
 from rtdpd.sim.virtual_stream import VirtualSetpointStream
 from rtdpd.sim.virtual_telemetry import TelemetryDecoder
+from rtdpd.sim.virtual_texts import VirtualTexts
 from rtdpd.sim.virtual_vehicle import VirtualVehicle
 
 #: MAVSDK's command sender: an unacknowledged COMMAND_LONG is sent again after this (s).
@@ -114,7 +116,9 @@ class VirtualLink(LinkPolicy):
         self.system: VirtualSystem | None = None
         self.system_id: int | None = None
         self.heard = Heard(cfg.url, cfg.system_id)
-        self.texts: list[tuple[str, str]] = []  # STATUSTEXTs for the ground station, as (level, text)
+        # STATUSTEXT for the ground station, through the vehicle's forwarding as MAVSDK's
+        self._texts = VirtualTexts(vehicle.deliver, lambda: self._connected and self.cache.snapshot().alive)
+        self.texts = self._texts.sent  # what was sent, as (level, text)
         self.mavsdk: object | None = None  # no MAVSDK here (the ground-station server needs one)
         self._sample_event: asyncio.Event | None = None
         self._acks: dict[int, asyncio.Future[int]] = {}
@@ -363,8 +367,7 @@ class VirtualLink(LinkPolicy):
         self.decoder.on_boot_s.append(on_boot_s)
 
     def status_text(self, text: str, level: str = "info") -> None:
-        if self._connected and self.cache.snapshot().alive:
-            self.texts.append((level, text))
+        self._texts.post(text, level)
 
     async def call(self, fn: Callable[..., object], *args: object, what: str, timeout_s: float | None = None) -> object:
         """What rtdpd.io.vehicle_info asks of MAVSDK: its Info plugin (served here over the port,
