@@ -42,11 +42,12 @@ async def cli(b: Bench, command: str, *args: str) -> int:
 
 
 async def _whole_transport(tmp: Path) -> tuple[dict[str, Any], float]:
-    """60 m at λ 0.7 with a 10 m take-off, started by the CLI: (summary, seconds on the loop's clock)."""
+    """60 m at λ 0.7 with a 6 m take-off (--alt over the configured 10 m), started by the CLI:
+    (summary, seconds on the loop's clock)."""
     loop = asyncio.get_running_loop()
     async with Bench(tmp, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
         t0 = loop.time()
-        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "10") == 0
+        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "6") == 0
         await until(lambda: not b.daemon.sm.active, 160.0, "the mission to end")
         return dict(b.daemon.last_summary or {}), loop.time() - t0
 
@@ -63,14 +64,15 @@ def _kinds(value: Any) -> Any:
 @pytest.mark.e2e
 async def test_whole_transport_through_the_cli_matches_simulate(tmp_path: Path) -> None:
     async with Bench(tmp_path, overrides={"service": {"takeoff_altitude_m": 10.0}}) as b:
-        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "10") == 0
+        assert await cli(b, "mission", "start", "--lambda", "0.7", "--goal", GOAL, "--takeoff", "--alt", "6") == 0
         await until(lambda: b.daemon.state is State.TRANSPORT, 40.0, "the transport")
         await until(lambda: not b.daemon.sm.active, 120.0, "the mission to end")
         assert b.daemon.state is State.IDLE, b.daemon.reason
         summary = b.daemon.last_summary
         assert summary is not None and summary["arrived"] and summary["outcome"] == "arrived"
-        n, e, _ = b.vehicle.position_ned
+        n, e, d = b.vehicle.position_ned
         assert abs(n - LEG_M) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
+        assert abs(-d - 6.0) < 1.0, d  # --alt 6, not service.takeoff_altitude_m
         # The arrival, from the vehicle's own track (simulated time): PX4's modelled loops, led.
         fig = transport_figures(b.vehicle.track, (LEG_M, 0.0))
         assert fig["overshoot_m"] <= 0.5 and fig["settle_s"] <= 3.0

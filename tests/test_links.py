@@ -84,25 +84,6 @@ def serial_overrides(path: Path, baud: int = 921600) -> dict[str, dict[str, Any]
 # --------------------------------------------------------------------------- end to end
 
 
-@pytest.mark.realtime
-async def test_whole_mission_through_a_serial_link_at_921600(tmp_path: Path) -> None:
-    tty = tmp_path / "ttyACM0"
-    async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
-        assert isinstance(b.vehicle.link, SerialLink) and tty.is_symlink()
-        await b.start((30.0, 0.0), 0.5)
-        await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
-        assert b.daemon.state is State.IDLE, b.daemon.reason
-        summary = b.daemon.last_summary
-        assert summary is not None and summary["outcome"] == "arrived"
-        n, e, _ = b.vehicle.position_ned
-        assert abs(n - 30.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
-        fig = transport_figures(b.vehicle.track, (30.0, 0.0))
-        assert fig["overshoot_m"] <= 0.5
-        print(f"serial 921600: {fig}, bytes {b.vehicle.link.sent_bytes}, shed {b.vehicle.link.shed}")
-        assert b.vehicle.link.shed == 0  # 921600 baud carries PX4's onboard streams whole
-        assert b.log.tracebacks == 0
-
-
 class VirtualGcs:
     """A ground station on the test vehicle's virtual GCS port (``gcs_virtual=True``), as
     :class:`Listener` on UDP: every message it receives, in order (system 255, component 190)."""
@@ -154,11 +135,28 @@ async def test_ground_station_alongside_sees_the_mission_and_takes_over(tmp_path
 
 
 @pytest.mark.realtime
-async def test_serial_port_vanishing_mid_flight_is_named_and_px4_lands(tmp_path: Path) -> None:
+async def test_a_mission_through_a_serial_link_at_921600_then_the_port_vanishing_mid_flight(tmp_path: Path) -> None:
+    """One bench on a pty at 921600 baud: a whole mission to B, then a second one from B during
+    which the port vanishes (the daemon names it, PX4 lands alone) and comes back."""
     tty = tmp_path / "ttyACM0"
     async with Bench(tmp_path, overrides=serial_overrides(tty), vehicle_kw={"serial": SerialEndpoint(str(tty))}) as b:
-        await b.start((80.0, 0.0), 0.5)
-        await until(lambda: b.north() > 10.0, 30.0, "the transport under way")
+        assert isinstance(b.vehicle.link, SerialLink) and tty.is_symlink()
+        await b.start((30.0, 0.0), 0.5)
+        await until(lambda: not b.daemon.sm.active, 90.0, "the mission to end")
+        assert b.daemon.state is State.IDLE, b.daemon.reason
+        summary = b.daemon.last_summary
+        assert summary is not None and summary["outcome"] == "arrived"
+        n, e, _ = b.vehicle.position_ned
+        assert abs(n - 30.0) < 0.5 and abs(e) < 0.5 and b.vehicle.mode is Mode.HOLD
+        fig = transport_figures(b.vehicle.track, (30.0, 0.0))
+        assert fig["overshoot_m"] <= 0.5
+        print(f"serial 921600: {fig}, bytes {b.vehicle.link.sent_bytes}, shed {b.vehicle.link.shed}")
+        assert b.vehicle.link.shed == 0  # 921600 baud carries PX4's onboard streams whole
+        assert b.log.tracebacks == 0
+        # From B, on: the port vanishes mid-flight (once the daemon has heard PX4's Hold).
+        await until(lambda: b.daemon.link.snapshot().flight_mode == "HOLD", 5.0, "the daemon to hear Hold")
+        await b.start((40.0, 0.0), 0.5, takeoff=False)
+        await until(lambda: b.north() > 40.0, 30.0, "the transport under way")
         unplugged = time.monotonic()
         b.vehicle.unplug()
         assert not tty.exists()
