@@ -794,7 +794,7 @@ async def planner_hang(tmp: Path) -> FaultResult:
 
     release = threading.Event()
     try:
-        async with Bench(tmp, plan_fn=hang_after(15, release)) as b:
+        async with Bench(tmp, plan_fn=hang_after(5, release)) as b:  # the 6th plan: early in the transport
             v = b.vehicle
             reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [60, 0], "takeoff": True})
             assert reply.get("ok"), reply
