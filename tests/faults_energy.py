@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import fcntl
 import math
 import os
 import re
+import struct
+import termios
 import threading
+import time
 import tty
 from pathlib import Path
 from typing import Any
@@ -86,7 +90,27 @@ class PtyPowerSensor:
 
     async def _paced_by_the_loop(self) -> None:
         while self._write_one():
+            await self._read_by_the_daemon()
             await asyncio.sleep(self.PERIOD_S)
+
+    async def _read_by_the_daemon(self, handled_wall_s: float = 0.005, bound_wall_s: float = 1.0) -> None:
+        """Hold the simulated clock (stay ready: the virtual loop jumps only when nothing is) until
+        the daemon's reader thread has taken what was written, and a moment longer to judge it:
+        each line is then the latest reading at one of the daemon's ticks, as on a wire at 10 Hz.
+        (Wall-clock pacing of the thread, never asserted on; bounded.)"""
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < bound_wall_s and self._unread() > 0:
+            await asyncio.sleep(0)
+        t1 = time.monotonic()
+        while time.monotonic() - t1 < handled_wall_s:
+            await asyncio.sleep(0)
+
+    def _unread(self) -> int:
+        try:
+            raw = fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0")
+        except OSError:
+            return 0
+        return int(struct.unpack("i", raw)[0])
 
     def unplug(self) -> None:
         self.mode = "gone"
