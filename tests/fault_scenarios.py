@@ -417,9 +417,10 @@ async def sigkill_restart(tmp: Path) -> FaultResult:
     cfg = bench_config(tmp, port)
     config_file = write_config(tmp, cfg)
     with new_vehicle(cfg, port) as v:
+        v.params["MPC_LAND_SPEED"].value = 1.5  # PX4 allows up to MPC_Z_VEL_MAX_DN: a shorter wait to disarm
         async with _process(config_file) as first:
             await _wait_idle(cfg.service.socket_path, first)
-            await _start_over(cfg.service.socket_path, 80.0)
+            await _start_over(cfg.service.socket_path, 40.0)
             await until(lambda: v.mode is Mode.OFFBOARD and v.position_ned[0] > 10.0, 40.0, "the transport")
             first.send_signal(signal.SIGKILL)
             killed_wall, killed_sim = clock.now(), v.sim_s
@@ -793,7 +794,7 @@ async def planner_hang(tmp: Path) -> FaultResult:
 
     release = threading.Event()
     try:
-        async with Bench(tmp, plan_fn=hang_after(15, release)) as b:
+        async with Bench(tmp, plan_fn=hang_after(5, release)) as b:  # the 6th plan: early in the transport
             v = b.vehicle
             reply = await b.request({"cmd": "mission.start", "lambda": 0.5, "goal": [60, 0], "takeoff": True})
             assert reply.get("ok"), reply
