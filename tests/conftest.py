@@ -7,6 +7,9 @@ so nobody has to remember one:
 * ``e2e``: whole flights through the real MAVSDK and the MAVLink test vehicle in real time
   (marked ``realtime`` or ``e2e``: the slow tier, kept few);
 * ``virtual``: the daemon flying the test vehicle in simulated time (rtdpd.sim.virtual_*);
+* ``sim``: closed-loop flights of the 6-DOF simulator without the daemon (rtdpd.sim.run,
+  rtdpd.sim.delivery, the calibration's simulated logs), in simulated time;
+* ``fuzz``: the whole fuzz sweeps (a sample of each stays in ``unit``);
 * ``unit``: everything else (fast, no flight): ``pytest -m unit``.
 """
 
@@ -21,12 +24,19 @@ from rtdpd.planner import Environment, Planner, environment_from_config
 #: files whose every test is of one tier (beside the markers a test carries itself)
 TIER_BY_FILE = {
     "test_px4_sitl.py": "sitl",
+    # closed-loop simulator flights, file by file (test_envelope.py marks its own with pytest.mark.sim)
+    "test_sim.py": "sim",
+    "test_limits.py": "sim",
+    "test_px4_control.py": "sim",
+    "test_plan_delivery.py": "sim",
+    "test_cli_delivery.py": "sim",
+    "test_calibrate_checks.py": "sim",
 }
 
 #: the marker a test carries -> its tier, first match wins
 TIER_BY_MARKER = (
     ("sitl", "sitl"), ("px4_sitl", "sitl"), ("e2e", "e2e"), ("realtime", "e2e"), ("virtual", "virtual"),
-    ("fuzz", "fuzz"),
+    ("sim", "sim"), ("fuzz", "fuzz"),
 )  # fmt: skip
 
 
@@ -41,7 +51,7 @@ def tier_of(item: pytest.Item) -> str:
 
 #: the order tests run in: the long real-time flights first, so that two xdist workers finish
 #: together instead of one flying the last of them alone (each tier keeps its own order)
-RUN_ORDER = {"e2e": 0, "sitl": 1, "virtual": 2, "fuzz": 3, "unit": 4}
+RUN_ORDER = {"e2e": 0, "sitl": 1, "virtual": 2, "sim": 3, "fuzz": 4, "unit": 5}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

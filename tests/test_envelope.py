@@ -263,6 +263,7 @@ def test_envelope_config_is_validated(key: str, value: object, fragment: str) ->
 # --------------------------------------------------------------------------- 6-DOF flights
 
 
+@pytest.mark.sim
 def test_sim_thrust_cap_lands_within_seconds() -> None:
     """The field's "thrust capped: ground contact at 9 m/s, still 'transport' 64 s later"."""
     cfg = Config()
@@ -280,6 +281,7 @@ def test_sim_thrust_cap_lands_within_seconds() -> None:
         simulate_transport(cfg, 0.5, 150.0, faults=cap)
 
 
+@pytest.mark.sim
 def test_sim_head_wind_beyond_reach_lands() -> None:
     """The field's "20 m/s head wind: blown 490 m backwards in 60 s, no warning"."""
     cfg = paper_config()
@@ -298,6 +300,7 @@ def test_sim_head_wind_beyond_reach_lands() -> None:
     assert f is not None and f.kind == "wind" and f.action == "land" and 15.0 < f.figures["wind_mps"] < 25.0
 
 
+@pytest.mark.sim
 def test_sim_flown_into_the_ground_lands() -> None:
     """The field's "reported height drifts: flew into the ground at B, stayed 'final horizon' 80 s".
 
@@ -331,12 +334,14 @@ def test_sim_flown_into_the_ground_lands() -> None:
          {"wind_speed_mps": 6.0, "wind_from_deg": 180.0}),
     ],
 )  # fmt: skip
+@pytest.mark.sim
 def test_sim_normal_flights_are_left_alone(what: str, kw: dict[str, object], env: dict[str, float]) -> None:
     cfg = replace_in(Config(), "environment", **env) if env else Config()
     r = simulate_transport(cfg, **kw)  # type: ignore[arg-type]
     assert r.arrived and r.envelope is None, what
 
 
+@pytest.mark.sim
 def test_sim_ending_brakes_then_holds_and_lands_at_px4s_speeds() -> None:
     from rtdpd.sim.faults import Ending, Ground
 
