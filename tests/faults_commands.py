@@ -316,5 +316,6 @@ SIMULATED_IN_SUITE: dict[str, str] = {
     "commands_abort_takeoff": _FLIGHT + "test_abort_0_9_s_into_the_take_off_holds",
     "commands_two_autopilots": "test_commands.py::test_the_link_names_every_id_and_refuses_a_second_autopilot",
 }
-#: MAVSDK's gripper plugin: serve's start-up with it and a release on the ground, through the real MAVSDK
-REALTIME_ONLY = frozenset({"commands_mavlink_gripper"})
+#: through the real MAVSDK: its gripper plugin (serve's start-up with it, a release on the ground), and
+#: MAVSDK's discovery of several autopilots on one UDP link (test vehicles with sockets of their own)
+REALTIME_ONLY = frozenset({"commands_mavlink_gripper", "commands_two_autopilots"})

@@ -244,6 +244,11 @@ SCENARIOS: dict[str, Scenario] = {
     "telemetry_announced_reset": announced_reset,
 }
 
+#: rows that fly a separate `rtdpd serve` process against a UDP test vehicle: real time only
+REALTIME_ONLY = frozenset(
+    {"telemetry_walk", "telemetry_staircase", "telemetry_altitude_drift", "telemetry_stalled_companion"}
+)
+
 _WINDOWS = "test_telemetry_windows.py::"
 SIMULATED_IN_SUITE: dict[str, str] = {
     "telemetry_walk": _WINDOWS + "test_a_sideways_walk_whose_velocity_disagrees_is_flagged",
